@@ -1,0 +1,74 @@
+"""geoloc.geometry: the pose algebra every other layer computes through.
+
+Conventions (stated once here; docs/conventions.md has the long form):
+
+- A pose is a pypose ``SE3`` LieTensor ``[tx, ty, tz, qx, qy, qz, qw]``: camera-to-world
+  (the camera's placement in the world), metres. Camera frame x right, y down, z forward.
+- Quaternions are ``[x, y, z, w]`` inside geoloc and in TUM files; kornia and Cambridge
+  Landmarks are ``[w, x, y, z]``; convert at the boundary with ``order="wxyz"``.
+- ``log q = (v / |v|) arccos(w)`` for unit ``q = (v, w)`` on the hemisphere ``w >= 0``:
+  half the rotation vector. The 6-vector ``[t, log q]`` is what networks regress.
+- Relative pose from frame ``i`` to ``j``: ``T_ij = P_i^-1 P_j`` (in camera ``i``'s frame),
+  so ``P_j = P_i T_ij``; it does not depend on the world frame.
+- Errors: translation ``|t_pred - t_gt|`` metres, rotation ``2 arccos |<q_pred, q_gt>|`` degrees.
+- ``D(P_hat, P) = |t_hat - t|_1 e^-beta + beta + |w_hat - w|_1 e^-gamma + gamma`` (eq. 7).
+
+Every function is written in plain torch on the LieTensor's storage, so autograd gives
+ordinary derivatives, on any device and in float32 or float64.
+
+Which function to use:
+
+- read a 4x4 pose file, write one: :func:`matrix_to_pose`, :func:`pose_to_matrix`
+- TUM / Cambridge lines: :func:`pose_from_translation_quaternion`, :func:`pose_to_translation_quaternion`
+- a rotation matrix and a translation (INS, NVM): :func:`pose_from_rotation_translation`
+- network output to pose and back: :func:`logq_to_pose`, :func:`pose_to_logq`
+- the motion between two frames: :func:`relative_pose`; along a clip: :func:`consecutive_relative_poses`
+- chain a global pose with VO (``P_i T_{i,i+1}``): :func:`compose`; :func:`invert`
+- move points: :func:`transform_points`
+- benchmark errors: :func:`pose_errors`, then :func:`error_summary`
+- the paper's loss term ``D``: :class:`PoseDistance`
+- raw quaternion algebra (rarely needed above this layer): :mod:`geoloc.geometry.quaternion`
+"""
+
+from geoloc.geometry.composition import (
+    compose,
+    consecutive_relative_poses,
+    invert,
+    relative_pose,
+    transform_points,
+)
+from geoloc.geometry.conversions import (
+    ORTHONORMAL_ATOL,
+    ORTHONORMALIZE_MAX,
+    identity_pose,
+    matrix_to_pose,
+    pose_from_rotation_translation,
+    pose_from_translation_quaternion,
+    pose_to_matrix,
+    pose_to_translation_quaternion,
+)
+from geoloc.geometry.distance import PoseDistance
+from geoloc.geometry.errors import error_summary, pose_errors, rotation_angle_deg
+from geoloc.geometry.logq import logq_to_pose, pose_to_logq
+
+__all__ = [
+    "ORTHONORMALIZE_MAX",
+    "ORTHONORMAL_ATOL",
+    "PoseDistance",
+    "compose",
+    "consecutive_relative_poses",
+    "error_summary",
+    "identity_pose",
+    "invert",
+    "logq_to_pose",
+    "matrix_to_pose",
+    "pose_errors",
+    "pose_from_rotation_translation",
+    "pose_from_translation_quaternion",
+    "pose_to_logq",
+    "pose_to_matrix",
+    "pose_to_translation_quaternion",
+    "relative_pose",
+    "rotation_angle_deg",
+    "transform_points",
+]

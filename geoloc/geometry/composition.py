@@ -1,0 +1,66 @@
+"""Composing, inverting and differencing camera-to-world poses.
+
+``compose(Pa, Pb)`` is ``Pa Pb``: apply ``Pb`` first, then ``Pa``. The relative pose from
+frame ``a`` to frame ``b`` is expressed in camera ``a``'s frame,
+``T_ab = Pa^-1 Pb``, so that ``Pb = Pa T_ab``; it does not change when the world frame
+changes (``G Pa``, ``G Pb`` give the same ``T_ab``), which is why a VO network can predict it.
+The paper writes ``P^vo_{i+1,i} P_i`` in world-to-camera notation; it is ``P_i T_{i,i+1}`` here.
+"""
+
+from __future__ import annotations
+
+import pypose as pp
+import torch
+
+from geoloc.geometry._validate import check_last_dims, pose_data
+from geoloc.geometry.quaternion import quaternion_conjugate, quaternion_multiply, quaternion_rotate
+
+__all__ = [
+    "compose",
+    "consecutive_relative_poses",
+    "invert",
+    "relative_pose",
+    "transform_points",
+]
+
+
+def _compose(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    t = a[..., :3] + quaternion_rotate(a[..., 3:], b[..., :3])
+    return torch.cat([t, quaternion_multiply(a[..., 3:], b[..., 3:])], dim=-1)
+
+
+def _invert(a: torch.Tensor) -> torch.Tensor:
+    qi = quaternion_conjugate(a[..., 3:])
+    return torch.cat([-quaternion_rotate(qi, a[..., :3]), qi], dim=-1)
+
+
+def compose(Pa: pp.LieTensor, Pb: pp.LieTensor) -> pp.LieTensor:
+    """``Pa Pb`` (broadcasting over batch dimensions)."""
+    return pp.SE3(_compose(pose_data(Pa, "Pa"), pose_data(Pb, "Pb")))
+
+
+def invert(P: pp.LieTensor) -> pp.LieTensor:
+    """``P^-1``."""
+    return pp.SE3(_invert(pose_data(P, "P")))
+
+
+def relative_pose(Pa: pp.LieTensor, Pb: pp.LieTensor) -> pp.LieTensor:
+    """``Pa^-1 Pb``: the motion from ``a`` to ``b`` in ``a``'s camera frame."""
+    return pp.SE3(_compose(_invert(pose_data(Pa, "Pa")), pose_data(Pb, "Pb")))
+
+
+def consecutive_relative_poses(P: pp.LieTensor) -> pp.LieTensor:
+    """``T_{i,i+1} = P_i^-1 P_{i+1}`` along the last batch dimension: ``(..., N) -> (..., N-1)``."""
+    x = pose_data(P, "P")
+    if x.dim() < 2 or x.shape[-2] < 2:
+        raise ValueError(
+            f"P: need a sequence of at least 2 poses, got batch shape {tuple(x.shape[:-1])}"
+        )
+    return pp.SE3(_compose(_invert(x[..., :-1, :]), x[..., 1:, :]))
+
+
+def transform_points(P: pp.LieTensor, points: torch.Tensor) -> torch.Tensor:
+    """Map points ``(..., 3)`` from the camera frame to the world frame: ``R x + t``."""
+    x = pose_data(P, "P")
+    check_last_dims(points, (3,), "points")
+    return x[..., :3] + quaternion_rotate(x[..., 3:], points)

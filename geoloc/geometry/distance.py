@@ -1,0 +1,78 @@
+"""The paper's pose distance ``D`` (eq. 7), with learnable weights (Kendall et al. 2017).
+
+``D(P_hat, P) = |t_hat - t|_1 e^-beta + beta + |w_hat - w|_1 e^-gamma + gamma``, with
+``w = log q`` from :func:`geoloc.geometry.pose_to_logq` (hemisphere ``w >= 0``). ``beta``
+and ``gamma`` are learnt (``learnable=True``): the ``+ beta`` and ``+ gamma`` terms keep the
+weights from growing without bound. Each loss of the model owns one ``PoseDistance``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import pypose as pp
+import torch
+from torch import nn
+
+from geoloc.geometry._validate import check_last_dims, check_same_batch
+from geoloc.geometry.logq import pose_to_logq
+
+Reduction = Literal["mean", "sum", "none"]
+
+__all__ = ["PoseDistance"]
+
+
+class PoseDistance(nn.Module):
+    """``D`` between two SE3 batches of the same shape.
+
+    Args:
+        beta: initial translation weight; the default -3 is the paper's (MapNet starts at 0).
+        gamma: initial rotation weight; the default 0 is the paper's (MapNet starts at -3).
+        learnable: make ``beta`` and ``gamma`` parameters; otherwise they are fixed buffers.
+        reduction: ``"mean"`` or ``"sum"`` over the batch, or ``"none"`` for the batch shape.
+    """
+
+    def __init__(
+        self,
+        beta: float = -3.0,
+        gamma: float = 0.0,
+        learnable: bool = True,
+        reduction: Reduction = "mean",
+    ) -> None:
+        super().__init__()
+        if reduction not in ("mean", "sum", "none"):
+            raise ValueError(f"reduction: expected 'mean', 'sum' or 'none', got {reduction!r}")
+        self.reduction = reduction
+        b = torch.tensor(float(beta))
+        g = torch.tensor(float(gamma))
+        if learnable:
+            self.beta = nn.Parameter(b)
+            self.gamma = nn.Parameter(g)
+        else:
+            self.register_buffer("beta", b)
+            self.register_buffer("gamma", g)
+
+    def forward(self, P_hat: pp.LieTensor, P: pp.LieTensor) -> torch.Tensor:
+        """``D(P_hat, P)``, reduced as configured."""
+        return self.logq_distance(pose_to_logq(P_hat), pose_to_logq(P))
+
+    def logq_distance(self, v_hat: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """``D`` on ``(..., 6)`` vectors ``[t, log q]`` directly."""
+        check_last_dims(v_hat, (6,), "v_hat")
+        check_last_dims(v, (6,), "v")
+        check_same_batch(v_hat, v, "v_hat", "v")
+        dt = (v_hat[..., :3] - v[..., :3]).abs().sum(-1)
+        dw = (v_hat[..., 3:] - v[..., 3:]).abs().sum(-1)
+        if self.reduction == "mean":
+            dt, dw = dt.mean(), dw.mean()
+        elif self.reduction == "sum":
+            n = dt.numel()
+            return (
+                dt.sum() * torch.exp(-self.beta)
+                + dw.sum() * torch.exp(-self.gamma)
+                + n * (self.beta + self.gamma)
+            )
+        return dt * torch.exp(-self.beta) + self.beta + dw * torch.exp(-self.gamma) + self.gamma
+
+    def extra_repr(self) -> str:
+        return f"beta={float(self.beta):.4g}, gamma={float(self.gamma):.4g}, reduction={self.reduction!r}"
