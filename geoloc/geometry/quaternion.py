@@ -68,6 +68,7 @@ def quaternion_conjugate(q: torch.Tensor) -> torch.Tensor:
 
 def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Hamilton product ``a b`` (rotate by ``b`` first, then by ``a``)."""
+    a, b = torch.broadcast_tensors(a, b)
     av, aw = a[..., :3], a[..., 3:]
     bv, bw = b[..., :3], b[..., 3:]
     v = aw * bv + bw * av + torch.linalg.cross(av, bv, dim=-1)
@@ -78,6 +79,7 @@ def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def quaternion_rotate(q: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     """Rotate 3-vectors ``x`` by unit quaternions ``q`` (``q x q^*``)."""
     v, w = q[..., :3], q[..., 3:]
+    v, x = torch.broadcast_tensors(v, x)
     t = 2.0 * torch.linalg.cross(v, x, dim=-1)
     return x + w * t + torch.linalg.cross(v, t, dim=-1)
 

@@ -1,0 +1,74 @@
+import math
+
+import pypose as pp
+import pytest
+import torch
+from hypothesis import given
+
+from geoloc.geometry import PoseDistance, logq_to_pose, pose_to_logq
+from tests.geometry.strategies import poses
+
+
+@given(poses(), poses())
+def test_distance_is_smallest_at_equality(a, b):
+    D = PoseDistance(beta=-3.0, gamma=0.5)
+    at_equality = D(a, a).item()
+    assert at_equality == pytest.approx(-3.0 + 0.5)
+    assert D(a, b).item() >= at_equality
+
+
+def test_distance_value_by_hand():
+    D = PoseDistance(beta=1.0, gamma=-2.0, reduction="none").double()
+    v_hat = torch.tensor([[1.0, 2.0, 3.0, 0.1, 0.0, 0.0]], dtype=torch.float64)
+    v = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.2, 0.0]], dtype=torch.float64)
+    expected = 6.0 * math.exp(-1.0) + 1.0 + 0.3 * math.exp(2.0) - 2.0
+    assert D(logq_to_pose(v_hat), logq_to_pose(v))[0].item() == pytest.approx(expected, rel=1e-12)
+    assert D.logq_distance(v_hat, v)[0].item() == pytest.approx(expected, rel=1e-12)
+
+
+def test_reductions_agree():
+    a, b = pp.randn_SE3(4, 3, dtype=torch.float64), pp.randn_SE3(4, 3, dtype=torch.float64)
+    none = PoseDistance(reduction="none")(a, b).detach()
+    assert none.shape == (4, 3)
+    with torch.no_grad():
+        assert float(PoseDistance(reduction="mean")(a, b)) == pytest.approx(float(none.mean()))
+        assert float(PoseDistance(reduction="sum")(a, b)) == pytest.approx(float(none.sum()))
+
+
+def test_weights_learn_and_fixed_weights_do_not():
+    a, b = pp.randn_SE3(8, dtype=torch.float64), pp.randn_SE3(8, dtype=torch.float64)
+    D = PoseDistance()
+    assert {n for n, _ in D.named_parameters()} == {"beta", "gamma"}
+    D(a, b).backward()
+    assert D.beta.grad is not None and D.gamma.grad is not None
+    fixed = PoseDistance(learnable=False)
+    assert list(fixed.parameters()) == []
+    assert {n for n, _ in fixed.named_buffers()} == {"beta", "gamma"}
+
+
+def test_gradients_reach_the_prediction():
+    v = torch.tensor([[0.1, 0.2, 0.3, 0.0, 0.0, 0.0]], dtype=torch.float64, requires_grad=True)
+    target = logq_to_pose(torch.tensor([[0.0, 0.0, 0.0, 0.3, 0.1, -0.2]], dtype=torch.float64))
+    PoseDistance()(logq_to_pose(v), target).backward()
+    assert torch.isfinite(v.grad).all() and float(v.grad.abs().sum()) > 0
+
+
+def test_paper_default_initialization():
+    D = PoseDistance()
+    assert float(D.beta) == -3.0 and float(D.gamma) == 0.0
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="reduction"):
+        PoseDistance(reduction="max")
+    with pytest.raises(ValueError, match="same batch shape"):
+        PoseDistance()(pp.randn_SE3(2), pp.randn_SE3(3))
+    with pytest.raises(ValueError, match=r"\(\.\.\., 6\)"):
+        PoseDistance().logq_distance(torch.zeros(2, 7), torch.zeros(2, 7))
+
+
+def test_logq_matches_pose_path():
+    a = pp.randn_SE3(5, dtype=torch.float64)
+    b = pp.randn_SE3(5, dtype=torch.float64)
+    D = PoseDistance(reduction="none")
+    torch.testing.assert_close(D(a, b), D.logq_distance(pose_to_logq(a), pose_to_logq(b)))
