@@ -15,7 +15,12 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "ensure-venv: installing pinned dependencies (a few minutes on a fresh machine)"
-    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-        -c "$constraints" -e "$root[test]"
+    log="$venv/install.log"
+    if ! "$venv/bin/python" -m pip install --disable-pip-version-check \
+        -c "$constraints" -e "$root[test]" > "$log" 2>&1; then
+        grep -v "^WARNING: Location" "$log" | tail -n 40
+        echo "ensure-venv: pip install failed; full log in $log" >&2
+        exit 1
+    fi
     echo "$want" > "$stamp"
 fi
