@@ -1,0 +1,312 @@
+"""Run configuration: typed sections, read from YAML, validated before anything runs.
+
+A config file is a YAML mapping of sections (``model``, ``data``, ``loss``, ``optim``,
+``train``, ``pgo``, ``eval``) whose keys override the defaults below, which are the paper's
+(Adam, lr 1e-4, weight decay 5e-4, batch 16 clips of 7 frames, 200 epochs, shorter side 256,
+beta/gamma initialised to -3 and 0). A key that is not known, a value of the wrong type or out of
+range raises :class:`ConfigError` naming the file and the dotted key. docs/training.md lists every
+key. The resolved config (defaults plus file plus command line) is saved in each run folder as
+``config.yaml`` and inside every checkpoint.
+
+Which function to use: :func:`load_config` (file or ``None`` for defaults, plus overrides as a
+nested dict), :meth:`Config.to_dict` / :func:`config_from_dict`, :func:`dump_config`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+__all__ = [
+    "Config",
+    "ConfigError",
+    "DataConfig",
+    "EvalConfig",
+    "LossConfig",
+    "ModelConfig",
+    "OptimConfig",
+    "PGOConfig",
+    "TrainConfig",
+    "config_from_dict",
+    "dump_config",
+    "load_config",
+]
+
+BEST_METRICS = (
+    "median_translation_m",
+    "median_rotation_deg",
+    "mean_translation_m",
+    "mean_rotation_deg",
+)
+
+
+class ConfigError(ValueError):
+    """A config file or override that is not valid; the message names the file and the key."""
+
+
+@dataclass
+class ModelConfig:
+    name: Literal["posenet", "mapnet", "lsg"] = "lsg"
+    variant: Literal["basic", "content", "full"] = "full"
+    backbone: str = "resnet34"
+    width: float = 1.0
+    weights: str | None = None
+    freeze_bn: bool = False
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class DataConfig:
+    steps: int = 7
+    skip: int = 1
+    random_skip: bool = False
+    shorter_side: int = 256
+    crop: list[int] | None = None
+    val_sequences: list[str] | None = None
+    num_workers: int = 0
+    scene_options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class LossConfig:
+    beta: float = -3.0
+    gamma: float = 0.0
+    learnable: bool = True
+
+
+@dataclass
+class OptimConfig:
+    lr: float = 1e-4
+    weight_decay: float = 5e-4
+
+
+@dataclass
+class TrainConfig:
+    batch_size: int = 16
+    epochs: int = 200
+    max_steps: int | None = None
+    seed: int = 0
+    checkpoint_every: int = 500
+    validate_every: int | None = None
+    best_metric: Literal[
+        "median_translation_m", "median_rotation_deg", "mean_translation_m", "mean_rotation_deg"
+    ] = "median_translation_m"
+    log_every: int = 10
+    device: str = "auto"
+    sync_bn: bool = True
+
+
+@dataclass
+class PGOConfig:
+    enabled: bool | None = None
+    alpha: float = 1.0
+    model: Literal["paper", "se3"] = "paper"
+    prior_weights: list[float] | None = None
+    edge_weights: list[float] | None = None
+    max_iterations: int = 50
+    tol: float = 1e-8
+
+
+@dataclass
+class EvalConfig:
+    batch_size: int = 8
+    attention_frames: int = 4
+
+
+@dataclass
+class Config:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    pgo: PGOConfig = field(default_factory=PGOConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (YAML- and checkpoint-safe)."""
+        return dataclasses.asdict(self)
+
+
+def _type_ok(value: Any, tp: Any) -> bool:
+    origin = typing.get_origin(tp)
+    if tp is Any:
+        return True
+    if origin in (typing.Union, types.UnionType):
+        return any(_type_ok(value, a) for a in typing.get_args(tp))
+    if origin is Literal:
+        return value in typing.get_args(tp)
+    if tp is type(None):
+        return value is None
+    if tp is bool:
+        return isinstance(value, bool)
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if tp is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if tp is str:
+        return isinstance(value, str)
+    if origin is list:
+        (item,) = typing.get_args(tp)
+        return isinstance(value, list) and all(_type_ok(v, item) for v in value)
+    if origin is dict:
+        return isinstance(value, dict) and all(isinstance(k, str) for k in value)
+    raise TypeError(f"config schema: unsupported type {tp!r}")
+
+
+def _coerce(value: Any, tp: Any) -> Any:
+    """YAML ``1`` where a float is expected becomes ``1.0`` (also inside lists)."""
+    options = (
+        typing.get_args(tp) if typing.get_origin(tp) in (typing.Union, types.UnionType) else (tp,)
+    )
+    if isinstance(value, int) and not isinstance(value, bool) and float in options:
+        return float(value)
+    if isinstance(value, list) and list[float] in options:
+        return [float(v) for v in value]
+    return value
+
+
+def _describe(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_describe(a) for a in typing.get_args(tp))
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if tp is type(None):
+        return "null"
+    return getattr(tp, "__name__", str(tp)).replace("list", "a list")
+
+
+def _build(cls: type, data: Any, prefix: str, source: str) -> Any:
+    if not isinstance(data, dict):
+        where = f"section {prefix!r}" if prefix else "the top level"
+        raise ConfigError(f"{source}: {where} must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in data:
+        if key not in names:
+            dotted = f"{prefix}.{key}" if prefix else str(key)
+            raise ConfigError(
+                f"{source}: unknown key {dotted!r} (known keys"
+                f"{' in ' + repr(prefix) if prefix else ''}: {', '.join(names)})"
+            )
+    kwargs = {}
+    for name in names:
+        if name not in data:
+            continue
+        dotted = f"{prefix}.{name}" if prefix else name
+        tp, value = hints[name], data[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = _build(tp, value, dotted, source)
+            continue
+        if not _type_ok(value, tp):
+            raise ConfigError(f"{source}: {dotted!r} must be {_describe(tp)}, got {value!r}")
+        kwargs[name] = _coerce(value, tp)
+    return cls(**kwargs)
+
+
+def _check_ranges(cfg: Config, source: str) -> None:
+    def need(cond: bool, key: str, what: str, value: Any) -> None:
+        if not cond:
+            raise ConfigError(f"{source}: {key!r} must be {what}, got {value!r}")
+
+    d, t, o, p, m = cfg.data, cfg.train, cfg.optim, cfg.pgo, cfg.model
+    need(m.width > 0, "model.width", "> 0", m.width)
+    need(d.steps >= 2 or m.name == "posenet", "data.steps", ">= 2 for sequence models", d.steps)
+    need(d.steps >= 1, "data.steps", ">= 1", d.steps)
+    need(d.skip >= 1, "data.skip", ">= 1", d.skip)
+    need(d.shorter_side >= 32, "data.shorter_side", ">= 32", d.shorter_side)
+    if d.crop is not None:
+        need(
+            len(d.crop) == 2 and all(v >= 32 and v % 32 == 0 for v in d.crop),
+            "data.crop",
+            "[W, H] with both multiples of 32",
+            d.crop,
+        )
+    need(d.num_workers >= 0, "data.num_workers", ">= 0", d.num_workers)
+    need(o.lr > 0, "optim.lr", "> 0", o.lr)
+    need(o.weight_decay >= 0, "optim.weight_decay", ">= 0", o.weight_decay)
+    need(t.batch_size >= 1, "train.batch_size", ">= 1", t.batch_size)
+    need(t.epochs >= 1, "train.epochs", ">= 1", t.epochs)
+    need(t.max_steps is None or t.max_steps >= 1, "train.max_steps", ">= 1 or null", t.max_steps)
+    need(t.checkpoint_every >= 1, "train.checkpoint_every", ">= 1", t.checkpoint_every)
+    need(
+        t.validate_every is None or t.validate_every >= 1,
+        "train.validate_every",
+        ">= 1 or null",
+        t.validate_every,
+    )
+    need(t.log_every >= 1, "train.log_every", ">= 1", t.log_every)
+    need(p.alpha >= 0, "pgo.alpha", ">= 0", p.alpha)
+    for key in ("prior_weights", "edge_weights"):
+        w = getattr(p, key)
+        need(
+            w is None or (len(w) == 2 and all(v > 0 for v in w)),
+            f"pgo.{key}",
+            "null (learnt) or [w_t, w_r] > 0",
+            w,
+        )
+    need(p.max_iterations >= 1, "pgo.max_iterations", ">= 1", p.max_iterations)
+    need(cfg.eval.batch_size >= 1, "eval.batch_size", ">= 1", cfg.eval.batch_size)
+
+
+def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in override.items():
+        if (
+            isinstance(v, dict)
+            and isinstance(out.get(k), dict)
+            and k not in ("options", "scene_options")
+        ):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def config_from_dict(data: dict[str, Any], source: str = "config") -> Config:
+    """A validated :class:`Config` from a (partial) nested dict; ``source`` names it in errors."""
+    cfg = _build(Config, data, "", source)
+    _check_ranges(cfg, source)
+    return cfg
+
+
+def load_config(
+    path: str | os.PathLike | None = None, overrides: dict[str, Any] | None = None
+) -> Config:
+    """Defaults, then the YAML file at ``path`` (if any), then ``overrides``; all validated."""
+    data: dict[str, Any] = {}
+    source = "defaults"
+    if path is not None:
+        path = Path(path)
+        source = str(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"config file {path}: no such file")
+        try:
+            loaded = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{path}: not valid YAML: {err}") from None
+        data = {} if loaded is None else loaded
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: expected a mapping of sections, got {type(data).__name__}")
+        config_from_dict(data, source)  # name the file when the file itself is at fault
+    if overrides:
+        data = _merge(data, overrides)
+        source = f"{source} with command-line overrides"
+    return config_from_dict(data, source)
+
+
+def dump_config(cfg: Config, path: str | os.PathLike) -> Path:
+    """Write the resolved config as YAML (atomically)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,163 @@
+"""Training losses, all computed through :class:`geoloc.geometry.PoseDistance` (``D``, eq. 7).
+
+Conventions: poses are camera-to-world SE3; relative poses are ``T_{i,i+1} = P_i^-1 P_{i+1}``
+(:func:`geoloc.geometry.consecutive_relative_poses`). Each term owns one ``PoseDistance`` with
+its own learnable ``beta`` (translation) and ``gamma`` (rotation). A clip term sums ``D`` over
+the frames (or frame pairs) of a clip, as the paper's equations do, and averages over clips.
+
+- :class:`SeqRelocLoss` (``lsg``): eq. (8) ``L_total = L_g + L_vo + L_joint`` with
+  eq. (5) ``L_g = sum_i D(P_hat_i, P_i)``, eq. (6) ``L_vo = sum_i D(T_hat_{i,i+1}, T_{i,i+1})`` and
+  eq. (3) ``L_joint = sum_i D(P_{i+1}, P_i T_{i,i+1})`` on the predictions alone (the paper's
+  ``P^vo_{i+1,i} P_i`` in world-to-camera notation is ``P_i T_{i,i+1}`` here). The ``basic`` and
+  ``content`` ablation variants drop ``L_joint``.
+- :class:`PoseNetLoss`: ``D(P_hat, P)`` per frame, averaged (Kendall et al. 2017, learnt weights).
+- :class:`MapNetLoss`: the absolute term plus ``D`` between true SE(3) relative poses of
+  consecutive ground-truth and predicted frames (Brahmbhatt et al. 2018), each averaged.
+
+Which function to use: :func:`build_loss` from a model name, a variant and a
+:class:`LossConfig`; every loss returns a :class:`LossTerms` (``total`` plus named parts).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pypose as pp
+import torch
+from torch import nn
+
+from geoloc.geometry import (
+    PoseDistance,
+    compose,
+    consecutive_relative_poses,
+    pose_to_logq,
+)
+
+__all__ = [
+    "LossTerms",
+    "MapNetLoss",
+    "PoseNetLoss",
+    "SeqRelocLoss",
+    "build_loss",
+    "loss_weights",
+]
+
+MODELS = ("posenet", "mapnet", "lsg")
+VARIANTS = ("basic", "content", "full")
+
+
+@dataclass
+class LossTerms:
+    """``total`` (a scalar to back-propagate) and the named parts it is the sum of."""
+
+    total: torch.Tensor
+    parts: dict[str, torch.Tensor]
+
+
+def _clip_sum(d: torch.Tensor) -> torch.Tensor:
+    """Sum ``D`` over a clip's frames (last dim), mean over the clips of the batch."""
+    return d.sum(-1).mean()
+
+
+def _pred_logq(poses: pp.LieTensor, logq: torch.Tensor | None) -> torch.Tensor:
+    # The raw head output is what is regressed; falling back to the pose keeps losses usable
+    # for models that return poses only.
+    return logq if logq is not None else pose_to_logq(poses)
+
+
+def _distance(beta: float, gamma: float, learnable: bool) -> PoseDistance:
+    return PoseDistance(beta=beta, gamma=gamma, learnable=learnable, reduction="none")
+
+
+class SeqRelocLoss(nn.Module):
+    """The paper's total loss (eq. 8); ``joint=False`` for the basic and content variants."""
+
+    def __init__(
+        self, beta: float = -3.0, gamma: float = 0.0, learnable: bool = True, joint: bool = True
+    ) -> None:
+        super().__init__()
+        self.global_distance = _distance(beta, gamma, learnable)  # L_g, eq. (5)
+        self.vo_distance = _distance(beta, gamma, learnable)  # L_vo, eq. (6)
+        self.joint_distance = _distance(beta, gamma, learnable) if joint else None  # eq. (3)
+
+    def forward(self, out: object, target: pp.LieTensor) -> LossTerms:
+        """``out``: a PoseOutput with relative poses; ``target``: ground truth SE3 ``(B, N)``."""
+        if out.relative_poses is None:
+            raise ValueError("SeqRelocLoss needs relative poses (a VO head); this model has none")
+        l_g = _clip_sum(
+            self.global_distance.logq_distance(
+                _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
+            )
+        )
+        target_rel = consecutive_relative_poses(target)
+        l_vo = _clip_sum(
+            self.vo_distance.logq_distance(
+                _pred_logq(out.relative_poses, out.relative_logq), pose_to_logq(target_rel)
+            )
+        )
+        parts = {"L_g": l_g, "L_vo": l_vo}
+        if self.joint_distance is not None:
+            chained = compose(out.global_poses[:, :-1], out.relative_poses)
+            parts["L_joint"] = _clip_sum(self.joint_distance(out.global_poses[:, 1:], chained))
+        return LossTerms(total=sum(parts.values()), parts=parts)
+
+
+class PoseNetLoss(nn.Module):
+    """``D(P_hat, P)`` averaged over every frame (PoseNet with learnt weights)."""
+
+    def __init__(self, beta: float = 0.0, gamma: float = -3.0, learnable: bool = True) -> None:
+        super().__init__()
+        self.global_distance = _distance(beta, gamma, learnable)
+
+    def forward(self, out: object, target: pp.LieTensor) -> LossTerms:
+        d = self.global_distance.logq_distance(
+            _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
+        )
+        l_abs = d.mean()
+        return LossTerms(total=l_abs, parts={"L_abs": l_abs})
+
+
+class MapNetLoss(nn.Module):
+    """MapNet: absolute ``D`` plus ``D`` of consecutive relative poses, each averaged."""
+
+    def __init__(self, beta: float = 0.0, gamma: float = -3.0, learnable: bool = True) -> None:
+        super().__init__()
+        self.global_distance = _distance(beta, gamma, learnable)
+        self.relative_distance = _distance(beta, gamma, learnable)
+
+    def forward(self, out: object, target: pp.LieTensor) -> LossTerms:
+        l_abs = self.global_distance.logq_distance(
+            _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
+        ).mean()
+        l_rel = self.relative_distance(
+            consecutive_relative_poses(out.global_poses), consecutive_relative_poses(target)
+        ).mean()
+        return LossTerms(total=l_abs + l_rel, parts={"L_abs": l_abs, "L_rel": l_rel})
+
+
+def build_loss(
+    model: str, variant: str, *, beta: float, gamma: float, learnable: bool = True
+) -> nn.Module:
+    """The loss for ``model`` in {posenet, mapnet, lsg} and ``variant`` in {basic, content, full}.
+
+    ``beta`` and ``gamma`` initialise every ``D`` of the loss. Only ``lsg`` has variants that
+    change the loss (``full`` adds ``L_joint``); the baselines accept any variant.
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"variant: expected one of {VARIANTS}, got {variant!r}")
+    if model == "lsg":
+        return SeqRelocLoss(beta, gamma, learnable, joint=variant == "full")
+    if model == "posenet":
+        return PoseNetLoss(beta, gamma, learnable)
+    if model == "mapnet":
+        return MapNetLoss(beta, gamma, learnable)
+    raise ValueError(f"model: expected one of {MODELS}, got {model!r}")
+
+
+def loss_weights(loss: nn.Module) -> dict[str, dict[str, float]]:
+    """Current ``beta``/``gamma`` of each ``D`` of a loss, by attribute name (for logs, reports)."""
+    return {
+        name: {"beta": float(m.beta.detach()), "gamma": float(m.gamma.detach())}
+        for name, m in loss.named_children()
+        if isinstance(m, PoseDistance)
+    }

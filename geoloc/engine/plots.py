@@ -1,0 +1,110 @@
+"""PNG plots of an evaluation (matplotlib figures rendered by Agg; no display, no pyplot state).
+
+- :func:`plot_trajectory`: predicted against ground-truth camera positions, a top view and a 3D
+  view, predictions coloured by translation error. The top view shows the two world axes along
+  which the ground truth spreads most (datasets disagree on which axis is "up").
+- :func:`plot_cdf`: cumulative distributions of translation and rotation errors (the paper's
+  Fig. 5), one curve per label (e.g. without and with PGO).
+- :func:`plot_errors_over_time`: translation and rotation error per frame.
+
+Inputs are numpy arrays; each function writes one PNG (temporary file, then rename).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+__all__ = ["plot_cdf", "plot_errors_over_time", "plot_trajectory"]
+
+_AXES = "xyz"
+
+
+def _save(fig: Figure, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    try:
+        fig.savefig(tmp, dpi=110)  # a bare Figure renders with Agg
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def plot_trajectory(
+    path: str | os.PathLike,
+    pred_t: np.ndarray,
+    gt_t: np.ndarray,
+    err_t: np.ndarray,
+    title: str = "",
+) -> Path:
+    """Top view and 3D view of positions ``(M, 3)``, predictions coloured by ``err_t`` (m)."""
+    a, b = np.sort(np.argsort(np.ptp(gt_t, axis=0))[-2:])
+    fig = Figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1)
+    ax.plot(gt_t[:, a], gt_t[:, b], "k-", lw=1.2, label="ground truth")
+    sc = ax.scatter(pred_t[:, a], pred_t[:, b], c=err_t, s=8, cmap="viridis", label="prediction")
+    ax.set_xlabel(f"{_AXES[a]} (m)")
+    ax.set_ylabel(f"{_AXES[b]} (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("top view")
+    ax.legend(loc="best", fontsize=8)
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    ax3.plot(gt_t[:, 0], gt_t[:, 1], gt_t[:, 2], "k-", lw=1.0)
+    ax3.scatter(pred_t[:, 0], pred_t[:, 1], pred_t[:, 2], c=err_t, s=6, cmap="viridis")
+    ax3.set_xlabel("x (m)")
+    ax3.set_ylabel("y (m)")
+    ax3.set_zlabel("z (m)")
+    ax3.set_title("3D")
+    fig.colorbar(sc, ax=[ax, ax3], shrink=0.8, label="translation error (m)")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def _cdf(ax: Axes, values: np.ndarray, label: str) -> None:
+    x = np.sort(values)
+    ax.plot(x, np.arange(1, len(x) + 1) / len(x), label=label)
+
+
+def plot_cdf(
+    path: str | os.PathLike, errors: dict[str, tuple[np.ndarray, np.ndarray]], title: str = ""
+) -> Path:
+    """CDFs of translation (m) and rotation (deg) errors, one curve per entry of ``errors``."""
+    fig = Figure(figsize=(10, 4), layout="tight")
+    at, ar = fig.subplots(1, 2)
+    for label, (t, r) in errors.items():
+        _cdf(at, t, label)
+        _cdf(ar, r, label)
+    for ax, unit in ((at, "translation error (m)"), (ar, "rotation error (deg)")):
+        ax.set_xlabel(unit)
+        ax.set_ylabel("fraction of frames")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_errors_over_time(
+    path: str | os.PathLike, err_t: np.ndarray, err_r: np.ndarray, title: str = ""
+) -> Path:
+    """Translation and rotation error against frame number."""
+    fig = Figure(figsize=(10, 5), layout="tight")
+    at, ar = fig.subplots(2, 1, sharex=True)
+    at.plot(err_t, lw=0.8)
+    at.set_ylabel("translation error (m)")
+    ar.plot(err_r, lw=0.8, color="tab:orange")
+    ar.set_ylabel("rotation error (deg)")
+    ar.set_xlabel("frame")
+    for ax in (at, ar):
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)

@@ -1,0 +1,122 @@
+"""The training losses: eqs. (3), (5), (6), (8) through PoseDistance, and the baselines'."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pypose as pp
+import pytest
+import torch
+
+from geoloc.engine.losses import MapNetLoss, PoseNetLoss, SeqRelocLoss, build_loss, loss_weights
+from geoloc.geometry import (
+    compose,
+    consecutive_relative_poses,
+    logq_to_pose,
+    pose_to_logq,
+)
+
+
+def _random_poses(b: int, n: int, seed: int) -> pp.LieTensor:
+    g = torch.Generator().manual_seed(seed)
+    v = torch.randn(b, n, 6, generator=g, dtype=torch.float64) * 0.5
+    return logq_to_pose(v)
+
+
+def _output(global_poses: pp.LieTensor, relative_poses: pp.LieTensor | None) -> SimpleNamespace:
+    return SimpleNamespace(
+        global_poses=global_poses,
+        global_logq=pose_to_logq(global_poses),
+        relative_poses=relative_poses,
+        relative_logq=None if relative_poses is None else pose_to_logq(relative_poses),
+    )
+
+
+def _d(a: pp.LieTensor, b: pp.LieTensor, beta: float, gamma: float) -> torch.Tensor:
+    """eq. (7) written out from the paper, independent of PoseDistance."""
+    va, vb = pose_to_logq(a), pose_to_logq(b)
+    dt = (va[..., :3] - vb[..., :3]).abs().sum(-1)
+    dw = (va[..., 3:] - vb[..., 3:]).abs().sum(-1)
+    return dt * torch.exp(torch.tensor(-beta)) + beta + dw * torch.exp(torch.tensor(-gamma)) + gamma
+
+
+def test_total_loss_is_sum_of_equations_3_5_6() -> None:
+    gt = _random_poses(3, 5, 0)
+    pred = _random_poses(3, 5, 1)
+    vo = _random_poses(3, 4, 2)
+    loss = SeqRelocLoss(beta=-3.0, gamma=0.0).double()
+    terms = loss(_output(pred, vo), gt)
+    l_g = _d(pred, gt, -3.0, 0.0).sum(-1).mean()
+    l_vo = _d(vo, consecutive_relative_poses(gt), -3.0, 0.0).sum(-1).mean()
+    l_joint = _d(pred[:, 1:], compose(pred[:, :-1], vo), -3.0, 0.0).sum(-1).mean()
+    torch.testing.assert_close(terms.parts["L_g"], l_g)
+    torch.testing.assert_close(terms.parts["L_vo"], l_vo)
+    torch.testing.assert_close(terms.parts["L_joint"], l_joint)
+    torch.testing.assert_close(terms.total, l_g + l_vo + l_joint)
+
+
+def test_joint_loss_vanishes_for_consistent_predictions() -> None:
+    pred = _random_poses(2, 7, 3)
+    vo = consecutive_relative_poses(pred)
+    loss = SeqRelocLoss(beta=0.5, gamma=-1.0).double()
+    terms = loss(_output(pred, vo), _random_poses(2, 7, 4))
+    # D of identical poses is beta + gamma per pair: 6 pairs per clip.
+    torch.testing.assert_close(terms.parts["L_joint"], torch.tensor(6 * (0.5 - 1.0)).double())
+    vo_bad = consecutive_relative_poses(_random_poses(2, 7, 5))
+    assert loss(_output(pred, vo_bad), pred).parts["L_joint"] > terms.parts["L_joint"] + 1
+
+
+@pytest.mark.parametrize("variant", ["basic", "content"])
+def test_ablation_variants_have_no_joint_loss(variant: str) -> None:
+    loss = build_loss("lsg", variant, beta=-3.0, gamma=0.0)
+    assert loss.joint_distance is None
+    terms = loss.double()(
+        _output(_random_poses(1, 3, 0), _random_poses(1, 2, 1)), _random_poses(1, 3, 2)
+    )
+    assert set(terms.parts) == {"L_g", "L_vo"}
+    assert set(loss_weights(loss)) == {"global_distance", "vo_distance"}
+
+
+def test_each_term_learns_its_own_weights() -> None:
+    loss = build_loss("lsg", "full", beta=-3.0, gamma=0.0).double()
+    pred = _random_poses(2, 4, 0).tensor().requires_grad_(True)
+    vo = _random_poses(2, 3, 1).tensor().requires_grad_(True)
+    terms = loss(_output(pp.SE3(pred), pp.SE3(vo)), _random_poses(2, 4, 2))
+    terms.total.backward()
+    params = dict(loss.named_parameters())
+    assert len(params) == 6
+    grads = {k: float(p.grad) for k, p in params.items()}
+    assert len(set(grads.values())) == 6, grads  # independent parameters, independent gradients
+    assert pred.grad.abs().sum() > 0 and vo.grad.abs().sum() > 0
+    assert loss_weights(loss)["joint_distance"] == {"beta": -3.0, "gamma": 0.0}
+
+
+def test_lsg_loss_needs_relative_poses() -> None:
+    with pytest.raises(ValueError, match="relative poses"):
+        SeqRelocLoss()(_output(_random_poses(1, 3, 0), None), _random_poses(1, 3, 1))
+
+
+def test_posenet_loss_is_mean_distance() -> None:
+    gt, pred = _random_poses(2, 3, 0), _random_poses(2, 3, 1)
+    terms = PoseNetLoss(beta=0.0, gamma=-3.0).double()(_output(pred, None), gt)
+    torch.testing.assert_close(terms.total, _d(pred, gt, 0.0, -3.0).mean())
+
+
+def test_mapnet_relative_term_uses_true_se3_relative_poses() -> None:
+    gt, pred = _random_poses(2, 5, 0), _random_poses(2, 5, 1)
+    loss = MapNetLoss(beta=0.0, gamma=-3.0).double()
+    terms = loss(_output(pred, None), gt)
+    rel = _d(consecutive_relative_poses(pred), consecutive_relative_poses(gt), 0.0, -3.0).mean()
+    torch.testing.assert_close(terms.parts["L_rel"], rel)
+    torch.testing.assert_close(terms.total, terms.parts["L_abs"] + rel)
+    # A rigid change of world frame moves the absolute term but not the relative one.
+    G = _random_poses(1, 1, 9)
+    moved = loss(_output(compose(G, pred), None), compose(G, gt))
+    torch.testing.assert_close(moved.parts["L_rel"], terms.parts["L_rel"])
+
+
+def test_build_loss_rejects_unknown_names() -> None:
+    with pytest.raises(ValueError, match="model"):
+        build_loss("vidloc", "full", beta=0.0, gamma=0.0)
+    with pytest.raises(ValueError, match="variant"):
+        build_loss("lsg", "tiny", beta=0.0, gamma=0.0)
