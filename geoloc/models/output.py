@@ -1,0 +1,64 @@
+"""The records every model returns.
+
+Conventions: poses are pypose SE3 ``(B, N)`` camera-to-world made from the raw ``[t, log q]``
+head outputs by :func:`geoloc.geometry.logq_to_pose`; relative poses are
+``T_{i,i+1} = P_i^-1 P_{i+1}`` (in camera ``i``'s frame), ``(B, N-1)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pypose as pp
+import torch
+
+from geoloc.geometry import logq_to_pose
+
+__all__ = ["AttentionWeights", "PoseOutput", "make_output"]
+
+
+@dataclass(frozen=True)
+class AttentionWeights:
+    """Content-augmentation weights for ``N`` frames over ``M = N - 1`` hidden states.
+
+    ``temporal`` ``(B, N, M)``: ``A^T(X_t, H_i)`` after normalization (see
+    :class:`geoloc.models.attention.ContentAugmentation`); ``spatial`` ``(B, N, M, C)``:
+    ``A^S(X_t^j, H_i^j)`` per channel ``j``.
+    """
+
+    temporal: torch.Tensor
+    spatial: torch.Tensor
+
+
+@dataclass(frozen=True)
+class PoseOutput:
+    """What ``model(clip)`` returns; ``relative_*`` are ``None`` for PoseNet and MapNet."""
+
+    global_poses: pp.LieTensor
+    global_logq: torch.Tensor
+    relative_poses: pp.LieTensor | None = None
+    relative_logq: torch.Tensor | None = None
+    attention: AttentionWeights | None = None
+
+
+def _full_precision(x: torch.Tensor) -> torch.Tensor:
+    # heads under bf16/fp16 autocast give half-precision vectors; poses are built in float32
+    return x.float() if x.dtype in (torch.float16, torch.bfloat16) else x
+
+
+def make_output(
+    global_logq: torch.Tensor,
+    relative_logq: torch.Tensor | None = None,
+    attention: AttentionWeights | None = None,
+) -> PoseOutput:
+    """Wrap raw ``(B, N, 6)`` / ``(B, N-1, 6)`` head outputs as poses (half precision -> float32)."""
+    global_logq = _full_precision(global_logq)
+    if relative_logq is not None:
+        relative_logq = _full_precision(relative_logq)
+    return PoseOutput(
+        global_poses=logq_to_pose(global_logq),
+        global_logq=global_logq,
+        relative_poses=None if relative_logq is None else logq_to_pose(relative_logq),
+        relative_logq=relative_logq,
+        attention=attention,
+    )
