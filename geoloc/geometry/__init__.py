@@ -27,6 +27,8 @@ Which function to use:
 - move points: :func:`transform_points`
 - benchmark errors: :func:`pose_errors`, then :func:`error_summary`
 - the paper's loss term ``D``: :class:`PoseDistance`
+- test-time pose graph optimization (paper eq. (4)): :class:`PoseGraph`; SE(3) exp/log and
+  Jacobians: :mod:`geoloc.geometry.lie`
 - raw quaternion algebra (rarely needed above this layer): :mod:`geoloc.geometry.quaternion`
 """
 
@@ -50,11 +52,14 @@ from geoloc.geometry.conversions import (
 from geoloc.geometry.distance import PoseDistance
 from geoloc.geometry.errors import error_summary, pose_errors, rotation_angle_deg
 from geoloc.geometry.logq import logq_to_pose, pose_to_logq
+from geoloc.geometry.posegraph import PoseGraph, PoseGraphResult
 
 __all__ = [
     "ORTHONORMALIZE_MAX",
     "ORTHONORMAL_ATOL",
     "PoseDistance",
+    "PoseGraph",
+    "PoseGraphResult",
     "compose",
     "consecutive_relative_poses",
     "error_summary",

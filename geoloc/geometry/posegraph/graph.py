@@ -1,0 +1,267 @@
+"""``PoseGraph``: test-time pose graph optimization over batches of windows (paper eq. (4)).
+
+Nodes are the ``N`` camera-to-world poses of each of ``B`` windows. Factors: a prior on every
+node (the network's global pose ``P_i``), an edge ``(i, i+1)`` for every consecutive pair
+(the VO relative pose ``T_{i,i+1} = P_i^-1 P_{i+1}``), and optional extra edges ``(i, j)``
+shared by all windows (fully connected windows, loop closures) with measured ``T_ij``.
+
+Models:
+
+- ``"paper"``: paper eq. (4), ``min sum_i D(P_i, P'_i) + alpha sum_i D(P'_{i+1}, P'_i T_{i,i+1})``
+  with ``D`` the weighted L1 distance on ``[t, log q]`` (eq. (7) without its constant
+  ``beta + gamma``; pass ``exp(-beta)``, ``exp(-gamma)`` as weights). ``|x|`` is replaced by
+  the Charbonnier kernel ``sqrt(x^2 + c^2) - c``, ``c = smoothing``, and solved by IRLS
+  inside Levenberg-Marquardt.
+- ``"se3"``: ``0.5 sum w |Log(P_i^-1 P'_i)|^2 + 0.5 alpha sum w |Log(T^-1 P'_i^-1 P'_j)|^2``,
+  the objective (and value) of GTSAM's ``PriorFactorPose3`` + ``BetweenFactorPose3`` with
+  diagonal sigmas ``1 / sqrt(w)`` (edges ``1 / sqrt(alpha w)``), rotation sigmas first.
+
+Weights are ``(w_translation, w_rotation)`` pairs, applied to each of the three components.
+
+Which function to use: :class:`PoseGraph` then :meth:`PoseGraph.optimize`; :meth:`PoseGraph.cost`
+to evaluate the objective at any poses.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import pypose as pp
+import torch
+
+from geoloc.geometry._validate import check_finite, pose_data
+from geoloc.geometry.posegraph.blocksolve import BlockLayout
+from geoloc.geometry.posegraph.lm import CONVERGED, STATUS_NAMES, levenberg_marquardt
+from geoloc.geometry.posegraph.residuals import factor_cost, linearize
+
+__all__ = ["ConvergenceWarning", "PoseGraph", "PoseGraphResult"]
+
+MODELS = ("paper", "se3")
+DEFAULT_SMOOTHING = 1e-3
+# Quaternions further than this from unit norm are rejected, closer ones normalized.
+UNIT_TOLERANCE = 1e-3
+
+
+class ConvergenceWarning(RuntimeWarning):
+    """Some windows of a :meth:`PoseGraph.optimize` call did not converge."""
+
+
+@dataclass
+class PoseGraphResult:
+    """What :meth:`PoseGraph.optimize` did, per window.
+
+    Attributes:
+        iterations: ``(B,)`` int64, LM iterations (accepted or rejected steps) of each window.
+        cost: ``(B,)`` final objective (:meth:`PoseGraph.cost` of the returned poses).
+        converged: ``(B,)`` bool.
+        status: one string per window: ``"converged"`` or why not.
+        cost_history: ``(T + 1, B)`` objective before the first and after every iteration.
+    """
+
+    iterations: torch.Tensor
+    cost: torch.Tensor
+    converged: torch.Tensor
+    status: list[str] = field(default_factory=list)
+    cost_history: torch.Tensor | None = None
+
+    @property
+    def all_converged(self) -> bool:
+        return bool(self.converged.all())
+
+
+def _weight_pair(value, name: str, strict: bool) -> tuple[float, float]:
+    try:
+        wt, wr = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{name}: expected a pair (w_translation, w_rotation), got {value!r}"
+        ) from None
+    for label, v in (("translation", wt), ("rotation", wr)):
+        if not (v == v) or v in (float("inf"), float("-inf")):
+            raise ValueError(f"{name}: {label} weight must be finite, got {v}")
+        if v < 0 or (strict and v == 0):
+            want = "positive" if strict else "non-negative"
+            raise ValueError(f"{name}: {label} weight must be {want}, got {v}")
+    return wt, wr
+
+
+def _poses(P: pp.LieTensor, name: str, batch_shape: tuple[int, ...] | None) -> torch.Tensor:
+    x = pose_data(P, name)
+    if x.dim() != 3:
+        raise ValueError(
+            f"{name}: expected an SE3 batch of shape (B, N) (windows, poses), got "
+            f"{tuple(x.shape[:-1])}; add a leading dimension for a single window"
+        )
+    if batch_shape is not None and tuple(x.shape[:2]) != batch_shape:
+        raise ValueError(f"{name}: expected batch shape {batch_shape}, got {tuple(x.shape[:2])}")
+    if x.dtype not in (torch.float32, torch.float64):
+        raise ValueError(f"{name}: expected float32 or float64, got {x.dtype}")
+    check_finite(x, name)
+    norm = torch.linalg.vector_norm(x[..., 3:], dim=-1)
+    worst = float((norm - 1).abs().max()) if norm.numel() else 0.0
+    if worst > UNIT_TOLERANCE:
+        raise ValueError(
+            f"{name}: quaternions must have unit norm; the worst is off by {worst:.3g}"
+        )
+    return torch.cat([x[..., :3], x[..., 3:] / norm[..., None]], dim=-1)
+
+
+class PoseGraph:
+    """Pose graph of ``B`` independent windows of ``N`` poses (paper eq. (4), or GTSAM's SE(3)).
+
+    Args:
+        prior: SE3 ``(B, N)`` absolute pose measurements ``P_i`` (camera-to-world).
+        relative: SE3 ``(B, N-1)`` edges ``T_{i,i+1} = P_i^-1 P_{i+1}``.
+        alpha: weight of every edge term relative to the prior terms (paper eq. (4)), ``>= 0``.
+        model: ``"paper"`` (eq. (4), smoothed L1 on ``[t, log q]``) or ``"se3"`` (GTSAM).
+        prior_weights: ``(w_t, w_r) > 0`` for the prior terms.
+        edge_weights: ``(w_t, w_r) >= 0`` for the edge terms (then multiplied by ``alpha``).
+        extra_edges: optional int tensor ``(E, 2)`` of node pairs ``(i, j)``, shared by all windows.
+        extra_relative: SE3 ``(B, E)`` measured ``T_ij = P_i^-1 P_j`` for ``extra_edges``.
+        smoothing: Charbonnier scale ``c`` of the ``"paper"`` model, in the units of the
+            residual (metres for translation, log-quaternion radians for rotation).
+
+    Device and dtype follow ``prior``; ``relative`` must match them.
+    """
+
+    def __init__(
+        self,
+        prior: pp.LieTensor,
+        relative: pp.LieTensor,
+        *,
+        alpha: float = 1.0,
+        model: str = "paper",
+        prior_weights: tuple[float, float] = (1.0, 1.0),
+        edge_weights: tuple[float, float] = (1.0, 1.0),
+        extra_edges: torch.Tensor | None = None,
+        extra_relative: pp.LieTensor | None = None,
+        smoothing: float = DEFAULT_SMOOTHING,
+    ) -> None:
+        if model not in MODELS:
+            raise ValueError(f"model: expected one of {MODELS}, got {model!r}")
+        P = _poses(prior, "prior", None)
+        B, N = P.shape[:2]
+        if N < 2:
+            raise ValueError(f"prior: a pose graph needs at least 2 poses per window, got N={N}")
+        T = _poses(relative, "relative", (B, N - 1))
+        if T.dtype != P.dtype or T.device != P.device:
+            raise ValueError(
+                f"relative: dtype/device {T.dtype}/{T.device} differ from prior's {P.dtype}/{P.device}"
+            )
+        alpha = float(alpha)
+        if not (alpha >= 0 and alpha < float("inf")):
+            raise ValueError(f"alpha: must be finite and >= 0, got {alpha}")
+        smoothing = float(smoothing)
+        if not (smoothing > 0 and smoothing < float("inf")):
+            raise ValueError(f"smoothing: must be finite and > 0, got {smoothing}")
+        wp = _weight_pair(prior_weights, "prior_weights", strict=True)
+        we = _weight_pair(edge_weights, "edge_weights", strict=False)
+        device = P.device
+        a = torch.arange(N - 1, device=device)
+        c = a + 1
+        Z = [P, T]
+        if (extra_edges is None) != (extra_relative is None):
+            raise ValueError("extra_edges and extra_relative must be given together")
+        if extra_edges is not None:
+            a_x, c_x = self._check_edges(extra_edges, N)
+            E = a_x.numel()
+            Zx = _poses(extra_relative, "extra_relative", (B, E))
+            if Zx.dtype != P.dtype or Zx.device != device:
+                raise ValueError("extra_relative: dtype/device differ from prior's")
+            a = torch.cat([a, a_x.to(device)])
+            c = torch.cat([c, c_x.to(device)])
+            Z.append(Zx)
+        self.model = model
+        self.alpha = alpha
+        self.smoothing = smoothing
+        self.num_windows, self.num_nodes = B, N
+        self._prior = P
+        self._Z = torch.cat(Z, dim=1)
+        w_prior = torch.tensor([wp[0]] * 3 + [wp[1]] * 3, dtype=P.dtype, device=device)
+        w_edge = alpha * torch.tensor([we[0]] * 3 + [we[1]] * 3, dtype=P.dtype, device=device)
+        self._w = torch.cat([w_prior.expand(N, 6), w_edge.expand(a.numel(), 6)])
+        self._a, self._c = a, c
+        self._layout = BlockLayout(N, a, c)
+
+    @staticmethod
+    def _check_edges(edges: torch.Tensor, N: int) -> tuple[torch.Tensor, torch.Tensor]:
+        if (
+            not isinstance(edges, torch.Tensor)
+            or edges.dtype.is_floating_point
+            or edges.dtype == torch.bool
+        ):
+            raise ValueError(f"extra_edges: expected an integer tensor (E, 2), got {edges!r}")
+        if edges.dim() != 2 or edges.shape[1] != 2:
+            raise ValueError(f"extra_edges: expected shape (E, 2), got {tuple(edges.shape)}")
+        edges = edges.to(torch.int64)
+        bad = (edges < 0) | (edges >= N)
+        if bool(bad.any()):
+            k = int(torch.nonzero(bad.any(1))[0, 0])
+            raise ValueError(
+                f"extra_edges: edge {k} = {tuple(edges[k].tolist())} is out of range for N={N} nodes"
+            )
+        same = edges[:, 0] == edges[:, 1]
+        if bool(same.any()):
+            k = int(torch.nonzero(same)[0, 0])
+            raise ValueError(f"extra_edges: edge {k} joins node {int(edges[k, 0])} to itself")
+        return edges[:, 0], edges[:, 1]
+
+    def _linearize(self, X: torch.Tensor):
+        return linearize(self.model, X, self._Z, self._w, self._a, self._c, self.smoothing)
+
+    def cost(self, poses: pp.LieTensor) -> torch.Tensor:
+        """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``)."""
+        X = _poses(poses, "poses", (self.num_windows, self.num_nodes))
+        return factor_cost(self.model, X, self._Z, self._w, self._a, self._c, self.smoothing)
+
+    def optimize(
+        self,
+        initial: pp.LieTensor | None = None,
+        *,
+        max_iterations: int = 100,
+        tol: float | None = None,
+        warn: bool = True,
+    ) -> tuple[pp.LieTensor, PoseGraphResult]:
+        """Levenberg-Marquardt from ``initial`` (default: the priors).
+
+        Args:
+            initial: SE3 ``(B, N)`` starting poses.
+            max_iterations: at most this many LM iterations per window (>= 1).
+            tol: converged when an accepted step lowers the cost by at most ``tol`` times the
+                cost; default ``1e-12`` in float64, ``1e-6`` in float32.
+            warn: emit a :class:`ConvergenceWarning` when some window did not converge.
+
+        Returns:
+            The optimized poses SE3 ``(B, N)`` and a :class:`PoseGraphResult`. Gradients flow
+            to ``prior``, ``relative`` and ``extra_relative`` through the unrolled iterations.
+        """
+        if (
+            isinstance(max_iterations, bool)
+            or not isinstance(max_iterations, int)
+            or max_iterations < 1
+        ):
+            raise ValueError(f"max_iterations: expected an int >= 1, got {max_iterations!r}")
+        if tol is None:
+            tol = 1e-12 if self._prior.dtype == torch.float64 else 1e-6
+        tol = float(tol)
+        if not (tol >= 0 and tol < float("inf")):
+            raise ValueError(f"tol: must be finite and >= 0, got {tol}")
+        if initial is None:
+            X0 = self._prior
+        else:
+            X0 = _poses(initial, "initial", (self.num_windows, self.num_nodes))
+        state = levenberg_marquardt(self._linearize, X0, self._layout, max_iterations, tol)
+        converged = state.status == CONVERGED
+        names = [STATUS_NAMES[int(s)] for s in state.status.tolist()]
+        result = PoseGraphResult(state.iterations, state.cost, converged, names, state.cost_history)
+        if warn and not result.all_converged:
+            bad = torch.nonzero(~converged).squeeze(1).tolist()
+            reasons = sorted({names[k] for k in bad})
+            warnings.warn(
+                f"PoseGraph.optimize: {len(bad)} of {self.num_windows} windows did not converge "
+                f"({'; '.join(reasons)}), e.g. window {bad[0]}",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        return pp.SE3(state.poses), result
