@@ -1,0 +1,46 @@
+"""geoloc.data: datasets on disk, clips, image statistics and transforms.
+
+Conventions: every loader returns :class:`Sequence` objects whose poses are camera-to-world
+pypose SE3 (``[t, qx qy qz qw]``), converted at the file boundary (7-Scenes 4x4 matrices,
+Cambridge's w-first world-to-camera NVM quaternions, RobotCar INS Euler angles, TUM
+x-y-z-w lines); translations are z-scored with the training split's statistics when
+``scene.translation_stats`` is set, and ``scene.denormalize`` undoes it. Bad data raises
+:class:`DatasetError` (a ``ValueError``) naming the file and the problem; no frame is ever
+skipped silently. docs/datasets.md has the long form.
+
+Which function to use:
+
+- open a dataset: :func:`open_scene` (``"7scenes"``, ``"cambridge"``, ``"robotcar"``, ``"tum"``)
+- clips for training or evaluation: :class:`ClipDataset`; which clip predicts each test
+  frame: :meth:`ClipDataset.eval_assignment`
+- normalization statistics of the training split: :func:`compute_statistics`
+- the image pipeline: :func:`make_transform`
+- validate and summarize a scene: :func:`inspect_scene`; RobotCar preprocessing:
+  :func:`prepare_robotcar`
+"""
+
+from geoloc.data.clips import ClipDataset, eval_windows, train_starts
+from geoloc.data.errors import DatasetError
+from geoloc.data.inspection import inspect_scene
+from geoloc.data.robotcar_prepare import prepare_robotcar
+from geoloc.data.scene import DATASETS, Scene, open_scene
+from geoloc.data.sequence import Sequence
+from geoloc.data.statistics import ImageStatistics, compute_statistics
+from geoloc.data.transforms import ClipTransform, make_transform
+
+__all__ = [
+    "DATASETS",
+    "ClipDataset",
+    "ClipTransform",
+    "DatasetError",
+    "ImageStatistics",
+    "Scene",
+    "Sequence",
+    "compute_statistics",
+    "eval_windows",
+    "inspect_scene",
+    "make_transform",
+    "open_scene",
+    "prepare_robotcar",
+    "train_starts",
+]

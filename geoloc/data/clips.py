@@ -1,0 +1,195 @@
+"""Windowing sequences into clips of ``steps`` frames, for training and for evaluation.
+
+A clip is ``steps`` frames of one sequence, ``skip`` frames apart: indices
+``s, s + k, ..., s + (steps - 1) k``. Clips never cross a sequence boundary.
+
+Training (``mode="train"``): one clip per start frame, so clips overlap. With a fixed
+skip ``k`` the starts are ``0 .. M - 1 - (steps - 1) k``. With ``random_skip=True`` every
+start with room for skip 1 is used (``0 .. M - steps``) and each time a clip is read its
+skip is drawn uniformly from ``1 .. min(skip, (M - 1 - s) // (steps - 1))``, the largest
+skip that still fits (so clips near the end get smaller skips instead of being lost).
+
+Evaluation (``mode="eval"``) covers every frame exactly once. With skip ``k`` a sequence
+splits into the ``k`` interleaved subsequences ``r, r + k, r + 2k, ...`` (``r < k``; just the
+sequence itself for ``k = 1``). Each is tiled by consecutive non-overlapping clips of
+``steps`` frames; if its length is not a multiple of ``steps`` the last clip is shifted back
+to end at its last frame, overlapping the one before. A frame takes its prediction from the
+*first* clip that contains it (:meth:`ClipDataset.eval_assignment`), so the frames of the
+shifted last clip that were already covered keep the earlier clip's prediction. Every clip
+therefore has full length (the models and PGO see only ``steps``-frame windows), and the
+overlap is at most ``steps - 1`` frames per subsequence.
+
+A sequence too short for one clip is an error (naming it), in either mode: its frames
+would otherwise be skipped silently.
+
+Which function to use: :class:`ClipDataset`; the index arithmetic alone:
+:func:`train_starts`, :func:`eval_windows`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Literal
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from geoloc.data.errors import DatasetError
+from geoloc.data.images import read_image
+from geoloc.data.sequence import Sequence
+
+__all__ = ["ClipDataset", "eval_windows", "train_starts"]
+
+ClipTransform = Callable[[torch.Tensor], torch.Tensor]
+
+
+def _check_args(steps: int, skip: int) -> None:
+    if not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"steps: must be a positive integer, got {steps!r}")
+    if not isinstance(skip, int) or skip < 1:
+        raise ValueError(f"skip: must be a positive integer, got {skip!r}")
+
+
+def train_starts(length: int, steps: int, skip: int, random_skip: bool) -> list[int]:
+    """Start frames of the training clips of a sequence of ``length`` frames (may be empty)."""
+    _check_args(steps, skip)
+    span = (steps - 1) * (1 if random_skip else skip) + 1
+    return list(range(max(0, length - span + 1)))
+
+
+def eval_windows(length: int, steps: int, skip: int = 1) -> tuple[list[list[int]], np.ndarray]:
+    """``(clips, assignment)`` tiling a sequence (see the module doc).
+
+    ``clips[c]`` lists the frame indices of clip ``c``; ``assignment`` is ``(length, 2)``
+    int64, row ``i`` = ``(c, slot)`` with ``clips[c][slot] == i`` the clip that predicts frame
+    ``i``. Raises ``ValueError`` when a subsequence has fewer than ``steps`` frames.
+    """
+    _check_args(steps, skip)
+    clips: list[list[int]] = []
+    for r in range(skip):
+        sub = list(range(r, length, skip))
+        if len(sub) < steps:
+            raise ValueError(
+                f"a clip of {steps} frames with skip {skip} does not fit in {length} frames"
+            )
+        starts = list(range(0, len(sub) - steps + 1, steps))
+        if starts[-1] + steps < len(sub):
+            starts.append(len(sub) - steps)
+        clips.extend(sub[s : s + steps] for s in starts)
+    assignment = np.full((length, 2), -1, dtype=np.int64)
+    for c, clip in enumerate(clips):
+        for slot, i in enumerate(clip):
+            if assignment[i, 0] < 0:
+                assignment[i] = (c, slot)
+    return clips, assignment
+
+
+class ClipDataset(Dataset):
+    """Clips of ``steps`` frames from ``sequences``; ``ds[k]`` is a dict (see :meth:`__getitem__`).
+
+    ``transform`` maps a clip's ``uint8 (N, 3, H, W)`` images to ``float32 (N, 3, H', W')``
+    (see :func:`geoloc.data.make_transform`); without one the images are returned as float32
+    in ``[0, 1]`` at their size on disk.
+    """
+
+    def __init__(
+        self,
+        sequences: list[Sequence],
+        steps: int = 7,
+        skip: int = 1,
+        random_skip: bool = False,
+        transform: ClipTransform | None = None,
+        mode: Literal["train", "eval"] = "train",
+    ) -> None:
+        _check_args(steps, skip)
+        if mode not in ("train", "eval"):
+            raise ValueError(f"mode: expected 'train' or 'eval', got {mode!r}")
+        if mode == "eval" and random_skip:
+            raise ValueError("random_skip: evaluation clips use a fixed skip")
+        if not sequences:
+            raise ValueError("sequences: need at least one sequence")
+        names = [s.name for s in sequences]
+        if len(set(names)) != len(names):
+            raise ValueError(f"sequences: names must be unique, got {names}")
+        self.sequences = list(sequences)
+        self.steps, self.skip, self.random_skip = steps, skip, random_skip
+        self.transform = transform
+        self.mode = mode
+        # Plain tensors (not LieTensors) travel to DataLoader workers cheaply.
+        self._poses = [s.poses.tensor().to(torch.float64) for s in self.sequences]
+        self._clips: list[tuple[int, int]] = []  # train: (sequence, start)
+        self._windows: list[tuple[int, list[int]]] = []  # eval: (sequence, frame indices)
+        self._assignment: dict[str, torch.Tensor] = {}
+        for q, seq in enumerate(self.sequences):
+            span = (steps - 1) * (1 if random_skip else skip) + 1
+            if mode == "train" and len(seq) < span:
+                raise DatasetError(
+                    seq.source,
+                    f"sequence {seq.name!r} has {len(seq)} frames, too few for a clip of "
+                    f"{steps} frames with skip {skip}",
+                )
+            if mode == "train":
+                self._clips.extend((q, s) for s in train_starts(len(seq), steps, skip, random_skip))
+            else:
+                try:
+                    windows, assignment = eval_windows(len(seq), steps, skip)
+                except ValueError as err:
+                    raise DatasetError(
+                        seq.source, f"sequence {seq.name!r} ({len(seq)} frames): {err}"
+                    ) from None
+                offset = len(self._windows)
+                assignment[:, 0] += offset
+                self._assignment[seq.name] = torch.from_numpy(assignment)
+                self._windows.extend((q, w) for w in windows)
+
+    def __len__(self) -> int:
+        return len(self._clips) if self.mode == "train" else len(self._windows)
+
+    def clip_indices(self, k: int) -> tuple[int, list[int]]:
+        """``(sequence position, frame indices)`` of clip ``k`` (training skips drawn afresh)."""
+        if not 0 <= k < len(self):
+            raise IndexError(f"clip index {k} out of range for {len(self)} clips")
+        if self.mode == "eval":
+            return self._windows[k]
+        q, start = self._clips[k]
+        skip = self.skip
+        if self.random_skip and self.steps > 1:
+            fits = (len(self.sequences[q]) - 1 - start) // (self.steps - 1)
+            skip = int(torch.randint(1, min(self.skip, fits) + 1, ()).item())
+        return q, [start + i * skip for i in range(self.steps)]
+
+    def __getitem__(self, k: int) -> dict[str, object]:
+        """``{"images": float32 (N, 3, H, W), "poses": float32 (N, 7) SE3 storage,
+        "sequence": str, "indices": int64 (N,), "stamps": int64 (N,), "clip": int}``."""
+        q, indices = self.clip_indices(k)
+        seq = self.sequences[q]
+        frames = [read_image(seq.image_paths[i]) for i in indices]
+        shapes = {f.shape for f in frames}
+        if len(shapes) > 1:
+            raise DatasetError(
+                seq.source,
+                f"sequence {seq.name!r}: images of one clip differ in size "
+                f"({sorted(shapes)}): {[seq.image_paths[i].name for i in indices]}",
+            )
+        images = torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).contiguous()
+        if self.transform is not None:
+            out = self.transform(images)
+        else:
+            out = images.to(torch.float32) / 255.0
+        idx = torch.tensor(indices, dtype=torch.int64)
+        return {
+            "images": out,
+            "poses": self._poses[q][idx].to(torch.float32),
+            "sequence": seq.name,
+            "indices": idx,
+            "stamps": seq.stamps[idx],
+            "clip": k,
+        }
+
+    def eval_assignment(self) -> dict[str, torch.Tensor]:
+        """For each sequence (in order), an int64 ``(M, 2)`` tensor: row ``i`` is
+        ``(clip, slot)``, the dataset index and position in it of frame ``i``'s prediction."""
+        if self.mode != "eval":
+            raise ValueError("eval_assignment: only for mode='eval'")
+        return dict(self._assignment)

@@ -1,0 +1,151 @@
+"""Reading images from disk, and checking them cheaply without decoding.
+
+Conventions: decoded images are ``uint8`` arrays ``(H, W, 3)`` in RGB order (OpenCV reads
+BGR; the swap happens here and nowhere else). Sizes are ``(width, height)``.
+
+Which function to use:
+
+- decode one image for training or statistics: :func:`read_image`
+- validate a file fast (header size plus end-of-file marker, no decoding): :func:`check_image`
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from geoloc.data.errors import DatasetError
+
+__all__ = ["check_image", "read_image", "read_raw_image", "short_side_size"]
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+_JPEG_START = b"\xff\xd8"
+_JPEG_END = b"\xff\xd9"
+# JPEG start-of-frame markers carry the size (all SOFn except DHT, JPG and DAC).
+_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def short_side_size(width: int, height: int, size: int) -> tuple[int, int]:
+    """``(width, height)`` after scaling so the shorter side is ``size`` (the longer one truncated).
+
+    The same rule as ``kornia.geometry.transform.resize(..., side="short")``.
+    """
+    if width <= height:
+        return size, int(height * size / width)
+    return int(width * size / height), size
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise DatasetError(path, "image file is missing") from None
+    except OSError as err:
+        raise DatasetError(path, f"cannot read image: {err.strerror or err}") from None
+
+
+def _check_complete(path: Path, data: bytes) -> None:
+    """``DatasetError`` if a PNG or JPEG file is cut short (its end marker is missing)."""
+    if data.startswith(_PNG_SIGNATURE):
+        if not data.endswith(_PNG_END):
+            raise DatasetError(path, "truncated PNG image (no IEND chunk at the end of the file)")
+    elif data.startswith(_JPEG_START):
+        if _JPEG_END not in data[-64:]:
+            raise DatasetError(path, "truncated JPEG image (no end-of-image marker)")
+
+
+def _decode(path: Path, flags: int) -> np.ndarray:
+    data = _read_bytes(path)
+    if not data:
+        raise DatasetError(path, "image file is empty")
+    _check_complete(path, data)
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
+    if image is None:
+        raise DatasetError(path, "image cannot be decoded (not an image or corrupt)")
+    return image
+
+
+def read_image(path: Path) -> np.ndarray:
+    """Decode a colour (or grey, replicated) image as ``uint8 (H, W, 3)`` RGB."""
+    image = _decode(path, cv2.IMREAD_COLOR)
+    if image.dtype != np.uint8:
+        raise DatasetError(path, f"expected an 8-bit image, got {image.dtype}")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_raw_image(path: Path) -> np.ndarray:
+    """Decode a single-channel 8-bit image unchanged (RobotCar's raw Bayer mosaics)."""
+    image = _decode(path, cv2.IMREAD_UNCHANGED)
+    if image.ndim != 2 or image.dtype != np.uint8:
+        raise DatasetError(
+            path,
+            f"expected a single-channel 8-bit raw image, got shape {image.shape} {image.dtype}",
+        )
+    return image
+
+
+def _png_size(path: Path, head: bytes) -> tuple[int, int]:
+    if len(head) < 24 or head[12:16] != b"IHDR":
+        raise DatasetError(path, "corrupt PNG header (no IHDR chunk)")
+    width, height = struct.unpack(">II", head[16:24])
+    return int(width), int(height)
+
+
+def _jpeg_size(path: Path, data: bytes) -> tuple[int, int]:
+    i = 2
+    while i + 9 < len(data):
+        if data[i] != 0xFF:
+            raise DatasetError(path, f"corrupt JPEG header (no marker at byte {i})")
+        marker = data[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        length = struct.unpack(">H", data[i + 2 : i + 4])[0]
+        if marker in _JPEG_SOF:
+            height, width = struct.unpack(">HH", data[i + 5 : i + 9])
+            return int(width), int(height)
+        i += 2 + length
+    raise DatasetError(path, "corrupt JPEG header (no frame size found)")
+
+
+def _head_and_tail(
+    path: Path, head_bytes: int = 65536, tail_bytes: int = 64
+) -> tuple[bytes, bytes]:
+    try:
+        with path.open("rb") as f:
+            head = f.read(head_bytes)
+            f.seek(0, 2)
+            size = f.tell()
+            f.seek(max(0, size - tail_bytes))
+            tail = f.read()
+    except FileNotFoundError:
+        raise DatasetError(path, "image file is missing") from None
+    except OSError as err:
+        raise DatasetError(path, f"cannot read image: {err.strerror or err}") from None
+    return head, tail
+
+
+def check_image(path: Path) -> tuple[int, int]:
+    """``(width, height)`` of a PNG or JPEG from its header, after checking the file is complete.
+
+    Reads only the first 64 KiB and the last 64 bytes; other formats are decoded in full.
+    Raises :class:`DatasetError` naming the file for a missing, empty, truncated or
+    undecodable image. (A PNG whose middle is damaged passes; :func:`read_image` catches it.)
+    """
+    if path.suffix.lower() not in {".png", ".jpg", ".jpeg"}:
+        image = _decode(path, cv2.IMREAD_UNCHANGED)
+        return int(image.shape[1]), int(image.shape[0])
+    head, tail = _head_and_tail(path)
+    if not head:
+        raise DatasetError(path, "image file is empty")
+    if head.startswith(_PNG_SIGNATURE):
+        _check_complete(path, head[:8] + tail)
+        return _png_size(path, head[:24])
+    if head.startswith(_JPEG_START):
+        _check_complete(path, head[:2] + tail)
+        return _jpeg_size(path, head)
+    raise DatasetError(path, "not a PNG or JPEG file (bad signature)")

@@ -1,0 +1,221 @@
+"""A scene: its train and test sequences, and the translation normalization of its poses.
+
+Conventions: ``scene.sequences(split)`` returns camera-to-world poses whose translations are
+z-scored, ``(t - mean) / std`` per axis, with the mean and std of the *training* split's
+translations, whenever ``scene.translation_stats`` is not None (RobotCar, Cambridge and TUM
+by default; 7-Scenes is never normalized, as in MapNet whose 7-Scenes stats are mean 0,
+std 1). Rotations are never changed. ``scene.denormalize(poses)`` undoes it, in float64
+(absolute UTM coordinates need more than float32's ~0.5 m resolution at 5e6 m).
+The statistics are written once to ``cache_dir/translation_stats.json`` (keyed by the
+training image list) so that a run can record exactly what it trained with; passing
+``translation_stats=(mean, std)`` to :func:`open_scene` uses given numbers instead.
+
+Which function to use:
+
+- open any supported dataset: :func:`open_scene`
+- its frames: :meth:`Scene.sequences`; back to metres: :meth:`Scene.denormalize`
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import Any, Literal
+
+import pypose as pp
+import torch
+
+from geoloc.data.errors import DatasetError
+from geoloc.data.sequence import Sequence
+from geoloc.geometry._validate import pose_data
+
+__all__ = ["DATASETS", "Scene", "Split", "open_scene"]
+
+Split = Literal["train", "test"]
+DATASETS = ("7scenes", "cambridge", "robotcar", "tum")
+
+
+def _check_split(split: str) -> None:
+    if split not in ("train", "test"):
+        raise ValueError(f"split: expected 'train' or 'test', got {split!r}")
+
+
+def image_list_key(sequences: list[Sequence], extra: str = "") -> str:
+    """A hash of the image paths (in order) and ``extra``: the key of cached statistics."""
+    h = hashlib.sha256(extra.encode())
+    for seq in sequences:
+        for path in seq.image_paths:
+            h.update(str(path.resolve()).encode())
+            h.update(b"\0")
+    return h.hexdigest()
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    """Write JSON through a temporary file and a rename, so no half-written file is left."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, indent=2)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class Scene(ABC):
+    """One scene of a dataset; subclasses read the raw (metric) sequences of a split."""
+
+    dataset: str = ""
+
+    def __init__(
+        self,
+        root: str | Path,
+        name: str,
+        *,
+        normalize_translation: bool,
+        translation_stats: tuple[torch.Tensor, torch.Tensor] | None = None,
+        cache_dir: str | Path | None = None,
+    ) -> None:
+        self.root = Path(root)
+        self.name = name
+        if not self.root.is_dir():
+            raise DatasetError(self.root, "dataset root folder does not exist")
+        self._normalize = normalize_translation or translation_stats is not None
+        self._given_stats = translation_stats
+        self._cache_dir = Path(cache_dir) if cache_dir is not None else None
+        self._raw: dict[str, list[Sequence]] = {}
+        self._stats: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    @property
+    def cache_dir(self) -> Path:
+        """Where statistics of this scene are cached (``<scene folder>/.geoloc_cache`` by default)."""
+        return self._cache_dir if self._cache_dir is not None else self.default_cache_dir()
+
+    @abstractmethod
+    def default_cache_dir(self) -> Path: ...
+
+    @abstractmethod
+    def _read_split(self, split: Split) -> list[Sequence]:
+        """The split's sequences with metric poses; raises :class:`DatasetError` on bad data."""
+
+    def raw_sequences(self, split: Split) -> list[Sequence]:
+        """The split's sequences with their poses as on disk (metres, not normalized)."""
+        _check_split(split)
+        if split not in self._raw:
+            seqs = self._read_split(split)
+            if not seqs:
+                raise DatasetError(self.root, f"scene {self.name!r} has no {split} sequences")
+            names = [s.name for s in seqs]
+            dup = {n for n in names if names.count(n) > 1}
+            if dup:
+                raise DatasetError(
+                    self.root, f"{split} split lists sequence(s) {sorted(dup)} twice"
+                )
+            self._raw[split] = seqs
+        return self._raw[split]
+
+    def sequences(self, split: Split) -> list[Sequence]:
+        """The split's sequences, translations normalized when :attr:`translation_stats` is set."""
+        raw = self.raw_sequences(split)
+        stats = self.translation_stats
+        if stats is None:
+            return raw
+        mean, std = (s.to(torch.float64) for s in stats)
+        out = []
+        for seq in raw:
+            x = seq.poses.tensor().to(torch.float64)
+            t = (x[:, :3] - mean) / std
+            out.append(seq.with_poses(pp.SE3(torch.cat([t, x[:, 3:]], dim=-1))))
+        return out
+
+    @property
+    def translation_stats(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """``(mean (3,), std (3,))`` float64 of the training translations, or None."""
+        if not self._normalize:
+            return None
+        if self._stats is None:
+            self._stats = self._load_or_compute_stats()
+        return self._stats
+
+    def _load_or_compute_stats(self) -> tuple[torch.Tensor, torch.Tensor]:
+        if self._given_stats is not None:
+            mean, std = (
+                torch.as_tensor(s, dtype=torch.float64).reshape(3) for s in self._given_stats
+            )
+        else:
+            train = self.raw_sequences("train")
+            key = image_list_key(train, "translation")
+            path = self.cache_dir / "translation_stats.json"
+            cached = self._read_cached_stats(path, key)
+            if cached is not None:
+                return cached
+            t = torch.cat([s.poses.tensor()[:, :3].to(torch.float64) for s in train])
+            mean = t.mean(0)
+            std = t.std(0) if t.shape[0] > 1 else torch.ones(3, dtype=torch.float64)
+            std = torch.where(std > 0, std, torch.ones_like(std))
+            write_json_atomic(
+                path,
+                {"key": key, "frames": int(t.shape[0]), "mean": mean.tolist(), "std": std.tolist()},
+            )
+        if not bool((std > 0).all()) or not bool(torch.isfinite(mean).all()):
+            raise ValueError(
+                f"translation_stats: std must be positive and finite, got {std.tolist()}"
+            )
+        return mean, std
+
+    @staticmethod
+    def _read_cached_stats(path: Path, key: str) -> tuple[torch.Tensor, torch.Tensor] | None:
+        if not path.is_file():
+            return None
+        try:
+            obj = json.loads(path.read_text())
+            if obj.get("key") != key:
+                return None
+            return (
+                torch.tensor(obj["mean"], dtype=torch.float64).reshape(3),
+                torch.tensor(obj["std"], dtype=torch.float64).reshape(3),
+            )
+        except (ValueError, KeyError, TypeError, RuntimeError) as err:
+            raise DatasetError(path, f"corrupt statistics cache ({err}); delete it") from None
+
+    def denormalize(self, poses: pp.LieTensor) -> pp.LieTensor:
+        """Undo the translation normalization (float64); the identity when there is none."""
+        x = pose_data(poses, "poses").to(torch.float64)
+        stats = self.translation_stats
+        if stats is None:
+            return pp.SE3(x)
+        mean, std = (s.to(device=x.device, dtype=torch.float64) for s in stats)
+        return pp.SE3(torch.cat([x[..., :3] * std + mean, x[..., 3:]], dim=-1))
+
+
+def open_scene(dataset: str, root: str | Path, scene_name: str, **options: Any) -> Scene:
+    """Open ``scene_name`` of ``dataset`` (one of :data:`DATASETS`) under ``root``.
+
+    Options (all datasets): ``normalize_translation`` (bool), ``translation_stats``
+    (``(mean, std)``), ``cache_dir``. 7-Scenes: ``orthonormalize``. Cambridge:
+    ``quaternion="world_to_camera" | "camera_to_world"``. RobotCar: ``size``,
+    ``train_dates``, ``test_dates``. Nothing is decoded here: frames and poses are listed
+    and checked, and the splits are read when first asked for.
+    """
+    if dataset == "7scenes":
+        from geoloc.data.seven_scenes import SevenScenes
+
+        return SevenScenes(root, scene_name, **options)
+    if dataset == "cambridge":
+        from geoloc.data.cambridge import Cambridge
+
+        return Cambridge(root, scene_name, **options)
+    if dataset == "robotcar":
+        from geoloc.data.robotcar import RobotCar
+
+        return RobotCar(root, scene_name, **options)
+    if dataset == "tum":
+        from geoloc.data.tum import TumScene
+
+        return TumScene(root, scene_name, **options)
+    raise ValueError(f"dataset: expected one of {', '.join(DATASETS)}, got {dataset!r}")

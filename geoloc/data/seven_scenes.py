@@ -1,0 +1,136 @@
+"""Microsoft 7-Scenes on disk.
+
+Layout: ``<root>/<scene>/TrainSplit.txt`` and ``TestSplit.txt`` with lines ``sequenceN``
+(N not zero-padded) naming folders ``seq-NN``; each holds ``frame-XXXXXX.color.png``
+(640x480 RGB), ``frame-XXXXXX.depth.png`` (16-bit mm, unused here) and
+``frame-XXXXXX.pose.txt``: a 4x4 camera-to-world matrix, rows of tab-separated numbers in
+scientific notation (each line ends with a tab). Camera frame x right, y down, z forward, so
+the matrix is a geoloc pose as is. Translations are not normalized. ``stamps`` are the
+frame numbers ``XXXXXX``.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import torch
+
+from geoloc.data.errors import DatasetError
+from geoloc.data.scene import Scene, Split
+from geoloc.data.sequence import Sequence
+from geoloc.geometry import ORTHONORMAL_ATOL, matrix_to_pose
+
+__all__ = ["SevenScenes", "read_pose_matrix", "read_split_file"]
+
+_FRAME = re.compile(r"^frame-(\d+)\.(color\.png|pose\.txt)$")
+_SPLIT_LINE = re.compile(r"^sequence(\d+)$")
+
+
+def read_split_file(path: Path) -> list[int]:
+    """Sequence numbers from a ``TrainSplit.txt`` / ``TestSplit.txt`` (lines ``sequenceN``)."""
+    if not path.is_file():
+        raise DatasetError(path, "split file is missing")
+    numbers = []
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        line = line.strip()
+        if not line:
+            continue
+        m = _SPLIT_LINE.match(line)
+        if m is None:
+            raise DatasetError(path, f"line {lineno}: expected 'sequenceN', got {line!r}")
+        numbers.append(int(m.group(1)))
+    if not numbers:
+        raise DatasetError(path, "split file lists no sequences")
+    return numbers
+
+
+def read_pose_matrix(path: Path) -> torch.Tensor:
+    """The 4x4 float64 matrix of a 7-Scenes ``pose.txt`` (any whitespace, trailing tabs)."""
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise DatasetError(path, f"cannot read pose file: {err.strerror or err}") from None
+    rows = [line.split() for line in text.splitlines() if line.strip()]
+    if len(rows) != 4 or any(len(r) != 4 for r in rows):
+        shape = [len(r) for r in rows]
+        raise DatasetError(path, f"expected 4 rows of 4 numbers, got rows of lengths {shape}")
+    try:
+        return torch.tensor([[float(v) for v in r] for r in rows], dtype=torch.float64)
+    except ValueError as err:
+        raise DatasetError(path, f"not a number: {err}") from None
+
+
+class SevenScenes(Scene):
+    """``open_scene("7scenes", root, "chess")``; ``orthonormalize=True`` repairs slightly-off rotations."""
+
+    dataset = "7scenes"
+
+    def __init__(
+        self,
+        root: str | Path,
+        name: str,
+        *,
+        orthonormalize: bool = False,
+        atol: float = ORTHONORMAL_ATOL,
+        normalize_translation: bool = False,
+        **options,
+    ) -> None:
+        super().__init__(root, name, normalize_translation=normalize_translation, **options)
+        self.scene_dir = self.root / name
+        if not self.scene_dir.is_dir():
+            raise DatasetError(self.scene_dir, "scene folder does not exist")
+        self._orthonormalize = orthonormalize
+        self._atol = atol
+
+    def default_cache_dir(self) -> Path:
+        return self.scene_dir / ".geoloc_cache"
+
+    def _read_split(self, split: Split) -> list[Sequence]:
+        split_file = self.scene_dir / ("TrainSplit.txt" if split == "train" else "TestSplit.txt")
+        return [self._read_sequence(f"seq-{n:02d}") for n in read_split_file(split_file)]
+
+    def _read_sequence(self, name: str) -> Sequence:
+        folder = self.scene_dir / name
+        if not folder.is_dir():
+            raise DatasetError(folder, "sequence folder (named in the split file) does not exist")
+        images: dict[int, Path] = {}
+        poses: dict[int, Path] = {}
+        for entry in folder.iterdir():
+            m = _FRAME.match(entry.name)
+            if m is not None:
+                (images if m.group(2) == "color.png" else poses)[int(m.group(1))] = entry
+        for have, lack, what in ((images, poses, "pose.txt"), (poses, images, "color.png")):
+            missing = sorted(set(have) - set(lack))
+            if missing:
+                example = have[missing[0]]
+                raise DatasetError(
+                    example,
+                    f"has no matching {what} ({len(missing)} such frame(s) in {folder.name})",
+                )
+        if not images:
+            raise DatasetError(folder, "no frame-XXXXXX.color.png images in the sequence folder")
+        frames = sorted(images)
+        matrices = torch.stack([read_pose_matrix(poses[i]) for i in frames])
+        try:
+            pose = matrix_to_pose(
+                matrices, orthonormalize=self._orthonormalize, atol=self._atol, name="pose"
+            )
+        except ValueError:
+            # Find the offending file, then raise its own message.
+            for i, T in zip(frames, matrices, strict=True):
+                try:
+                    matrix_to_pose(
+                        T, orthonormalize=self._orthonormalize, atol=self._atol, name="pose matrix"
+                    )
+                except ValueError as err:
+                    raise DatasetError(poses[i], str(err)) from None
+            raise
+        return Sequence(
+            name=name,
+            image_paths=[images[i] for i in frames],
+            poses=pose,
+            stamps=torch.tensor(frames, dtype=torch.int64),
+            source=folder,
+            stamp_unit="frame",
+        )

@@ -1,0 +1,146 @@
+"""Image statistics of a training split, computed once and cached.
+
+Two normalizations are supported (:func:`geoloc.data.make_transform`):
+
+- the per-scene pixel-wise mean image, subtracted from every frame (the paper);
+- per-channel mean and standard deviation (MapNet).
+
+Both are computed in one pass over the images, each first resized so its shorter side is
+``size`` exactly as the transforms resize it, in units of ``[0, 1]`` intensities. The
+result is cached as ``image_stats-<key>.npz`` in ``cache_dir`` (the scene's cache folder or
+a run folder), keyed by a hash of the image paths in order and ``size``; a cache file with
+another key is never used. The mean image needs all resized images to share one size.
+
+Which function to use: :func:`compute_statistics`.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from geoloc.data.errors import DatasetError
+from geoloc.data.images import read_image
+from geoloc.data.scene import image_list_key
+from geoloc.data.sequence import Sequence
+from geoloc.data.transforms import resize_short_side
+
+__all__ = ["ImageStatistics", "compute_statistics"]
+
+
+@dataclass(frozen=True)
+class ImageStatistics:
+    """``mean_image`` float32 ``(3, H, W)``; ``channel_mean``, ``channel_std`` float32 ``(3,)``."""
+
+    mean_image: torch.Tensor
+    channel_mean: torch.Tensor
+    channel_std: torch.Tensor
+    size: int | None
+    frames: int
+    key: str
+
+
+def _key(sequences: list[Sequence], size: int | None) -> str:
+    return image_list_key(sequences, f"image-statistics size={size}")
+
+
+def _load(path: Path, key: str) -> ImageStatistics | None:
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as z:
+            if str(z["key"]) != key:
+                return None
+            return ImageStatistics(
+                torch.from_numpy(z["mean_image"]),
+                torch.from_numpy(z["channel_mean"]),
+                torch.from_numpy(z["channel_std"]),
+                None if int(z["size"]) < 0 else int(z["size"]),
+                int(z["frames"]),
+                key,
+            )
+    except (OSError, ValueError, KeyError) as err:
+        raise DatasetError(path, f"corrupt statistics cache ({err}); delete it") from None
+
+
+def _save(path: Path, stats: ImageStatistics) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(
+                f,
+                key=np.array(stats.key),
+                mean_image=stats.mean_image.numpy(),
+                channel_mean=stats.channel_mean.numpy(),
+                channel_std=stats.channel_std.numpy(),
+                size=np.array(-1 if stats.size is None else stats.size),
+                frames=np.array(stats.frames),
+            )
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def compute_statistics(
+    sequences: Iterable[Sequence], *, size: int | None = 256, cache_dir: str | Path | None = None
+) -> ImageStatistics:
+    """Mean image and channel mean/std of every frame of ``sequences`` (the training split).
+
+    ``size`` is the shorter side after resizing (None: as on disk). With ``cache_dir`` the
+    result is read from, or written to, ``cache_dir/image_stats-<key>.npz``.
+    """
+    sequences = list(sequences)
+    if not sequences:
+        raise ValueError("sequences: need at least one sequence")
+    key = _key(sequences, size)
+    path = Path(cache_dir) / f"image_stats-{key[:16]}.npz" if cache_dir is not None else None
+    if path is not None:
+        cached = _load(path, key)
+        if cached is not None:
+            return cached
+    total: torch.Tensor | None = None
+    total_sq = torch.zeros(3, dtype=torch.float64)
+    first: Path | None = None
+    frames = 0
+    for seq in sequences:
+        for image_path in seq.image_paths:
+            x = torch.from_numpy(read_image(image_path)).permute(2, 0, 1)[None].to(torch.float32)
+            x = x / 255.0
+            if size is not None:
+                x = resize_short_side(x, size)
+            x = x[0].to(torch.float64)
+            if total is None:
+                total, first = torch.zeros_like(x), image_path
+            elif x.shape != total.shape:
+                raise DatasetError(
+                    image_path,
+                    f"resized to {tuple(x.shape[1:])} but {first} to {tuple(total.shape[1:])}: "
+                    "a mean image needs images of one size",
+                )
+            total += x
+            total_sq += (x * x).sum(dim=(1, 2))
+            frames += 1
+    assert total is not None  # sequences are never empty
+    pixels = frames * total.shape[1] * total.shape[2]
+    mean_image = total / frames
+    channel_mean = total.sum(dim=(1, 2)) / pixels
+    channel_var = (total_sq / pixels - channel_mean**2).clamp(min=0)
+    stats = ImageStatistics(
+        mean_image.to(torch.float32),
+        channel_mean.to(torch.float32),
+        channel_var.sqrt().clamp(min=1e-6).to(torch.float32),
+        size,
+        frames,
+        key,
+    )
+    if path is not None:
+        _save(path, stats)
+    return stats
