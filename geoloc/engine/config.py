@@ -68,7 +68,9 @@ class DataConfig:
     skip: int = 1
     random_skip: bool = False
     shorter_side: int = 256
-    crop: list[int] | None = None
+    normalization: Literal["mean_image", "channel", "none"] = "mean_image"
+    crop: Literal["center", "random"] = "center"
+    color_jitter: list[float] | None = None
     val_sequences: list[str] | None = None
     num_workers: int = 0
     scene_options: dict[str, Any] = field(default_factory=dict)
@@ -223,13 +225,12 @@ def _check_ranges(cfg: Config, source: str) -> None:
     need(d.steps >= 1, "data.steps", ">= 1", d.steps)
     need(d.skip >= 1, "data.skip", ">= 1", d.skip)
     need(d.shorter_side >= 32, "data.shorter_side", ">= 32", d.shorter_side)
-    if d.crop is not None:
-        need(
-            len(d.crop) == 2 and all(v >= 32 and v % 32 == 0 for v in d.crop),
-            "data.crop",
-            "[W, H] with both multiples of 32",
-            d.crop,
-        )
+    need(
+        d.color_jitter is None or (len(d.color_jitter) == 4 and min(d.color_jitter) >= 0),
+        "data.color_jitter",
+        "null or [brightness, contrast, saturation, hue] >= 0",
+        d.color_jitter,
+    )
     need(d.num_workers >= 0, "data.num_workers", ">= 0", d.num_workers)
     need(o.lr > 0, "optim.lr", "> 0", o.lr)
     need(o.weight_decay >= 0, "optim.weight_decay", ">= 0", o.weight_decay)

@@ -1,0 +1,39 @@
+"""geoloc.engine: losses, the training loop, evaluation (with test-time PGO), metrics, reports.
+
+Conventions: poses are camera-to-world SE3 throughout; every loss is a sum of
+:class:`geoloc.geometry.PoseDistance` terms (paper eqs. (3), (5)-(8)); translations are
+denormalized (``scene.denormalize``) before any error is measured; errors are translation
+``|t_pred - t_gt|`` metres and rotation ``2 arccos |<q_pred, q_gt>|`` degrees.
+
+Which function to use:
+
+- train a model: :func:`train` (``geoloc train``) -> :class:`RunResult`
+- evaluate a run or checkpoint: :func:`evaluate` (``geoloc eval``) -> the metrics dict
+- the losses alone: :func:`build_loss`; configs: :func:`load_config`
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_LAZY = {
+    "train": "geoloc.engine.train",
+    "RunResult": "geoloc.engine.train",
+    "NonFiniteLossError": "geoloc.engine.train",
+    "evaluate": "geoloc.engine.evaluate",
+    "build_loss": "geoloc.engine.losses",
+    "load_config": "geoloc.engine.config",
+    "Config": "geoloc.engine.config",
+    "ConfigError": "geoloc.engine.config",
+    "CheckpointError": "geoloc.engine.checkpoint",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    # Lazy, so that importing one engine module does not import torch's data stack and models.
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'geoloc.engine' has no attribute {name!r}")

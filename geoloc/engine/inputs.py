@@ -1,0 +1,155 @@
+"""From a dataset on disk to the clip datasets a run trains, validates and tests on.
+
+Conventions: the validation split is held out of the *training* sequences (``data.val_sequences``
+names them; by default the last training sequence when there are at least two, and none when
+there is one); test sequences are never used for validation or statistics. Pixel statistics (the
+per-scene mean image the paper subtracts) are computed from the remaining training sequences
+and stored in every checkpoint, so evaluation normalizes its images exactly as training did.
+
+Which function to use: :func:`open_run_scene` (fails early, naming a bad root, scene or
+sequence), :func:`split_train_val`, :func:`build_datasets` (train / val), :func:`eval_dataset`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from geoloc.data import (
+    ClipDataset,
+    ClipTransform,
+    ImageStatistics,
+    Sequence,
+    compute_statistics,
+    make_transform,
+    open_scene,
+)
+from geoloc.engine.config import Config, ConfigError
+
+__all__ = [
+    "RunData",
+    "build_datasets",
+    "eval_dataset",
+    "open_run_scene",
+    "split_train_val",
+    "stats_from_state",
+    "stats_to_state",
+]
+
+
+@dataclass
+class RunData:
+    """The scene, the clip datasets of a run and the statistics its transform uses."""
+
+    scene: Any
+    train: ClipDataset
+    val: ClipDataset | None
+    train_names: list[str]
+    val_names: list[str]
+    stats: ImageStatistics | None
+
+
+def open_run_scene(dataset: str, root: str | Path, scene: str, cfg: Config) -> Any:
+    """``open_scene`` and read both splits now, so that bad data fails before any training."""
+    root = Path(root)
+    if not root.exists():
+        raise FileNotFoundError(f"--root {root}: no such folder")
+    s = open_scene(dataset, root, scene, **cfg.data.scene_options)
+    s.sequences("train")
+    s.sequences("test")
+    return s
+
+
+def split_train_val(train: list[Sequence], test: list[Sequence], cfg: Config) -> tuple[list, list]:
+    """``(train, val)`` sequences by ``data.val_sequences`` (see the module docstring)."""
+    names = [s.name for s in train]
+    wanted = cfg.data.val_sequences
+    if wanted is None:
+        wanted = names[-1:] if len(names) >= 2 else []
+    test_names = {s.name for s in test}
+    for name in wanted:
+        if name in test_names:
+            raise ConfigError(
+                f"data.val_sequences: {name!r} is a test sequence; validation must be held out "
+                "of the training sequences"
+            )
+        if name not in names:
+            raise ConfigError(
+                f"data.val_sequences: no training sequence {name!r} (training sequences: "
+                f"{', '.join(names)})"
+            )
+    val = [s for s in train if s.name in wanted]
+    rest = [s for s in train if s.name not in wanted]
+    if not rest:
+        raise ConfigError("data.val_sequences: holds out every training sequence; none left")
+    return rest, val
+
+
+def _transform(stats: ImageStatistics | None, cfg: Config, *, train: bool) -> ClipTransform:
+    d = cfg.data
+    return make_transform(
+        size=d.shorter_side,
+        normalization=d.normalization,
+        statistics=stats,
+        crop=d.crop if train else "center",
+        color_jitter=tuple(d.color_jitter) if (train and d.color_jitter) else None,
+    )
+
+
+def stats_to_state(stats: ImageStatistics | None) -> dict[str, Any] | None:
+    """Image statistics as plain tensors and numbers (what a checkpoint may hold)."""
+    return None if stats is None else dataclasses.asdict(stats)
+
+
+def stats_from_state(state: dict[str, Any] | None) -> ImageStatistics | None:
+    return None if state is None else ImageStatistics(**state)
+
+
+def build_datasets(scene: Any, cfg: Config, stats: ImageStatistics | None = None) -> RunData:
+    """Train and validation clip datasets; ``stats`` from a checkpoint, else computed."""
+    train, val = split_train_val(scene.sequences("train"), scene.sequences("test"), cfg)
+    if stats is None and cfg.data.normalization != "none":
+        stats = compute_statistics(train, size=cfg.data.shorter_side)
+    d = cfg.data
+    train_ds = ClipDataset(
+        train,
+        steps=d.steps,
+        skip=d.skip,
+        random_skip=d.random_skip,
+        transform=_transform(stats, cfg, train=True),
+        mode="train",
+    )
+    val_ds = (
+        ClipDataset(
+            val,
+            steps=d.steps,
+            skip=d.skip,
+            transform=_transform(stats, cfg, train=False),
+            mode="eval",
+        )
+        if val
+        else None
+    )
+    return RunData(
+        scene=scene,
+        train=train_ds,
+        val=val_ds,
+        train_names=[s.name for s in train],
+        val_names=[s.name for s in val],
+        stats=stats,
+    )
+
+
+def eval_dataset(
+    sequences: list[Sequence], cfg: Config, stats: ImageStatistics | None
+) -> ClipDataset:
+    """Clips covering every frame of ``sequences`` (``mode="eval"``), transformed as in training."""
+    return ClipDataset(
+        sequences,
+        steps=cfg.data.steps,
+        skip=cfg.data.skip,
+        transform=_transform(stats, cfg, train=False),
+        mode="eval",
+    )

@@ -1,0 +1,130 @@
+"""Predicting every frame of a set of sequences once, with optional test-time PGO (eq. 4).
+
+Conventions: the network runs on the clips of a ``ClipDataset(mode="eval")``; its
+``eval_assignment()`` says which ``(clip, slot)`` gives each frame its prediction, so every
+frame gets exactly one pose. Poses stay in the dataset's (possibly translation-normalized)
+frame here; callers denormalize with ``scene.denormalize``. Test-time PGO refines each clip's
+global poses with its own VO edges fixed (:class:`geoloc.geometry.PoseGraph`, model ``"paper"``:
+``sum_i D(P_i, P'_i) + alpha sum_i D(P'_{i+1}, P'_i T_{i,i+1})``) before frames are picked.
+
+Which function to use: :func:`predict_clips` (raw per-clip outputs), :func:`refine_with_pgo`,
+:func:`assemble` (per-sequence poses); :func:`predict_sequences` does all three without PGO.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pypose as pp
+import torch
+from torch import nn
+from torch.utils.data import DataLoader
+
+from geoloc.geometry import PoseGraph
+
+__all__ = [
+    "ClipPredictions",
+    "SequencePrediction",
+    "assemble",
+    "predict_clips",
+    "predict_sequences",
+    "refine_with_pgo",
+]
+
+
+@dataclass
+class ClipPredictions:
+    """Per-clip network outputs: ``global_poses`` SE3 ``(K, N)``, ``relative_poses`` ``(K, N-1)``."""
+
+    global_poses: pp.LieTensor
+    relative_poses: pp.LieTensor | None
+
+
+@dataclass
+class SequencePrediction:
+    """One pose per frame of a sequence, with the ground truth and stamps of those frames."""
+
+    name: str
+    poses: pp.LieTensor
+    ground_truth: pp.LieTensor
+    stamps: torch.Tensor
+    stamp_unit: str
+
+
+@torch.no_grad()
+def predict_clips(
+    model: nn.Module, dataset: object, *, batch_size: int, device: torch.device | str = "cpu"
+) -> ClipPredictions:
+    """Run ``model`` (in eval mode; its mode is restored) over every clip of ``dataset``."""
+    was_training = model.training
+    model.eval()
+    glob, rel = [], []
+    try:
+        for sample in DataLoader(dataset, batch_size=batch_size, shuffle=False):
+            out = model(sample["images"].to(device))
+            glob.append(out.global_poses.tensor().double().cpu())
+            if out.relative_poses is not None:
+                rel.append(out.relative_poses.tensor().double().cpu())
+    finally:
+        model.train(was_training)
+    return ClipPredictions(
+        global_poses=pp.SE3(torch.cat(glob)),
+        relative_poses=pp.SE3(torch.cat(rel)) if rel else None,
+    )
+
+
+def refine_with_pgo(
+    clips: ClipPredictions,
+    *,
+    alpha: float,
+    prior_weights: tuple[float, float],
+    edge_weights: tuple[float, float],
+    model: str = "paper",
+    max_iterations: int = 50,
+    tol: float = 1e-8,
+) -> pp.LieTensor:
+    """Eq. (4) over every clip at once (a batch of graphs); returns SE3 ``(K, N)``."""
+    if clips.relative_poses is None:
+        raise ValueError(
+            "test-time PGO needs relative poses from a VO head; this model predicts none "
+            "(use --no-pgo)"
+        )
+    graph = PoseGraph(
+        clips.global_poses,
+        clips.relative_poses,
+        alpha=alpha,
+        model=model,
+        prior_weights=tuple(prior_weights),
+        edge_weights=tuple(edge_weights),
+    )
+    poses, _ = graph.optimize(max_iterations=max_iterations, tol=tol)
+    return pp.SE3(poses.tensor().detach())
+
+
+def assemble(dataset: object, clip_poses: pp.LieTensor) -> dict[str, SequencePrediction]:
+    """Pick each frame's pose from ``clip_poses`` ``(K, N)`` by ``dataset.eval_assignment()``."""
+    x = clip_poses.tensor()
+    out: dict[str, SequencePrediction] = {}
+    assignment = dataset.eval_assignment()
+    for seq in dataset.sequences:
+        rows = assignment[seq.name]
+        if rows.shape != (len(seq), 2) or bool((rows < 0).any()):
+            raise ValueError(
+                f"eval assignment of {seq.name!r} does not cover its {len(seq)} frames"
+            )
+        out[seq.name] = SequencePrediction(
+            name=seq.name,
+            poses=pp.SE3(x[rows[:, 0], rows[:, 1]]),
+            ground_truth=pp.SE3(seq.poses.tensor().double()),
+            stamps=seq.stamps,
+            stamp_unit=seq.stamp_unit,
+        )
+    return out
+
+
+def predict_sequences(
+    model: nn.Module, dataset: object, *, batch_size: int, device: torch.device | str = "cpu"
+) -> dict[str, SequencePrediction]:
+    """Every frame's network prediction, without PGO."""
+    clips = predict_clips(model, dataset, batch_size=batch_size, device=device)
+    return assemble(dataset, clips.global_poses)
