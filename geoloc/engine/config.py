@@ -113,7 +113,7 @@ class PGOConfig:
     prior_weights: list[float] | None = None
     edge_weights: list[float] | None = None
     max_iterations: int = 50
-    tol: float = 1e-8
+    tol: float | None = None
 
 
 @dataclass

@@ -20,7 +20,7 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader
 
-from geoloc.geometry import PoseGraph
+from geoloc.geometry import PoseGraph, PoseGraphResult
 
 __all__ = [
     "ClipPredictions",
@@ -81,9 +81,13 @@ def refine_with_pgo(
     edge_weights: tuple[float, float],
     model: str = "paper",
     max_iterations: int = 50,
-    tol: float = 1e-8,
-) -> pp.LieTensor:
-    """Eq. (4) over every clip at once (a batch of graphs); returns SE3 ``(K, N)``."""
+    tol: float | None = None,
+) -> tuple[pp.LieTensor, PoseGraphResult]:
+    """Eq. (4) over every clip at once (a batch of graphs): SE3 ``(K, N)`` and the LM result.
+
+    Windows that stop at ``max_iterations`` are counted in the result (and the report)
+    rather than warned about one by one.
+    """
     if clips.relative_poses is None:
         raise ValueError(
             "test-time PGO needs relative poses from a VO head; this model predicts none "
@@ -97,8 +101,8 @@ def refine_with_pgo(
         prior_weights=tuple(prior_weights),
         edge_weights=tuple(edge_weights),
     )
-    poses, _ = graph.optimize(max_iterations=max_iterations, tol=tol)
-    return pp.SE3(poses.tensor().detach())
+    poses, result = graph.optimize(max_iterations=max_iterations, tol=tol, warn=False)
+    return pp.SE3(poses.tensor().detach()), result
 
 
 def assemble(dataset: object, clip_poses: pp.LieTensor) -> dict[str, SequencePrediction]:

@@ -1,8 +1,8 @@
 """TUM trajectory files: one line per frame, ``timestamp tx ty tz qx qy qz qw``.
 
 Poses are camera-to-world, metres, quaternion ``x y z w`` (unit, ``w >= 0``). The timestamp
-is written as given: the frame index for 7-Scenes, the image timestamp elsewhere (integers
-are written without a decimal point). Values carry 17 significant digits so that a float64
+is the frame index for 7-Scenes and Cambridge (an integer) and the image timestamp in seconds
+elsewhere (sequences keyed in integer microseconds are written as exact decimal seconds). Values carry 17 significant digits so that a float64
 pose read back (by geoloc or by evo) is bit-identical to the one written.
 
 Which function to use: :func:`write_tum` (atomic: temporary file, then rename), :func:`read_tum`.
@@ -22,12 +22,23 @@ from geoloc.geometry import pose_from_translation_quaternion, pose_to_translatio
 __all__ = ["read_tum", "write_tum"]
 
 
-def _stamp(s: float | int) -> str:
+def _stamp(s: float | int, unit: str) -> str:
+    if unit == "us":  # integer microseconds -> seconds, exactly as decimal text
+        sign, v = ("-" if s < 0 else ""), abs(int(s))
+        return f"{sign}{v // 1_000_000}.{v % 1_000_000:06d}"
     return str(int(s)) if float(s).is_integer() else repr(float(s))
 
 
-def write_tum(path: str | os.PathLike, stamps: torch.Tensor, poses: pp.LieTensor) -> Path:
-    """Write ``poses`` (SE3 ``(M,)``) with ``stamps`` (``(M,)``) to ``path``, atomically."""
+def write_tum(
+    path: str | os.PathLike, stamps: torch.Tensor, poses: pp.LieTensor, stamp_unit: str = "frame"
+) -> Path:
+    """Write ``poses`` (SE3 ``(M,)``) with ``stamps`` (``(M,)``) to ``path``, atomically.
+
+    ``stamp_unit="frame"`` writes stamps as they are (frame numbers); ``"us"`` (integer
+    microseconds, as RobotCar and TUM-format sequences are keyed) writes seconds.
+    """
+    if stamp_unit not in ("frame", "us"):
+        raise ValueError(f"stamp_unit: expected 'frame' or 'us', got {stamp_unit!r}")
     path = Path(path)
     t, q = pose_to_translation_quaternion(poses)
     t, q = t.detach().double().cpu(), q.detach().double().cpu()
@@ -38,7 +49,9 @@ def write_tum(path: str | os.PathLike, stamps: torch.Tensor, poses: pp.LieTensor
             f"batch shape {tuple(t.shape[:-1])}"
         )
     lines = [
-        " ".join([_stamp(s.item()), *(f"{v:.17g}" for v in [*ti.tolist(), *qi.tolist()])])
+        " ".join(
+            [_stamp(s.item(), stamp_unit), *(f"{v:.17g}" for v in [*ti.tolist(), *qi.tolist()])]
+        )
         for s, ti, qi in zip(stamps, t, q, strict=True)
     ]
     path.parent.mkdir(parents=True, exist_ok=True)

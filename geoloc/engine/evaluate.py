@@ -1,0 +1,267 @@
+"""Evaluation: ``geoloc.engine.evaluate(...) -> dict`` (the metrics that ``metrics.json`` holds).
+
+Conventions: every test frame is predicted exactly once (``ClipDataset(mode="eval")`` and its
+``eval_assignment``); with test-time PGO (eq. 4) each clip's global poses are refined with its
+own VO edges fixed before frames are picked. Weights of eq. (4): ``pgo.prior_weights`` and
+``pgo.edge_weights`` when the config gives them, else the learnt ones: ``(e^-beta, e^-gamma)``
+of ``L_g`` for the priors and of ``L_joint`` (or ``L_vo`` without it) for the edges. Poses are
+denormalized (``scene.denormalize``) before errors are measured and files written.
+
+``OUT/`` receives:
+
+- ``metrics.json``: ``frames``, ``median_translation_m``, ``median_rotation_deg``,
+  ``mean_translation_m``, ``mean_rotation_deg``, ``recall`` and ``sequences`` (per test
+  sequence) for the headline predictions (with PGO when it is on); ``without_pgo`` (the same
+  numbers before PGO) when PGO ran; ``pgo`` (settings, iterations, convergence);
+  ``pgo_sweep`` (one summary per ``--pgo-alpha`` value) when several alphas were given;
+  ``run`` (what was evaluated).
+- ``predictions/SEQUENCE.txt`` and ``ground_truth/SEQUENCE.txt``: TUM lines
+  ``timestamp tx ty tz qx qy qz qw``, camera-to-world, one per frame (:mod:`geoloc.engine.tum`).
+- ``plots/``: ``trajectory_SEQUENCE.png``, ``errors_SEQUENCE.png`` and ``cdf.png``;
+  ``attention/`` maps of sample frames with ``attention=True``.
+- ``report.md``.
+
+Which function to use: :func:`evaluate`; the command ``geoloc eval`` calls it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pypose as pp
+import torch
+
+from geoloc.engine.attention import attention_maps, plot_attention
+from geoloc.engine.checkpoint import load_checkpoint, load_state
+from geoloc.engine.config import Config, config_from_dict
+from geoloc.engine.inputs import eval_dataset, open_run_scene, stats_from_state
+from geoloc.engine.metrics import frame_errors, summarize
+from geoloc.engine.plots import plot_cdf, plot_errors_over_time, plot_trajectory
+from geoloc.engine.predict import assemble, predict_clips, refine_with_pgo
+from geoloc.engine.report import write_report
+from geoloc.engine.rundir import write_json
+from geoloc.engine.tum import write_tum
+from geoloc.models import build_model
+
+__all__ = ["evaluate", "find_checkpoint"]
+
+
+def find_checkpoint(run: str | os.PathLike | None, checkpoint: str | os.PathLike | None) -> Path:
+    """``checkpoint`` itself, or the run's ``best.pt`` (``last.pt`` when there is no best)."""
+    if (run is None) == (checkpoint is None):
+        raise ValueError("give a run folder (--run) or a checkpoint file (--checkpoint), not both")
+    if checkpoint is not None:
+        return Path(checkpoint)
+    run = Path(run)
+    if not run.is_dir():
+        raise FileNotFoundError(f"--run {run}: no such run folder")
+    for name in ("best.pt", "last.pt"):
+        if (run / name).is_file():
+            return run / name
+    raise FileNotFoundError(f"--run {run}: no best.pt or last.pt in it")
+
+
+def _learnt_weights(loss_state: dict[str, torch.Tensor], name: str) -> tuple[float, float]:
+    beta, gamma = loss_state[f"{name}.beta"], loss_state[f"{name}.gamma"]
+    return (math.exp(-float(beta)), math.exp(-float(gamma)))
+
+
+def _pgo_weights(cfg: Config, loss_state: dict[str, Any]) -> tuple[tuple, tuple]:
+    prior = cfg.pgo.prior_weights
+    edge = cfg.pgo.edge_weights
+    if prior is None:
+        prior = _learnt_weights(loss_state, "global_distance")
+    if edge is None:
+        name = "joint_distance" if "joint_distance.beta" in loss_state else "vo_distance"
+        edge = _learnt_weights(loss_state, name)
+    return tuple(float(v) for v in prior), tuple(float(v) for v in edge)
+
+
+def _summaries(scene: Any, dataset: Any, clip_poses: pp.LieTensor) -> tuple[dict, dict]:
+    preds = assemble(dataset, clip_poses)
+    out = {}
+    for name, p in preds.items():
+        p.poses = scene.denormalize(p.poses)
+        p.ground_truth = scene.denormalize(p.ground_truth)
+        out[name] = frame_errors(p.poses, p.ground_truth)
+    return preds, out
+
+
+def _display_image(path: Path, cfg: Config) -> np.ndarray:
+    from geoloc.data import make_transform
+    from geoloc.data.images import read_image
+
+    raw = torch.from_numpy(read_image(path)).permute(2, 0, 1)[None]
+    shown = make_transform(size=cfg.data.shorter_side, normalization="none", crop="center")(raw)
+    return shown[0].permute(1, 2, 0).clamp(0, 1).numpy()
+
+
+def _save_attention(model, dataset, cfg: Config, out: Path, device: torch.device) -> list[str]:
+    k = max(1, cfg.eval.attention_frames)
+    picks = np.unique(
+        np.linspace(0, len(dataset) - 1, num=min(k, len(dataset))).round().astype(int)
+    )
+    files = []
+    for c in picks.tolist():
+        sample = dataset[c]
+        maps, kind = attention_maps(model, sample["images"][None].to(device))
+        seq = next(s for s in dataset.sequences if s.name == sample["sequence"])
+        slot = maps.shape[1] // 2
+        frame = int(sample["indices"][slot])
+        name = f"{seq.name}_frame{frame:06d}.png"
+        plot_attention(
+            out / "attention" / name,
+            _display_image(seq.image_paths[frame], cfg),
+            maps[0, slot].cpu().numpy(),
+            f"{seq.name} frame {frame}: {kind}",
+        )
+        files.append(f"attention/{name}")
+    return files
+
+
+def evaluate(
+    *,
+    dataset: str,
+    root: str | os.PathLike,
+    scene: str,
+    out: str | os.PathLike,
+    run: str | os.PathLike | None = None,
+    checkpoint: str | os.PathLike | None = None,
+    pgo: bool | None = None,
+    pgo_alpha: list[float] | None = None,
+    attention: bool = False,
+    device: str = "auto",
+    plots: bool = True,
+) -> dict[str, Any]:
+    """Evaluate a trained model on the scene's test split; writes ``out`` (see module doc).
+
+    ``pgo=None`` follows the config (``pgo.enabled``), whose default is on for ``lsg``
+    ``full`` and off otherwise. ``pgo_alpha``: the first value is the headline alpha; with
+    several, each gets a summary under ``pgo_sweep``.
+    """
+    path = find_checkpoint(run, checkpoint)
+    ckpt = load_checkpoint(path)
+    cfg = config_from_dict(ckpt["config"], f"checkpoint {path}")
+    m = cfg.model
+    if pgo_alpha is not None and (not pgo_alpha or min(pgo_alpha) < 0):
+        raise ValueError(f"--pgo-alpha: need one or more values >= 0, got {pgo_alpha}")
+    use_pgo = pgo if pgo is not None else cfg.pgo.enabled
+    if use_pgo is None:
+        use_pgo = m.name == "lsg" and m.variant == "full"
+    if use_pgo and m.name != "lsg":
+        raise ValueError(
+            f"--pgo: model {m.name} predicts no relative poses (no VO head); use --no-pgo"
+        )
+    if pgo_alpha is not None and not use_pgo:
+        raise ValueError("--pgo-alpha needs PGO on (--pgo)")
+
+    dev = torch.device(
+        ("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device
+    )
+    the_scene = open_run_scene(dataset, root, scene, cfg)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"--out {out}: exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*starts from random weights.*")
+        model = build_model(
+            m.name,
+            variant=m.variant,
+            backbone=m.backbone,
+            width=m.width,
+            weights="random",
+            **m.options,
+        )
+    load_state(model, ckpt["model"], "model", path)
+    model.to(dev).eval()
+    test = the_scene.sequences("test")
+    ds = eval_dataset(test, cfg, stats_from_state(ckpt.get("stats")))
+    clips = predict_clips(model, ds, batch_size=cfg.eval.batch_size, device=dev)
+
+    raw_preds, raw_errors = _summaries(the_scene, ds, clips.global_poses)
+    metrics: dict[str, Any]
+    pgo_info: dict[str, Any] = {"enabled": bool(use_pgo)}
+    preds, errors = raw_preds, raw_errors
+    if use_pgo:
+        prior_w, edge_w = _pgo_weights(cfg, ckpt["loss"])
+        alphas = list(pgo_alpha) if pgo_alpha else [cfg.pgo.alpha]
+        sweep = []
+        for i, alpha in enumerate(alphas):
+            refined, result = refine_with_pgo(
+                clips,
+                alpha=alpha,
+                prior_weights=prior_w,
+                edge_weights=edge_w,
+                model=cfg.pgo.model,
+                max_iterations=cfg.pgo.max_iterations,
+                tol=cfg.pgo.tol,
+            )
+            p, e = _summaries(the_scene, ds, refined)
+            if i == 0:
+                preds, errors = p, e
+                pgo_info.update(
+                    alpha=alpha,
+                    model=cfg.pgo.model,
+                    prior_weights=list(prior_w),
+                    edge_weights=list(edge_w),
+                    windows=int(result.converged.numel()),
+                    converged_windows=int(result.converged.sum()),
+                    mean_iterations=float(result.iterations.double().mean()),
+                )
+            if len(alphas) > 1:
+                sweep.append({"alpha": alpha, **summarize(e)})
+        metrics = summarize(errors)
+        metrics["without_pgo"] = summarize(raw_errors)
+        if sweep:
+            metrics["pgo_sweep"] = sweep
+    else:
+        metrics = summarize(errors)
+    metrics["pgo"] = pgo_info
+    metrics["run"] = {
+        "dataset": dataset,
+        "scene": scene,
+        "model": m.name,
+        "variant": m.variant,
+        "checkpoint": str(path),
+        "step": int(ckpt["step"]),
+        "test_sequences": [s.name for s in test],
+    }
+
+    for name, p in preds.items():
+        write_tum(out / "predictions" / f"{name}.txt", p.stamps, p.poses, p.stamp_unit)
+        write_tum(out / "ground_truth" / f"{name}.txt", p.stamps, p.ground_truth, p.stamp_unit)
+    files: list[str] = []
+    if plots:
+        for name, p in preds.items():
+            t_err, r_err = (v.numpy() for v in errors[name])
+            plot_trajectory(
+                out / "plots" / f"trajectory_{name}.png",
+                p.poses.tensor()[:, :3].numpy(),
+                p.ground_truth.tensor()[:, :3].numpy(),
+                t_err,
+                f"{name}: prediction vs ground truth",
+            )
+            plot_errors_over_time(out / "plots" / f"errors_{name}.png", t_err, r_err, name)
+            files += [f"plots/trajectory_{name}.png", f"plots/errors_{name}.png"]
+        curves = {}
+        if use_pgo:
+            curves["without PGO"] = tuple(
+                torch.cat([raw_errors[n][i] for n in raw_errors]).numpy() for i in (0, 1)
+            )
+        curves["with PGO" if use_pgo else m.name] = tuple(
+            torch.cat([errors[n][i] for n in errors]).numpy() for i in (0, 1)
+        )
+        plot_cdf(out / "plots" / "cdf.png", curves, f"{m.name} ({m.variant}) on {scene}")
+        files.append("plots/cdf.png")
+    if attention:
+        files += _save_attention(model, ds, cfg, out, dev)
+    write_json(out / "metrics.json", metrics)
+    write_report(out, metrics, files)
+    return metrics
