@@ -1,0 +1,49 @@
+# PoseNet baseline (learnt weights, MapNet's initialisation beta 0, gamma -3), single frames, on the paper's schedule (Adam, lr 1e-4, weight decay 5e-4, 200 epochs, shorter side 256); 64 frames per batch.
+# Dataset: Cambridge Landmarks (outdoor; translations z-scored with the training split).
+# Every key is documented in docs/training.md; unknown keys are errors.
+model:
+  name: posenet
+  variant: full
+  backbone: resnet34
+  width: 1.0
+  weights: imagenet  # torchvision's cached ResNet34 ImageNet weights (never downloaded)
+  freeze_bn: false
+data:
+  steps: 1
+  skip: 1
+  random_skip: false
+  shorter_side: 256
+  normalization: mean_image  # the per-scene pixel-wise mean image (paper Sec. 4)
+  crop: center
+  color_jitter: null
+  val_sequences: null  # null: hold out the last training sequence
+  num_workers: 4
+loss:
+  beta: 0.0
+  gamma: -3.0
+  learnable: true
+optim:
+  lr: 1.0e-4
+  weight_decay: 5.0e-4
+train:
+  batch_size: 64
+  epochs: 200
+  max_steps: null
+  seed: 0
+  checkpoint_every: 500
+  validate_every: null  # null: at the end of every epoch
+  best_metric: median_translation_m
+  log_every: 20
+  device: auto
+  sync_bn: true
+pgo:
+  enabled: null  # null: on for lsg full, off otherwise
+  alpha: 1.0
+  model: paper
+  prior_weights: null  # null: the learnt exp(-beta), exp(-gamma) of L_g
+  edge_weights: null  # null: those of L_joint (L_vo without it)
+  max_iterations: 50
+  tol: null
+eval:
+  batch_size: 8
+  attention_frames: 4
