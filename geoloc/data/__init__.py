@@ -26,6 +26,7 @@ from geoloc.data.robotcar_prepare import prepare_robotcar
 from geoloc.data.scene import DATASETS, Scene, open_scene
 from geoloc.data.sequence import Sequence
 from geoloc.data.statistics import ImageStatistics, compute_statistics
+from geoloc.data.synth import SynthConfig, synthesize_scene
 from geoloc.data.transforms import ClipTransform, make_transform
 
 __all__ = [
@@ -36,11 +37,13 @@ __all__ = [
     "ImageStatistics",
     "Scene",
     "Sequence",
+    "SynthConfig",
     "compute_statistics",
     "eval_windows",
     "inspect_scene",
     "make_transform",
     "open_scene",
     "prepare_robotcar",
+    "synthesize_scene",
     "train_starts",
 ]

@@ -1,0 +1,39 @@
+"""Synthetic room-scale scenes in the 7-Scenes on-disk format, with the paper's hard cases.
+
+Conventions: poses are camera-to-world, metres; camera frame x right, y down, z forward;
+world frame x east, y up, z north (floor at y = 0). Intrinsics are 7-Scenes' scaled to the
+image width (``fx = fy = 585 W / 640``, ``cx = W / 2``, ``cy = H / 2``). Depth is z-depth
+in millimetres (16-bit PNG, 65535 invalid). The same :class:`SynthConfig` (seed included)
+gives bit-identical files.
+
+The room has the hard cases the paper names, each with a switch and a strength:
+texture-less surfaces, highly repetitive textures (bricks, stairs) and two look-alike
+alcoves that render the same image from corresponding spots but are reached along
+different paths (``scene.json`` lists the frames that look into one).
+
+Which function to use:
+
+- write a scene (what ``geoloc synth`` and ``geoloc demo`` call): :func:`synthesize_scene`
+- its options: :class:`SynthConfig`; intrinsics: :func:`intrinsics_matrix`
+- render single views (tests, notebooks): :func:`build_scene`, :class:`Renderer`,
+  :func:`camera_path`
+"""
+
+from geoloc.data.synth.config import SynthConfig, intrinsics_matrix
+from geoloc.data.synth.paths import camera_path
+from geoloc.data.synth.render import Frame, Renderer
+from geoloc.data.synth.scene import Scene, build_scene
+from geoloc.data.synth.writer import DEPTH_INVALID, format_pose, synthesize_scene
+
+__all__ = [
+    "DEPTH_INVALID",
+    "Frame",
+    "Renderer",
+    "Scene",
+    "SynthConfig",
+    "build_scene",
+    "camera_path",
+    "format_pose",
+    "intrinsics_matrix",
+    "synthesize_scene",
+]

@@ -1,0 +1,185 @@
+"""Handheld-like camera paths through the synthetic room, as camera-to-world SE3 poses.
+
+A path is planned as keyframes (position, yaw, pitch) at integer frame times: a tour of
+points of interest (posters, bricks, stairs, the flat wall, furniture) in random order, and
+in every round of the tour one visit to each look-alike alcove: approach it, then look
+straight into it from a standard spot for ``lookalike_dwell`` frames. Keyframes are joined
+by monotone cubic (Fritsch-Carlson) interpolation per coordinate, which is C1, comes to
+rest at each keyframe, and never leaves the box spanned by two consecutive keyframes, so
+the camera never leaves :data:`~geoloc.data.synth.scene.FREE_LO` .. ``FREE_HI``. A small
+smooth shake (a few random sinusoids per degree of freedom) is added on top.
+
+Orientation: yaw about the world up axis (0 = looking north, +z; positive turns towards
++x), pitch up, roll about the optical axis. The pose is built with geoloc.geometry as
+``T(t) Ry(yaw) R0 Rx(pitch) Rz(roll)``, ``R0`` turning the camera frame (x right, y down,
+z forward) into the world frame (y up) while looking north.
+
+Which function to use: :func:`camera_path`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pypose as pp
+import torch
+
+from geoloc.data.synth.config import SynthConfig
+from geoloc.data.synth.scene import ALCOVE_CENTRES_X, FREE_HI, FREE_LO, alcove_point
+from geoloc.geometry import compose, logq_to_pose
+
+__all__ = ["ALCOVE_VIEW_LOCAL", "camera_path", "look_angles", "pose_from_angles"]
+
+ALCOVE_VIEW_LOCAL = np.array([0.0, 1.45, -2.0])
+"""The standard spot in front of an alcove (alcove coordinates) from which it is looked into."""
+_ALCOVE_LOOK_LOCAL = np.array([0.0, 1.2, 0.0])
+_GLANCE = 2.0  # speed-up of the turns into and out of an alcove: keeps the ambiguous run short
+_MIN_GAP = 4.0  # frames between keyframes, at least
+
+# Points of interest: (look-at point, lower and upper corner of where to stand).
+_POIS = {
+    "bricks": ((0.0, 1.3, 3.0), (1.6, 1.2, 1.6), (3.5, 1.7, 4.3)),
+    "stairs": ((7.5, 0.8, 1.9), (4.5, 1.2, 1.5), (6.3, 1.7, 3.2)),
+    "east-poster": ((8.0, 1.55, 4.05), (4.5, 1.2, 3.2), (6.4, 1.7, 4.4)),
+    "flat-wall": ((3.5, 1.3, 0.0), (2.0, 1.2, 2.8), (5.5, 1.7, 4.3)),
+    "table": ((3.5, 0.75, 0.6), (2.5, 1.3, 2.0), (4.5, 1.8, 3.0)),
+    "north-poster": ((4.0, 1.6, 6.0), (3.4, 1.2, 3.2), (4.6, 1.7, 4.4)),
+    "cabinet": ((0.8, 1.0, 5.25), (1.6, 1.2, 3.4), (3.0, 1.7, 4.3)),
+    "pillar": ((7.2, 1.2, 5.25), (5.2, 1.2, 3.4), (6.6, 1.7, 4.3)),
+    "south-poster": ((5.9, 1.5, 0.0), (4.5, 1.2, 2.5), (6.6, 1.7, 4.0)),
+}
+
+
+def look_angles(position: np.ndarray, target: np.ndarray) -> tuple[float, float]:
+    """``(yaw, pitch)`` in radians of the view from ``position`` towards ``target``."""
+    f = np.asarray(target, float) - np.asarray(position, float)
+    return math.atan2(f[0], f[2]), math.atan2(f[1], math.hypot(f[0], f[2]))
+
+
+def pose_from_angles(
+    position: torch.Tensor, yaw: torch.Tensor, pitch: torch.Tensor, roll: torch.Tensor
+) -> pp.LieTensor:
+    """SE3 ``(N,)`` camera-to-world poses from ``(N, 3)`` positions and ``(N,)`` angles (rad)."""
+    zeros = torch.zeros_like(yaw)
+
+    def rot(x, y, z):  # rotation by the rotation vector (x, y, z): log q is half of it
+        return logq_to_pose(torch.stack([zeros, zeros, zeros, x / 2, y / 2, z / 2], dim=-1))
+
+    to_world = rot(zeros, zeros, zeros + math.pi)
+    trans = logq_to_pose(torch.cat([position, torch.zeros_like(position)], dim=-1))
+    tilt = compose(rot(pitch, zeros, zeros), rot(zeros, zeros, roll))
+    return compose(trans, compose(rot(zeros, yaw, zeros), compose(to_world, tilt)))
+
+
+def _monotone_cubic(tk: np.ndarray, yk: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Fritsch-Carlson interpolation of ``yk`` ``(K, C)`` at times ``tk`` (increasing)."""
+    h = np.diff(tk)[:, None]
+    delta = np.diff(yk, axis=0) / h
+    m = np.zeros_like(yk)
+    d0, d1, h0, h1 = delta[:-1], delta[1:], h[:-1], h[1:]
+    same_sign = d0 * d1 > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        harmonic = 3 * (h0 + h1) / ((2 * h1 + h0) / d0 + (h1 + 2 * h0) / d1)
+    m[1:-1] = np.where(same_sign, harmonic, 0.0)
+    k = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, len(tk) - 2)
+    s = ((t - tk[k]) / h[k, 0])[:, None]
+    hk = h[k]
+    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+    return h00 * yk[k] + h10 * hk * m[k] + h01 * yk[k + 1] + h11 * hk * m[k + 1]
+
+
+def _shake(rng: np.random.Generator, n: int, channels: int) -> np.ndarray:
+    """Smooth zero-mean noise ``(n, channels)`` of unit-ish amplitude: three sinusoids each."""
+    t = np.arange(n, dtype=float)[:, None, None]
+    period = rng.uniform(8.0, 45.0, size=(1, channels, 3))
+    phase = rng.uniform(0.0, 2 * np.pi, size=(1, channels, 3))
+    weight = rng.uniform(0.5, 1.0, size=(1, channels, 3))
+    return (weight * np.sin(2 * np.pi * t / period + phase)).sum(-1) / 1.5
+
+
+class _Planner:
+    def __init__(self, config: SynthConfig, rng: np.random.Generator) -> None:
+        self.config, self.rng = config, rng
+        self.times: list[float] = []
+        self.states: list[np.ndarray] = []  # [x, y, z, yaw, pitch]
+
+    def add(self, position: np.ndarray, target: np.ndarray, speed: float = 1.0) -> None:
+        """Next keyframe: at ``position`` looking at ``target``, reached at ``speed`` times the
+        configured step and turn rates."""
+        position = np.clip(position, FREE_LO, FREE_HI)
+        yaw, pitch = look_angles(position, target)
+        if not self.states:
+            self.times.append(0.0)
+            self.states.append(np.array([*position, yaw, pitch]))
+            return
+        prev = self.states[-1]
+        yaw = prev[3] + (yaw - prev[3] + math.pi) % (2 * math.pi) - math.pi  # shortest turn
+        turn = math.radians(self.config.turn_deg)
+        gap = max(
+            float(np.linalg.norm(position - prev[:3])) / self.config.step_m,
+            abs(yaw - prev[3]) / turn,
+            abs(pitch - prev[4]) / turn,
+        )
+        gap = max(_MIN_GAP, gap / speed)
+        self.times.append(self.times[-1] + math.ceil(gap))
+        self.states.append(np.array([*position, yaw, pitch]))
+
+    def hold(self, frames: int) -> None:
+        """Stay (up to the shake) at the last keyframe for ``frames`` more frames."""
+        if frames > 0:
+            self.times.append(self.times[-1] + frames)
+            self.states.append(self.states[-1].copy())
+
+    def visit(self, poi: str) -> None:
+        look, lo, hi = _POIS[poi]
+        position = self.rng.uniform(lo, hi)
+        self.add(position, np.asarray(look) + self.rng.normal(0.0, 0.15, size=3))
+
+    def visit_alcove(self, name: str, dwell: int) -> None:
+        """Glance into alcove ``name``: come in from one side, look straight in from the
+        standard spot for ``dwell`` frames, turn away to a random side (both turns quick)."""
+        spot = ALCOVE_VIEW_LOCAL + self.rng.uniform(-0.06, 0.06, size=3)
+        come, leave = self.rng.choice([-1.0, 1.0], size=2)
+        self._beside(name, spot, come, speed=1.0)
+        self.add(alcove_point(name, spot), alcove_point(name, _ALCOVE_LOOK_LOCAL), speed=_GLANCE)
+        self.hold(dwell)
+        self._beside(name, spot, leave, speed=_GLANCE)
+
+    def _beside(self, name: str, spot: np.ndarray, side: float, speed: float) -> None:
+        """Stand beside the alcove's spot looking along the wall to ``side`` (-1 west, +1 east)."""
+        position = alcove_point(name, spot + np.array([0.7 * side, 0.0, -0.4]))
+        self.add(position, alcove_point(name, np.array([2.5 * side, 1.3, -0.5])), speed=speed)
+
+
+def camera_path(config: SynthConfig, sequence: int) -> pp.LieTensor:
+    """The ``config.frames`` float64 camera-to-world poses of sequence number ``sequence``."""
+    rng = np.random.default_rng([config.seed, 2, sequence])
+    plan = _Planner(config, rng)
+    generic = sorted(_POIS)
+    while not plan.times or plan.times[-1] < config.frames - 1:
+        # Each round: two random points of interest and both alcoves, never back to back.
+        for stop, alcove in zip(
+            rng.permutation(generic)[:2].tolist(),
+            rng.permutation(list(ALCOVE_CENTRES_X)).tolist(),
+            strict=True,
+        ):
+            plan.visit(stop)
+            plan.visit_alcove(alcove, config.lookalike_dwell)
+    if len(plan.times) == 1:
+        plan.hold(1)
+    times = np.array(plan.times)
+    states = np.array(plan.states)
+    t = np.arange(config.frames, dtype=float)
+    smooth = _monotone_cubic(times, states, t)
+    shake = _shake(rng, config.frames, 6)
+    position = np.clip(smooth[:, :3] + config.jitter_m * shake[:, :3], FREE_LO, FREE_HI)
+    angles = smooth[:, 3:] + math.radians(config.jitter_deg) * shake[:, 3:5]
+    roll = math.radians(config.jitter_deg) * shake[:, 5]
+    return pose_from_angles(
+        torch.from_numpy(position),
+        torch.from_numpy(angles[:, 0]),
+        torch.from_numpy(angles[:, 1]),
+        torch.from_numpy(roll),
+    )
