@@ -59,6 +59,12 @@ def test_trunk_matches_torchvision():
     assert EXPECTED["trunk"] == tv_count
 
 
+def test_concat_fusion_widens_the_first_estimator_conv():
+    model = build_model("lsg", fusion="concat", weights="random")
+    assert model.parameter_counts()["estimator"] == EXPECTED["estimator"] + conv(C, C, 3)
+    assert conv(C, C, 3) == 2_359_296
+
+
 def test_posenet_counts():
     model = build_model("posenet", weights="random")
     assert model.parameter_counts() == {"trunk": EXPECTED["trunk"], "head": head(C)}

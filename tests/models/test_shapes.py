@@ -83,3 +83,9 @@ def test_switches_change_outputs():
     assert not torch.allclose(basic(clip).global_logq, ref)
     # the VO branch does not depend on the content switches
     torch.testing.assert_close(basic(clip).relative_logq, base(clip).relative_logq)
+
+
+def test_top_level_import():
+    import geoloc
+
+    assert geoloc.SeqRelocNet is SeqRelocNet
