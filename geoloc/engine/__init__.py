@@ -18,10 +18,10 @@ import importlib
 from typing import Any
 
 _LAZY = {
-    "train": "geoloc.engine.train",
-    "RunResult": "geoloc.engine.train",
-    "NonFiniteLossError": "geoloc.engine.train",
-    "evaluate": "geoloc.engine.evaluate",
+    "train": "geoloc.engine.training",
+    "RunResult": "geoloc.engine.training",
+    "NonFiniteLossError": "geoloc.engine.training",
+    "evaluate": "geoloc.engine.evaluation",
     "build_loss": "geoloc.engine.losses",
     "load_config": "geoloc.engine.config",
     "Config": "geoloc.engine.config",

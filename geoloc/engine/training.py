@@ -412,7 +412,7 @@ def _train(
                 where = (
                     f"last good checkpoint: {last_good}" if last_good else "no checkpoint was saved"
                 )
-                named = ", ".join(f"{k}={float(v):.4g}" for k, v in parts.items())
+                named = ", ".join(f"{k}={float(v.detach()):.4g}" for k, v in parts.items())
                 raise NonFiniteLossError(
                     f"step {step + 1}: the loss is {mean_loss} ({named}); training stopped, "
                     f"nothing saved for this step; {where}"

@@ -1,0 +1,39 @@
+"""Shared fixtures: one tiny synthetic 7-Scenes scene (the real generator) and a test config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from geoloc.data.synth import SynthConfig, synthesize_scene
+
+REPO = Path(__file__).resolve().parents[2]
+SCENE = "tiny"
+
+
+@pytest.fixture(scope="session")
+def scene_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two training sequences (one becomes validation) and one test sequence, 14 frames each."""
+    root = tmp_path_factory.mktemp("synth")
+    synthesize_scene(
+        root,
+        SynthConfig(name=SCENE, size=(64, 48), train_seqs=2, test_seqs=1, val_seqs=0, frames=14),
+    )
+    return root
+
+
+def write_config(path: Path, **sections: dict) -> Path:
+    """configs/tiny.yaml at 64x48 (shorter side 48, cropped to 64x32), plus ``sections``."""
+    cfg = yaml.safe_load((REPO / "configs" / "tiny.yaml").read_text())
+    cfg["data"]["shorter_side"] = 48
+    for name, values in sections.items():
+        cfg.setdefault(name, {}).update(values)
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+@pytest.fixture
+def config_file(tmp_path: Path) -> Path:
+    return write_config(tmp_path / "test.yaml")

@@ -1,0 +1,285 @@
+"""The training loop: outputs, exact resume after SIGKILL, NaN stop, failed writes, early errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from geoloc.cli import main
+from geoloc.engine import checkpoint as ck
+from geoloc.engine import losses
+from geoloc.engine.config import ConfigError, load_config
+from geoloc.engine.distributed import EpochBatchSampler
+from geoloc.engine.rundir import RunDirError
+from geoloc.engine.training import NonFiniteLossError, train
+from tests.engine.conftest import REPO, SCENE, write_config
+
+
+def _train(config: Path, root: Path, out: Path, **kw):
+    return train(config, dataset="7scenes", root=root, scene=SCENE, out=out, progress=False, **kw)
+
+
+def test_run_folder_contents(scene_root: Path, config_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    r = _train(config_file, scene_root, out)
+    assert r.step == 6 and r.best is not None and r.best_checkpoint == out / "best.pt"
+    run = json.loads((out / "run.json").read_text())
+    assert run["git_revision"] != "" and run["val_sequences"] == ["seq-02"]
+    assert run["train_sequences"] == ["seq-01"]
+    saved = load_config(out / "config.yaml")
+    assert saved.to_dict() == r.config.to_dict()
+    with (out / "train_log.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [int(x["step"]) for x in rows] == [1, 2, 3, 4, 5, 6]
+    assert {"loss", "L_g", "L_vo", "L_joint", "frames_per_s", "joint_distance.beta"} <= set(rows[0])
+    last = ck.load_checkpoint(out / "last.pt")
+    assert (last["step"], last["epoch"], last["batch"]) == (6, 1, 0)
+    assert set(last["loss"]) == {
+        f"{n}_distance.{p}" for n in ("global", "vo", "joint") for p in ("beta", "gamma")
+    }
+    assert last["stats"]["mean_image"].shape == (3, 48, 64)
+    assert {"state", "param_groups"} <= set(last["optimizer"])
+    assert not list(out.glob(".*tmp"))
+    # The same seed gives the same run.
+    again = _train(config_file, scene_root, tmp_path / "again")
+    assert again.final_loss == r.final_loss
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    return ck.load_checkpoint(path)["model"]
+
+
+def test_sigkill_then_resume_equals_uninterrupted(scene_root: Path, tmp_path: Path) -> None:
+    cfg = write_config(tmp_path / "c.yaml", train={"max_steps": 9, "checkpoint_every": 2})
+    reference = _train(cfg, scene_root, tmp_path / "ref")
+    assert reference.step == 9
+
+    out = tmp_path / "killed"
+    cmd = [
+        sys.executable,
+        "-m",
+        "geoloc",
+        "train",
+        "--dataset",
+        "7scenes",
+        "--root",
+        str(scene_root),
+        "--scene",
+        SCENE,
+        "--model",
+        "lsg",
+        "--config",
+        str(cfg),
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    killed_at = None
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (out / "last.pt").is_file():
+                state = ck.load_checkpoint(out / "last.pt")
+                if state["step"] >= 2 and state["batch"] != 0:  # mid-epoch
+                    os.kill(proc.pid, signal.SIGKILL)
+                    killed_at = state["step"]
+                    break
+            time.sleep(0.01)
+    finally:
+        if proc.poll() is None and killed_at is None:
+            proc.kill()
+        proc.wait()
+    assert killed_at is not None, f"the run ended before it could be killed: {proc.stderr.read()}"
+    assert proc.returncode == -signal.SIGKILL
+    assert ck.load_checkpoint(out / "last.pt")["step"] < 9
+
+    rc = main([*cmd[3:], "--resume"])
+    assert rc == 0
+    resumed, ref = _weights(out / "last.pt"), _weights(tmp_path / "ref" / "last.pt")
+    assert ck.load_checkpoint(out / "last.pt")["step"] == 9
+    for k in ref:
+        assert torch.equal(resumed[k], ref[k]), k
+    with (out / "train_log.csv").open() as f:
+        steps = [int(r["step"]) for r in csv.DictReader(f)]
+    assert steps == list(range(1, 10))  # rows the killed run wrote after its checkpoint are gone
+
+
+def test_nan_loss_stops_without_touching_the_good_checkpoint(
+    scene_root: Path, tmp_path: Path, monkeypatch
+) -> None:
+    cfg = write_config(tmp_path / "c.yaml", train={"checkpoint_every": 2, "validate_every": None})
+    real = losses.SeqRelocLoss.forward
+    calls = {"n": 0}
+
+    def poisoned(self, out, target):
+        calls["n"] += 1
+        terms = real(self, out, target)
+        if calls["n"] >= 5:
+            terms.total = terms.total * float("nan")
+        return terms
+
+    monkeypatch.setattr(losses.SeqRelocLoss, "forward", poisoned)
+    out = tmp_path / "run"
+    with pytest.raises(
+        NonFiniteLossError, match=r"step 5: the loss is nan.*last good checkpoint: .*last\.pt"
+    ):
+        _train(cfg, scene_root, out)
+    state = ck.load_checkpoint(out / "last.pt")
+    assert state["step"] == 4
+    assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
+
+
+def test_failed_checkpoint_write_keeps_the_last_good_one(
+    scene_root: Path, tmp_path: Path, monkeypatch
+) -> None:
+    cfg = write_config(tmp_path / "c.yaml", train={"checkpoint_every": 2, "validate_every": None})
+    real_save = torch.save
+    calls = {"n": 0}
+
+    def disk_full(obj, f, *a, **kw):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            f.write(b"PK\x03\x04 half a checkpoint")
+            raise OSError(28, "No space left on device")
+        return real_save(obj, f, *a, **kw)
+
+    monkeypatch.setattr(ck.torch, "save", disk_full)
+    out = tmp_path / "run"
+    with pytest.raises(ck.CheckpointError, match=r"last\.pt: No space left on device"):
+        _train(cfg, scene_root, out)
+    monkeypatch.undo()
+    assert ck.load_checkpoint(out / "last.pt")["step"] == 2
+    assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_unwritable_run_folder_fails_before_training(
+    scene_root: Path, config_file: Path, tmp_path: Path, capsys
+) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    with pytest.raises(RunDirError, match="a_file exists and is not a folder"):
+        _train(config_file, scene_root, blocker / "run")
+    rc = main(
+        [
+            "train",
+            "--dataset",
+            "7scenes",
+            "--root",
+            str(scene_root),
+            "--scene",
+            SCENE,
+            "--model",
+            "lsg",
+            "--config",
+            str(config_file),
+            "--out",
+            str(blocker / "run"),
+        ]
+    )
+    assert rc == 1 and "not a folder" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"root": "missing_root"}, r"missing_root"),
+        ({"scene": "no_such_scene"}, r"no_such_scene"),
+        (
+            {"config_text": "train:\n  batch_sise: 2\n"},
+            r"bad\.yaml: unknown key 'train\.batch_sise'",
+        ),
+        ({"config_text": "data:\n  val_sequences: [seq-03]\n"}, r"'seq-03' is a test sequence"),
+        ({"config_text": "train:\n  batch_size: 64\n"}, r"train.batch_size: 64 clips per batch"),
+        ({"model": "posenet"}, r"model.name is 'lsg' but --model posenet"),
+    ],
+)
+def test_bad_input_fails_before_training(
+    scene_root: Path, config_file: Path, tmp_path: Path, capsys, change: dict, message: str
+) -> None:
+    config = config_file
+    if "config_text" in change:
+        config = tmp_path / "bad.yaml"
+        base = yaml.safe_load(config_file.read_text())
+        for section, values in yaml.safe_load(change["config_text"]).items():
+            base[section].update(values)
+        config.write_text(yaml.safe_dump(base))
+    root = tmp_path / change["root"] if "root" in change else scene_root
+    out = tmp_path / "run"
+    rc = main(
+        [
+            "train",
+            "--dataset",
+            "7scenes",
+            "--root",
+            str(root),
+            "--scene",
+            change.get("scene", SCENE),
+            "--model",
+            change.get("model", "lsg"),
+            "--config",
+            str(config),
+            "--out",
+            str(out),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 1 and re.search(message, err), err
+    assert not (out / "last.pt").exists()
+
+
+def test_resume_rules(scene_root: Path, config_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with pytest.raises(RunDirError, match=r"no last\.pt to resume"):
+        _train(config_file, scene_root, out, resume=True)
+    _train(config_file, scene_root, out, max_steps=2)
+    with pytest.raises(RunDirError, match="already holds a run"):
+        _train(config_file, scene_root, out)
+    other = write_config(tmp_path / "other.yaml", optim={"lr": 0.5})
+    with pytest.raises(ck.CheckpointError, match=r"another config \(optim.lr"):
+        _train(other, scene_root, out, resume=True)
+    assert _train(config_file, scene_root, out, resume=True, max_steps=3).step == 3
+
+
+@pytest.mark.parametrize("model", ["posenet", "mapnet"])
+def test_baselines_train(scene_root: Path, tmp_path: Path, model: str) -> None:
+    cfg = write_config(
+        tmp_path / "c.yaml",
+        model={"name": model, "options": {}},
+        loss={"beta": 0.0, "gamma": -3.0},
+        train={"max_steps": 2},
+    )
+    r = _train(cfg, scene_root, tmp_path / "run", model=model)
+    assert r.step == 2 and torch.isfinite(torch.tensor(r.final_loss))
+    assert set(ck.load_checkpoint(r.last_checkpoint)["loss"]) >= {"global_distance.beta"}
+
+
+def test_batch_order_is_shared_and_sharded() -> None:
+    full = list(EpochBatchSampler(10, 4, seed=3, epoch=1))
+    flat = [i for b in full for i in b]
+    assert len(full) == 2 and len(flat) == len(set(flat)) == 8
+    halves = [list(EpochBatchSampler(10, 4, seed=3, epoch=1, rank=r, world_size=2)) for r in (0, 1)]
+    assert [a + b for a, b in zip(*halves, strict=True)] == full
+    assert list(EpochBatchSampler(10, 4, seed=3, epoch=1, start=1)) == full[1:]
+    assert list(EpochBatchSampler(10, 4, seed=3, epoch=2)) != full
+    with pytest.raises(ValueError, match="split evenly"):
+        EpochBatchSampler(10, 3, seed=0, epoch=0, world_size=2)
+
+
+def test_config_conflicts() -> None:
+    from geoloc.engine.training import resolve_config
+
+    with pytest.raises(ConfigError, match="not both"):
+        resolve_config(None, max_steps=2, epochs=1)
+    cfg = resolve_config(None, model="mapnet", variant="full", epochs=3)
+    assert (cfg.model.name, cfg.train.epochs, cfg.train.max_steps) == ("mapnet", 3, None)
