@@ -14,13 +14,15 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 
-def smooth_image(rng: np.random.Generator, size: tuple[int, int]) -> np.ndarray:
-    """A ``uint8 (H, W, 3)`` RGB image: bilinear upsampling of a 4x4 random colour grid."""
+def smooth_image(rng: np.random.Generator, size: tuple[int, int], noise: float = 0.0) -> np.ndarray:
+    """A ``uint8 (H, W, 3)`` RGB image: bilinear upsampling of a 4x4 random colour grid,
+    plus Gaussian pixel noise of std ``noise`` (so PNGs compress like camera images)."""
     w, h = size
     grid = rng.integers(0, 256, size=(4, 4, 3)).astype(np.float32)
-    return np.clip(cv2.resize(grid, (w, h), interpolation=cv2.INTER_LINEAR), 0, 255).astype(
-        np.uint8
-    )
+    image = cv2.resize(grid, (w, h), interpolation=cv2.INTER_LINEAR)
+    if noise:
+        image = image + rng.normal(scale=noise, size=image.shape).astype(np.float32)
+    return np.clip(image, 0, 255).astype(np.uint8)
 
 
 def write_png(path: Path, rgb: np.ndarray) -> None:
@@ -52,11 +54,12 @@ def write_7scenes(
     test: list[int],
     size: tuple[int, int] = (32, 24),
     seed: int = 0,
+    noise: float = 0.0,
 ) -> dict[str, np.ndarray]:
     """``root/scene/seq-XX/frame-XXXXXX.{color.png,depth.png,pose.txt}`` plus split files.
 
     ``sequences`` maps folder names (``"seq-01"``) to frame counts; ``train`` / ``test`` are
-    sequence numbers written as ``sequenceN`` lines.
+    sequence numbers written as ``sequenceN`` lines; ``noise`` is the images' pixel noise std.
     """
     scene_dir = Path(root) / scene
     scene_dir.mkdir(parents=True, exist_ok=True)
@@ -68,7 +71,7 @@ def write_7scenes(
         poses = trajectory(n, seed + 17 * k + 1)
         for i in range(n):
             stem = folder / f"frame-{i:06d}"
-            write_png(Path(f"{stem}.color.png"), smooth_image(rng, size))
+            write_png(Path(f"{stem}.color.png"), smooth_image(rng, size, noise))
             depth = rng.integers(500, 4000, size=(size[1], size[0])).astype(np.uint16)
             depth[0, 0] = 65535  # invalid depth marker
             assert cv2.imwrite(f"{stem}.depth.png", depth)
