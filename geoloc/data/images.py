@@ -147,5 +147,9 @@ def check_image(path: Path) -> tuple[int, int]:
         return _png_size(path, head[:24])
     if head.startswith(_JPEG_START):
         _check_complete(path, head[:2] + tail)
-        return _jpeg_size(path, head)
+        try:
+            return _jpeg_size(path, head)
+        except DatasetError:
+            # The frame header can sit behind more than 64 KiB of metadata: read it all.
+            return _jpeg_size(path, _read_bytes(path))
     raise DatasetError(path, "not a PNG or JPEG file (bad signature)")

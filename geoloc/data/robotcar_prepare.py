@@ -153,6 +153,8 @@ def _prepare_date(
 
     out_dir = prepared_dir(root, date) / f"centre_{size}"
     out_dir.mkdir(parents=True, exist_ok=True)
+    for leftover in out_dir.glob(".*.png"):  # temporary files of an interrupted run
+        leftover.unlink()
     # The raw size is the same for every frame of a traverse; take it from the first.
     raw_wh = check_image(raw_dir / f"{kept_stamps[0]}.png")
     expected = short_side_size(raw_wh[0], raw_wh[1], size)

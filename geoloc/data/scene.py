@@ -22,6 +22,7 @@ import hashlib
 import json
 import os
 import tempfile
+import warnings
 from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any, Literal
@@ -158,10 +159,19 @@ class Scene(ABC):
             mean = t.mean(0)
             std = t.std(0) if t.shape[0] > 1 else torch.ones(3, dtype=torch.float64)
             std = torch.where(std > 0, std, torch.ones_like(std))
-            write_json_atomic(
-                path,
-                {"key": key, "frames": int(t.shape[0]), "mean": mean.tolist(), "std": std.tolist()},
-            )
+            record = {
+                "key": key,
+                "frames": int(t.shape[0]),
+                "mean": mean.tolist(),
+                "std": std.tolist(),
+            }
+            try:
+                write_json_atomic(path, record)
+            except OSError as err:  # a read-only dataset still opens; the numbers are in memory
+                warnings.warn(
+                    f"{path}: could not cache translation statistics ({err}); pass cache_dir=",
+                    stacklevel=2,
+                )
         if not bool((std > 0).all()) or not bool(torch.isfinite(mean).all()):
             raise ValueError(
                 f"translation_stats: std must be positive and finite, got {std.tolist()}"
