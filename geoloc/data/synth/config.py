@@ -33,11 +33,11 @@ class SynthConfig:
     planned path, plus a handheld shake of about ``jitter_m`` / ``jitter_deg``.
     Hard cases (``*_strength`` in ``[0, 1]``):
 
-    - ``textureless``: the south wall, the ceiling and a floor strip along the south wall
+    - ``textureless``: the near wall (z = 0), the ceiling and a floor strip along it
       fade to one flat colour (1 = perfectly flat).
-    - ``repetitive``: the brick wall (west) and the staircase (east) become perfectly periodic
+    - ``repetitive``: the brick wall (x = 0) and the staircase (x = 8) become perfectly periodic
       (1 = every brick and every step identical; 0 = each one has its own colour).
-    - ``lookalike``: the two alcoves in the north wall get the same textures (1 = identical,
+    - ``lookalike``: the two alcoves in the far wall (z = 6) get the same textures (1 = identical,
       so a view into either one renders the same image); each sequence looks into each
       alcove for ``lookalike_dwell`` frames after approaching it on a different path.
 

@@ -9,10 +9,10 @@ rest at each keyframe, and never leaves the box spanned by two consecutive keyfr
 the camera never leaves :data:`~geoloc.data.synth.scene.FREE_LO` .. ``FREE_HI``. A small
 smooth shake (a few random sinusoids per degree of freedom) is added on top.
 
-Orientation: yaw about the world up axis (0 = looking north, +z; positive turns towards
+Orientation: yaw about the world up axis (0 = looking along +z; positive turns towards
 +x), pitch up, roll about the optical axis. The pose is built with geoloc.geometry as
 ``T(t) Ry(yaw) R0 Rx(pitch) Rz(roll)``, ``R0`` turning the camera frame (x right, y down,
-z forward) into the world frame (y up) while looking north.
+z forward) into the world frame (y up) while looking along +z (+x is then on the left).
 
 Which function to use: :func:`camera_path`.
 """
@@ -41,13 +41,13 @@ _MIN_GAP = 4.0  # frames between keyframes, at least
 _POIS = {
     "bricks": ((0.0, 1.3, 3.0), (1.6, 1.2, 1.6), (3.5, 1.7, 4.3)),
     "stairs": ((7.5, 0.8, 1.9), (4.5, 1.2, 1.5), (6.3, 1.7, 3.2)),
-    "east-poster": ((8.0, 1.55, 4.05), (4.5, 1.2, 3.2), (6.4, 1.7, 4.4)),
-    "flat-wall": ((3.5, 1.3, 0.0), (2.0, 1.2, 2.8), (5.5, 1.7, 4.3)),
+    "poster-x8": ((8.0, 1.55, 4.05), (4.5, 1.2, 3.2), (6.4, 1.7, 4.4)),
+    "flat-wall-z0": ((3.5, 1.3, 0.0), (2.0, 1.2, 2.8), (5.5, 1.7, 4.3)),
     "table": ((3.5, 0.75, 0.6), (2.5, 1.3, 2.0), (4.5, 1.8, 3.0)),
-    "north-poster": ((4.0, 1.6, 6.0), (3.4, 1.2, 3.2), (4.6, 1.7, 4.4)),
+    "poster-z6": ((4.0, 1.6, 6.0), (3.4, 1.2, 3.2), (4.6, 1.7, 4.4)),
     "cabinet": ((0.8, 1.0, 5.25), (1.6, 1.2, 3.4), (3.0, 1.7, 4.3)),
     "pillar": ((7.2, 1.2, 5.25), (5.2, 1.2, 3.4), (6.6, 1.7, 4.3)),
-    "south-poster": ((5.9, 1.5, 0.0), (4.5, 1.2, 2.5), (6.6, 1.7, 4.0)),
+    "poster-z0": ((5.9, 1.5, 0.0), (4.5, 1.2, 2.5), (6.6, 1.7, 4.0)),
 }
 
 
@@ -148,7 +148,8 @@ class _Planner:
         self._beside(name, spot, leave, speed=_GLANCE)
 
     def _beside(self, name: str, spot: np.ndarray, side: float, speed: float) -> None:
-        """Stand beside the alcove's spot looking along the wall to ``side`` (-1 west, +1 east)."""
+        """Stand beside the alcove's spot, looking along the wall towards x = 0 (``side`` -1)
+        or x = 8 (+1)."""
         position = alcove_point(name, spot + np.array([0.7 * side, 0.0, -0.4]))
         self.add(position, alcove_point(name, np.array([2.5 * side, 1.3, -0.5])), speed=speed)
 

@@ -83,7 +83,7 @@ class Renderer:
         self._inv_texel = np.float32(1.0 / scene.texel_m)
 
     def _visible_rects(self, R: np.ndarray, t: np.ndarray) -> list[tuple[int, int, int, int, int]]:
-        """``(box, v0, v1, u0, u1)`` for every object whose corners are not all behind the camera."""
+        """``(box, v0, v1, u0, u1)``: pixel rectangles of the objects not all behind the camera."""
         width, height = self.size
         cam = (self._corners - t) @ R  # world -> camera for row vectors: R^T (X - t)
         z = cam[..., 2]

@@ -1,6 +1,7 @@
 """The synthetic room: axis-aligned boxes with baked, textured and shaded faces.
 
-World frame: x east, y up, z north, metres; the room is the box ``[0, 8] x [0, 3] x [0, 6]``
+World frame: x and z horizontal, y up, metres (right-handed: looking along +z, +x is on
+the left); the room is the box ``[0, 8] x [0, 3] x [0, 6]``
 (floor ``y = 0``). Every object is an axis-aligned box ``[lo, hi]``; box 0 is the room,
 seen from inside, the others are seen from outside. Face ``f = 2 * axis + side`` of a box
 lies at ``lo[axis]`` (side 0) or ``hi[axis]`` (side 1); its texture's columns run along
@@ -10,12 +11,12 @@ factor per face, baked into the texture together with the colour.
 
 Layout (the paper's hard cases are named in brackets):
 
-- north wall (z = 6): two alcoves built from the same local boxes at x = 2 and x = 6
-  [look-alike places], a poster between them; a cabinet in the north-west corner and a
-  pillar in the north-east corner, each distinct, so the way into each alcove differs;
-- west wall: bricks [repetitive]; east wall: a staircase of identical steps [repetitive]
-  and a poster; south wall, ceiling and a floor strip along the south wall: flat
-  [texture-less]; a table by the south wall; smoothly varying colours everywhere else.
+- far wall (z = 6): two alcoves built from the same local boxes at x = 2 and x = 6
+  [look-alike places], a poster between them; a cabinet in the corner at x = 0 and a
+  pillar in the corner at x = 8, each distinct, so the way into each alcove differs;
+- wall x = 0: bricks [repetitive]; wall x = 8: a staircase of identical steps
+  [repetitive] and a poster; near wall (z = 0), ceiling and a floor strip along the near
+  wall: flat [texture-less]; a table by the near wall; smoothly varying colours elsewhere.
 
 The camera stays in :data:`FREE_LO` .. :data:`FREE_HI`, a box that no object enters.
 """
@@ -53,7 +54,7 @@ _ALCOVE_WALL_Z = 6.0
 _LIGHTS = ((np.array([0.35, 1.0, -0.45]), 0.4), (np.array([-0.6, 0.2, 0.5]), 0.15))
 _AMBIENT = 0.45
 
-# Alcove boxes in alcove coordinates (x from the alcove centre, y up, z from the north wall).
+# Alcove boxes in alcove coordinates (x from the alcove centre, y up, z from the far wall).
 _ALCOVE_BOXES = {
     "back": ((-0.6, 0.0, -0.04), (0.6, 2.4, 0.0)),
     "fin-left": ((-0.75, 0.0, -1.0), (-0.6, 2.4, 0.0)),
@@ -97,7 +98,7 @@ def _rng(seed: int, *keys: int) -> np.random.Generator:
 def _face_grid(
     lo: np.ndarray, hi: np.ndarray, face: int, texel: float, origin: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Texel centres of a face: in-plane metres ``u``, ``v`` and 3D points relative to ``origin``."""
+    """Texel centres of a face: in-plane metres ``u``, ``v``, 3D points relative to ``origin``."""
     axis, side = divmod(face, 2)
     ua, va = UV_AXES[axis]
     nu = max(1, int(np.ceil((hi[ua] - lo[ua]) / texel - 1e-9)))
@@ -161,27 +162,27 @@ def _room(config: SynthConfig) -> Box:
 
     def paint(face: int, u, v, pts):
         rng = _rng(seed, 0, face)
-        if face == 0:  # west wall: bricks
+        if face == 0:  # wall x = 0: bricks
             variation = rng.uniform(-0.22, 0.22, size=(40, 64, 3))
             base = np.array([0.62, 0.30, 0.22])
             field = textures.colour_field(rng, pts, np.zeros(3), 0.25)
             colours = base + (1.0 - rep_s) * variation
             rgb = textures.bricks(u, v, (0.25, 0.085), 0.012, colours, np.array([0.8, 0.78, 0.74]))
             return rgb + (1.0 - rep_s) * field
-        if face == 1:  # east wall
+        if face == 1:  # wall x = 8
             rgb = _regular(rng, pts, (0.35, 0.45, 0.65), 0.35, texel)
             return _paste_poster(rng, rgb, u, v, (3.4, 4.7, 1.0, 2.1))
-        if face == 2:  # floor, with a flat strip along the south wall
+        if face == 2:  # floor, with a flat strip along the near wall
             rgb = _regular(rng, pts, (0.55, 0.45, 0.33), 0.3, texel)
             return _flatten(rgb, (0.5, 0.47, 0.44), flat_s, (v < 1.4).astype(np.float32))
         if face == 3:  # ceiling
             rgb = _regular(rng, pts, (0.8, 0.8, 0.78), 0.2, texel)
             return _flatten(rgb, (0.86, 0.86, 0.84), flat_s)
-        if face == 4:  # south wall
+        if face == 4:  # near wall (z = 0)
             rgb = _regular(rng, pts, (0.6, 0.62, 0.45), 0.35, texel)
             rgb = _paste_poster(rng, rgb, u, v, (5.2, 6.6, 1.0, 2.0))
             return _flatten(rgb, (0.78, 0.76, 0.7), flat_s)
-        rgb = _regular(rng, pts, (0.55, 0.5, 0.6), 0.3, texel)  # north wall
+        rgb = _regular(rng, pts, (0.55, 0.5, 0.6), 0.3, texel)  # far wall (z = 6)
         return _paste_poster(rng, rgb, u, v, (3.35, 4.65, 1.0, 2.2))
 
     _paint_box(room, texel, np.zeros(3), paint, inside=True)

@@ -150,7 +150,7 @@ def _metadata(config: SynthConfig, splits: dict[str, list[int]], lookalike: dict
         },
         "depth": {"kind": "z-depth", "unit": "mm", "invalid": DEPTH_INVALID},
         "frames": {
-            "world": "x east, y up, z north, metres, floor at y = 0",
+            "world": "x, z horizontal, y up, metres, floor at y = 0",
             "camera": "x right, y down, z forward",
             "pose": "camera-to-world",
         },
