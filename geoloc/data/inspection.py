@@ -49,7 +49,9 @@ def inspect_scene(
     translations: list[torch.Tensor] = []
     step_t: list[torch.Tensor] = []
     step_r: list[torch.Tensor] = []
-    for split in ("train", "test"):
+    for split in ("train", "val", "test"):
+        if not scene.has_split(split):
+            continue
         seqs = scene.raw_sequences(split)
         summary["frames"][split] = sum(len(s) for s in seqs)
         summary["sequences"][split] = [{"name": s.name, "frames": len(s)} for s in seqs]

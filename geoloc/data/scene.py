@@ -36,13 +36,13 @@ from geoloc.geometry._validate import pose_data
 
 __all__ = ["DATASETS", "Scene", "Split", "open_scene"]
 
-Split = Literal["train", "test"]
+Split = Literal["train", "val", "test"]
 DATASETS = ("7scenes", "cambridge", "robotcar", "tum")
 
 
 def _check_split(split: str) -> None:
-    if split not in ("train", "test"):
-        raise ValueError(f"split: expected 'train' or 'test', got {split!r}")
+    if split not in ("train", "val", "test"):
+        raise ValueError(f"split: expected 'train', 'val' or 'test', got {split!r}")
 
 
 def image_list_key(sequences: list[Sequence], extra: str = "") -> str:
@@ -108,6 +108,8 @@ class Scene(ABC):
         """The split's sequences with their poses as on disk (metres, not normalized)."""
         _check_split(split)
         if split not in self._raw:
+            if not self.has_split(split):
+                raise DatasetError(self.root, f"scene {self.name!r} has no {split} split")
             seqs = self._read_split(split)
             if not seqs:
                 raise DatasetError(self.root, f"scene {self.name!r} has no {split} sequences")
@@ -120,8 +122,20 @@ class Scene(ABC):
             self._raw[split] = seqs
         return self._raw[split]
 
+    def has_split(self, split: Split) -> bool:
+        """Whether the scene defines ``split`` (every scene has train and test; "val" is optional)."""
+        _check_split(split)
+        return split != "val" or self._has_val()
+
+    def _has_val(self) -> bool:
+        return False
+
     def sequences(self, split: Split) -> list[Sequence]:
-        """The split's sequences, translations normalized when :attr:`translation_stats` is set."""
+        """The split's sequences, translations normalized when :attr:`translation_stats` is set.
+
+        ``split`` is "train", "test", or "val" where :meth:`has_split` says the scene has one
+        (7-Scenes-format scenes with a ``ValSplit.txt``, as ``geoloc synth`` writes).
+        """
         raw = self.raw_sequences(split)
         stats = self.translation_stats
         if stats is None:

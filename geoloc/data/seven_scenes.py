@@ -1,6 +1,7 @@
 """Microsoft 7-Scenes on disk.
 
-Layout: ``<root>/<scene>/TrainSplit.txt`` and ``TestSplit.txt`` with lines ``sequenceN``
+Layout: ``<root>/<scene>/TrainSplit.txt`` and ``TestSplit.txt`` (and optionally
+``ValSplit.txt``, as ``geoloc synth`` writes) with lines ``sequenceN``
 (N not zero-padded) naming folders ``seq-NN``; each holds ``frame-XXXXXX.color.png``
 (640x480 RGB), ``frame-XXXXXX.depth.png`` (16-bit mm, unused here) and
 ``frame-XXXXXX.pose.txt``: a 4x4 camera-to-world matrix, rows of tab-separated numbers in
@@ -25,6 +26,7 @@ __all__ = ["SevenScenes", "read_pose_matrix", "read_split_file"]
 
 _FRAME = re.compile(r"^frame-(\d+)\.(color\.png|pose\.txt)$")
 _SPLIT_LINE = re.compile(r"^sequence(\d+)$")
+_SPLIT_FILES = {"train": "TrainSplit.txt", "val": "ValSplit.txt", "test": "TestSplit.txt"}
 
 
 def read_split_file(path: Path) -> list[int]:
@@ -86,8 +88,11 @@ class SevenScenes(Scene):
     def default_cache_dir(self) -> Path:
         return self.scene_dir / ".geoloc_cache"
 
+    def _has_val(self) -> bool:
+        return (self.scene_dir / _SPLIT_FILES["val"]).is_file()
+
     def _read_split(self, split: Split) -> list[Sequence]:
-        split_file = self.scene_dir / ("TrainSplit.txt" if split == "train" else "TestSplit.txt")
+        split_file = self.scene_dir / _SPLIT_FILES[split]
         return [self._read_sequence(f"seq-{n:02d}") for n in read_split_file(split_file)]
 
     def _read_sequence(self, name: str) -> Sequence:

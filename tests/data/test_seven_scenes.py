@@ -111,3 +111,16 @@ def test_missing_scene_folder(tmp_path: Path) -> None:
         open_scene("7scenes", tmp_path, "office")
     with pytest.raises(ValueError, match="dataset: expected one of"):
         open_scene("scannet", tmp_path, "office")
+
+
+def test_optional_validation_split(chess) -> None:
+    root, _ = chess
+    scene = open_scene("7scenes", root, "chess")
+    assert not scene.has_split("val")
+    with pytest.raises(DatasetError, match="has no val split"):
+        scene.sequences("val")
+    (root / "chess" / "ValSplit.txt").write_text("sequence2\n")
+    scene = open_scene("7scenes", root, "chess")
+    assert scene.has_split("val") and [s.name for s in scene.sequences("val")] == ["seq-02"]
+    with pytest.raises(ValueError, match="split: expected"):
+        scene.sequences("validation")
