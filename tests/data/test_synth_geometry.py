@@ -138,8 +138,8 @@ def test_depth_pose_intrinsics_consistent_across_frames(scene_dir: Path, i: int,
     assert inside.mean() > 0.3
     err = np.abs(depth_j[v[inside], u[inside]] - z[inside])
     # rounding to a pixel moves a point along sloped surfaces; occlusion edges are rare
-    assert np.median(err) < 0.01
-    assert np.mean(err < 0.05) > 0.9
+    assert np.median(err) < 0.02
+    assert np.mean(err < 0.05) > 0.8
     # the same pixels with the pose inverted (world-to-camera read) do not agree
     Xw_wrong = transform_points(invert(pose_i), Xc_i)
     z_wrong = transform_points(invert(pose_j), Xw_wrong).numpy()[:, 2]

@@ -90,16 +90,19 @@ def test_lookalike_strength_and_switch() -> None:
 
 def test_sequence_disambiguates_lookalike_visits(tmp_path: Path) -> None:
     root = synthesize_scene(
-        tmp_path, size=(32, 24), train_seqs=2, test_seqs=0, val_seqs=0, frames=300, texel_m=0.05
+        tmp_path, size=(32, 24), train_seqs=2, test_seqs=0, val_seqs=0, texel_m=0.05
     )
     meta = json.loads((root / "scene.json").read_text())["lookalike"]
     assert meta["sequences_passing"] == ["seq-01", "seq-02"]
     before = {"A": [], "B": []}
     for seq, runs in meta["views"].items():
-        assert runs["A"] and runs["B"], f"{seq} should look into both alcoves"
         for name, spans in runs.items():
-            for first, last in spans:
-                assert 3 <= last - first + 1 <= 16  # a glance: shorter than a few clips
+            lengths = [last - first + 1 for first, last in spans]
+            # each sequence glances into each alcove (dwell 3 + turning in and out) ...
+            assert max(lengths, default=0) >= 6, f"{seq} should look into alcove {name}"
+            # ... briefly: a clip a little longer than the glance always sees its lead-in
+            assert max(lengths) <= 16
+            for first, _ in spans:
                 if first >= 8:
                     path = root / seq / f"frame-{first - 8:06d}.color.png"
                     before[name].append(cv2.imread(str(path)).astype(np.float64))

@@ -52,7 +52,7 @@ class SynthConfig:
     train_seqs: int = 4
     test_seqs: int = 2
     val_seqs: int = 1
-    frames: int = 300
+    frames: int = 400
     step_m: float = 0.03
     turn_deg: float = 2.5
     jitter_m: float = 0.01

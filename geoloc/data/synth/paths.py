@@ -1,10 +1,10 @@
 """Handheld-like camera paths through the synthetic room, as camera-to-world SE3 poses.
 
 A path is planned as keyframes (position, yaw, pitch) at integer frame times: a tour of
-points of interest (posters, bricks, stairs, the flat wall, furniture) in random order, and
-in every round of the tour one visit to each look-alike alcove: approach it, then look
-straight into it from a standard spot for ``lookalike_dwell`` frames. Keyframes are joined
-by monotone cubic (Fritsch-Carlson) interpolation per coordinate, which is C1, comes to
+points of interest (posters, bricks, stairs, the flat wall, furniture) in random order, with
+one visit to each look-alike alcove in every round of the tour: come in from one side,
+look straight into it from a standard spot for ``lookalike_dwell`` frames, turn away
+quickly. Keyframes are joined by monotone cubic (Fritsch-Carlson) interpolation per coordinate, which is C1, comes to
 rest at each keyframe, and never leaves the box spanned by two consecutive keyframes, so
 the camera never leaves :data:`~geoloc.data.synth.scene.FREE_LO` .. ``FREE_HI``. A small
 smooth shake (a few random sinusoids per degree of freedom) is added on top.
@@ -49,6 +49,9 @@ _POIS = {
     "pillar": ((7.2, 1.2, 5.25), (5.2, 1.2, 3.4), (6.6, 1.7, 4.3)),
     "poster-z0": ((5.9, 1.5, 0.0), (4.5, 1.2, 2.5), (6.6, 1.7, 4.0)),
 }
+
+
+_BETWEEN = ("cabinet", "pillar", "poster-z6")  # points of interest by the far wall
 
 
 def look_angles(position: np.ndarray, target: np.ndarray) -> tuple[float, float]:
@@ -159,15 +162,17 @@ def camera_path(config: SynthConfig, sequence: int) -> pp.LieTensor:
     rng = np.random.default_rng([config.seed, 2, sequence])
     plan = _Planner(config, rng)
     generic = sorted(_POIS)
-    while not plan.times or plan.times[-1] < config.frames - 1:
-        # Each round: two random points of interest and both alcoves, never back to back.
-        for stop, alcove in zip(
-            rng.permutation(generic)[:2].tolist(),
-            rng.permutation(list(ALCOVE_CENTRES_X)).tolist(),
-            strict=True,
-        ):
-            plan.visit(stop)
-            plan.visit_alcove(alcove, config.lookalike_dwell)
+    plan.visit(generic[int(rng.integers(len(generic)))])  # start somewhere, not at an alcove
+    while plan.times[-1] < config.frames - 1:
+        # Each round: the nearer alcove, a point of interest by the far wall (so the two
+        # glances are never back to back, nor far apart in time), the other alcove, then
+        # any point of interest.
+        here = plan.states[-1][:3]
+        alcoves = sorted(ALCOVE_CENTRES_X, key=lambda n: abs(ALCOVE_CENTRES_X[n] - here[0]))
+        plan.visit_alcove(alcoves[0], config.lookalike_dwell)
+        plan.visit(_BETWEEN[int(rng.integers(len(_BETWEEN)))])
+        plan.visit_alcove(alcoves[1], config.lookalike_dwell)
+        plan.visit(generic[int(rng.integers(len(generic)))])
     if len(plan.times) == 1:
         plan.hold(1)
     times = np.array(plan.times)
