@@ -434,9 +434,10 @@ def _train(
                 fps = frames_since / max(now - tick, 1e-9)
                 tick, frames_since = now, 0
                 bar.show(step, epoch, mean_loss, fps)
-                if log is not None:
+                part_means = {k: float(dist.mean(v.detach())) for k, v in parts.items()}
+                if log is not None:  # (the means above are collectives: every process takes part)
                     row = {"step": step, "epoch": epoch, "loss": mean_loss, "frames_per_s": fps}
-                    row.update({k: float(dist.mean(v.detach())) for k, v in parts.items()})
+                    row.update(part_means)
                     for name, w in loss_weights(loss).items():
                         row[f"{name}.beta"], row[f"{name}.gamma"] = w["beta"], w["gamma"]
                     log.log(row)
