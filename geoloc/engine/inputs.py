@@ -1,8 +1,10 @@
 """From a dataset on disk to the clip datasets a run trains, validates and tests on.
 
-Conventions: the validation split is held out of the *training* sequences (``data.val_sequences``
-names them; by default the last training sequence when there are at least two, and none when
-there is one); test sequences are never used for validation or statistics. Pixel statistics (the
+Conventions: validation sequences are never test sequences. ``data.val_sequences`` names them
+(training sequences named there are held out of training); by default a scene's own validation
+split is used (``ValSplit.txt``, as ``geoloc synth`` writes), else the last training sequence
+is held out when there are at least two, else there is no validation (and no ``best.pt``).
+Test sequences are never used for validation or statistics. Pixel statistics (the
 per-scene mean image the paper subtracts) are computed from the remaining training sequences
 and stored in every checkpoint, so evaluation normalizes its images exactly as training did.
 
@@ -52,35 +54,42 @@ class RunData:
 
 
 def open_run_scene(dataset: str, root: str | Path, scene: str, cfg: Config) -> Any:
-    """``open_scene`` and read both splits now, so that bad data fails before any training."""
+    """``open_scene`` and read every split now, so that bad data fails before any training."""
     root = Path(root)
     if not root.exists():
         raise FileNotFoundError(f"--root {root}: no such folder")
     s = open_scene(dataset, root, scene, **cfg.data.scene_options)
-    s.sequences("train")
-    s.sequences("test")
+    for split in ("train", "val", "test"):
+        if s.has_split(split):
+            s.sequences(split)
     return s
 
 
-def split_train_val(train: list[Sequence], test: list[Sequence], cfg: Config) -> tuple[list, list]:
+def split_train_val(scene: Any, cfg: Config) -> tuple[list[Sequence], list[Sequence]]:
     """``(train, val)`` sequences by ``data.val_sequences`` (see the module docstring)."""
+    train, test = scene.sequences("train"), scene.sequences("test")
+    own_val = scene.sequences("val") if scene.has_split("val") else []
     names = [s.name for s in train]
     wanted = cfg.data.val_sequences
     if wanted is None:
+        if own_val:  # the scene's own validation split (ValSplit.txt)
+            return train, own_val
         wanted = names[-1:] if len(names) >= 2 else []
     test_names = {s.name for s in test}
+    val_names = [s.name for s in own_val]
     for name in wanted:
         if name in test_names:
             raise ConfigError(
                 f"data.val_sequences: {name!r} is a test sequence; validation must be held out "
                 "of the training sequences"
             )
-        if name not in names:
+        if name not in names and name not in val_names:
             raise ConfigError(
-                f"data.val_sequences: no training sequence {name!r} (training sequences: "
-                f"{', '.join(names)})"
+                f"data.val_sequences: no training or validation sequence {name!r} (training "
+                f"sequences: {', '.join(names)}"
+                + (f"; validation: {', '.join(val_names)})" if val_names else ")")
             )
-    val = [s for s in train if s.name in wanted]
+    val = [s for s in [*train, *own_val] if s.name in wanted]
     rest = [s for s in train if s.name not in wanted]
     if not rest:
         raise ConfigError("data.val_sequences: holds out every training sequence; none left")
@@ -109,7 +118,7 @@ def stats_from_state(state: dict[str, Any] | None) -> ImageStatistics | None:
 
 def build_datasets(scene: Any, cfg: Config, stats: ImageStatistics | None = None) -> RunData:
     """Train and validation clip datasets; ``stats`` from a checkpoint, else computed."""
-    train, val = split_train_val(scene.sequences("train"), scene.sequences("test"), cfg)
+    train, val = split_train_val(scene, cfg)
     if stats is None and cfg.data.normalization != "none":
         stats = compute_statistics(train, size=cfg.data.shorter_side)
     d = cfg.data

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -21,6 +22,7 @@ from geoloc.engine import checkpoint as ck
 from geoloc.engine import losses
 from geoloc.engine.config import ConfigError, load_config
 from geoloc.engine.distributed import EpochBatchSampler
+from geoloc.engine.inputs import split_train_val
 from geoloc.engine.rundir import RunDirError
 from geoloc.engine.training import NonFiniteLossError, train
 from tests.engine.conftest import REPO, SCENE, write_config
@@ -283,3 +285,44 @@ def test_config_conflicts() -> None:
         resolve_config(None, max_steps=2, epochs=1)
     cfg = resolve_config(None, model="mapnet", variant="full", epochs=3)
     assert (cfg.model.name, cfg.train.epochs, cfg.train.max_steps) == ("mapnet", 3, None)
+
+
+class _FakeScene:
+    def __init__(self, train: list[str], test: list[str], val: list[str]) -> None:
+        self.splits = {
+            k: [SimpleNamespace(name=n) for n in v]
+            for k, v in (("train", train), ("test", test), ("val", val))
+        }
+
+    def sequences(self, split: str) -> list:
+        return self.splits[split]
+
+    def has_split(self, split: str) -> bool:
+        return bool(self.splits[split])
+
+
+def _names(seqs: list) -> list[str]:
+    return [s.name for s in seqs]
+
+
+def test_validation_split_choice() -> None:
+    cfg = load_config()
+    tr, va = split_train_val(_FakeScene(["a", "b", "c"], ["t"], []), cfg)
+    assert (_names(tr), _names(va)) == (["a", "b"], ["c"])  # the last training sequence
+    tr, va = split_train_val(_FakeScene(["a", "b"], ["t"], ["v"]), cfg)
+    assert (_names(tr), _names(va)) == (["a", "b"], ["v"])  # the scene's ValSplit
+    tr, va = split_train_val(_FakeScene(["a"], ["t"], []), cfg)
+    assert (_names(tr), _names(va)) == (["a"], [])  # nothing to spare
+    named = load_config(overrides={"data": {"val_sequences": ["a", "v"]}})
+    tr, va = split_train_val(_FakeScene(["a", "b"], ["t"], ["v"]), named)
+    assert (_names(tr), _names(va)) == (["b"], ["a", "v"])
+    for bad, msg in (
+        (["t"], "is a test sequence"),
+        (["zz"], "no training or validation"),
+        (["a", "b"], "every training sequence"),
+    ):
+        with pytest.raises(ConfigError, match=msg):
+            split_train_val(
+                _FakeScene(["a", "b"], ["t"], []),
+                load_config(overrides={"data": {"val_sequences": bad}}),
+            )
