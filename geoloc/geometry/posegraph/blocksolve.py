@@ -1,17 +1,18 @@
 """Block-banded normal equations of a pose graph, solved by batched block cyclic reduction.
 
-Layout: the ``N`` nodes are grouped into ``n = ceil(N / b)`` super-nodes of ``b`` consecutive
-nodes, where ``b`` is the graph's bandwidth (the largest ``|i - j|`` over its edges, 1 for a
-chain). Every edge then joins nodes in the same or in neighbouring super-nodes, so the
-``6N x 6N`` Gauss-Newton matrix is block *tridiagonal* with ``s x s`` blocks, ``s = 6 b``:
-diagonal blocks ``D[k] = H[k, k]`` and sub-diagonal blocks ``A[k] = H[k, k-1]`` (``A[0]``
-is zero). Padding nodes (up to ``n b``) get identity diagonal blocks and zero right-hand sides.
-A graph whose bandwidth is at least half its length is stored as one dense block (``n = 1``).
+Layout (component-first, see :mod:`.soa`): the ``N`` nodes are grouped into
+``n = ceil(N / b)`` super-nodes of ``b`` consecutive nodes, ``b`` the graph's bandwidth (the
+largest ``|i - j|`` over its edges: 1 for a chain). Every edge then joins nodes of the same or
+of neighbouring super-nodes, so the ``6N x 6N`` Gauss-Newton matrix of each window is block
+*tridiagonal* with ``s x s`` blocks, ``s = 6 b``: diagonal blocks ``D[:, :, k] = H[k, k]`` and
+sub-diagonal blocks ``A[:, :, k] = H[k, k-1]`` (``A[:, :, 0]`` is zero), stored
+``(s, s, n, B)``. Padding nodes get identity blocks and zero right-hand sides. A graph whose
+bandwidth is at least half its length is one dense block (``n = 1``).
 
-Cyclic reduction eliminates the odd super-nodes in one batched step, which leaves a block
-tridiagonal system of half the size on the even ones (its Schur complement), recurses, and
-back-substitutes: ``O(log n)`` sequential levels of batched ``s x s`` solves and products,
-``O(N b^2)`` work and memory in total. Every operation is an ordinary differentiable torch op.
+Cyclic reduction eliminates the odd super-nodes in one batched step, leaving a block
+tridiagonal system of half the size on the even ones (their Schur complement), recurses, and
+back-substitutes: ``ceil(log2 n)`` sequential levels of batched ``s x s`` Cholesky solves and
+products, ``O(N b^2)`` work and memory in all. All operations are differentiable torch ops.
 
 Which function to use: :class:`BlockLayout` to assemble, :func:`solve_block_tridiagonal` to solve.
 """
@@ -20,71 +21,108 @@ from __future__ import annotations
 
 import torch
 
+from geoloc.geometry.posegraph import soa
+
 __all__ = ["BlockLayout", "solve_block_tridiagonal"]
 
 
-def _shift_down(x: torch.Tensor) -> torch.Tensor:
-    """``y[:, k] = x[:, k-1]``, ``y[:, 0] = 0`` along dimension 1."""
-    return torch.cat([torch.zeros_like(x[:, :1]), x[:, :-1]], dim=1)
+def _shift_down(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """``y[k] = x[k-1]``, ``y[0] = 0`` along ``dim``."""
+    zero = torch.zeros_like(x.narrow(dim, 0, 1))
+    return torch.cat([zero, x.narrow(dim, 0, x.shape[dim] - 1)], dim=dim)
+
+
+# Systems of at most this many super-nodes are solved by sequential block elimination, which
+# does half the work of a cyclic reduction level but one step per super-node.
+SEQUENTIAL_MAX = 8
+
+
+def _solve_sequential(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """Block LDL^T (block Thomas) elimination, ``n`` sequential steps."""
+    s, _, n, _ = D.shape
+    S = D[:, :, 0]
+    y = rhs[:, 0]
+    X: list[torch.Tensor] = []
+    z: list[torch.Tensor] = []
+    for i in range(1, n):
+        Ai = A[:, :, i]
+        sol = soa.spd_solve(S, torch.cat([soa.mt(Ai), y[:, None]], dim=1))
+        X.append(sol[:, :s])
+        z.append(sol[:, s])
+        update = soa.mm(Ai, sol)
+        S = D[:, :, i] - update[:, :s]
+        y = rhs[:, i] - update[:, s]
+    x = soa.spd_solve(S, y[:, None])[:, 0]
+    xs = [x]
+    for i in range(n - 2, -1, -1):
+        x = z[i] - (X[i] * x[None]).sum(1)
+        xs.append(x)
+    return torch.stack(xs[::-1], dim=1)
 
 
 def solve_block_tridiagonal(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
-    """Solve ``H x = rhs`` for a symmetric positive definite block tridiagonal ``H``.
+    """Solve ``H x = rhs`` for SPD block tridiagonal ``H``.
 
     Args:
-        D: ``(B, n, s, s)`` diagonal blocks ``H[k, k]``.
-        A: ``(B, n, s, s)`` sub-diagonal blocks ``H[k, k-1]`` (``A[:, 0]`` is not read).
-        rhs: ``(B, n, s)``.
+        D: ``(s, s, n, B)`` diagonal blocks ``H[k, k]``.
+        A: ``(s, s, n, B)`` sub-diagonal blocks ``H[k, k-1]`` (``A[:, :, 0]`` is not read).
+        rhs: ``(s, n, B)``.
 
     Returns:
-        ``x`` ``(B, n, s)``.
+        ``x`` ``(s, n, B)``.
     """
-    B, n, s, _ = D.shape
-    if n == 1:
-        return torch.linalg.solve(D[:, 0], rhs[:, 0]).unsqueeze(1)
+    s, _, n, B = D.shape
+    if n <= SEQUENTIAL_MAX:
+        return _solve_sequential(D, A, rhs)
     if n % 2:
-        eye = torch.eye(s, dtype=D.dtype, device=D.device).expand(B, 1, s, s)
-        D = torch.cat([D, eye], dim=1)
-        A = torch.cat([A, torch.zeros_like(A[:, :1])], dim=1)
+        eye = torch.eye(s, dtype=D.dtype, device=D.device)[:, :, None, None].expand(s, s, 1, B)
+        D = torch.cat([D, eye], dim=2)
+        A = torch.cat([A, torch.zeros_like(A[:, :, :1])], dim=2)
         rhs = torch.cat([rhs, torch.zeros_like(rhs[:, :1])], dim=1)
-    # Odd node 2k+1 couples to even 2k through Ao[k] = H[2k+1, 2k] and to even 2k+2
-    # through An[k] = H[2k+2, 2k+1] (zero past the end).
-    Ao = A[:, 1::2]
-    An = torch.cat([A[:, 2::2], torch.zeros_like(A[:, :1])], dim=1)
-    sol = torch.linalg.solve(
-        D[:, 1::2], torch.cat([Ao, An.mT, rhs[:, 1::2, :, None]], dim=-1)
-    )  # [Do^-1 Ao, Do^-1 An^T, Do^-1 b_odd]
-    X1, X2, y = sol[..., :s], sol[..., s : 2 * s], sol[..., 2 * s]
-    left = Ao.mT @ sol  # contributions of the odd node to the right of each even one
-    right = _shift_down(An @ sol)  # ... and of the odd node to its left
-    D_even = D[:, 0::2] - left[..., :s] - right[..., s : 2 * s]
-    A_even = -right[..., :s]
-    b_even = rhs[:, 0::2] - left[..., 2 * s] - right[..., 2 * s]
+    # Odd super-node 2k+1 couples to 2k through Ao[k] = H[2k+1, 2k] and to 2k+2 through
+    # An[k] = H[2k+2, 2k+1] (zero past the end).
+    Ao = A[:, :, 1::2]
+    An = torch.cat([A[:, :, 2::2], torch.zeros_like(A[:, :, :1])], dim=2)
+    sol = soa.spd_solve(D[:, :, 1::2], torch.cat([Ao, soa.mt(An), rhs[:, None, 1::2]], dim=1))
+    left = soa.mm(soa.mt(Ao), sol)  # what each even node gets from the odd node after it
+    right = _shift_down(soa.mm(An, sol), 2)  # ... and from the odd node before it
+    D_even = D[:, :, 0::2] - left[:, :s] - right[:, s : 2 * s]
+    A_even = -right[:, :s]
+    b_even = rhs[:, 0::2] - left[:, 2 * s] - right[:, 2 * s]
     x_even = solve_block_tridiagonal(D_even, A_even, b_even)
     x_next = torch.cat([x_even[:, 1:], torch.zeros_like(x_even[:, :1])], dim=1)
-    x_odd = y - (X1 @ x_even[..., None]).squeeze(-1) - (X2 @ x_next[..., None]).squeeze(-1)
-    x = torch.stack([x_even, x_odd], dim=2).reshape(B, -1, s)
-    return x[:, :n]
+    x_odd = (
+        sol[:, 2 * s]
+        - (sol[:, :s] * x_even[None]).sum(1)
+        - (sol[:, s : 2 * s] * x_next[None]).sum(1)
+    )
+    return torch.stack([x_even, x_odd], dim=2).reshape(s, -1, B)[:, :n]
 
 
 class BlockLayout:
-    """Where each 6x6 block of the normal equations goes in the tridiagonal storage.
+    """Where every 6x6 block of the normal equations goes in the block tridiagonal storage.
 
-    Factors are the ``N`` priors (prior ``k`` acts on node ``k``) followed by the ``E`` edges
-    ``(a_index[e], c_index[e])``. :meth:`assemble` takes their blocks stacked as
-    ``[H_cc of every factor, H_aa, H_ac, H_ca of every edge]``.
+    Factors are the ``N`` priors (prior ``k`` on node ``k``) then the ``E`` edges
+    ``(a_index[e], c_index[e])``; :meth:`assemble` takes the per-factor blocks ``H_cc``
+    ``(6, 6, F, B)``, and per edge ``H_aa`` and ``H_ac`` ``(6, 6, E, B)``.
     """
 
     def __init__(self, num_nodes: int, a_index: torch.Tensor, c_index: torch.Tensor) -> None:
         N = num_nodes
         device = a_index.device
-        span = int((a_index - c_index).abs().max()) if a_index.numel() else 1
-        b = N if 2 * span >= N else span
+        E = a_index.numel()
+        self.chain = (
+            E == N - 1
+            and bool((a_index == torch.arange(N - 1, device=device)).all())
+            and bool((c_index == a_index + 1).all())
+        )
+        span = int((a_index - c_index).abs().max()) if E else 1
+        b = 1 if self.chain else (N if 2 * span >= N else span)
         n = -(-N // b)
-        self.num_nodes, self.group, self.num_groups = N, b, n
-        self.size = 6 * b
+        self.num_nodes, self.group, self.num_groups, self.size = N, b, n, 6 * b
         self.c_all = torch.cat([torch.arange(N, device=device), c_index])
         self.a_edges = a_index
+        # Blocks stacked as [H_cc (F), H_aa (E), H_ac (E), H_ca (E)]: their rows and columns.
         rows = torch.cat([self.c_all, a_index, a_index, c_index])
         cols = torch.cat([self.c_all, a_index, c_index, a_index])
         R, C = rows // b, cols // b
@@ -94,34 +132,94 @@ class BlockLayout:
         self.diag_target = flat[diag]
         self.sub_select = torch.nonzero(sub).squeeze(1)
         self.sub_target = flat[sub]
-        pad = torch.zeros(n * b * 6, device=device)
-        pad[N * 6 :] = 1
-        self.padding_diagonal = pad.view(n, self.size) if n * b > N else None
+        self.padding = n * b - N
+        self.pad_diagonal = None
+        if self.padding:
+            node = (
+                torch.arange(n, device=device)[None, :] * b
+                + torch.arange(b, device=device)[:, None]
+            )
+            pad = (node >= N).to(torch.float64)[:, None, :].expand(b, 6, n).reshape(self.size, n)
+            self.pad_diagonal = torch.diag_embed(pad.T).permute(1, 2, 0)[..., None]
 
-    def assemble(
-        self, blocks: torch.Tensor, grad_c: torch.Tensor, grad_a: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Scatter factor blocks into ``D, A`` ``(B, n, s, s)`` and the gradient ``g`` ``(B, n, s)``.
-
-        Args:
-            blocks: ``(B, F + 3E, 6, 6)`` stacked as the class docstring says.
-            grad_c: ``(B, F, 6)`` gradient contribution of every factor to its ``c`` node.
-            grad_a: ``(B, E, 6)`` gradient contribution of every edge to its ``a`` node.
-        """
-        B = blocks.shape[0]
+    def _group_matrix(self, out: torch.Tensor) -> torch.Tensor:
         b, n, s = self.group, self.num_groups, self.size
-        out = blocks.new_zeros(B, n * b * b, 6, 6)
-        out.index_add_(1, self.diag_target, blocks[:, self.diag_select])
-        D = out.view(B, n, b, b, 6, 6).permute(0, 1, 2, 4, 3, 5).reshape(B, n, s, s)
-        if n > 1:
-            out = blocks.new_zeros(B, n * b * b, 6, 6)
-            out.index_add_(1, self.sub_target, blocks[:, self.sub_select])
-            A = out.view(B, n, b, b, 6, 6).permute(0, 1, 2, 4, 3, 5).reshape(B, n, s, s)
-        else:
-            A = torch.zeros_like(D)
-        g = grad_c.new_zeros(B, n * b, 6)
-        g.index_add_(1, self.c_all, grad_c)
-        g.index_add_(1, self.a_edges, grad_a)
-        if self.padding_diagonal is not None:
-            D = D + torch.diag_embed(self.padding_diagonal.to(D.dtype))
-        return D, A, g.reshape(B, n, s)
+        B = out.shape[-1]
+        return out.view(6, 6, n, b, b, B).permute(3, 0, 4, 1, 2, 5).reshape(s, s, n, B)
+
+    def group_vector(self, v: torch.Tensor) -> torch.Tensor:
+        """Node vectors ``(6, N, B)`` to super-node vectors ``(s, n, B)``."""
+        b, n, s = self.group, self.num_groups, self.size
+        if self.padding:
+            v = torch.cat([v, v.new_zeros(6, self.padding, v.shape[-1])], dim=1)
+        return v.view(6, n, b, -1).permute(2, 0, 1, 3).reshape(s, n, -1)
+
+    def ungroup(self, x: torch.Tensor) -> torch.Tensor:
+        """Super-node vectors ``(s, n, B)`` back to node vectors ``(6, N, B)``."""
+        b, n = self.group, self.num_groups
+        return x.view(b, 6, n, -1).permute(1, 2, 0, 3).reshape(6, n * b, -1)[:, : self.num_nodes]
+
+    def node_sum(
+        self, prior_part: torch.Tensor, c_part: torch.Tensor, a_part: torch.Tensor
+    ) -> torch.Tensor:
+        """Sum per-factor node quantities ``(..., F or E, B)`` onto the nodes ``(..., N, B)``."""
+        if self.chain:
+            out = prior_part.clone()
+            out[..., 1:, :] += c_part
+            out[..., :-1, :] += a_part
+            return out
+        out = torch.zeros_like(prior_part)
+        out = out.index_add(-2, self.c_all, torch.cat([prior_part, c_part], dim=-2))
+        return out.index_add(-2, self.a_edges, a_part)
+
+    def assemble(self, H_cc: tuple, H_aa: tuple, H_ac: tuple):
+        """``D, A`` ``(s, s, n, B)`` from the factor blocks.
+
+        Each argument holds the 3x3 blocks ``(TL, TR, BL, BR)`` ``(3, 3, K, B)`` of the
+        factors' ``H_cc`` (every factor), ``H_aa`` and ``H_ac`` (every edge); ``BL`` is
+        ``None`` in the symmetric ``H_cc`` and ``H_aa``.
+        """
+        N = self.num_nodes
+        if self.chain:
+            # Sum the blocks on the nodes before building 6x6 matrices: fewer bytes to move.
+            tl, tr, br = (
+                self.node_sum(c[:, :, :N], c[:, :, N:], a)
+                for c, a in zip(
+                    (H_cc[0], H_cc[1], H_cc[3]), (H_aa[0], H_aa[1], H_aa[3]), strict=True
+                )
+            )
+            D = torch.cat([torch.cat([tl, tr], dim=1), torch.cat([soa.mt(tr), br], dim=1)])
+            # A[i] = H[i, i-1] = H_ca of edge i-1 = H_ac^T.
+            tl, tr, bl, br = (torch.cat([torch.zeros_like(m[:, :, :1]), m], dim=2) for m in H_ac)
+            A = torch.cat(
+                [
+                    torch.cat([soa.mt(tl), soa.mt(bl)], dim=1),
+                    torch.cat([soa.mt(tr), soa.mt(br)], dim=1),
+                ]
+            )
+            return D, A
+        full = [_six(*blocks) for blocks in (H_cc, H_aa, H_ac)]
+        blocks = torch.cat([*full, soa.mt(full[2])], dim=2)
+        B = blocks.shape[-1]
+        blocks = blocks.reshape(36, -1, B)
+        size = self.num_groups * self.group * self.group
+        out = blocks.new_zeros(36, size, B).index_add(
+            1, self.diag_target, blocks[:, self.diag_select]
+        )
+        D = self._group_matrix(out)
+        if self.pad_diagonal is not None:
+            D = D + self.pad_diagonal.to(D.dtype)
+        if self.num_groups == 1:
+            return D, torch.zeros_like(D)
+        out = blocks.new_zeros(36, size, B).index_add(
+            1, self.sub_target, blocks[:, self.sub_select]
+        )
+        return D, self._group_matrix(out)
+
+
+def _six(
+    tl: torch.Tensor, tr: torch.Tensor, bl: torch.Tensor | None, br: torch.Tensor
+) -> torch.Tensor:
+    """A ``(6, 6, ...)`` matrix from its 3x3 blocks (``bl = None``: symmetric, ``tr^T``)."""
+    bl = soa.mt(tr) if bl is None else bl
+    return torch.cat([torch.cat([tl, tr], dim=1), torch.cat([bl, br], dim=1)])

@@ -107,6 +107,11 @@ def _poses(P: pp.LieTensor, name: str, batch_shape: tuple[int, ...] | None) -> t
     return torch.cat([x[..., :3], x[..., 3:] / norm[..., None]], dim=-1)
 
 
+def _soa(x: torch.Tensor) -> torch.Tensor:
+    """Batch-first ``(B, K, 7)`` to the solver's component-first ``(7, K, B)``."""
+    return x.permute(2, 1, 0).contiguous()
+
+
 class PoseGraph:
     """Pose graph of ``B`` independent windows of ``N`` poses (paper eq. (4), or GTSAM's SE(3)).
 
@@ -177,10 +182,10 @@ class PoseGraph:
         self.smoothing = smoothing
         self.num_windows, self.num_nodes = B, N
         self._prior = P
-        self._Z = torch.cat(Z, dim=1)
+        self._Z = _soa(torch.cat(Z, dim=1))
         w_prior = torch.tensor([wp[0]] * 3 + [wp[1]] * 3, dtype=P.dtype, device=device)
         w_edge = alpha * torch.tensor([we[0]] * 3 + [we[1]] * 3, dtype=P.dtype, device=device)
-        self._w = torch.cat([w_prior.expand(N, 6), w_edge.expand(a.numel(), 6)])
+        self._w = torch.cat([w_prior.expand(N, 6), w_edge.expand(a.numel(), 6)]).T[..., None]
         self._a, self._c = a, c
         self._layout = BlockLayout(N, a, c)
 
@@ -207,12 +212,14 @@ class PoseGraph:
             raise ValueError(f"extra_edges: edge {k} joins node {int(edges[k, 0])} to itself")
         return edges[:, 0], edges[:, 1]
 
-    def _linearize(self, X: torch.Tensor):
-        return linearize(self.model, X, self._Z, self._w, self._a, self._c, self.smoothing)
+    def _linearize(self, X: torch.Tensor, step_dtype: torch.dtype):
+        return linearize(
+            self.model, X, self._Z, self._w, self._a, self._c, self.smoothing, step_dtype
+        )
 
     def cost(self, poses: pp.LieTensor) -> torch.Tensor:
         """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``)."""
-        X = _poses(poses, "poses", (self.num_windows, self.num_nodes))
+        X = _soa(_poses(poses, "poses", (self.num_windows, self.num_nodes)))
         return factor_cost(self.model, X, self._Z, self._w, self._a, self._c, self.smoothing)
 
     def optimize(
@@ -221,6 +228,7 @@ class PoseGraph:
         *,
         max_iterations: int = 100,
         tol: float | None = None,
+        step_dtype: torch.dtype | None = None,
         warn: bool = True,
     ) -> tuple[pp.LieTensor, PoseGraphResult]:
         """Levenberg-Marquardt from ``initial`` (default: the priors).
@@ -230,6 +238,12 @@ class PoseGraph:
             max_iterations: at most this many LM iterations per window (>= 1).
             tol: converged when an accepted step lowers the cost by at most ``tol`` times the
                 cost; default ``1e-12`` in float64, ``1e-6`` in float32.
+            step_dtype: dtype of the Jacobians and of the linear solve for each step (default:
+                the problem's). ``torch.float32`` on a float64 problem is about twice as fast
+                and reaches the same optimum: cost, gradient and poses stay in float64, and
+                only the step direction is rounded. Leave the default when differentiating
+                the result (the unrolled derivatives would be float32-accurate) or when
+                weights span more than about 1e6 (float32 Cholesky may fail).
             warn: emit a :class:`ConvergenceWarning` when some window did not converge.
 
         Returns:
@@ -248,10 +262,18 @@ class PoseGraph:
         if not (tol >= 0 and tol < float("inf")):
             raise ValueError(f"tol: must be finite and >= 0, got {tol}")
         if initial is None:
-            X0 = self._prior
+            X0 = _soa(self._prior)
         else:
-            X0 = _poses(initial, "initial", (self.num_windows, self.num_nodes))
-        state = levenberg_marquardt(self._linearize, X0, self._layout, max_iterations, tol)
+            X0 = _soa(_poses(initial, "initial", (self.num_windows, self.num_nodes)))
+        if step_dtype is None:
+            step_dtype = X0.dtype
+        if step_dtype not in (torch.float32, torch.float64):
+            raise ValueError(
+                f"step_dtype: expected torch.float32, torch.float64 or None, got {step_dtype!r}"
+            )
+        state = levenberg_marquardt(
+            lambda X: self._linearize(X, step_dtype), X0, self._layout, max_iterations, tol
+        )
         converged = state.status == CONVERGED
         names = [STATUS_NAMES[int(s)] for s in state.status.tolist()]
         result = PoseGraphResult(state.iterations, state.cost, converged, names, state.cost_history)
@@ -264,4 +286,4 @@ class PoseGraph:
                 ConvergenceWarning,
                 stacklevel=2,
             )
-        return pp.SE3(state.poses), result
+        return pp.SE3(state.poses.permute(2, 1, 0)), result

@@ -1,9 +1,10 @@
 """Batched Levenberg-Marquardt on SE(3)^N with the retraction ``X <- X Exp(delta)``.
 
-All ``B`` windows advance in the same tensor operations; each keeps its own damping
-``lambda``, accepts a step only when its cost decreases, and stops on its own. Damping is
-Marquardt's: ``(H + lambda diag(H)) delta = -g``, with ``lambda`` divided by 10 after an
-accepted step and multiplied by 10 after a rejected one.
+All ``B`` windows advance in the same tensor operations (layout ``(7, N, B)``, see
+:mod:`.soa`); each keeps its own damping ``lambda``, accepts a step only when its cost
+decreases, and stops on its own. Damping is Marquardt's, ``(H + lambda diag(M)) delta = -g``
+with ``M = J^T diag(damp) J`` (``= H`` for the ``"se3"`` model), ``lambda`` divided by 10
+after an accepted step and multiplied by 10 after a rejected one.
 
 A window has converged when an accepted step lowers the cost by at most ``tol`` times the
 cost, when a step changes the cost by no more than floating-point resolution (the estimate
@@ -11,8 +12,8 @@ cannot improve at this precision), or when its cost is zero. It fails when ``lam
 exceeds :data:`LAMBDA_MAX` or the iterations run out; :class:`LMState` records which.
 
 Differentiation is by unrolling: every iteration is made of differentiable torch
-operations (selection between the old and new estimate is ``torch.where``), so autograd
-differentiates the returned iterate itself. As the iterations converge, that derivative
+operations (the choice between old and new estimate is ``torch.where``), so autograd
+differentiates the returned iterate itself; as the iterations converge, that derivative
 converges to the implicit-function derivative of the optimum.
 """
 
@@ -23,9 +24,9 @@ from dataclasses import dataclass
 
 import torch
 
-from geoloc.geometry.lie import retract
+from geoloc.geometry.posegraph import soa
 from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal
-from geoloc.geometry.posegraph.residuals import Linearization
+from geoloc.geometry.posegraph.residuals import Jacobian, Linearization
 
 __all__ = ["LAMBDA_MAX", "LMState", "levenberg_marquardt"]
 
@@ -33,7 +34,6 @@ LAMBDA_INIT = 1e-4
 LAMBDA_MIN = 1e-12
 LAMBDA_MAX = 1e10
 
-# Status codes per window.
 RUNNING, CONVERGED, DAMPING_LIMIT, ITERATION_LIMIT = 0, 1, 2, 3
 STATUS_NAMES = {
     CONVERGED: "converged",
@@ -46,24 +46,70 @@ STATUS_NAMES = {
 class LMState:
     """Outcome of :func:`levenberg_marquardt` for ``B`` windows."""
 
-    poses: torch.Tensor  # (B, N, 7)
+    poses: torch.Tensor  # (7, N, B)
     cost: torch.Tensor  # (B,)
-    iterations: torch.Tensor  # (B,) int64, iterations each window used
+    iterations: torch.Tensor  # (B,) int64
     status: torch.Tensor  # (B,) int64 status code
-    cost_history: torch.Tensor  # (T + 1, B) cost after each iteration (T = iterations run)
+    cost_history: torch.Tensor  # (T + 1, B)
 
 
-def _normal_equations(lin: Linearization, layout: BlockLayout, num_priors: int):
-    N = num_priors
+def _slice(J: Jacobian, start: int) -> Jacobian:
+    return Jacobian(*(None if m is None else m[:, :, start:] for m in J))
+
+
+def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: bool) -> tuple:
+    """The 3x3 blocks ``(TL, TR, BL, BR)`` of ``Ja^T diag(w) Jb``, each ``(3, 3, F, B)``.
+
+    ``BL`` is ``None`` when ``symmetric`` (``Ja is Jb``): it is then ``TR^T``.
+    """
+    w1, w2 = w[:3, None], w[3:, None]
+    wk1 = w1 * Jb.K1
+    k1t = soa.mt(Ja.K1)
+    top_left = soa.mm(k1t, wk1)
+    bottom_right = soa.mm(soa.mt(Ja.K2), w2 * Jb.K2)
+    if Jb.L is not None:
+        wl = w1 * Jb.L
+        top_right = soa.mm(k1t, wl)
+        if Ja.L is not None:
+            bottom_right = bottom_right + soa.mm(soa.mt(Ja.L), wl)
+    else:
+        top_right = torch.zeros_like(top_left)
+    if symmetric:
+        bottom_left = None
+    elif Ja.L is not None:
+        bottom_left = soa.mm(soa.mt(Ja.L), wk1)
+    else:
+        bottom_left = torch.zeros_like(top_left)
+    return top_left, top_right, bottom_left, bottom_right
+
+
+def _diag_jtwj(J: Jacobian, w: torch.Tensor) -> torch.Tensor:
+    """``diag(J^T diag(w) J)`` as ``(6, F, B)``."""
+    w1, w2 = w[:3, None], w[3:, None]
+    top = (w1 * J.K1 * J.K1).sum(0)
+    bottom = (w2 * J.K2 * J.K2).sum(0)
+    if J.L is not None:
+        bottom = bottom + (w1 * J.L * J.L).sum(0)
+    return torch.cat([top, bottom])
+
+
+def _normal_equations(lin: Linearization, layout: BlockLayout):
+    """``D, A`` ``(s, s, n, B)``, gradient and damping diagonal ``(s, n, B)``."""
+    N = layout.num_nodes
     jc, ja = lin.jac_c, lin.jac_a
-    wjc = lin.weights[..., None] * jc
-    wja = lin.weights[:, N:, :, None] * ja
-    h_ac = ja.mT @ wjc[:, N:]
-    blocks = torch.cat([jc.mT @ wjc, ja.mT @ wja, h_ac, h_ac.mT], dim=1)
-    wr = lin.weighted_residual[..., None]
-    g_c = (jc.mT @ wr).squeeze(-1)
-    g_a = (ja.mT @ wr[:, N:]).squeeze(-1)
-    return layout.assemble(blocks, g_c, g_a)
+    ce = lin.curv[:, N:]
+    D, A = layout.assemble(
+        _jtwj(jc, jc, lin.curv, True), _jtwj(ja, ja, ce, True), _jtwj(ja, _slice(jc, N), ce, False)
+    )
+    gc = lin.grad_c
+    g = layout.group_vector(layout.node_sum(gc[:, :N], gc[:, N:], lin.grad_a))
+    if lin.damp is None:
+        damp = torch.diagonal(D, dim1=0, dim2=1).permute(2, 0, 1)
+    else:
+        dc = _diag_jtwj(jc, lin.damp)
+        da = _diag_jtwj(ja, lin.damp[:, N:])
+        damp = layout.group_vector(layout.node_sum(dc[:, :N], dc[:, N:], da))
+    return D, A, g, damp
 
 
 def levenberg_marquardt(
@@ -73,49 +119,49 @@ def levenberg_marquardt(
     max_iterations: int,
     tol: float,
 ) -> LMState:
-    """Minimize the cost that ``linearize`` evaluates, from ``X0`` ``(B, N, 7)``."""
-    B, N, _ = X0.shape
+    """Minimize the cost that ``linearize`` evaluates, from ``X0`` ``(7, N, B)``.
+
+    The normal equations are built and solved in the dtype of ``linearize``'s Jacobians
+    (the step dtype); cost, gradient, and the estimate stay in ``X0``'s dtype.
+    """
+    B = X0.shape[-1]
     dtype, device = X0.dtype, X0.device
     resolution = 64 * torch.finfo(dtype).eps
     X = X0
     lin = linearize(X)
     cost = lin.cost
-    D, A, g = _normal_equations(lin, layout, N)
+    D, A, g, damp = _normal_equations(lin, layout)
+    eye = torch.eye(layout.size, dtype=D.dtype, device=device)[:, :, None, None]
     lam = torch.full((B,), LAMBDA_INIT, dtype=dtype, device=device)
-    status = torch.where(
-        cost == 0,
-        torch.full((B,), CONVERGED, device=device),
-        torch.full((B,), RUNNING, device=device),
-    )
+    status = torch.where(cost == 0, CONVERGED, RUNNING).to(torch.int64)
     iterations = torch.zeros(B, dtype=torch.int64, device=device)
     history = [cost.detach()]
     for _ in range(max_iterations):
         active = status == RUNNING
         if not bool(active.any()):
             break
-        diag = torch.diagonal(D, dim1=-2, dim2=-1)
-        damped = D + torch.diag_embed(lam[:, None, None] * diag)
-        delta = solve_block_tridiagonal(damped, A, -g).reshape(B, -1, 6)[:, :N]
-        X_new = retract(X, delta)
+        lam_s = lam.to(D.dtype)
+        damped = D + eye * (lam_s * damp.clamp_min(torch.finfo(D.dtype).tiny))[None]
+        step = solve_block_tridiagonal(damped, A, -g.to(D.dtype))
+        delta = layout.ungroup(step).to(dtype)
+        X_new = soa.compose(X, soa.se3_exp(delta))
         lin_new = linearize(X_new)
         cost_new = lin_new.cost
         change = cost - cost_new
         accept = active & (cost_new < cost)
         flat = change.abs() <= resolution * cost
-        done = active & (flat | (accept & (change <= tol * cost)) | (accept & (cost_new == 0)))
-        keep = accept.view(B, 1, 1)
-        X = torch.where(keep, X_new, X)
-        D_new, A_new, g_new = _normal_equations(lin_new, layout, N)
-        keep4 = accept.view(B, 1, 1, 1)
-        D = torch.where(keep4, D_new, D)
-        A = torch.where(keep4, A_new, A)
-        g = torch.where(keep, g_new, g)
+        done = active & (flat | (accept & ((change <= tol * cost) | (cost_new == 0))))
+        X = torch.where(accept, X_new, X)
+        D_new, A_new, g_new, damp_new = _normal_equations(lin_new, layout)
+        D = torch.where(accept, D_new, D)
+        A = torch.where(accept, A_new, A)
+        g = torch.where(accept, g_new, g)
+        damp = torch.where(accept, damp_new, damp)
         cost = torch.where(accept, cost_new, cost)
         lam = torch.where(accept, (lam * 0.1).clamp_min(LAMBDA_MIN), lam * 10)
         iterations = iterations + active.to(torch.int64)
-        status = torch.where(done, torch.full_like(status, CONVERGED), status)
-        stuck = (status == RUNNING) & (lam > LAMBDA_MAX)
-        status = torch.where(stuck, torch.full_like(status, DAMPING_LIMIT), status)
+        status = torch.where(done, CONVERGED, status)
+        status = torch.where((status == RUNNING) & (lam > LAMBDA_MAX), DAMPING_LIMIT, status)
         history.append(cost.detach())
-    status = torch.where(status == RUNNING, torch.full_like(status, ITERATION_LIMIT), status)
+    status = torch.where(status == RUNNING, ITERATION_LIMIT, status)
     return LMState(X, cost, iterations, status, torch.stack(history))

@@ -1,21 +1,27 @@
 """The two residual models of :class:`~geoloc.geometry.PoseGraph`, with analytic Jacobians.
 
-Every factor ``f`` compares a measured pose ``Z_f`` with the poses ``A_f`` and ``C_f`` of its
-two nodes; a prior factor is an edge whose ``A`` is the identity (its ``A`` Jacobian is
-dropped). The Jacobians are with respect to right perturbations ``X Exp(delta)``,
-``delta = [rho, phi]`` (translation first), which is the retraction the solver uses.
+Layout (see :mod:`.soa`): node poses ``X`` are ``(7, N, B)``, factor measurements ``Z``
+``(7, F, B)``, weights ``(6, F, 1)``; factors are the ``N`` priors (prior ``k`` on node
+``k``) followed by the ``E`` edges ``(a_e, c_e)``. A prior is an edge whose first pose ``A`` is
+the identity. Jacobians are with respect to right perturbations ``X Exp(delta)``,
+``delta = [rho, phi]``, and are kept as their 3x3 blocks ``J = [[K1, L], [0, K2]]`` (every
+Jacobian here has this upper block-triangular form; ``L`` is ``None`` where it is zero).
 
 - ``"se3"`` (GTSAM's ``PriorFactorPose3`` / ``BetweenFactorPose3``): ``r = Log(Z^-1 A^-1 C)``,
-  cost ``0.5 sum w r^2``. ``dr/dC = J_r^-1(r)``, ``dr/dA = -J_r^-1(r) Ad((A^-1 C)^-1)``.
-- ``"paper"`` (paper eq. (4) with ``D`` of eq. (7)): ``r = v(C) - v(A Z)`` with
-  ``v = [t, log q]``, cost ``sum w rho(r)`` with the Charbonnier kernel
-  ``rho(x) = sqrt(x^2 + c^2) - c`` standing in for ``|x|``. ``dv(C)/d delta =
-  diag(R_C, J_r^-1(2 log q_C) / 2)``, ``dv(A Z)/d delta_A = diag(R_AZ, J_r^-1(2 log q_AZ) / 2)
-  Ad(Z^-1)``. The normal equations use the IRLS weights ``w / sqrt(r^2 + c^2)``, which make
-  ``J^T W r`` the exact gradient and ``J^T W J`` a majorizer's curvature.
+  cost ``0.5 sum w r^2``. ``dr/dC = J_r^-1(r)``, ``dr/dA = -J_r^-1(r) Ad(C^-1 A)``.
+- ``"paper"`` (paper eq. (4), ``D`` of eq. (7)): ``r = v(C) - v(A Z)``, ``v = [t, log q]``,
+  cost ``sum w rho(r)`` with the Charbonnier kernel ``rho(x) = sqrt(x^2 + c^2) - c`` for
+  ``|x|``. ``dv(C) = diag(R_C, J_r^-1(2 log q_C) / 2)``; ``dv(A Z)/d delta_A =
+  [[R_A, -R_A t_Z^], [0, J_r^-1(2 log q_AZ) R_Z^T / 2]]``.
 
-Which function to use: :func:`linearize` (residuals, cost, and Jacobians) or :func:`factor_cost`
-(cost only).
+Each linearization carries three per-residual weight vectors: ``grad`` (``g = J^T grad`` is
+the exact gradient), ``curv`` (``H = J^T diag(curv) J``) and ``damp`` (Levenberg-Marquardt
+damps with ``diag(J^T diag(damp) J)``). For ``"se3"`` they are ``w r``, ``w``, ``w``
+(Gauss-Newton). For ``"paper"``, ``grad = w rho'(r)``, ``curv = w rho''(r)`` (Newton on the
+kernel) and ``damp = w rho'(r) / r`` (the IRLS weights, a majorizer's curvature, so that
+strong damping becomes a safe IRLS-like step where the kernel is flat).
+
+Which function to use: :func:`linearize`; :func:`factor_cost` for the cost alone.
 """
 
 from __future__ import annotations
@@ -24,111 +30,120 @@ from typing import NamedTuple
 
 import torch
 
-from geoloc.geometry.composition import _compose, _invert
-from geoloc.geometry.lie import (
-    se3_adjoint,
-    se3_log,
-    se3_right_jacobian_inverse,
-    so3_log,
-    so3_right_jacobian_inverse,
-)
-from geoloc.geometry.quaternion import quaternion_to_matrix
+from geoloc.geometry.posegraph import soa
 
-__all__ = ["Linearization", "factor_cost", "linearize"]
+__all__ = ["Jacobian", "Linearization", "factor_cost", "linearize"]
+
+
+class Jacobian(NamedTuple):
+    """``[[K1, L], [0, K2]]`` with 3x3 blocks ``(3, 3, F, B)``; ``L`` may be ``None`` (zero)."""
+
+    K1: torch.Tensor
+    L: torch.Tensor | None
+    K2: torch.Tensor
 
 
 class Linearization(NamedTuple):
-    """Per-factor quantities at one estimate: ``B`` windows, ``F`` factors, ``E`` edges."""
+    """One estimate's cost and gradient (problem dtype) and Jacobians (step dtype)."""
 
     cost: torch.Tensor  # (B,)
-    weighted_residual: torch.Tensor  # (B, F, 6): W r, so that g = J^T W r
-    weights: torch.Tensor  # (B, F, 6): diagonal of W
-    jac_c: torch.Tensor  # (B, F, 6, 6)
-    jac_a: torch.Tensor  # (B, E, 6, 6)
+    grad_c: torch.Tensor  # (6, F, B): J_c^T grad weights, each factor's gradient on its C node
+    grad_a: torch.Tensor  # (6, E, B): the same on each edge's A node
+    curv: torch.Tensor  # (6, F, B), or (6, F, 1) when it does not depend on the estimate
+    damp: torch.Tensor | None  # (6, F, B) or None: same as curv
+    jac_c: Jacobian  # F factors
+    jac_a: Jacobian  # E edges
 
 
-def _endpoints(X: torch.Tensor, a_index: torch.Tensor, c_index: torch.Tensor, num_priors: int):
-    """``A`` and ``C`` poses ``(B, F, 7)`` of every factor (``A`` = identity for priors)."""
-    B = X.shape[0]
-    identity = torch.zeros(B, num_priors, 7, dtype=X.dtype, device=X.device)
-    identity[..., 6] = 1
-    A = torch.cat([identity, X[:, a_index]], dim=1)
-    C = torch.cat([X, X[:, c_index]], dim=1)
-    return A, C
+def _endpoints(X: torch.Tensor, a_index: torch.Tensor, c_index: torch.Tensor):
+    """``A`` ``(7, E, B)`` of the edges and ``C`` ``(7, F, B)`` of every factor."""
+    return X[:, a_index], torch.cat([X, X[:, c_index]], dim=1)
 
 
-def _logq_vector(T: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``[t, log q]`` and the rotation vector ``2 log q`` of pose storage."""
-    phi = so3_log(T[..., 3:])
-    return torch.cat([T[..., :3], 0.5 * phi], dim=-1), phi
+def _with_identity(A_edges: torch.Tensor, num_priors: int) -> torch.Tensor:
+    ident = torch.zeros(7, num_priors, A_edges.shape[2], dtype=A_edges.dtype, device=A_edges.device)
+    ident[6] = 1
+    return torch.cat([ident, A_edges], dim=1)
 
 
-def _residual(model: str, Z: torch.Tensor, A: torch.Tensor, C: torch.Tensor):
+def _se3_residual(Z, A_edges, C, N):
+    # Priors: A = I, so A^-1 C = C.
+    AinvC = torch.cat([C[:, :N], soa.compose(soa.invert(A_edges), C[:, N:])], dim=1)
+    rho, phi = soa.se3_log(soa.compose(soa.invert(Z), AinvC))
+    return rho, phi, AinvC
+
+
+def _paper_residual(Z, A_edges, C, N):
+    AZ = torch.cat([Z[:, :N], soa.compose(A_edges, Z[:, N:])], dim=1)
+    phi_c = soa.rotation_vector(C[3:])
+    phi_az = soa.rotation_vector(AZ[3:])
+    r = torch.cat([C[:3] - AZ[:3], 0.5 * (phi_c - phi_az)])
+    return r, phi_c, phi_az
+
+
+def _charbonnier(r: torch.Tensor, c: float) -> tuple[torch.Tensor, torch.Tensor]:
+    root = torch.sqrt(r * r + c * c)
+    return root - c, root
+
+
+def factor_cost(model, X, Z, w, a_index, c_index, smoothing) -> torch.Tensor:
+    """The objective ``(B,)`` at node poses ``X`` ``(7, N, B)``."""
+    N = X.shape[1]
+    A_edges, C = _endpoints(X, a_index, c_index)
     if model == "se3":
-        AinvC = _compose(_invert(A), C)
-        return se3_log(_compose(_invert(Z), AinvC)), AinvC
-    AZ = _compose(A, Z)
-    vc, phic = _logq_vector(C)
-    va, phia = _logq_vector(AZ)
-    return vc - va, (AZ, phic, phia)
+        rho, phi, _ = _se3_residual(Z, A_edges, C, N)
+        r = torch.cat([rho, phi])
+        return 0.5 * (w * r * r).sum((0, 1))
+    r, _, _ = _paper_residual(Z, A_edges, C, N)
+    return (w * _charbonnier(r, smoothing)[0]).sum((0, 1))
 
 
-def _kernel(model: str, r: torch.Tensor, w: torch.Tensor, smoothing: float):
-    """Per-window cost and the IRLS weights."""
-    if model == "se3":
-        return 0.5 * (w * r * r).sum((-1, -2)), w.expand_as(r)
-    root = torch.sqrt(r * r + smoothing * smoothing)
-    return (w * (root - smoothing)).sum((-1, -2)), w / root
+def linearize(model, X, Z, w, a_index, c_index, smoothing, step_dtype) -> Linearization:
+    """Cost, gradient, weights and Jacobians at node poses ``X`` ``(7, N, B)``.
 
-
-def factor_cost(
-    model: str,
-    X: torch.Tensor,
-    Z: torch.Tensor,
-    w: torch.Tensor,
-    a_index: torch.Tensor,
-    c_index: torch.Tensor,
-    smoothing: float,
-) -> torch.Tensor:
-    """The objective ``(B,)`` at node poses ``X`` ``(B, N, 7)``."""
-    A, C = _endpoints(X, a_index, c_index, X.shape[1])
-    r, _ = _residual(model, Z, A, C)
-    return _kernel(model, r, w, smoothing)[0]
-
-
-def _block_diag(top: torch.Tensor, bottom: torch.Tensor) -> torch.Tensor:
-    zero = torch.zeros_like(top)
-    return torch.cat([torch.cat([top, zero], dim=-1), torch.cat([zero, bottom], dim=-1)], dim=-2)
-
-
-def linearize(
-    model: str,
-    X: torch.Tensor,
-    Z: torch.Tensor,
-    w: torch.Tensor,
-    a_index: torch.Tensor,
-    c_index: torch.Tensor,
-    smoothing: float,
-) -> Linearization:
-    """Residuals, cost, IRLS weights and Jacobians at node poses ``X`` ``(B, N, 7)``.
-
-    ``Z`` ``(B, F, 7)`` holds the measurements (priors first, then edges), ``w`` ``(F, 6)``
-    the factor weights, ``a_index`` / ``c_index`` ``(E,)`` the edges' nodes.
+    Cost and gradient are computed in the problem's dtype, the gradient without forming
+    any matrix (``J^T u`` applied as vector operations), so the stationary point is exact;
+    the Jacobian blocks, which only shape the step, are built in ``step_dtype``.
     """
     N = X.shape[1]
-    A, C = _endpoints(X, a_index, c_index, N)
-    r, aux = _residual(model, Z, A, C)
-    cost, weights = _kernel(model, r, w, smoothing)
+    A_edges, C = _endpoints(X, a_index, c_index)
+    sd = step_dtype
     if model == "se3":
-        jac_c = se3_right_jacobian_inverse(r)
-        edge_rel = aux[:, N:]
-        jac_a = -jac_c[:, N:] @ se3_adjoint(_invert(edge_rel))
-    else:
-        AZ, phic, phia = aux
-        half = 0.5 * so3_right_jacobian_inverse(torch.cat([phic, phia[:, N:]], dim=1))
-        rot = quaternion_to_matrix(torch.cat([C[..., 3:], AZ[:, N:, 3:]], dim=1))
-        F = C.shape[1]
-        blocks = _block_diag(rot, half)
-        jac_c = blocks[:, :F]
-        jac_a = -blocks[:, F:] @ se3_adjoint(_invert(Z[:, N:]))
-    return Linearization(cost, weights * r, weights, jac_c, jac_a)
+        rho, phi, AinvC = _se3_residual(Z, A_edges, C, N)
+        r = torch.cat([rho, phi])
+        wr = w * r
+        cost = 0.5 * (wr * r).sum((0, 1))
+        p, q = soa.jr_inv_se3_t_apply(rho, phi, wr)
+        S = soa.invert(AinvC[:, N:])  # Ad(S) moves a perturbation of A onto C
+        qs_inv = soa.conjugate(S[3:])
+        pe, qe = p[:, N:], q[:, N:]
+        grad_a = -torch.cat([soa.qrot(qs_inv, pe), soa.qrot(qs_inv, qe - soa.cross(S[:3], pe))])
+        K, L = soa.jr_inv_se3_blocks(rho.to(sd), phi.to(sd))
+        S = S.to(sd)
+        R_S = soa.rotation_matrix(S[3:])
+        Ke, Le = K[:, :, N:], L[:, :, N:]
+        KR = soa.mm(Ke, R_S)
+        La = -soa.mm(soa.mm(Ke, soa.hat(S[:3])) + Le, R_S)
+        jc, ja = Jacobian(K, L, K), Jacobian(-KR, La, -KR)
+        return Linearization(cost, torch.cat([p, q]), grad_a, w.to(sd), None, jc, ja)
+    r, phi_c, phi_az = _paper_residual(Z, A_edges, C, N)
+    kernel, root = _charbonnier(r, smoothing)
+    cost = (w * kernel).sum((0, 1))
+    u = w * r / root
+    ut, ur = u[:3], u[3:]
+    grad_c = torch.cat(
+        [soa.qrot(soa.conjugate(C[3:]), ut), 0.5 * soa.jr_inv_so3_t_apply(phi_c, ur)]
+    )
+    rat = soa.qrot(soa.conjugate(A_edges[3:]), ut[:, N:])
+    back = soa.qrot(Z[3:, N:], soa.jr_inv_so3_t_apply(phi_az[:, N:], ur[:, N:]))
+    grad_a = -torch.cat([rat, soa.cross(Z[:3, N:], rat) + 0.5 * back])
+    C32, A32, Z32 = C.to(sd), A_edges.to(sd), Z[:, N:].to(sd)
+    jc = Jacobian(soa.rotation_matrix(C32[3:]), None, 0.5 * soa.jr_inv_so3(phi_c.to(sd)))
+    R_A = soa.rotation_matrix(A32[3:])
+    R_Z = soa.rotation_matrix(Z32[3:])
+    half_az = 0.5 * soa.jr_inv_so3(phi_az[:, N:].to(sd))
+    ja = Jacobian(-R_A, soa.mm(R_A, soa.hat(Z32[:3])), -soa.mm(half_az, soa.mt(R_Z)))
+    root32 = root.to(sd)
+    w32 = w.to(sd)
+    curv = w32 * (smoothing * smoothing) / (root32 * root32 * root32)
+    return Linearization(cost, grad_c, grad_a, curv, w32 / root32, jc, ja)

@@ -1,0 +1,279 @@
+"""Pose algebra in component-first ("structure of arrays") layout, for the solver's hot loops.
+
+Layout: the components come first and the batch last, so that every elementwise operation
+runs over one long contiguous batch: a pose is ``(7, *batch)`` (rows ``tx ty tz qx qy qz
+qw``), a vector ``(3, *batch)``, a matrix ``(r, c, *batch)``. Small matrix products are sums
+of broadcast products over the inner index (:func:`mm`), which on a CPU is several times
+faster than ``torch.bmm`` on millions of 3x3 or 6x6 matrices.
+
+The conventions and formulas are those of :mod:`geoloc.geometry.lie` (tangent
+``[rho, phi]``, right Jacobians, full SE(3) exponential), which is the batch-first reference
+these kernels are tested against (tests/geometry/test_posegraph_kernels.py).
+
+Which function to use: :func:`compose`, :func:`invert`, :func:`rotation_vector`,
+:func:`se3_log`, :func:`se3_exp`, :func:`rotation_matrix`, :func:`jr_inv_so3`,
+:func:`jr_inv_se3_blocks`, :func:`mm`, :func:`spd_solve`.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from geoloc.geometry.lie import _A, _C1, _C2, _C3, _SERIES_ANGLE
+
+__all__ = [
+    "compose",
+    "hat",
+    "invert",
+    "jr_inv_se3_blocks",
+    "jr_inv_so3",
+    "mm",
+    "mt",
+    "mv_t",
+    "rotation_matrix",
+    "rotation_vector",
+    "se3_exp",
+    "se3_log",
+    "spd_solve",
+]
+
+# Above this size, spd_solve hands the systems to LAPACK (batch-first) instead.
+_UNROLL_MAX = 12
+
+
+def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a x b`` for ``(3, *)`` vectors (written out: ``linalg.cross`` over dim 0 is slow)."""
+    ax, ay, az = a
+    bx, by, bz = b
+    return torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
+
+
+def qmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    av, aw, bv, bw = a[:3], a[3:], b[:3], b[3:]
+    v = aw * bv + bw * av + cross(av, bv)
+    return torch.cat([v, aw * bw - (av * bv).sum(0, keepdim=True)])
+
+
+def qrot(q: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    v, w = q[:3], q[3:]
+    t = 2.0 * cross(v, x)
+    return x + w * t + cross(v, t)
+
+
+def compose(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a b`` for poses ``(7, *)``."""
+    return torch.cat([a[:3] + qrot(a[3:], b[:3]), qmul(a[3:], b[3:])])
+
+
+def conjugate(q: torch.Tensor) -> torch.Tensor:
+    return torch.cat([-q[:3], q[3:]])
+
+
+def invert(a: torch.Tensor) -> torch.Tensor:
+    qi = torch.cat([-a[3:6], a[6:]])
+    return torch.cat([-qrot(qi, a[:3]), qi])
+
+
+def _theta(t2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    small = t2 < _SERIES_ANGLE**2
+    return small, torch.sqrt(torch.where(small, torch.ones_like(t2), t2))
+
+
+def _series(small, t2, closed, c) -> torch.Tensor:
+    return torch.where(small, c[0] + t2 * (c[1] + t2 * (c[2] + t2 * c[3])), closed)
+
+
+def rotation_vector(q: torch.Tensor) -> torch.Tensor:
+    """Unit quaternion ``(4, *)`` to its rotation vector ``(3, *)``, hemisphere ``w >= 0``."""
+    q = torch.where(q[3:] < 0, -q, q)
+    v, w = q[:3], q[3]
+    s2 = (v * v).sum(0)
+    small = s2 < torch.finfo(q.dtype).eps
+    s = torch.sqrt(torch.where(small, torch.ones_like(s2), s2))
+    w_safe = torch.where(small, w, torch.ones_like(w))
+    ratio = torch.where(small, (1 - s2 / (3 * w_safe * w_safe)) / w_safe, torch.atan2(s, w) / s)
+    return 2.0 * v * ratio
+
+
+def _jinv_coefficient(t2: torch.Tensor) -> torch.Tensor:
+    small, theta = _theta(t2)
+    half = 0.5 * theta
+    closed = 1 / (theta * theta) - torch.cos(half) / (2 * theta * torch.sin(half))
+    return _series(small, t2, closed, (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600))
+
+
+def se3_log(T: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pose ``(7, *)`` to ``(rho, phi)``, each ``(3, *)``."""
+    t = T[:3]
+    phi = rotation_vector(T[3:])
+    c = _jinv_coefficient((phi * phi).sum(0))
+    pt = cross(phi, t)
+    return t - 0.5 * pt + c * cross(phi, pt), phi
+
+
+def se3_exp(xi: torch.Tensor) -> torch.Tensor:
+    """Tangent ``(6, *)`` ``[rho, phi]`` to a pose ``(7, *)``."""
+    rho, phi = xi[:3], xi[3:]
+    t2 = (phi * phi).sum(0)
+    small, theta = _theta(t2)
+    a = _series(small, t2, (1 - torch.cos(theta)) / (theta * theta), _A)
+    b = _series(small, t2, (theta - torch.sin(theta)) / theta**3, _C1)
+    pr = cross(phi, rho)
+    t = rho + a * pr + b * cross(phi, pr)
+    h2 = 0.25 * t2  # squared half angle
+    half = 0.5 * theta
+    sinc = torch.where(small, 1 - h2 / 6 * (1 - h2 / 20 * (1 - h2 / 42)), torch.sin(half) / half)
+    cos = torch.where(small, 1 - h2 / 2 * (1 - h2 / 12 * (1 - h2 / 30)), torch.cos(half))
+    return torch.cat([t, 0.5 * phi * sinc, cos[None]])
+
+
+def hat(v: torch.Tensor) -> torch.Tensor:
+    """``(3, *)`` to ``(3, 3, *)`` with ``hat(a) b = a x b``."""
+    x, y, z = v
+    o = torch.zeros_like(x)
+    return torch.stack([o, -z, y, z, o, -x, -y, x, o]).reshape(3, 3, *v.shape[1:])
+
+
+def _eye_like(x: torch.Tensor, n: int) -> torch.Tensor:
+    return torch.eye(n, dtype=x.dtype, device=x.device).reshape(n, n, *([1] * (x.dim() - 1)))
+
+
+def rotation_matrix(q: torch.Tensor) -> torch.Tensor:
+    """Unit quaternion ``(4, *)`` to ``(3, 3, *)``."""
+    x, y, z, w = q
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    rows = [
+        1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+        2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+        2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
+    ]  # fmt: skip
+    return torch.stack(rows).reshape(3, 3, *q.shape[1:])
+
+
+def mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Matrix product ``(i, k, *) x (k, j, *) -> (i, j, *)``."""
+    out = a[:, 0, None] * b[None, 0]
+    for k in range(1, a.shape[1]):
+        out = out + a[:, k, None] * b[None, k]
+    return out
+
+
+def mt(a: torch.Tensor) -> torch.Tensor:
+    """Transpose of ``(i, j, *)``."""
+    return a.transpose(0, 1)
+
+
+def mv_t(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """``a^T v`` for ``a`` ``(i, j, *)``, ``v`` ``(i, *)``."""
+    return (a * v[:, None]).sum(0)
+
+
+def jr_inv_so3(phi: torch.Tensor) -> torch.Tensor:
+    """``J_r^-1(phi) = I + phi^/2 + c phi^2`` as ``(3, 3, *)``."""
+    t2 = (phi * phi).sum(0)
+    c = _jinv_coefficient(t2)
+    outer = phi[:, None] * phi[None, :]
+    return _eye_like(phi, 3) * (1 - c * t2) + 0.5 * hat(phi) + c * outer
+
+
+def _q_matrix(rho: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
+    """Barfoot's ``Q(rho, phi)`` without matrix products.
+
+    With ``d = phi . rho`` the identities ``phi^ rho^ = rho phi^T - d I``,
+    ``phi^ rho^ phi^ = -d phi^`` and ``u v^T - v u^T = (v x u)^`` give
+    ``Q = rho^/2 + c1 (rho phi^T + phi rho^T - 2 d I - d phi^) + c2 ((phi x (phi x rho))^ + d phi^)
+    - 2 c3 d (phi phi^T - theta^2 I)``.
+    """
+    t2, c1, c2, c3 = _q_coefficients(phi)
+    d = (phi * rho).sum(0)
+    eye = _eye_like(phi, 3)
+    sym = rho[:, None] * phi[None, :] + phi[:, None] * rho[None, :]
+    skew = hat(0.5 * rho + c2 * cross(phi, cross(phi, rho)) + (c2 - c1) * d * phi)
+    outer = phi[:, None] * phi[None, :]
+    return skew + c1 * sym - 2 * c3 * d * outer + eye * (2 * c3 * d * t2 - 2 * c1 * d)
+
+
+def jr_inv_se3_blocks(rho: torch.Tensor, phi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``J_r^-1([rho, phi]) = [[K, L], [0, K]]``: returns ``K`` and ``L``, each ``(3, 3, *)``."""
+    K = jr_inv_so3(phi)
+    return K, -mm(mm(K, _q_matrix(-rho, -phi)), K)
+
+
+def jr_inv_so3_t_apply(phi: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """``J_r^-1(phi)^T v`` without forming the matrix: ``(1 - c t^2) v - phi x v / 2 + c phi (phi . v)``."""
+    t2 = (phi * phi).sum(0)
+    c = _jinv_coefficient(t2)
+    return (1 - c * t2) * v - 0.5 * cross(phi, v) + c * (phi * v).sum(0) * phi
+
+
+def _q_coefficients(phi: torch.Tensor):
+    t2 = (phi * phi).sum(0)
+    small, theta = _theta(t2)
+    sin, cos = torch.sin(theta), torch.cos(theta)
+    s2 = theta * theta
+    s4 = s2 * s2
+    c1 = _series(small, t2, (theta - sin) / (theta * s2), _C1)
+    c2 = _series(small, t2, (0.5 * s2 + cos - 1) / s4, _C2)
+    c3 = _series(small, t2, (2 * theta - 3 * sin + theta * cos) / (2 * s4 * theta), _C3)
+    return t2, c1, c2, c3
+
+
+def jr_inv_se3_t_apply(
+    rho: torch.Tensor, phi: torch.Tensor, u: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``J_r^-1([rho, phi])^T u`` for ``u`` ``(6, *)``, as its two halves, without matrices.
+
+    ``J_r^-1 = [[K, L], [0, K]]``, ``L = -K Q(-rho, -phi) K``, so the result is
+    ``(K^T u_t, -K^T Q^T K^T u_t + K^T u_r)``.
+    """
+    ut, ur = u[:3], u[3:]
+    kt = jr_inv_so3_t_apply(phi, ut)
+    rho_m, phi_m = -rho, -phi
+    t2, c1, c2, c3 = _q_coefficients(phi_m)
+    d = (phi_m * rho_m).sum(0)
+    skew = 0.5 * rho_m + c2 * cross(phi_m, cross(phi_m, rho_m)) + (c2 - c1) * d * phi_m
+    qt = (
+        -cross(skew, kt)
+        + c1 * (phi_m * (rho_m * kt).sum(0) + rho_m * (phi_m * kt).sum(0))
+        - 2 * c3 * d * (phi_m * kt).sum(0) * phi_m
+        + (2 * c3 * d * t2 - 2 * c1 * d) * kt
+    )
+    return kt, jr_inv_so3_t_apply(phi, ur - qt)
+
+
+def _cholesky_columns(A: torch.Tensor) -> list[torch.Tensor]:
+    """Cholesky factor of ``(s, s, *)`` SPD matrices as its columns ``L[j:, j]``."""
+    s = A.shape[0]
+    cols: list[torch.Tensor] = []
+    for j in range(s):
+        acc = A[j:, j]
+        for k in range(j):
+            acc = acc - cols[k][j - k :] * cols[k][j - k]
+        cols.append(acc / torch.sqrt(acc[0]))
+    return cols
+
+
+def spd_solve(A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """Solve ``A x = rhs`` for SPD ``A`` ``(s, s, *)`` and ``rhs`` ``(s, r, *)``."""
+    s = A.shape[0]
+    if s > _UNROLL_MAX:
+        batch = A.shape[2:]
+        Ab = A.reshape(s, s, -1).permute(2, 0, 1)
+        bb = rhs.reshape(s, rhs.shape[1], -1).permute(2, 0, 1)
+        x = torch.cholesky_solve(bb, torch.linalg.cholesky(Ab))
+        return x.permute(1, 2, 0).reshape(s, rhs.shape[1], *batch)
+    cols = _cholesky_columns(A)
+    ys: list[torch.Tensor] = []
+    b = rhs
+    for k in range(s):
+        yk = b[0] / cols[k][0]
+        ys.append(yk)
+        b = b[1:] - cols[k][1:, None] * yk[None]
+    xs: list[torch.Tensor] = [ys[-1]] * s
+    for i in range(s - 1, -1, -1):
+        acc = ys[i]
+        for k in range(i + 1, s):
+            acc = acc - cols[i][k - i] * xs[k]
+        xs[i] = acc / cols[i][0]
+    return torch.stack(xs)
