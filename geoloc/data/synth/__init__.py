@@ -22,14 +22,14 @@ Which function to use:
 from geoloc.data.synth.config import SynthConfig, intrinsics_matrix
 from geoloc.data.synth.paths import camera_path
 from geoloc.data.synth.render import Frame, Renderer
-from geoloc.data.synth.scene import Scene, build_scene
+from geoloc.data.synth.scene import Room, build_scene
 from geoloc.data.synth.writer import DEPTH_INVALID, format_pose, synthesize_scene
 
 __all__ = [
     "DEPTH_INVALID",
     "Frame",
     "Renderer",
-    "Scene",
+    "Room",
     "SynthConfig",
     "build_scene",
     "camera_path",

@@ -4,10 +4,12 @@ A path is planned as keyframes (position, yaw, pitch) at integer frame times: a 
 points of interest (posters, bricks, stairs, the flat wall, furniture) in random order, with
 one visit to each look-alike alcove in every round of the tour: come in from one side,
 look straight into it from a standard spot for ``lookalike_dwell`` frames, turn away
-quickly. Keyframes are joined by monotone cubic (Fritsch-Carlson) interpolation per coordinate, which is C1, comes to
-rest at each keyframe, and never leaves the box spanned by two consecutive keyframes, so
-the camera never leaves :data:`~geoloc.data.synth.scene.FREE_LO` .. ``FREE_HI``. A small
-smooth shake (a few random sinusoids per degree of freedom) is added on top.
+quickly. Keyframe times follow from the configured step and turn rates. Keyframes are
+joined by monotone cubic (Fritsch-Carlson) interpolation per coordinate: C1, at rest where
+a coordinate turns back or holds, and never outside the box spanned by two consecutive
+keyframes, so the camera never leaves :data:`~geoloc.data.synth.scene.FREE_LO` ..
+``FREE_HI``. A small smooth shake (a few random sinusoids per degree of freedom) is added
+on top.
 
 Orientation: yaw about the world up axis (0 = looking along +z; positive turns towards
 +x), pitch up, roll about the optical axis. The pose is built with geoloc.geometry as

@@ -1,4 +1,4 @@
-"""Analytic ray casting of a :class:`~geoloc.data.synth.scene.Scene`, vectorized over pixels.
+"""Analytic ray casting of a :class:`~geoloc.data.synth.scene.Room`, vectorized over pixels.
 
 Pixel ``(u, v)`` casts the ray ``d_cam = ((u - cx) / fx, (v - cy) / fy, 1)`` (OpenCV
 convention: integer pixel coordinates are pixel centres) from the camera centre; the ray
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from geoloc.data.synth.scene import UV_AXES, Scene
+from geoloc.data.synth.scene import UV_AXES, Room
 
 __all__ = ["Frame", "Renderer"]
 
@@ -27,7 +27,7 @@ _NEAR = 1e-3
 @dataclass
 class Frame:
     """One rendered view: 8-bit BGR colour ``(H, W, 3)``, z-depth in metres ``(H, W)``, and
-    for each of ``Scene.groups`` the fraction of pixels showing it."""
+    for each of ``Room.groups`` the fraction of pixels showing it."""
 
     bgr: np.ndarray
     depth: np.ndarray
@@ -37,7 +37,7 @@ class Frame:
 class Renderer:
     """Ray caster for one scene at one image size with intrinsics ``K`` (3x3)."""
 
-    def __init__(self, scene: Scene, size: tuple[int, int], K: np.ndarray) -> None:
+    def __init__(self, scene: Room, size: tuple[int, int], K: np.ndarray) -> None:
         width, height = size
         self.size = size
         self.K = np.asarray(K, float)
@@ -56,7 +56,7 @@ class Renderer:
         self._groups = list(scene.groups)
         self._build_atlas(scene)
 
-    def _build_atlas(self, scene: Scene) -> None:
+    def _build_atlas(self, scene: Room) -> None:
         tables: dict[str, list] = {k: [] for k in ("off", "wu", "hv", "u0", "v0", "g")}
         texels, offset = [], 0
         for box in scene.boxes:

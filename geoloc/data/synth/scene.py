@@ -39,7 +39,7 @@ __all__ = [
     "ROOM_LO",
     "UV_AXES",
     "Box",
-    "Scene",
+    "Room",
     "alcove_point",
     "build_scene",
 ]
@@ -77,7 +77,7 @@ class Box:
 
 
 @dataclass
-class Scene:
+class Room:
     """The room (``boxes[0]``, seen from inside) and the objects in it."""
 
     boxes: list[Box]
@@ -270,8 +270,8 @@ def _alcoves(config: SynthConfig) -> list[Box]:
     return boxes
 
 
-def build_scene(config: SynthConfig) -> Scene:
+def build_scene(config: SynthConfig) -> Room:
     """The room of ``config`` (textures depend on the seed, strengths and ``texel_m`` only)."""
     boxes = [_room(config), *_furniture(config), *_stairs(config), *_alcoves(config)]
     groups = sorted({b.group for b in boxes})
-    return Scene(boxes=boxes, texel_m=config.texel_m, groups=groups)
+    return Room(boxes=boxes, texel_m=config.texel_m, groups=groups)

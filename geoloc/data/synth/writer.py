@@ -44,6 +44,7 @@ from geoloc.geometry import pose_to_matrix
 __all__ = [
     "DEPTH_INVALID",
     "LOOKALIKE_VIEW_FRACTION",
+    "depth_to_png16",
     "format_pose",
     "synthesize_scene",
     "write_frame",
