@@ -123,7 +123,7 @@ def _ground_truth(
         s = int(stamps[i])
         if not bool(inside[i]):
             reason = (
-                f"outside the {ins_file.name} {'INS_SOLUTION_GOOD'} time range [{first}, {last}]"
+                f"outside the INS_SOLUTION_GOOD time range [{first}, {last}] of {ins_file.name}"
             )
         else:
             reason = f"in a {int(gap[i])} us gap between INS_SOLUTION_GOOD rows (max {max_gap_us})"
