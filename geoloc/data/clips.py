@@ -41,7 +41,7 @@ from geoloc.data.sequence import Sequence
 
 __all__ = ["ClipDataset", "eval_windows", "train_starts"]
 
-ClipTransform = Callable[[torch.Tensor], torch.Tensor]
+TransformFn = Callable[[torch.Tensor], torch.Tensor]
 
 
 def _check_args(steps: int, skip: int) -> None:
@@ -99,7 +99,7 @@ class ClipDataset(Dataset):
         steps: int = 7,
         skip: int = 1,
         random_skip: bool = False,
-        transform: ClipTransform | None = None,
+        transform: TransformFn | None = None,
         mode: Literal["train", "eval"] = "train",
     ) -> None:
         _check_args(steps, skip)
