@@ -19,6 +19,7 @@ from geoloc.data.synth import (
     SynthConfig,
     camera_path,
     format_pose,
+    read_lookalike_frames,
     synthesize_scene,
 )
 from geoloc.data.synth import writer as synth_writer
@@ -230,3 +231,17 @@ def test_out_dir_must_be_a_directory(tmp_path: Path) -> None:
     (tmp_path / "file").write_text("")
     with pytest.raises(NotADirectoryError, match="file"):
         synthesize_scene(tmp_path / "file", **TINY)
+
+
+def test_read_lookalike_frames(scene_dir: Path, tmp_path: Path) -> None:
+    meta = json.loads((scene_dir / "scene.json").read_text())["lookalike"]["views"]
+    frames = read_lookalike_frames(scene_dir)
+    assert set(frames) == set(meta)
+    for seq, alcoves in meta.items():
+        for name, runs in alcoves.items():
+            assert frames[seq][name] == [i for a, b in runs for i in range(a, b + 1)]
+    with pytest.raises(FileNotFoundError, match=r"scene\.json"):
+        read_lookalike_frames(tmp_path)
+    (tmp_path / "scene.json").write_text('{"lookalike": {}}')
+    with pytest.raises(ValueError, match=r"scene\.json"):
+        read_lookalike_frames(tmp_path)

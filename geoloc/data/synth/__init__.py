@@ -15,11 +15,13 @@ Which function to use:
 
 - write a scene (what ``geoloc synth`` and ``geoloc demo`` call): :func:`synthesize_scene`
 - its options: :class:`SynthConfig`; intrinsics: :func:`intrinsics_matrix`
+- which frames look into a look-alike alcove (to score them apart): :func:`read_lookalike_frames`
 - render single views (tests, notebooks): :func:`build_scene`, :class:`Renderer`,
   :func:`camera_path`
 """
 
 from geoloc.data.synth.config import SynthConfig, intrinsics_matrix
+from geoloc.data.synth.metadata import read_lookalike_frames
 from geoloc.data.synth.paths import camera_path
 from geoloc.data.synth.render import Frame, Renderer
 from geoloc.data.synth.scene import Room, build_scene
@@ -35,5 +37,6 @@ __all__ = [
     "camera_path",
     "format_pose",
     "intrinsics_matrix",
+    "read_lookalike_frames",
     "synthesize_scene",
 ]
