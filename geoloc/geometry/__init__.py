@@ -21,6 +21,8 @@ Which function to use:
 - read a 4x4 pose file, write one: :func:`matrix_to_pose`, :func:`pose_to_matrix`
 - TUM / Cambridge lines: :func:`pose_from_translation_quaternion`, :func:`pose_to_translation_quaternion`
 - a rotation matrix and a translation (INS, NVM): :func:`pose_from_rotation_translation`
+- RobotCar roll/pitch/yaw (``Rz Ry Rx``): :func:`pose_from_xyz_rpy`, :func:`euler_to_matrix`
+- poses at query times (linear translation, slerp rotation): :func:`interpolate_poses`
 - network output to pose and back: :func:`logq_to_pose`, :func:`pose_to_logq`
 - the motion between two frames: :func:`relative_pose`; along a clip: :func:`consecutive_relative_poses`
 - chain a global pose with VO (``P_i T_{i,i+1}``): :func:`compose`; :func:`invert`
@@ -51,6 +53,8 @@ from geoloc.geometry.conversions import (
 )
 from geoloc.geometry.distance import PoseDistance
 from geoloc.geometry.errors import error_summary, pose_errors, rotation_angle_deg
+from geoloc.geometry.euler import euler_to_matrix, pose_from_xyz_rpy
+from geoloc.geometry.interpolation import interpolate_poses
 from geoloc.geometry.logq import logq_to_pose, pose_to_logq
 from geoloc.geometry.posegraph import PoseGraph, PoseGraphResult
 
@@ -63,13 +67,16 @@ __all__ = [
     "compose",
     "consecutive_relative_poses",
     "error_summary",
+    "euler_to_matrix",
     "identity_pose",
+    "interpolate_poses",
     "invert",
     "logq_to_pose",
     "matrix_to_pose",
     "pose_errors",
     "pose_from_rotation_translation",
     "pose_from_translation_quaternion",
+    "pose_from_xyz_rpy",
     "pose_to_logq",
     "pose_to_matrix",
     "pose_to_translation_quaternion",
