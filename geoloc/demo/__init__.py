@@ -1,0 +1,18 @@
+"""geoloc.demo: the comparison of the paper on a synthetic scene (``geoloc demo``).
+
+Which function to use: :func:`run_demo` (one seed, writes a report);
+:func:`ablation_summary` (ratios between methods, as ``benchmarks/ablation.py`` prints).
+"""
+
+from geoloc.demo.pipeline import DEMO_METHODS, DemoBudget, DemoMethod, demo_config, run_demo
+from geoloc.demo.report import ablation_summary, write_demo_report
+
+__all__ = [
+    "DEMO_METHODS",
+    "DemoBudget",
+    "DemoMethod",
+    "ablation_summary",
+    "demo_config",
+    "run_demo",
+    "write_demo_report",
+]

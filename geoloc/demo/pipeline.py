@@ -1,0 +1,190 @@
+"""``geoloc demo``: the paper's comparison, end to end, on a synthetic scene and a CPU.
+
+It renders a scene with the hard cases (texture-less walls, repetitive textures, look-alike
+alcoves; :mod:`geoloc.data.synth`), trains PoseNet, MapNet and SeqRelocNet in its three
+variants (basic, content, full) with the same budget — the same number of optimizer steps
+over the same number of frames per step — evaluates each (SeqRelocNet full with and without
+test-time PGO) and writes ``OUT/report.md`` and ``OUT/results.json``.
+
+``OUT/`` receives ``scene/`` (the rendered scene), ``runs/METHOD/`` (checkpoints, logs),
+``eval/METHOD/`` (each method's metrics.json, predictions, plots, report), ``plots/``
+(trajectories and error CDFs side by side), ``results.json`` (method name -> metrics.json)
+and ``report.md``.
+
+Which function to use: :func:`run_demo`; ``geoloc demo`` calls it, ``benchmarks/ablation.py``
+runs it over several seeds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from geoloc.data.synth import SynthConfig, synthesize_scene
+from geoloc.engine import evaluate, train
+from geoloc.engine.config import Config, config_from_dict
+from geoloc.demo.report import write_demo_report
+
+__all__ = ["DEMO_METHODS", "DemoBudget", "DemoMethod", "demo_config", "run_demo"]
+
+
+@dataclass(frozen=True)
+class DemoMethod:
+    """One row of the comparison: which network, which variant, and test-time PGO or not."""
+
+    name: str
+    model: str
+    variant: str
+    pgo: bool = False
+    trains: bool = True  # False: evaluates the checkpoint of the method named by ``weights_of``
+    weights_of: str | None = None
+
+
+DEMO_METHODS: tuple[DemoMethod, ...] = (
+    DemoMethod("posenet", "posenet", "full"),
+    DemoMethod("mapnet", "mapnet", "full"),
+    DemoMethod("lsg-basic", "lsg", "basic"),
+    DemoMethod("lsg-content", "lsg", "content"),
+    DemoMethod("lsg-full", "lsg", "full", pgo=True),
+    DemoMethod("lsg-full-nopgo", "lsg", "full", trains=False, weights_of="lsg-full"),
+)
+
+
+@dataclass(frozen=True)
+class DemoBudget:
+    """What every method gets: the same steps, clips of the same length, the same frames per step."""
+
+    steps: int = 400
+    clip_frames: int = 5
+    clips_per_step: int = 8
+    lr: float = 1e-3
+    width: float = 0.25
+    backbone: str = "resnet18"
+    shorter_side: int = 64
+    fc_hidden: int = 256
+    synth: dict[str, Any] = field(default_factory=dict)
+
+
+def demo_config(method: DemoMethod, budget: DemoBudget, seed: int) -> Config:
+    """The training config of one method under ``budget``.
+
+    PoseNet trains on single frames, ``clip_frames * clips_per_step`` of them per step, so
+    it sees as many images per step as the sequence models.
+    """
+    single = method.model == "posenet"
+    beta, gamma = (0.0, -3.0) if method.model in ("posenet", "mapnet") else (-3.0, 0.0)
+    return config_from_dict(
+        {
+            "model": {
+                "name": method.model,
+                "variant": method.variant,
+                "backbone": budget.backbone,
+                "width": budget.width,
+                "weights": "random",
+                "options": {"fc_hidden": budget.fc_hidden},
+            },
+            "data": {
+                "steps": 1 if single else budget.clip_frames,
+                "shorter_side": budget.shorter_side,
+                "normalization": "mean_image",
+                "crop": "center",
+            },
+            "loss": {"beta": beta, "gamma": gamma},
+            "optim": {"lr": budget.lr, "weight_decay": 5e-4},
+            "train": {
+                "batch_size": budget.clips_per_step * (budget.clip_frames if single else 1),
+                "max_steps": budget.steps,
+                "epochs": 10_000,
+                "seed": seed,
+                "checkpoint_every": max(budget.steps // 4, 1),
+                "validate_every": max(budget.steps // 4, 1),
+                "log_every": max(budget.steps // 20, 1),
+            },
+            "pgo": {"enabled": method.pgo, "alpha": 1.0, "max_iterations": 50},
+            "eval": {"batch_size": 16},
+        },
+        source=f"demo config for {method.name}",
+    )
+
+
+def _atomic_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def run_demo(
+    out: str | os.PathLike,
+    *,
+    seed: int = 0,
+    budget: DemoBudget | None = None,
+    methods: tuple[DemoMethod, ...] = DEMO_METHODS,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Run the comparison into ``out``; returns ``results.json``'s content.
+
+    Training and evaluation use the CPU unless a GPU is present (``train.device: auto``).
+    """
+    budget = budget or DemoBudget()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+
+    log(f"[demo] rendering a synthetic scene (seed {seed}) into {out / 'scene'}")
+    t0 = time.perf_counter()
+    scene_dir = synthesize_scene(out / "scene", name="synth", seed=seed, **budget.synth)
+    root, scene = scene_dir.parent, scene_dir.name
+    timings: dict[str, dict[str, float]] = {"scene": {"render_s": time.perf_counter() - t0}}
+
+    results: dict[str, Any] = {}
+    for k, method in enumerate(methods, 1):
+        run_dir = out / "runs" / (method.weights_of or method.name)
+        train_s = 0.0
+        if method.trains:
+            log(f"[demo] {k}/{len(methods)} training {method.name} ({budget.steps} steps)")
+            t0 = time.perf_counter()
+            train(
+                demo_config(method, budget, seed),
+                dataset="7scenes",
+                root=root,
+                scene=scene,
+                out=run_dir,
+                progress=progress,
+            )
+            train_s = time.perf_counter() - t0
+        log(f"[demo] {k}/{len(methods)} evaluating {method.name}")
+        t0 = time.perf_counter()
+        metrics = evaluate(
+            dataset="7scenes",
+            root=root,
+            scene=scene,
+            out=out / "eval" / method.name,
+            run=run_dir,
+            pgo=method.pgo,
+        )
+        timings[method.name] = {"train_s": train_s, "eval_s": time.perf_counter() - t0}
+        results[method.name] = metrics
+        log(
+            f"[demo] {method.name}: median {metrics['median_translation_m']:.3f} m, "
+            f"{metrics['median_rotation_deg']:.2f} deg"
+        )
+
+    _atomic_json(out / "results.json", results)
+    scene_meta = json.loads((scene_dir / "scene.json").read_text())
+    report = write_demo_report(
+        out,
+        results=results,
+        timings=timings,
+        scene_meta=scene_meta,
+        budget=budget.__dict__,
+        seed=seed,
+        total_s=time.perf_counter() - started,
+    )
+    log(f"[demo] done in {time.perf_counter() - started:.0f} s; report: {report}")
+    return results
