@@ -25,10 +25,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from geoloc.data.synth import SynthConfig, synthesize_scene
+from geoloc.data.synth import synthesize_scene
+from geoloc.demo.report import write_demo_report
 from geoloc.engine import evaluate, train
 from geoloc.engine.config import Config, config_from_dict
-from geoloc.demo.report import write_demo_report
 
 __all__ = ["DEMO_METHODS", "DemoBudget", "DemoMethod", "demo_config", "run_demo"]
 
