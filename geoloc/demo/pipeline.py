@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from geoloc.data.synth import synthesize_scene
+from geoloc.data.synth import read_lookalike_frames, synthesize_scene
 from geoloc.demo.report import write_demo_report
 from geoloc.engine import evaluate, train
 from geoloc.engine.config import Config, config_from_dict
@@ -182,6 +182,7 @@ def run_demo(
         results=results,
         timings=timings,
         scene_meta=scene_meta,
+        lookalike=read_lookalike_frames(scene_dir),
         budget=budget.__dict__,
         seed=seed,
         total_s=time.perf_counter() - started,

@@ -39,11 +39,13 @@ _PAPER = (
 )
 
 
-def lookalike_frames(scene_meta: dict[str, Any], sequence: str) -> np.ndarray:
-    """Frame indices of ``sequence`` that look into a look-alike alcove (may be empty)."""
-    views = scene_meta.get("lookalike", {}).get("views", {}).get(sequence, {})
-    idx = [np.arange(a, b + 1) for ranges in views.values() for a, b in ranges]
-    return np.unique(np.concatenate(idx)) if idx else np.zeros(0, dtype=int)
+def lookalike_frames(lookalike: dict[str, dict[str, list[int]]], sequence: str) -> np.ndarray:
+    """Frame numbers of ``sequence`` that look into a look-alike alcove (may be empty).
+
+    ``lookalike`` is :func:`geoloc.data.synth.read_lookalike_frames` of the scene.
+    """
+    frames = [i for alcove in lookalike.get(sequence, {}).values() for i in alcove]
+    return np.unique(np.asarray(frames, dtype=int))
 
 
 def _errors(eval_dir: Path) -> dict[str, dict[str, np.ndarray]]:
@@ -67,10 +69,10 @@ def _errors(eval_dir: Path) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def _lookalike_summary(errs: dict[str, dict[str, np.ndarray]], scene_meta: dict) -> dict | None:
+def _lookalike_summary(errs: dict[str, dict[str, np.ndarray]], lookalike: dict) -> dict | None:
     t, r = [], []
     for seq, e in errs.items():
-        mask = np.isin(e["stamps"], lookalike_frames(scene_meta, seq))
+        mask = np.isin(e["stamps"], lookalike_frames(lookalike, seq))
         t.append(e["t_err"][mask])
         r.append(e["r_err"][mask])
     t_all, r_all = np.concatenate(t), np.concatenate(r)
@@ -149,6 +151,7 @@ def write_demo_report(
     results: dict[str, dict[str, Any]],
     timings: dict[str, dict[str, float]],
     scene_meta: dict[str, Any],
+    lookalike: dict[str, dict[str, list[int]]],
     budget: dict[str, Any],
     seed: int,
     total_s: float,
@@ -156,10 +159,10 @@ def write_demo_report(
     """Write ``out/report.md`` and ``out/plots/*.png``; returns the report's path."""
     out = Path(out)
     errs = {name: _errors(out / "eval" / name) for name in results}
-    looks = {name: _lookalike_summary(e, scene_meta) for name, e in errs.items()}
+    looks = {name: _lookalike_summary(e, lookalike) for name, e in errs.items()}
     sequences = sorted(next(iter(errs.values())))
     # The sequence with the most look-alike frames shows the point of the paper best.
-    showcase = max(sequences, key=lambda s: lookalike_frames(scene_meta, s).size)
+    showcase = max(sequences, key=lambda s: lookalike_frames(lookalike, s).size)
     plots = [
         _plot_trajectories(out / "plots" / f"trajectories_{showcase}.png", errs, showcase),
         plot_cdf(
