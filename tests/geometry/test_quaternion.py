@@ -36,9 +36,10 @@ def test_from_matrix_inverts_to_matrix(q):
 @given(quaternions(), quaternions())
 def test_multiply_matches_scipy(a, b):
     expected = (Rotation.from_quat(a.numpy()) * Rotation.from_quat(b.numpy())).as_quat()
-    got = quaternion_canonical(quaternion_multiply(a, b)).numpy()
-    expected = quaternion_canonical(torch.from_numpy(expected)).numpy()
-    np.testing.assert_allclose(got, expected, atol=1e-12)
+    got = quaternion_multiply(a, b).numpy()
+    # q and -q are the same rotation; near w = 0 the two libraries may pick either sign.
+    gap = min(np.abs(got - expected).max(), np.abs(got + expected).max())
+    assert gap < 1e-12
 
 
 @given(quaternions())
