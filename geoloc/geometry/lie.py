@@ -77,6 +77,7 @@ def _angle(phi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 _A = (1 / 2, -1 / 24, 1 / 720, -1 / 40320)
 _C1 = (1 / 6, -1 / 120, 1 / 5040, -1 / 362880)
 _C2 = (1 / 24, -1 / 720, 1 / 40320, -1 / 3628800)
+_CJ = (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600)
 _C3 = (1 / 120, -1 / 2520, 1 / 120960, -1 / 9979200)
 
 
@@ -105,7 +106,7 @@ def _jinv_coefficient(phi: torch.Tensor) -> torch.Tensor:
     t2, small, theta = _angle(phi)
     half = 0.5 * theta
     closed = 1 / (theta * theta) - torch.cos(half) / (2 * theta * torch.sin(half))
-    return _series(small, t2, closed, (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600))
+    return _series(small, t2, closed, _CJ)
 
 
 def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

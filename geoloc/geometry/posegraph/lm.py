@@ -133,6 +133,7 @@ def levenberg_marquardt(
     D, A, g, damp = _normal_equations(lin, layout)
     eye = torch.eye(layout.size, dtype=D.dtype, device=device)[:, :, None, None]
     lam = torch.full((B,), LAMBDA_INIT, dtype=dtype, device=device)
+    nu = torch.full((B,), 2.0, dtype=dtype, device=device)
     status = torch.where(cost == 0, CONVERGED, RUNNING).to(torch.int64)
     iterations = torch.zeros(B, dtype=torch.int64, device=device)
     history = [cost.detach()]
@@ -143,6 +144,10 @@ def levenberg_marquardt(
         lam_s = lam.to(D.dtype)
         damped = D + eye * (lam_s * damp.clamp_min(torch.finfo(D.dtype).tiny))[None]
         step = solve_block_tridiagonal(damped, A, -g.to(D.dtype))
+        # Model decrease -g.d - d.H d / 2 with (H + lam M) d = -g: (-g.d + lam d.M d) / 2.
+        gd = (g * step.to(dtype)).sum((0, 1))
+        dmd = (damp * step * step).sum((0, 1)).to(dtype)
+        predicted = 0.5 * (lam * dmd - gd)
         delta = layout.ungroup(step).to(dtype)
         X_new = soa.compose(X, soa.se3_exp(delta))
         lin_new = linearize(X_new)
@@ -151,17 +156,29 @@ def levenberg_marquardt(
         accept = active & (cost_new < cost)
         flat = change.abs() <= resolution * cost
         done = active & (flat | (accept & ((change <= tol * cost) | (cost_new == 0))))
-        X = torch.where(accept, X_new, X)
-        D_new, A_new, g_new, damp_new = _normal_equations(lin_new, layout)
-        D = torch.where(accept, D_new, D)
-        A = torch.where(accept, A_new, A)
-        g = torch.where(accept, g_new, g)
-        damp = torch.where(accept, damp_new, damp)
-        cost = torch.where(accept, cost_new, cost)
-        lam = torch.where(accept, (lam * 0.1).clamp_min(LAMBDA_MIN), lam * 10)
         iterations = iterations + active.to(torch.int64)
         status = torch.where(done, CONVERGED, status)
-        status = torch.where((status == RUNNING) & (lam > LAMBDA_MAX), DAMPING_LIMIT, status)
+        if bool(accept.all()):
+            X, cost = X_new, cost_new
+        else:
+            X = torch.where(accept, X_new, X)
+            cost = torch.where(accept, cost_new, cost)
         history.append(cost.detach())
+        if not bool((status == RUNNING).any()):
+            break  # nobody needs the new normal equations
+        D_new, A_new, g_new, damp_new = _normal_equations(lin_new, layout)
+        if bool(accept.all()):
+            D, A, g, damp = D_new, A_new, g_new, damp_new
+        else:
+            D = torch.where(accept, D_new, D)
+            A = torch.where(accept, A_new, A)
+            g = torch.where(accept, g_new, g)
+            damp = torch.where(accept, damp_new, damp)
+        # Nielsen's rule: shrink lambda by how well the quadratic model predicted the decrease.
+        gain = change / predicted.clamp_min(torch.finfo(dtype).tiny)
+        shrink = torch.clamp(1 - (2 * gain - 1) ** 3, min=1 / 3)
+        lam = torch.where(accept, (lam * shrink).clamp_min(LAMBDA_MIN), lam * nu)
+        nu = torch.where(accept, torch.full_like(nu, 2.0), nu * 2)
+        status = torch.where((status == RUNNING) & (lam > LAMBDA_MAX), DAMPING_LIMIT, status)
     status = torch.where(status == RUNNING, ITERATION_LIMIT, status)
     return LMState(X, cost, iterations, status, torch.stack(history))

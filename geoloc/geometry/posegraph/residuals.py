@@ -113,12 +113,13 @@ def linearize(model, X, Z, w, a_index, c_index, smoothing, step_dtype) -> Linear
         r = torch.cat([rho, phi])
         wr = w * r
         cost = 0.5 * (wr * r).sum((0, 1))
-        p, q = soa.jr_inv_se3_t_apply(rho, phi, wr)
+        coef = soa.so3_coefficients(phi)
+        p, q = soa.jr_inv_se3_t_apply(rho, phi, wr, coef)
         S = soa.invert(AinvC[:, N:])  # Ad(S) moves a perturbation of A onto C
         qs_inv = soa.conjugate(S[3:])
         pe, qe = p[:, N:], q[:, N:]
         grad_a = -torch.cat([soa.qrot(qs_inv, pe), soa.qrot(qs_inv, qe - soa.cross(S[:3], pe))])
-        K, L = soa.jr_inv_se3_blocks(rho.to(sd), phi.to(sd))
+        K, L = soa.jr_inv_se3_blocks(rho.to(sd), phi.to(sd), coef.to(sd))
         S = S.to(sd)
         R_S = soa.rotation_matrix(S[3:])
         Ke, Le = K[:, :, N:], L[:, :, N:]
@@ -131,17 +132,21 @@ def linearize(model, X, Z, w, a_index, c_index, smoothing, step_dtype) -> Linear
     cost = (w * kernel).sum((0, 1))
     u = w * r / root
     ut, ur = u[:3], u[3:]
+    coef_c = soa.so3_coefficients(phi_c)
+    coef_az = soa.so3_coefficients(phi_az[:, N:])
     grad_c = torch.cat(
-        [soa.qrot(soa.conjugate(C[3:]), ut), 0.5 * soa.jr_inv_so3_t_apply(phi_c, ur)]
+        [soa.qrot(soa.conjugate(C[3:]), ut), 0.5 * soa.jr_inv_so3_t_apply(phi_c, ur, coef_c)]
     )
     rat = soa.qrot(soa.conjugate(A_edges[3:]), ut[:, N:])
-    back = soa.qrot(Z[3:, N:], soa.jr_inv_so3_t_apply(phi_az[:, N:], ur[:, N:]))
+    back = soa.qrot(Z[3:, N:], soa.jr_inv_so3_t_apply(phi_az[:, N:], ur[:, N:], coef_az))
     grad_a = -torch.cat([rat, soa.cross(Z[:3, N:], rat) + 0.5 * back])
     C32, A32, Z32 = C.to(sd), A_edges.to(sd), Z[:, N:].to(sd)
-    jc = Jacobian(soa.rotation_matrix(C32[3:]), None, 0.5 * soa.jr_inv_so3(phi_c.to(sd)))
+    jc = Jacobian(
+        soa.rotation_matrix(C32[3:]), None, 0.5 * soa.jr_inv_so3(phi_c.to(sd), coef_c.to(sd))
+    )
     R_A = soa.rotation_matrix(A32[3:])
     R_Z = soa.rotation_matrix(Z32[3:])
-    half_az = 0.5 * soa.jr_inv_so3(phi_az[:, N:].to(sd))
+    half_az = 0.5 * soa.jr_inv_so3(phi_az[:, N:].to(sd), coef_az.to(sd))
     ja = Jacobian(-R_A, soa.mm(R_A, soa.hat(Z32[:3])), -soa.mm(half_az, soa.mt(R_Z)))
     root32 = root.to(sd)
     w32 = w.to(sd)

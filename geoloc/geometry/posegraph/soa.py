@@ -17,9 +17,11 @@ Which function to use: :func:`compose`, :func:`invert`, :func:`rotation_vector`,
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 
-from geoloc.geometry.lie import _A, _C1, _C2, _C3, _SERIES_ANGLE
+from geoloc.geometry.lie import _A, _C1, _C2, _C3, _CJ, _SERIES_ANGLE
 
 __all__ = [
     "compose",
@@ -99,7 +101,7 @@ def _jinv_coefficient(t2: torch.Tensor) -> torch.Tensor:
     small, theta = _theta(t2)
     half = 0.5 * theta
     closed = 1 / (theta * theta) - torch.cos(half) / (2 * theta * torch.sin(half))
-    return _series(small, t2, closed, (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600))
+    return _series(small, t2, closed, _CJ)
 
 
 def se3_log(T: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -155,7 +157,7 @@ def mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Matrix product ``(i, k, *) x (k, j, *) -> (i, j, *)``."""
     out = a[:, 0, None] * b[None, 0]
     for k in range(1, a.shape[1]):
-        out = out + a[:, k, None] * b[None, k]
+        out = torch.addcmul(out, a[:, k, None], b[None, k])
     return out
 
 
@@ -169,77 +171,107 @@ def mv_t(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return (a * v[:, None]).sum(0)
 
 
-def jr_inv_so3(phi: torch.Tensor) -> torch.Tensor:
-    """``J_r^-1(phi) = I + phi^/2 + c phi^2`` as ``(3, 3, *)``."""
-    t2 = (phi * phi).sum(0)
-    c = _jinv_coefficient(t2)
-    outer = phi[:, None] * phi[None, :]
-    return _eye_like(phi, 3) * (1 - c * t2) + 0.5 * hat(phi) + c * outer
+class So3Coefficients(NamedTuple):
+    """The angle functions the Jacobians need, computed once per rotation vector ``phi``.
 
-
-def _q_matrix(rho: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
-    """Barfoot's ``Q(rho, phi)`` without matrix products.
-
-    With ``d = phi . rho`` the identities ``phi^ rho^ = rho phi^T - d I``,
-    ``phi^ rho^ phi^ = -d phi^`` and ``u v^T - v u^T = (v x u)^`` give
-    ``Q = rho^/2 + c1 (rho phi^T + phi rho^T - 2 d I - d phi^) + c2 ((phi x (phi x rho))^ + d phi^)
-    - 2 c3 d (phi phi^T - theta^2 I)``.
+    ``t2 = theta^2``; ``cj`` with ``J_r^-1 = I + phi^/2 + cj phi^2``; ``c1, c2, c3`` the three
+    coefficients of ``Q`` (Barfoot). All are even in ``phi``, so they serve ``-phi`` too.
     """
-    t2, c1, c2, c3 = _q_coefficients(phi)
-    d = (phi * rho).sum(0)
-    eye = _eye_like(phi, 3)
-    sym = rho[:, None] * phi[None, :] + phi[:, None] * rho[None, :]
-    skew = hat(0.5 * rho + c2 * cross(phi, cross(phi, rho)) + (c2 - c1) * d * phi)
-    outer = phi[:, None] * phi[None, :]
-    return skew + c1 * sym - 2 * c3 * d * outer + eye * (2 * c3 * d * t2 - 2 * c1 * d)
+
+    t2: torch.Tensor
+    cj: torch.Tensor
+    c1: torch.Tensor
+    c2: torch.Tensor
+    c3: torch.Tensor
+
+    def to(self, dtype: torch.dtype) -> So3Coefficients:
+        return So3Coefficients(*(x.to(dtype) for x in self))
 
 
-def jr_inv_se3_blocks(rho: torch.Tensor, phi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``J_r^-1([rho, phi]) = [[K, L], [0, K]]``: returns ``K`` and ``L``, each ``(3, 3, *)``."""
-    K = jr_inv_so3(phi)
-    return K, -mm(mm(K, _q_matrix(-rho, -phi)), K)
-
-
-def jr_inv_so3_t_apply(phi: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """``J_r^-1(phi)^T v`` without forming the matrix: ``(1 - c t^2) v - phi x v / 2 + c phi (phi . v)``."""
-    t2 = (phi * phi).sum(0)
-    c = _jinv_coefficient(t2)
-    return (1 - c * t2) * v - 0.5 * cross(phi, v) + c * (phi * v).sum(0) * phi
-
-
-def _q_coefficients(phi: torch.Tensor):
+def so3_coefficients(phi: torch.Tensor) -> So3Coefficients:
     t2 = (phi * phi).sum(0)
     small, theta = _theta(t2)
     sin, cos = torch.sin(theta), torch.cos(theta)
     s2 = theta * theta
     s4 = s2 * s2
+    half = 0.5 * theta
+    cj = _series(small, t2, 1 / s2 - torch.cos(half) / (2 * theta * torch.sin(half)), _CJ)
     c1 = _series(small, t2, (theta - sin) / (theta * s2), _C1)
     c2 = _series(small, t2, (0.5 * s2 + cos - 1) / s4, _C2)
     c3 = _series(small, t2, (2 * theta - 3 * sin + theta * cos) / (2 * s4 * theta), _C3)
-    return t2, c1, c2, c3
+    return So3Coefficients(t2, cj, c1, c2, c3)
+
+
+def jr_inv_so3(phi: torch.Tensor, coef: So3Coefficients | None = None) -> torch.Tensor:
+    """``J_r^-1(phi) = I + phi^/2 + c phi^2`` as ``(3, 3, *)``."""
+    coef = so3_coefficients(phi) if coef is None else coef
+    outer = phi[:, None] * phi[None, :]
+    return _eye_like(phi, 3) * (1 - coef.cj * coef.t2) + 0.5 * hat(phi) + coef.cj * outer
+
+
+def _q_parts(rho: torch.Tensor, phi: torch.Tensor, coef: So3Coefficients):
+    """``Q(rho, phi) = skew^ + c1 (rho phi^T + phi rho^T) - 2 c3 d phi phi^T + e I``.
+
+    From ``d = phi . rho`` and the identities ``phi^ rho^ = rho phi^T - d I``,
+    ``phi^ rho^ phi^ = -d phi^`` and ``u v^T - v u^T = (v x u)^`` applied to Barfoot's
+    ``Q = rho^/2 + c1 (phi^rho^ + rho^phi^ + phi^rho^phi^) + c2 (phi^phi^rho^ + rho^phi^phi^
+    - 3 phi^rho^phi^) + c3 (phi^rho^phi^phi^ + phi^phi^rho^phi^)``. Returns ``d, skew, e``.
+    """
+    d = (phi * rho).sum(0)
+    skew = 0.5 * rho + coef.c2 * cross(phi, cross(phi, rho)) + (coef.c2 - coef.c1) * d * phi
+    e = 2 * d * (coef.c3 * coef.t2 - coef.c1)
+    return d, skew, e
+
+
+def _q_matrix(rho: torch.Tensor, phi: torch.Tensor, coef: So3Coefficients) -> torch.Tensor:
+    d, skew, e = _q_parts(rho, phi, coef)
+    sym = rho[:, None] * phi[None, :] + phi[:, None] * rho[None, :]
+    outer = phi[:, None] * phi[None, :]
+    return hat(skew) + coef.c1 * sym - 2 * coef.c3 * d * outer + _eye_like(phi, 3) * e
+
+
+def jr_inv_se3_blocks(
+    rho: torch.Tensor, phi: torch.Tensor, coef: So3Coefficients | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``J_r^-1([rho, phi]) = [[K, L], [0, K]]``: returns ``K`` and ``L``, each ``(3, 3, *)``.
+
+    ``J_r(xi) = J_l(-xi)``, whose blocks are ``J_r(phi)`` and ``Q(-rho, -phi)``, so
+    ``L = -K Q(-rho, -phi) K``.
+    """
+    coef = so3_coefficients(phi) if coef is None else coef
+    K = jr_inv_so3(phi, coef)
+    return K, -mm(mm(K, _q_matrix(-rho, -phi, coef)), K)
+
+
+def jr_inv_so3_t_apply(
+    phi: torch.Tensor, v: torch.Tensor, coef: So3Coefficients | None = None
+) -> torch.Tensor:
+    """``J_r^-1(phi)^T v`` without forming the matrix: ``(1 - c t^2) v - phi x v / 2 + c phi (phi . v)``."""
+    coef = so3_coefficients(phi) if coef is None else coef
+    cj = coef.cj
+    return (1 - cj * coef.t2) * v - 0.5 * cross(phi, v) + cj * (phi * v).sum(0) * phi
 
 
 def jr_inv_se3_t_apply(
-    rho: torch.Tensor, phi: torch.Tensor, u: torch.Tensor
+    rho: torch.Tensor, phi: torch.Tensor, u: torch.Tensor, coef: So3Coefficients | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``J_r^-1([rho, phi])^T u`` for ``u`` ``(6, *)``, as its two halves, without matrices.
 
-    ``J_r^-1 = [[K, L], [0, K]]``, ``L = -K Q(-rho, -phi) K``, so the result is
-    ``(K^T u_t, -K^T Q^T K^T u_t + K^T u_r)``.
+    With ``J_r^-1 = [[K, L], [0, K]]`` and ``L = -K Q K`` the result is
+    ``(K^T u_t, K^T (u_r - Q^T K^T u_t))``, ``Q = Q(-rho, -phi)``.
     """
-    ut, ur = u[:3], u[3:]
-    kt = jr_inv_so3_t_apply(phi, ut)
+    coef = so3_coefficients(phi) if coef is None else coef
+    kt = jr_inv_so3_t_apply(phi, u[:3], coef)
     rho_m, phi_m = -rho, -phi
-    t2, c1, c2, c3 = _q_coefficients(phi_m)
-    d = (phi_m * rho_m).sum(0)
-    skew = 0.5 * rho_m + c2 * cross(phi_m, cross(phi_m, rho_m)) + (c2 - c1) * d * phi_m
+    d, skew, e = _q_parts(rho_m, phi_m, coef)
+    pk = (phi_m * kt).sum(0)
     qt = (
         -cross(skew, kt)
-        + c1 * (phi_m * (rho_m * kt).sum(0) + rho_m * (phi_m * kt).sum(0))
-        - 2 * c3 * d * (phi_m * kt).sum(0) * phi_m
-        + (2 * c3 * d * t2 - 2 * c1 * d) * kt
+        + coef.c1 * (phi_m * (rho_m * kt).sum(0) + rho_m * pk)
+        - 2 * coef.c3 * d * pk * phi_m
+        + e * kt
     )
-    return kt, jr_inv_so3_t_apply(phi, ur - qt)
+    return kt, jr_inv_so3_t_apply(phi, u[3:] - qt, coef)
 
 
 def _cholesky_columns(A: torch.Tensor) -> list[torch.Tensor]:
