@@ -11,7 +11,7 @@ model:
 data:
   steps: 5
   skip: 1
-  shorter_side: 96   # 160x120 synthetic frames -> 128x96
+  shorter_side: 64   # 160x120 synthetic frames -> 85x64, centre-cropped to 64x64
   normalization: mean_image
   crop: center
 loss:
@@ -22,7 +22,7 @@ optim:
   weight_decay: 5.0e-4
 train:
   batch_size: 8
-  epochs: 3
+  epochs: 2
   seed: 0
   checkpoint_every: 50
   log_every: 5
