@@ -67,6 +67,7 @@ def _add_synth(sub: argparse._SubParsersAction) -> None:
         p.add_argument(f"--{case}", action=argparse.BooleanOptionalAction, help=f"{what} (on)")
         p.add_argument(f"--{case}-strength", type=float, metavar="S", help="in [0, 1] (1)")
     p.add_argument("--lookalike-dwell", type=int, help="frames looking into an alcove (3)")
+    p.add_argument("--glance-speed", type=float, help="turns into/out of an alcove, x (2)")
     p.add_argument("--depth-max", type=float, dest="depth_max_m", help="invalid beyond, metres")
     p.add_argument("--texel", type=float, dest="texel_m", help="texture resolution, m (0.02)")
     p.add_argument("--png-compression", type=int, help="zlib level 0-9 (default 1)")

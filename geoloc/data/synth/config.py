@@ -39,7 +39,9 @@ class SynthConfig:
       (1 = every brick and every step identical; 0 = each one has its own colour).
     - ``lookalike``: the two alcoves in the far wall (z = 6) get the same textures (1 = identical,
       so a view into either one renders the same image); each sequence looks into each
-      alcove for ``lookalike_dwell`` frames after approaching it on a different path.
+      alcove for ``lookalike_dwell`` frames after approaching it on a different path,
+      turning in and out ``glance_speed`` times faster than elsewhere (the ambiguous run
+      is then about ``lookalike_dwell + 7`` frames at speed 2, ``+ 4`` at speed 3).
 
     ``depth_max_m``: depths beyond it are written as invalid (65535), like a sensor's range;
     ``None`` keeps every pixel valid (the room is closed, every ray hits a surface).
@@ -64,6 +66,7 @@ class SynthConfig:
     lookalike: bool = True
     lookalike_strength: float = 1.0
     lookalike_dwell: int = 3
+    glance_speed: float = 2.0
     depth_max_m: float | None = None
     texel_m: float = 0.02
     png_compression: int = 1
@@ -97,7 +100,7 @@ class SynthConfig:
         _check_int("png_compression", self.png_compression, 0)
         if self.png_compression > 9:
             raise ValueError(f"png_compression: expected 0..9, got {self.png_compression}")
-        for field in ("step_m", "turn_deg", "texel_m"):
+        for field in ("step_m", "turn_deg", "texel_m", "glance_speed"):
             _check_positive(field, getattr(self, field))
         for field in ("jitter_m", "jitter_deg"):
             _check_positive(field, getattr(self, field), allow_zero=True)

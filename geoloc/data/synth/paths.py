@@ -36,7 +36,6 @@ __all__ = ["ALCOVE_VIEW_LOCAL", "camera_path", "look_angles", "pose_from_angles"
 ALCOVE_VIEW_LOCAL = np.array([0.0, 1.45, -2.0])
 """The standard spot in front of an alcove (alcove coordinates) from which it is looked into."""
 _ALCOVE_LOOK_LOCAL = np.array([0.0, 1.2, 0.0])
-_GLANCE = 2.0  # speed-up of the turns into and out of an alcove: keeps the ambiguous run short
 _MIN_GAP = 4.0  # frames between keyframes, at least
 
 # Points of interest: (look-at point, lower and upper corner of where to stand).
@@ -148,9 +147,11 @@ class _Planner:
         spot = ALCOVE_VIEW_LOCAL + self.rng.uniform(-0.06, 0.06, size=3)
         come, leave = self.rng.choice([-1.0, 1.0], size=2)
         self._beside(name, spot, come, speed=1.0)
-        self.add(alcove_point(name, spot), alcove_point(name, _ALCOVE_LOOK_LOCAL), speed=_GLANCE)
+        # Quick turns in and out keep the run of ambiguous frames short.
+        quick = self.config.glance_speed
+        self.add(alcove_point(name, spot), alcove_point(name, _ALCOVE_LOOK_LOCAL), speed=quick)
         self.hold(dwell)
-        self._beside(name, spot, leave, speed=_GLANCE)
+        self._beside(name, spot, leave, speed=quick)
 
     def _beside(self, name: str, spot: np.ndarray, side: float, speed: float) -> None:
         """Stand beside the alcove's spot, looking along the wall towards x = 0 (``side`` -1)
