@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import subprocess
 import tempfile
@@ -88,6 +89,14 @@ def git_revision() -> str:
     return out + ("-dirty" if dirty else "")
 
 
+def _step_of(row: dict[str, str]) -> float:
+    """A row's step; a row cut short by a kill counts as after every checkpoint."""
+    try:
+        return int(row["step"]) if all(v is not None for v in row.values()) else math.inf
+    except (TypeError, ValueError):
+        return math.inf
+
+
 class ScalarLog:
     """Rows of scalars to a CSV file, plus TensorBoard when it is installed.
 
@@ -111,7 +120,7 @@ class ScalarLog:
         if not self.path.is_file():
             return
         with self.path.open(newline="") as f:
-            rows = [r for r in csv.DictReader(f) if int(r["step"]) <= step]
+            rows = [r for r in csv.DictReader(f) if _step_of(r) <= step]
         if rows:
             self._fields = list(rows[0])
             self._rewrite(rows)

@@ -326,3 +326,16 @@ def test_validation_split_choice() -> None:
                 _FakeScene(["a", "b"], ["t"], []),
                 load_config(overrides={"data": {"val_sequences": bad}}),
             )
+
+
+def test_log_truncation_drops_rows_after_the_checkpoint(tmp_path: Path) -> None:
+    from geoloc.engine.rundir import ScalarLog
+
+    log = ScalarLog(tmp_path / "log.csv")
+    for step in (1, 2, 3):
+        log.log({"step": step, "loss": 1.0 / step})
+    with (tmp_path / "log.csv").open("a") as f:
+        f.write("1")  # row "12,0.08" cut short by SIGKILL: it must not pass for step 1
+    log.truncate_after(2)
+    with (tmp_path / "log.csv").open() as f:
+        assert [r["step"] for r in csv.DictReader(f)] == ["1", "2"]
