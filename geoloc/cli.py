@@ -238,12 +238,40 @@ def _run_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_demo(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="render a synthetic scene, train and evaluate PoseNet, MapNet and SeqRelocNet "
+        "(basic, content, full) with the same budget, and write a side-by-side report",
+    )
+    p.add_argument("--out", default="demo-out", help="output folder (default: demo-out)")
+    p.add_argument("--seed", type=int, default=0, help="scene and training seed (default: 0)")
+    p.add_argument("--steps", type=int, help="optimizer steps per method (default: the demo's)")
+    p.add_argument("--quiet", action="store_true", help="no per-step progress lines")
+    p.set_defaults(func=_run_demo)
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from geoloc.demo import DemoBudget, run_demo
+
+    budget = DemoBudget()
+    if args.steps is not None:
+        if args.steps < 1:
+            raise UsageError(f"--steps: expected a positive number, got {args.steps}")
+        budget = dataclasses.replace(budget, steps=args.steps)
+    run_demo(args.out, seed=args.seed, budget=budget, progress=not args.quiet)
+    return 0
+
+
 _SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_synth,
     _add_inspect,
     _add_prepare,
     _add_train,
     _add_eval,
+    _add_demo,
 ]
 
 
