@@ -226,7 +226,7 @@ class PoseGraph:
         self,
         initial: pp.LieTensor | None = None,
         *,
-        max_iterations: int = 100,
+        max_iterations: int = 200,
         tol: float | None = None,
         step_dtype: torch.dtype | None = None,
         warn: bool = True,

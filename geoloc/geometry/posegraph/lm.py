@@ -3,12 +3,15 @@
 All ``B`` windows advance in the same tensor operations (layout ``(7, N, B)``, see
 :mod:`.soa`); each keeps its own damping ``lambda``, accepts a step only when its cost
 decreases, and stops on its own. Damping is Marquardt's, ``(H + lambda diag(M)) delta = -g``
-with ``M = J^T diag(damp) J`` (``= H`` for the ``"se3"`` model), ``lambda`` divided by 10
-after an accepted step and multiplied by 10 after a rejected one.
+with ``M = J^T diag(damp) J`` (``= H`` for the ``"se3"`` model); ``lambda`` follows
+Nielsen's rule: after an accepted step it is multiplied by ``max(1/3, 1 - (2 rho - 1)^3)``,
+``rho`` the ratio of actual to predicted decrease, after a rejected one by ``nu``, which
+doubles on every consecutive rejection.
 
 A window has converged when an accepted step lowers the cost by at most ``tol`` times the
-cost, when a step changes the cost by no more than floating-point resolution (the estimate
-cannot improve at this precision), or when its cost is zero. It fails when ``lambda``
+cost, when a step changes the cost by no more than its floating-point resolution (64 eps
+sqrt(number of residual terms) times the cost: the estimate cannot improve at this
+precision), or when its cost is zero. It fails when ``lambda``
 exceeds :data:`LAMBDA_MAX` or the iterations run out; :class:`LMState` records which.
 
 Differentiation is by unrolling: every iteration is made of differentiable torch
@@ -126,9 +129,11 @@ def levenberg_marquardt(
     """
     B = X0.shape[-1]
     dtype, device = X0.dtype, X0.device
-    resolution = 64 * torch.finfo(dtype).eps
     X = X0
     lin = linearize(X)
+    # A cost summed from n terms is only known to about sqrt(n) rounding errors.
+    terms = lin.grad_c.shape[0] * (lin.grad_c.shape[1] + lin.grad_a.shape[1])
+    resolution = 64 * torch.finfo(dtype).eps * max(1.0, terms**0.5)
     cost = lin.cost
     D, A, g, damp = _normal_equations(lin, layout)
     eye = torch.eye(layout.size, dtype=D.dtype, device=device)[:, :, None, None]
