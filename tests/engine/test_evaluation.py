@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from evo.core import metrics as evo_metrics
 from evo.tools import file_interface
 
 from geoloc.cli import main
 from geoloc.data import open_scene
-from geoloc.engine.evaluation import evaluate
+from geoloc.engine import checkpoint as ck
+from geoloc.engine.config import load_config
+from geoloc.engine.evaluation import _pgo_weights, evaluate
 from geoloc.engine.training import train
 from tests.engine.conftest import SCENE, write_config
 
@@ -161,3 +165,35 @@ def test_baseline_eval_refuses_pgo(scene_root: Path, tmp_path: Path) -> None:
     )
     assert m["pgo"]["enabled"] is False and m["frames"] == 14
     assert list((tmp_path / "e" / "attention").glob("*.png"))
+
+
+def test_checkpoint_that_does_not_fit_its_config(
+    run_dir: Path, scene_root: Path, tmp_path: Path
+) -> None:
+    state = ck.load_checkpoint(run_dir / "last.pt")
+    state["config"]["model"]["width"] = 0.125
+    bad = ck.save_checkpoint(
+        tmp_path / "bad.pt", {k: v for k, v in state.items() if k not in ("format", "version")}
+    )
+    with pytest.raises(ck.CheckpointError, match=r"bad\.pt: its model does not fit.*another shape"):
+        evaluate(
+            dataset="7scenes", root=scene_root, scene=SCENE, out=tmp_path / "e", checkpoint=bad
+        )
+
+
+def test_pgo_edge_weights_follow_the_loss_terms() -> None:
+    cfg = load_config()
+    full = {
+        f"{n}.{p}": torch.tensor(v)
+        for n in ("global_distance", "vo_distance", "joint_distance")
+        for p, v in (("beta", 1.0), ("gamma", 2.0))
+    }
+    full["joint_distance.beta"] = torch.tensor(0.0)
+    prior, edge = _pgo_weights(cfg, full)
+    assert prior == pytest.approx((math.exp(-1), math.exp(-2))) and edge == pytest.approx(
+        (1.0, math.exp(-2))
+    )
+    content = {k: v for k, v in full.items() if not k.startswith("joint")}
+    assert _pgo_weights(cfg, content)[1] == pytest.approx((math.exp(-1), math.exp(-2)))
+    given = load_config(overrides={"pgo": {"prior_weights": [2, 3], "edge_weights": [4, 5]}})
+    assert _pgo_weights(given, full) == ((2.0, 3.0), (4.0, 5.0))

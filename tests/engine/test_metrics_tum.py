@@ -85,3 +85,16 @@ def test_metrics_equal_evo_ape(tmp_path: Path) -> None:
     assert abs(r_all.mean() - result["mean_rotation_deg"]) < 1e-6
     within = np.mean((t_all <= 0.05) & (r_all <= 5.0))
     assert abs(within - result["recall"]["5cm_5deg"]) < 1e-12
+
+
+def test_microsecond_stamps_are_written_as_seconds(tmp_path: Path) -> None:
+    pred, _ = _trajectory(3, 0, 0.1)
+    stamps = torch.tensor([1403636579763555, 1403636579813555, 1403636579863556])
+    path = write_tum(tmp_path / "t.txt", stamps, pred, stamp_unit="us")
+    assert [line.split()[0] for line in path.read_text().splitlines()] == [
+        "1403636579.763555",
+        "1403636579.813555",
+        "1403636579.863556",
+    ]
+    with pytest.raises(ValueError, match="stamp_unit"):
+        write_tum(tmp_path / "t.txt", stamps, pred, stamp_unit="ns")

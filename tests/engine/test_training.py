@@ -117,8 +117,9 @@ def test_sigkill_then_resume_equals_uninterrupted(scene_root: Path, tmp_path: Pa
     assert steps == list(range(1, 10))  # rows the killed run wrote after its checkpoint are gone
 
 
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
 def test_nan_loss_stops_without_touching_the_good_checkpoint(
-    scene_root: Path, tmp_path: Path, monkeypatch
+    scene_root: Path, tmp_path: Path, monkeypatch, bad: float
 ) -> None:
     cfg = write_config(tmp_path / "c.yaml", train={"checkpoint_every": 2, "validate_every": None})
     real = losses.SeqRelocLoss.forward
@@ -128,13 +129,13 @@ def test_nan_loss_stops_without_touching_the_good_checkpoint(
         calls["n"] += 1
         terms = real(self, out, target)
         if calls["n"] >= 5:
-            terms.total = terms.total * float("nan")
+            terms.total = terms.total * bad
         return terms
 
     monkeypatch.setattr(losses.SeqRelocLoss, "forward", poisoned)
     out = tmp_path / "run"
     with pytest.raises(
-        NonFiniteLossError, match=r"step 5: the loss is nan.*last good checkpoint: .*last\.pt"
+        NonFiniteLossError, match=rf"step 5: the loss is {bad}.*last good checkpoint: .*last\.pt"
     ):
         _train(cfg, scene_root, out)
     state = ck.load_checkpoint(out / "last.pt")
