@@ -26,6 +26,7 @@ Which function to use: :func:`train`; the command ``geoloc train`` calls it.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -334,24 +335,33 @@ def _train(
     log = val_log = None
     if dist.is_main:
         dump_config(cfg, out / "config.yaml")
-        write_json(
-            out / "run.json",
-            {
-                "dataset": dataset,
-                "root": str(Path(root).resolve()),
-                "scene": scene_name,
-                "model": cfg.model.name,
-                "variant": cfg.model.variant,
-                "train_sequences": data.train_names,
-                "val_sequences": data.val_names,
-                "git_revision": git_revision(),
-                "geoloc_version": geoloc.__version__,
-                "torch_version": torch.__version__,
-                "command": sys.argv,
-                "world_size": dist.world_size,
-                "device": str(dist.device),
-            },
-        )
+        info = {
+            "git_revision": git_revision(),
+            "command": sys.argv,
+            "world_size": dist.world_size,
+            "device": str(dist.device),
+        }
+        if ckpt is not None and (out / "run.json").is_file():
+            # Keep what the run started with; record each resume beside it.
+            run_info = json.loads((out / "run.json").read_text())
+            run_info.setdefault("resumed", []).append({"step": step, **info})
+            write_json(out / "run.json", run_info)
+        else:
+            write_json(
+                out / "run.json",
+                {
+                    "dataset": dataset,
+                    "root": str(Path(root).resolve()),
+                    "scene": scene_name,
+                    "model": cfg.model.name,
+                    "variant": cfg.model.variant,
+                    "train_sequences": data.train_names,
+                    "val_sequences": data.val_names,
+                    "geoloc_version": geoloc.__version__,
+                    "torch_version": torch.__version__,
+                    **info,
+                },
+            )
         log = ScalarLog(out / "train_log.csv", out / "tensorboard")
         val_log = ScalarLog(out / "val_log.csv")
         log.truncate_after(step)

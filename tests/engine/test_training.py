@@ -252,6 +252,8 @@ def test_resume_rules(scene_root: Path, config_file: Path, tmp_path: Path) -> No
     with pytest.raises(ck.CheckpointError, match=r"another config \(optim.lr"):
         _train(other, scene_root, out, resume=True)
     assert _train(config_file, scene_root, out, resume=True, max_steps=3).step == 3
+    run = json.loads((out / "run.json").read_text())
+    assert run["train_sequences"] == ["seq-01"] and [r["step"] for r in run["resumed"]] == [2]
 
 
 @pytest.mark.parametrize("model", ["posenet", "mapnet"])
