@@ -99,7 +99,7 @@ def _poses(P: pp.LieTensor, name: str, batch_shape: tuple[int, ...] | None) -> t
         raise ValueError(f"{name}: expected float32 or float64, got {x.dtype}")
     check_finite(x, name)
     norm = torch.linalg.vector_norm(x[..., 3:], dim=-1)
-    worst = float((norm - 1).abs().max()) if norm.numel() else 0.0
+    worst = float((norm.detach() - 1).abs().max()) if norm.numel() else 0.0
     if worst > UNIT_TOLERANCE:
         raise ValueError(
             f"{name}: quaternions must have unit norm; the worst is off by {worst:.3g}"
@@ -228,6 +228,7 @@ class PoseGraph:
         *,
         max_iterations: int = 200,
         tol: float | None = None,
+        step_tol: float | None = None,
         step_dtype: torch.dtype | None = None,
         warn: bool = True,
     ) -> tuple[pp.LieTensor, PoseGraphResult]:
@@ -238,6 +239,10 @@ class PoseGraph:
             max_iterations: at most this many LM iterations per window (>= 1).
             tol: converged when an accepted step lowers the cost by at most ``tol`` times the
                 cost; default ``1e-12`` in float64, ``1e-6`` in float32.
+            step_tol: also require the last step's largest tangent component (metres,
+                radians) to be at most this; default: no step requirement. Set it (e.g.
+                ``1e-12``) when the poses themselves must be accurate to near machine
+                precision, not just the cost (finite differences, gradient checks).
             step_dtype: dtype of the Jacobians and of the linear solve for each step (default:
                 the problem's). ``torch.float32`` on a float64 problem is about twice as fast
                 and reaches the same optimum: cost, gradient and poses stay in float64, and
@@ -265,6 +270,9 @@ class PoseGraph:
             X0 = _soa(self._prior)
         else:
             X0 = _soa(_poses(initial, "initial", (self.num_windows, self.num_nodes)))
+        step_tol = float("inf") if step_tol is None else float(step_tol)
+        if not step_tol >= 0:
+            raise ValueError(f"step_tol: must be >= 0, got {step_tol}")
         if step_dtype is None:
             step_dtype = X0.dtype
         if step_dtype not in (torch.float32, torch.float64):
@@ -272,7 +280,12 @@ class PoseGraph:
                 f"step_dtype: expected torch.float32, torch.float64 or None, got {step_dtype!r}"
             )
         state = levenberg_marquardt(
-            lambda X: self._linearize(X, step_dtype), X0, self._layout, max_iterations, tol
+            lambda X: self._linearize(X, step_dtype),
+            X0,
+            self._layout,
+            max_iterations,
+            tol,
+            step_tol,
         )
         converged = state.status == CONVERGED
         names = [STATUS_NAMES[int(s)] for s in state.status.tolist()]

@@ -8,10 +8,13 @@ Nielsen's rule: after an accepted step it is multiplied by ``max(1/3, 1 - (2 rho
 ``rho`` the ratio of actual to predicted decrease, after a rejected one by ``nu``, which
 doubles on every consecutive rejection.
 
-A window has converged when an accepted step lowers the cost by at most ``tol`` times the
-cost, when a step changes the cost by no more than its floating-point resolution (64 eps
-sqrt(number of residual terms) times the cost: the estimate cannot improve at this
-precision), or when its cost is zero. It fails when ``lambda``
+A window has converged when its latest step is no larger than ``step_tol`` (largest tangent
+component; no limit by default) and either it was accepted and lowered the cost by at most
+``tol`` times the cost, or it changed the cost by no more than the cost's floating-point
+resolution (64 eps sqrt(number of residual terms) times the cost), or the cost is zero.
+Steps that raise the cost by less than that resolution are accepted while ``lambda <= 1``,
+so that the last, tiny steps of a converging window still move it (a cost test alone pins
+the estimate only to about the square root of the resolution). It fails when ``lambda``
 exceeds :data:`LAMBDA_MAX` or the iterations run out; :class:`LMState` records which.
 
 Differentiation is by unrolling: every iteration is made of differentiable torch
@@ -121,6 +124,7 @@ def levenberg_marquardt(
     layout: BlockLayout,
     max_iterations: int,
     tol: float,
+    step_tol: float = float("inf"),
 ) -> LMState:
     """Minimize the cost that ``linearize`` evaluates, from ``X0`` ``(7, N, B)``.
 
@@ -158,9 +162,12 @@ def levenberg_marquardt(
         lin_new = linearize(X_new)
         cost_new = lin_new.cost
         change = cost - cost_new
-        accept = active & (cost_new < cost)
-        flat = change.abs() <= resolution * cost
-        done = active & (flat | (accept & ((change <= tol * cost) | (cost_new == 0))))
+        noise = resolution * cost
+        # Accept within rounding of the cost, so that the last tiny steps can still move X.
+        accept = active & ((cost_new < cost) | ((cost_new <= cost + noise) & (lam <= 1)))
+        small_step = delta.abs().amax((0, 1)) <= step_tol
+        flat = change.abs() <= noise
+        done = active & small_step & (flat | (accept & ((change <= tol * cost) | (cost_new == 0))))
         iterations = iterations + active.to(torch.int64)
         status = torch.where(done, CONVERGED, status)
         if bool(accept.all()):

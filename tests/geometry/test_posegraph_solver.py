@@ -1,0 +1,207 @@
+"""PoseGraph internals: component-first kernels, analytic Jacobians, normal equations, solvers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from geoloc.geometry import lie
+from geoloc.geometry.composition import _compose, _invert
+from geoloc.geometry.posegraph import soa
+from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal
+from geoloc.geometry.posegraph.lm import _normal_equations
+from geoloc.geometry.posegraph.residuals import _paper_residual, _se3_residual, linearize
+from geoloc.geometry.quaternion import quaternion_to_matrix
+
+F64 = torch.float64
+
+
+def tangents(n: int, scale: float, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    xi = torch.randn(n, 6, generator=g, dtype=F64) * scale
+    return lie.se3_log(lie.se3_exp(xi))  # rotation part within pi
+
+
+def soa_of(x: torch.Tensor) -> torch.Tensor:
+    return x.movedim(-1, 0)
+
+
+def batch_of(x: torch.Tensor) -> torch.Tensor:
+    return x.movedim(0, -1)
+
+
+@pytest.mark.parametrize("scale", [0.0, 1e-5, 0.05, 1.0, 3.0])
+def test_kernels_match_the_batch_first_reference(scale):
+    xi = tangents(64, scale, 0)
+    T, U = lie.se3_exp(xi), lie.se3_exp(tangents(64, 1.0, 1))
+    np.testing.assert_allclose(batch_of(soa.se3_exp(soa_of(xi))).numpy(), T.numpy(), atol=1e-14)
+    rho, phi = soa.se3_log(soa_of(T))
+    np.testing.assert_allclose(
+        batch_of(torch.cat([rho, phi])).numpy(), lie.se3_log(T).numpy(), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        batch_of(soa.compose(soa_of(T), soa_of(U))).numpy(), _compose(T, U).numpy(), atol=1e-14
+    )
+    np.testing.assert_allclose(
+        batch_of(soa.invert(soa_of(T))).numpy(), _invert(T).numpy(), atol=1e-14
+    )
+    R = soa.rotation_matrix(soa_of(T[:, 3:])).permute(2, 0, 1)
+    np.testing.assert_allclose(R.numpy(), quaternion_to_matrix(T[:, 3:]).numpy(), atol=1e-15)
+    K, L = soa.jr_inv_se3_blocks(soa_of(xi[:, :3]), soa_of(xi[:, 3:]))
+    J = lie.se3_right_jacobian_inverse(xi)
+    np.testing.assert_allclose(K.permute(2, 0, 1).numpy(), J[:, :3, :3].numpy(), atol=1e-12)
+    np.testing.assert_allclose(L.permute(2, 0, 1).numpy(), J[:, :3, 3:].numpy(), atol=1e-12)
+    u = torch.randn(64, 6, dtype=F64)
+    top, bottom = soa.jr_inv_se3_t_apply(soa_of(xi[:, :3]), soa_of(xi[:, 3:]), soa_of(u))
+    expected = (J.mT @ u[..., None]).squeeze(-1)
+    np.testing.assert_allclose(
+        batch_of(torch.cat([top, bottom])).numpy(), expected.numpy(), atol=1e-12
+    )
+
+
+def test_rotation_vector_uses_the_w_positive_hemisphere():
+    q = torch.tensor([[0.0, 0.0, 0.6, -0.8], [0.0, 0.0, -0.6, 0.8]], dtype=F64)
+    phi = batch_of(soa.rotation_vector(soa_of(q)))
+    np.testing.assert_allclose(phi.numpy(), [[0, 0, -2 * np.arctan2(0.6, 0.8)]] * 2, atol=1e-15)
+
+
+def random_spd(batch: tuple[int, ...], s: int, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    M = torch.randn(*batch, s, s, generator=g, dtype=F64)
+    return M @ M.mT + s * torch.eye(s, dtype=F64)
+
+
+@pytest.mark.parametrize("s", [1, 6, 18])
+def test_spd_solve_both_paths(s):
+    A = random_spd((5,), s, 0)
+    b = torch.randn(5, s, 3, dtype=F64)
+    x = soa.spd_solve(A.permute(1, 2, 0), b.permute(1, 2, 0)).permute(2, 0, 1)
+    np.testing.assert_allclose(x.numpy(), torch.linalg.solve(A, b).numpy(), atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 8, 9, 17, 40])
+@pytest.mark.parametrize("s", [6, 18])
+def test_block_tridiagonal_solve_matches_dense(n, s):
+    B = 3
+    dense = random_spd((B,), n * s, n)
+    band = torch.zeros(n * s, n * s, dtype=torch.bool)
+    for i in range(n):
+        for j in (i - 1, i, i + 1):
+            if 0 <= j < n:
+                band[i * s : (i + 1) * s, j * s : (j + 1) * s] = True
+    H = dense * band
+    H = H + n * s * torch.eye(n * s, dtype=F64)  # keep it positive definite after banding
+    blocks = H.reshape(B, n, s, n, s).permute(0, 1, 3, 2, 4)
+    D = torch.stack([blocks[:, i, i] for i in range(n)], dim=1)
+    A = torch.stack(
+        [torch.zeros(B, s, s, dtype=F64)] + [blocks[:, i, i - 1] for i in range(1, n)], dim=1
+    )
+    rhs = torch.randn(B, n, s, dtype=F64)
+    x = solve_block_tridiagonal(D.permute(2, 3, 1, 0), A.permute(2, 3, 1, 0), rhs.permute(2, 1, 0))
+    expected = torch.linalg.solve(H, rhs.reshape(B, -1))
+    np.testing.assert_allclose(
+        x.permute(2, 1, 0).reshape(B, -1).numpy(), expected.numpy(), atol=1e-10
+    )
+
+
+def problem(B: int, N: int, edges: list[tuple[int, int]], seed: int):
+    g = torch.Generator().manual_seed(seed)
+    X = lie.se3_exp(torch.randn(B, N, 6, generator=g, dtype=F64) * 0.8)
+    a = torch.tensor([i for i in range(N - 1)] + [i for i, _ in edges], dtype=torch.int64)
+    c = torch.tensor([i + 1 for i in range(N - 1)] + [j for _, j in edges], dtype=torch.int64)
+    F = N + len(a)
+    Z = lie.se3_exp(torch.randn(B, F, 6, generator=g, dtype=F64) * 0.8)
+    w = torch.rand(6, F, 1, generator=g, dtype=F64) + 0.5
+    return soa_of(X).transpose(1, 2).contiguous(), soa_of(Z).transpose(1, 2).contiguous(), w, a, c
+
+
+GRAPHS = [(6, []), (7, [(0, 3), (2, 6), (1, 5)]), (9, [(0, 2), (3, 5)])]
+
+
+def residual_of_perturbation(model, X, Z, a, c, N):
+    def r(delta: torch.Tensor) -> torch.Tensor:
+        Xp = soa.compose(X, soa.se3_exp(delta))
+        A, C = Xp[:, a], torch.cat([Xp, Xp[:, c]], dim=1)
+        if model == "se3":
+            rho, phi, _ = _se3_residual(Z, A, C, N)
+            return torch.cat([rho, phi])
+        return _paper_residual(Z, A, C, N)[0]
+
+    return r
+
+
+def dense_jacobian_from_blocks(lin, a, c, N, B):
+    F = N + len(a)
+    J = torch.zeros(6, F, B, 6, N, B, dtype=F64)
+
+    def full(Jb):
+        L = torch.zeros_like(Jb.K1) if Jb.L is None else Jb.L
+        top = torch.cat([Jb.K1, L], dim=1)
+        return torch.cat([top, torch.cat([torch.zeros_like(Jb.K2), Jb.K2], dim=1)])
+
+    Jc, Ja = full(lin.jac_c), full(lin.jac_a)
+    nodes_c = torch.cat([torch.arange(N), c])
+    for b in range(B):
+        for f in range(F):
+            J[:, f, b, :, nodes_c[f], b] += Jc[:, :, f, b]
+            if f >= N:
+                J[:, f, b, :, a[f - N], b] += Ja[:, :, f - N, b]
+    return J
+
+
+@pytest.mark.parametrize("model", ["se3", "paper"])
+@pytest.mark.parametrize("N, edges", GRAPHS)
+def test_analytic_jacobians_and_gradient_match_autograd(model, N, edges):
+    B = 2
+    X, Z, w, a, c = problem(B, N, edges, seed=N)
+    lin = linearize(model, X, Z, w, a, c, 0.01, F64)
+    r = residual_of_perturbation(model, X, Z, a, c, N)
+    J_auto = torch.autograd.functional.jacobian(r, torch.zeros(6, N, B, dtype=F64))
+    J = dense_jacobian_from_blocks(lin, a, c, N, B)
+    np.testing.assert_allclose(J.numpy(), J_auto.numpy(), atol=1e-10)
+
+    def cost(delta: torch.Tensor) -> torch.Tensor:
+        rr = r(delta)
+        if model == "se3":
+            return (0.5 * w * rr * rr).sum()
+        return (w * (torch.sqrt(rr * rr + 1e-4) - 0.01)).sum()
+
+    grad = torch.autograd.functional.jacobian(cost, torch.zeros(6, N, B, dtype=F64))
+    layout = BlockLayout(N, a, c)
+    g = layout.node_sum(lin.grad_c[:, :N], lin.grad_c[:, N:], lin.grad_a)
+    np.testing.assert_allclose(g.numpy(), grad.numpy(), atol=1e-10)
+
+
+@pytest.mark.parametrize("model", ["se3", "paper"])
+@pytest.mark.parametrize("N, edges", [*GRAPHS, (12, [(0, 2), (4, 6), (9, 11)])])
+def test_assembled_normal_equations_give_the_dense_gauss_newton_step(model, N, edges):
+    B = 2
+    X, Z, w, a, c = problem(B, N, edges, seed=N + 1)
+    lin = linearize(model, X, Z, w, a, c, 0.01, F64)
+    layout = BlockLayout(N, a, c)
+    D, A, g, _ = _normal_equations(lin, layout)
+    step = layout.ungroup(solve_block_tridiagonal(D, A, -g))
+    J = dense_jacobian_from_blocks(lin, a, c, N, B)
+    curv = lin.curv.expand(6, N + len(a), B)
+    for b in range(B):
+        Jb = J[:, :, b, :, :, b].permute(1, 0, 3, 2).reshape((N + len(a)) * 6, N * 6)
+        W = curv[:, :, b].T.reshape(-1)
+        H = Jb.T @ (W[:, None] * Jb)
+        gb = layout.node_sum(lin.grad_c[:, :N], lin.grad_c[:, N:], lin.grad_a)[:, :, b].T.reshape(
+            -1
+        )
+        expected = torch.linalg.solve(H, -gb)
+        np.testing.assert_allclose(step[:, :, b].T.reshape(-1).numpy(), expected.numpy(), atol=1e-9)
+
+
+def test_layout_groups_banded_graphs_and_pads():
+    a = torch.tensor([0, 1, 2, 3, 4, 5, 6, 7, 8, 0, 5])
+    c = torch.tensor([1, 2, 3, 4, 5, 6, 7, 8, 9, 3, 8])
+    layout = BlockLayout(10, a, c)
+    assert (layout.group, layout.num_groups, layout.size) == (3, 4, 18)
+    assert not layout.chain and layout.padding == 2
+    chain = BlockLayout(10, a[:9], c[:9])
+    assert chain.chain and chain.group == 1
+    dense = BlockLayout(10, torch.tensor([0]), torch.tensor([9]))
+    assert dense.num_groups == 1 and dense.size == 60
