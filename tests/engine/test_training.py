@@ -342,3 +342,30 @@ def test_log_truncation_drops_rows_after_the_checkpoint(tmp_path: Path) -> None:
     log.truncate_after(2)
     with (tmp_path / "log.csv").open() as f:
         assert [r["step"] for r in csv.DictReader(f)] == ["1", "2"]
+
+
+def test_tensorboard_is_used_when_importable(tmp_path: Path, monkeypatch) -> None:
+    from geoloc.engine.rundir import ScalarLog
+
+    seen = []
+
+    class Writer:
+        def __init__(self, logdir: str) -> None:
+            seen.append(("dir", logdir))
+
+        def add_scalar(self, tag: str, value: float, step: int) -> None:
+            seen.append((tag, value, step))
+
+        def flush(self) -> None: ...
+
+        def close(self) -> None:
+            seen.append("closed")
+
+    monkeypatch.setitem(
+        sys.modules, "torch.utils.tensorboard", SimpleNamespace(SummaryWriter=Writer)
+    )
+    log = ScalarLog(tmp_path / "train_log.csv", tmp_path / "tb")
+    log.log({"step": 3, "loss": 0.5})
+    log.close()
+    assert seen == [("dir", str(tmp_path / "tb")), ("train_log/loss", 0.5, 3), "closed"]
+    assert (tmp_path / "train_log.csv").read_text().splitlines() == ["step,loss", "3,0.5"]
