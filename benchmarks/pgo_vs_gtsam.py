@@ -198,9 +198,9 @@ def main() -> None:
         report[f"{case}_iterations_gtsam_max"] = int(g_iterations.max())
         count = min(B, 64)  # GTSAM's per-iteration history is re-run (untimed) on these
         ours_h = out["geoloc"][1].cost_history[:, :count].mean(1).cpu().numpy()
-        theirs_h = np.mean(
-            [_pad(gtsam_history(prior_m[b], rel_m[b]), 30) for b in range(count)], axis=0
-        )
+        histories = [gtsam_history(prior_m[b], rel_m[b]) for b in range(count)]
+        length = max(len(h) for h in histories)
+        theirs_h = np.mean([_pad(h, length) for h in histories], axis=0)
         figures[case] = (ours_h, theirs_h, count, N)
         if case == "windows":
             seconds, (_, paper) = timed(run_geoloc, prior_d, rel_d, "paper", None)
