@@ -76,8 +76,10 @@ class ContentAugmentation(nn.Module):
             raise ValueError(
                 f"raw and memory maps differ: {tuple(raw.shape[2:])} vs {tuple(memory.shape[2:])}"
             )
-        x = raw.flatten(3)  # (B, N, C, S)
-        hs = memory.flatten(3)  # (B, M, C, S)
+        # contiguous first: on channels_last features the batched product below falls back to
+        # one small copy and product per channel (measured over 1 s instead of 0.2 ms on CPU)
+        x = raw.contiguous().flatten(3)  # (B, N, C, S)
+        hs = memory.contiguous().flatten(3)  # (B, M, C, S)
         dot = torch.einsum("bncs,bmcs->bnmc", x, hs)
         x_sq = x.square().sum(-1)  # (B, N, C)
         h_sq = hs.square().sum(-1)  # (B, M, C)
@@ -93,7 +95,13 @@ class ContentAugmentation(nn.Module):
         if self.spatial_norm == "softmax":
             spatial = spatial.shape[-1] * torch.softmax(spatial, dim=-1)
         weights = temporal[..., None] * spatial  # (B, N, M, C)
-        augmented = torch.einsum("bnmc,bmcs->bncs", weights, hs).reshape(raw.shape)
+        # one batched product over (b, c) on contiguous operands: einsum would hand it strided
+        # operands (tens of ms at B=1 on CPU), a loop over the states costs 2 ops per state
+        per_channel = torch.matmul(
+            weights.permute(0, 3, 1, 2).contiguous(),  # (B, C, N, M)
+            hs.transpose(1, 2).contiguous(),  # (B, C, M, S)
+        )
+        augmented = per_channel.transpose(1, 2).reshape(raw.shape)
         return augmented, AttentionWeights(temporal=temporal, spatial=spatial)
 
     def extra_repr(self) -> str:

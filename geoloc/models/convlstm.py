@@ -40,14 +40,16 @@ class ConvLSTM(nn.Module):
         if x.dim() != 5:
             raise ValueError(f"x: expected (B, T, C, h, w), got shape {tuple(x.shape)}")
         B, T = x.shape[:2]
+        C = self.hidden_channels
         gates_x = self.input_conv(x.flatten(0, 1)).unflatten(0, (B, T))
         outputs, cells = [], []
         h = c = None
         for t in range(T):
             g = gates_x[:, t] if h is None else gates_x[:, t] + self.hidden_conv(h)
-            i, f, o, u = g.chunk(4, dim=1)
-            i, f, o, u = torch.sigmoid(i), torch.sigmoid(f), torch.sigmoid(o), torch.tanh(u)
-            c = i * u if c is None else f * c + i * u
+            # few, large elementwise ops: on a busy CPU each op costs a thread hand-off
+            i, f, o = torch.sigmoid(g[:, : 3 * C]).chunk(3, dim=1)
+            u = torch.tanh(g[:, 3 * C :])
+            c = i * u if c is None else torch.addcmul(f * c, i, u)
             h = o * torch.tanh(c)
             outputs.append(h)
             cells.append(c)
