@@ -124,7 +124,7 @@ def residual_of_perturbation(model, X, Z, a, c, N):
         Xp = soa.compose(X, soa.se3_exp(delta))
         A, C = Xp[:, a], torch.cat([Xp, Xp[:, c]], dim=1)
         if model == "se3":
-            rho, phi, _ = _se3_residual(Z, A, C, N)
+            rho, phi, _ = _se3_residual(soa.invert(Z), A, C, N)
             return torch.cat([rho, phi])
         return _paper_residual(Z, A, C, N)[0]
 

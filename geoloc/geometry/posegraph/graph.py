@@ -31,9 +31,10 @@ import pypose as pp
 import torch
 
 from geoloc.geometry._validate import check_finite, pose_data
+from geoloc.geometry.posegraph import soa
 from geoloc.geometry.posegraph.blocksolve import BlockLayout
 from geoloc.geometry.posegraph.lm import CONVERGED, STATUS_NAMES, levenberg_marquardt
-from geoloc.geometry.posegraph.residuals import factor_cost, linearize
+from geoloc.geometry.posegraph.residuals import Evaluation, evaluate, linearize_at
 
 __all__ = ["ConvergenceWarning", "PoseGraph", "PoseGraphResult"]
 
@@ -183,6 +184,7 @@ class PoseGraph:
         self.num_windows, self.num_nodes = B, N
         self._prior = P
         self._Z = _soa(torch.cat(Z, dim=1))
+        self._Z_inv = soa.invert(self._Z) if model == "se3" else None
         w_prior = torch.tensor([wp[0]] * 3 + [wp[1]] * 3, dtype=P.dtype, device=device)
         w_edge = alpha * torch.tensor([we[0]] * 3 + [we[1]] * 3, dtype=P.dtype, device=device)
         self._w = torch.cat([w_prior.expand(N, 6), w_edge.expand(a.numel(), 6)]).T[..., None]
@@ -212,15 +214,15 @@ class PoseGraph:
             raise ValueError(f"extra_edges: edge {k} joins node {int(edges[k, 0])} to itself")
         return edges[:, 0], edges[:, 1]
 
-    def _linearize(self, X: torch.Tensor, step_dtype: torch.dtype):
-        return linearize(
-            self.model, X, self._Z, self._w, self._a, self._c, self.smoothing, step_dtype
+    def _evaluate(self, X: torch.Tensor) -> Evaluation:
+        return evaluate(
+            self.model, X, self._Z, self._w, self._a, self._c, self.smoothing, self._Z_inv
         )
 
     def cost(self, poses: pp.LieTensor) -> torch.Tensor:
         """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``)."""
         X = _soa(_poses(poses, "poses", (self.num_windows, self.num_nodes)))
-        return factor_cost(self.model, X, self._Z, self._w, self._a, self._c, self.smoothing)
+        return self._evaluate(X).cost
 
     def optimize(
         self,
@@ -280,7 +282,8 @@ class PoseGraph:
                 f"step_dtype: expected torch.float32, torch.float64 or None, got {step_dtype!r}"
             )
         state = levenberg_marquardt(
-            lambda X: self._linearize(X, step_dtype),
+            self._evaluate,
+            lambda ev: linearize_at(self.model, ev, self._Z, self._w, self.smoothing, step_dtype),
             X0,
             self._layout,
             max_iterations,

@@ -32,7 +32,7 @@ import torch
 
 from geoloc.geometry.posegraph import soa
 from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal
-from geoloc.geometry.posegraph.residuals import Jacobian, Linearization
+from geoloc.geometry.posegraph.residuals import Evaluation, Jacobian, Linearization
 
 __all__ = ["LAMBDA_MAX", "LMState", "levenberg_marquardt"]
 
@@ -119,14 +119,18 @@ def _normal_equations(lin: Linearization, layout: BlockLayout):
 
 
 def levenberg_marquardt(
-    linearize: Callable[[torch.Tensor], Linearization],
+    evaluate: Callable[[torch.Tensor], Evaluation],
+    linearize: Callable[[Evaluation], Linearization],
     X0: torch.Tensor,
     layout: BlockLayout,
     max_iterations: int,
     tol: float,
     step_tol: float = float("inf"),
 ) -> LMState:
-    """Minimize the cost that ``linearize`` evaluates, from ``X0`` ``(7, N, B)``.
+    """Minimize the cost ``evaluate`` computes, from ``X0`` ``(7, N, B)``.
+
+    ``linearize`` turns an evaluation into gradient and Jacobians; it is only called for
+    estimates that some window will take a step from.
 
     The normal equations are built and solved in the dtype of ``linearize``'s Jacobians
     (the step dtype); cost, gradient, and the estimate stay in ``X0``'s dtype.
@@ -134,7 +138,7 @@ def levenberg_marquardt(
     B = X0.shape[-1]
     dtype, device = X0.dtype, X0.device
     X = X0
-    lin = linearize(X)
+    lin = linearize(evaluate(X))
     # A cost summed from n terms is only known to about sqrt(n) rounding errors.
     terms = lin.grad_c.shape[0] * (lin.grad_c.shape[1] + lin.grad_a.shape[1])
     resolution = 64 * torch.finfo(dtype).eps * max(1.0, terms**0.5)
@@ -159,8 +163,8 @@ def levenberg_marquardt(
         predicted = 0.5 * (lam * dmd - gd)
         delta = layout.ungroup(step).to(dtype)
         X_new = soa.compose(X, soa.se3_exp(delta))
-        lin_new = linearize(X_new)
-        cost_new = lin_new.cost
+        ev_new = evaluate(X_new)
+        cost_new = ev_new.cost
         change = cost - cost_new
         noise = resolution * cost
         # Accept within rounding of the cost, so that the last tiny steps can still move X.
@@ -178,8 +182,13 @@ def levenberg_marquardt(
         history.append(cost.detach())
         if not bool((status == RUNNING).any()):
             break  # nobody needs the new normal equations
-        D_new, A_new, g_new, damp_new = _normal_equations(lin_new, layout)
-        if bool(accept.all()):
+        if not bool(accept.any()):
+            D_new = None  # every window keeps its current linearization
+        else:
+            D_new, A_new, g_new, damp_new = _normal_equations(linearize(ev_new), layout)
+        if D_new is None:
+            pass
+        elif bool(accept.all()):
             D, A, g, damp = D_new, A_new, g_new, damp_new
         else:
             D = torch.where(accept, D_new, D)

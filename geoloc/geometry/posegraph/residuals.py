@@ -21,7 +21,8 @@ damps with ``diag(J^T diag(damp) J)``). For ``"se3"`` they are ``w r``, ``w``, `
 kernel) and ``damp = w rho'(r) / r`` (the IRLS weights, a majorizer's curvature, so that
 strong damping becomes a safe IRLS-like step where the kernel is flat).
 
-Which function to use: :func:`linearize`; :func:`factor_cost` for the cost alone.
+Which function to use: :func:`evaluate` (cost) then :func:`linearize_at` (gradient and
+Jacobians at that estimate), or :func:`linearize` for both.
 """
 
 from __future__ import annotations
@@ -32,7 +33,14 @@ import torch
 
 from geoloc.geometry.posegraph import soa
 
-__all__ = ["Jacobian", "Linearization", "factor_cost", "linearize"]
+__all__ = [
+    "Evaluation",
+    "Jacobian",
+    "Linearization",
+    "evaluate",
+    "linearize",
+    "linearize_at",
+]
 
 
 class Jacobian(NamedTuple):
@@ -66,10 +74,10 @@ def _with_identity(A_edges: torch.Tensor, num_priors: int) -> torch.Tensor:
     return torch.cat([ident, A_edges], dim=1)
 
 
-def _se3_residual(Z, A_edges, C, N):
+def _se3_residual(Z_inv, A_edges, C, N):
     # Priors: A = I, so A^-1 C = C.
     AinvC = torch.cat([C[:, :N], soa.compose(soa.invert(A_edges), C[:, N:])], dim=1)
-    rho, phi = soa.se3_log(soa.compose(soa.invert(Z), AinvC))
+    rho, phi = soa.se3_log(soa.compose(Z_inv, AinvC))
     return rho, phi, AinvC
 
 
@@ -86,33 +94,44 @@ def _charbonnier(r: torch.Tensor, c: float) -> tuple[torch.Tensor, torch.Tensor]
     return root - c, root
 
 
-def factor_cost(model, X, Z, w, a_index, c_index, smoothing) -> torch.Tensor:
-    """The objective ``(B,)`` at node poses ``X`` ``(7, N, B)``."""
+class Evaluation(NamedTuple):
+    """The cost at one estimate and what :func:`linearize_at` reuses from computing it."""
+
+    cost: torch.Tensor  # (B,)
+    parts: tuple
+
+
+def evaluate(model, X, Z, w, a_index, c_index, smoothing, Z_inv=None) -> Evaluation:
+    """The objective ``(B,)`` at node poses ``X`` ``(7, N, B)`` (``Z_inv``: ``Z^-1`` if known)."""
     N = X.shape[1]
     A_edges, C = _endpoints(X, a_index, c_index)
     if model == "se3":
-        rho, phi, _ = _se3_residual(Z, A_edges, C, N)
-        r = torch.cat([rho, phi])
-        return 0.5 * (w * r * r).sum((0, 1))
-    r, _, _ = _paper_residual(Z, A_edges, C, N)
-    return (w * _charbonnier(r, smoothing)[0]).sum((0, 1))
+        rho, phi, AinvC = _se3_residual(soa.invert(Z) if Z_inv is None else Z_inv, A_edges, C, N)
+        wr = w * torch.cat([rho, phi])
+        cost = 0.5 * (wr * torch.cat([rho, phi])).sum((0, 1))
+        return Evaluation(cost, (N, rho, phi, AinvC, wr))
+    r, phi_c, phi_az = _paper_residual(Z, A_edges, C, N)
+    kernel, root = _charbonnier(r, smoothing)
+    cost = (w * kernel).sum((0, 1))
+    return Evaluation(cost, (N, r, root, phi_c, phi_az, A_edges, C))
 
 
 def linearize(model, X, Z, w, a_index, c_index, smoothing, step_dtype) -> Linearization:
-    """Cost, gradient, weights and Jacobians at node poses ``X`` ``(7, N, B)``.
+    """Cost, gradient, weights and Jacobians at node poses ``X`` ``(7, N, B)``."""
+    ev = evaluate(model, X, Z, w, a_index, c_index, smoothing)
+    return linearize_at(model, ev, Z, w, smoothing, step_dtype)
 
-    Cost and gradient are computed in the problem's dtype, the gradient without forming
-    any matrix (``J^T u`` applied as vector operations), so the stationary point is exact;
-    the Jacobian blocks, which only shape the step, are built in ``step_dtype``.
+
+def linearize_at(model, ev: Evaluation, Z, w, smoothing, step_dtype) -> Linearization:
+    """Gradient, weights and Jacobians at an evaluated estimate.
+
+    Cost and gradient are in the problem's dtype, the gradient computed without forming any
+    matrix (``J^T u`` applied as vector operations), so the stationary point is exact; the
+    Jacobian blocks, which only shape the step, are built in ``step_dtype``.
     """
-    N = X.shape[1]
-    A_edges, C = _endpoints(X, a_index, c_index)
     sd = step_dtype
     if model == "se3":
-        rho, phi, AinvC = _se3_residual(Z, A_edges, C, N)
-        r = torch.cat([rho, phi])
-        wr = w * r
-        cost = 0.5 * (wr * r).sum((0, 1))
+        N, rho, phi, AinvC, wr = ev.parts
         coef = soa.so3_coefficients(phi)
         p, q = soa.jr_inv_se3_t_apply(rho, phi, wr, coef)
         S = soa.invert(AinvC[:, N:])  # Ad(S) moves a perturbation of A onto C
@@ -126,10 +145,8 @@ def linearize(model, X, Z, w, a_index, c_index, smoothing, step_dtype) -> Linear
         KR = soa.mm(Ke, R_S)
         La = -soa.mm(soa.mm(Ke, soa.hat(S[:3])) + Le, R_S)
         jc, ja = Jacobian(K, L, K), Jacobian(-KR, La, -KR)
-        return Linearization(cost, torch.cat([p, q]), grad_a, w.to(sd), None, jc, ja)
-    r, phi_c, phi_az = _paper_residual(Z, A_edges, C, N)
-    kernel, root = _charbonnier(r, smoothing)
-    cost = (w * kernel).sum((0, 1))
+        return Linearization(ev.cost, torch.cat([p, q]), grad_a, w.to(sd), None, jc, ja)
+    N, r, root, phi_c, phi_az, A_edges, C = ev.parts
     u = w * r / root
     ut, ur = u[:3], u[3:]
     coef_c = soa.so3_coefficients(phi_c)
@@ -151,4 +168,4 @@ def linearize(model, X, Z, w, a_index, c_index, smoothing, step_dtype) -> Linear
     root32 = root.to(sd)
     w32 = w.to(sd)
     curv = w32 * (smoothing * smoothing) / (root32 * root32 * root32)
-    return Linearization(cost, grad_c, grad_a, curv, w32 / root32, jc, ja)
+    return Linearization(ev.cost, grad_c, grad_a, curv, w32 / root32, jc, ja)
