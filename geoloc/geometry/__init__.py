@@ -56,11 +56,12 @@ from geoloc.geometry.errors import error_summary, pose_errors, rotation_angle_de
 from geoloc.geometry.euler import euler_to_matrix, pose_from_xyz_rpy
 from geoloc.geometry.interpolation import interpolate_poses
 from geoloc.geometry.logq import logq_to_pose, pose_to_logq
-from geoloc.geometry.posegraph import PoseGraph, PoseGraphResult
+from geoloc.geometry.posegraph import ConvergenceWarning, PoseGraph, PoseGraphResult
 
 __all__ = [
     "ORTHONORMALIZE_MAX",
     "ORTHONORMAL_ATOL",
+    "ConvergenceWarning",
     "PoseDistance",
     "PoseGraph",
     "PoseGraphResult",

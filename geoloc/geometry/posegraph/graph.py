@@ -10,8 +10,8 @@ Models:
 - ``"paper"``: paper eq. (4), ``min sum_i D(P_i, P'_i) + alpha sum_i D(P'_{i+1}, P'_i T_{i,i+1})``
   with ``D`` the weighted L1 distance on ``[t, log q]`` (eq. (7) without its constant
   ``beta + gamma``; pass ``exp(-beta)``, ``exp(-gamma)`` as weights). ``|x|`` is replaced by
-  the Charbonnier kernel ``sqrt(x^2 + c^2) - c``, ``c = smoothing``, and solved by IRLS
-  inside Levenberg-Marquardt.
+  the Charbonnier kernel ``sqrt(x^2 + c^2) - c``, ``c = smoothing``; Levenberg-Marquardt
+  takes Newton steps on the kernel and damps them with the IRLS weights (see residuals.py).
 - ``"se3"``: ``0.5 sum w |Log(P_i^-1 P'_i)|^2 + 0.5 alpha sum w |Log(T^-1 P'_i^-1 P'_j)|^2``,
   the objective (and value) of GTSAM's ``PriorFactorPose3`` + ``BetweenFactorPose3`` with
   diagonal sigmas ``1 / sqrt(w)`` (edges ``1 / sqrt(alpha w)``), rotation sigmas first.
