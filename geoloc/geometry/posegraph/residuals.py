@@ -14,12 +14,13 @@ Jacobian here has this upper block-triangular form; ``L`` is ``None`` where it i
   ``|x|``. ``dv(C) = diag(R_C, J_r^-1(2 log q_C) / 2)``; ``dv(A Z)/d delta_A =
   [[R_A, -R_A t_Z^], [0, J_r^-1(2 log q_AZ) R_Z^T / 2]]``.
 
-Each linearization carries three per-residual weight vectors: ``grad`` (``g = J^T grad`` is
-the exact gradient), ``curv`` (``H = J^T diag(curv) J``) and ``damp`` (Levenberg-Marquardt
-damps with ``diag(J^T diag(damp) J)``). For ``"se3"`` they are ``w r``, ``w``, ``w``
-(Gauss-Newton). For ``"paper"``, ``grad = w rho'(r)``, ``curv = w rho''(r)`` (Newton on the
-kernel) and ``damp = w rho'(r) / r`` (the IRLS weights, a majorizer's curvature, so that
-strong damping becomes a safe IRLS-like step where the kernel is flat).
+Each linearization carries the exact gradient ``J^T u`` of every factor (``u = w r`` for
+``"se3"``, ``w rho'(r)`` for ``"paper"``; applied as vector operations, never as matrices)
+and two per-residual weight vectors: ``curv`` (``H = J^T diag(curv) J``) and ``damp``
+(Levenberg-Marquardt damps with ``diag(J^T diag(damp) J)``). For ``"se3"`` both are ``w``
+(Gauss-Newton). For ``"paper"``, ``curv = w rho''(r)`` (Newton on the kernel) and
+``damp = w rho'(r) / r`` (the IRLS weights, a majorizer's curvature, so that strong damping
+becomes a safe IRLS-like step where the kernel is flat).
 
 Which function to use: :func:`evaluate` (cost) then :func:`linearize_at` (gradient and
 Jacobians at that estimate), or :func:`linearize` for both.
@@ -66,12 +67,6 @@ class Linearization(NamedTuple):
 def _endpoints(X: torch.Tensor, a_index: torch.Tensor, c_index: torch.Tensor):
     """``A`` ``(7, E, B)`` of the edges and ``C`` ``(7, F, B)`` of every factor."""
     return X[:, a_index], torch.cat([X, X[:, c_index]], dim=1)
-
-
-def _with_identity(A_edges: torch.Tensor, num_priors: int) -> torch.Tensor:
-    ident = torch.zeros(7, num_priors, A_edges.shape[2], dtype=A_edges.dtype, device=A_edges.device)
-    ident[6] = 1
-    return torch.cat([ident, A_edges], dim=1)
 
 
 def _se3_residual(Z_inv, A_edges, C, N):

@@ -8,11 +8,13 @@ faster than ``torch.bmm`` on millions of 3x3 or 6x6 matrices.
 
 The conventions and formulas are those of :mod:`geoloc.geometry.lie` (tangent
 ``[rho, phi]``, right Jacobians, full SE(3) exponential), which is the batch-first reference
-these kernels are tested against (tests/geometry/test_posegraph_kernels.py).
+these kernels are tested against (tests/geometry/test_posegraph_solver.py).
 
-Which function to use: :func:`compose`, :func:`invert`, :func:`rotation_vector`,
-:func:`se3_log`, :func:`se3_exp`, :func:`rotation_matrix`, :func:`jr_inv_so3`,
-:func:`jr_inv_se3_blocks`, :func:`mm`, :func:`spd_solve`.
+Which function to use: poses :func:`compose`, :func:`invert`, :func:`se3_log`,
+:func:`se3_exp`; rotations :func:`rotation_vector`, :func:`rotation_matrix`, :func:`qrot`;
+Jacobians as matrices :func:`jr_inv_so3`, :func:`jr_inv_se3_blocks`, or applied transposed to
+vectors :func:`jr_inv_so3_t_apply`, :func:`jr_inv_se3_t_apply` (angle functions shared
+through :func:`so3_coefficients`); small linear algebra :func:`mm`, :func:`mt`, :func:`spd_solve`.
 """
 
 from __future__ import annotations
@@ -24,18 +26,25 @@ import torch
 from geoloc.geometry.lie import _A, _C1, _C2, _C3, _CJ, _SERIES_ANGLE
 
 __all__ = [
+    "So3Coefficients",
     "compose",
+    "conjugate",
+    "cross",
     "hat",
     "invert",
     "jr_inv_se3_blocks",
+    "jr_inv_se3_t_apply",
     "jr_inv_so3",
+    "jr_inv_so3_t_apply",
     "mm",
     "mt",
-    "mv_t",
+    "qmul",
+    "qrot",
     "rotation_matrix",
     "rotation_vector",
     "se3_exp",
     "se3_log",
+    "so3_coefficients",
     "spd_solve",
 ]
 
@@ -164,11 +173,6 @@ def mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def mt(a: torch.Tensor) -> torch.Tensor:
     """Transpose of ``(i, j, *)``."""
     return a.transpose(0, 1)
-
-
-def mv_t(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """``a^T v`` for ``a`` ``(i, j, *)``, ``v`` ``(i, *)``."""
-    return (a * v[:, None]).sum(0)
 
 
 class So3Coefficients(NamedTuple):
