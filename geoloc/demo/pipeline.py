@@ -25,6 +25,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import torch
+
+from geoloc.data import open_scene
 from geoloc.data.synth import read_lookalike_frames, synthesize_scene
 from geoloc.demo.report import write_demo_report
 from geoloc.engine import evaluate, train
@@ -61,23 +64,44 @@ class DemoBudget:
 
     steps: int = 400
     clip_frames: int = 5
+    clip_skip: int = 3
     clips_per_step: int = 8
     lr: float = 1e-3
     width: float = 0.25
     backbone: str = "resnet18"
     shorter_side: int = 64
     fc_hidden: int = 256
+    normalize_translation: bool = True
+    beta: float = 0.0
+    gamma: float = -3.0
     synth: dict[str, Any] = field(default_factory=dict)
 
 
-def demo_config(method: DemoMethod, budget: DemoBudget, seed: int) -> Config:
+def isotropic_translation_stats(root: Path, scene: str) -> list[list[float]]:
+    """Mean of the training positions and one standard deviation shared by the three axes.
+
+    One scale for all axes keeps normalized poses rigid, so relative poses (VO, eq. 3 and 4)
+    stay proper SE(3) motions; a per-axis z-score would shear them.
+    """
+    train = open_scene("7scenes", root, scene).raw_sequences("train")
+    t = torch.cat([s.poses.tensor()[:, :3].to(torch.float64) for s in train])
+    std = float(((t - t.mean(0)) ** 2).sum(1).mean().sqrt() / 3**0.5)
+    return [t.mean(0).tolist(), [std] * 3]
+
+
+def demo_config(
+    method: DemoMethod,
+    budget: DemoBudget,
+    seed: int,
+    translation_stats: list[list[float]] | None = None,
+) -> Config:
     """The training config of one method under ``budget``.
 
     PoseNet trains on single frames, ``clip_frames * clips_per_step`` of them per step, so
-    it sees as many images per step as the sequence models.
+    it sees as many images per step as the sequence models. Every loss term of every method
+    starts from the same ``beta``, ``gamma``.
     """
     single = method.model == "posenet"
-    beta, gamma = (0.0, -3.0) if method.model in ("posenet", "mapnet") else (-3.0, 0.0)
     return config_from_dict(
         {
             "model": {
@@ -90,11 +114,15 @@ def demo_config(method: DemoMethod, budget: DemoBudget, seed: int) -> Config:
             },
             "data": {
                 "steps": 1 if single else budget.clip_frames,
+                "skip": 1 if single else budget.clip_skip,
+                "scene_options": (
+                    {"translation_stats": translation_stats} if translation_stats else {}
+                ),
                 "shorter_side": budget.shorter_side,
                 "normalization": "mean_image",
                 "crop": "center",
             },
-            "loss": {"beta": beta, "gamma": gamma},
+            "loss": {"beta": budget.beta, "gamma": budget.gamma},
             "optim": {"lr": budget.lr, "weight_decay": 5e-4},
             "train": {
                 "batch_size": budget.clips_per_step * (budget.clip_frames if single else 1),
@@ -140,6 +168,7 @@ def run_demo(
     t0 = time.perf_counter()
     scene_dir = synthesize_scene(out / "scene", name="synth", seed=seed, **budget.synth)
     root, scene = scene_dir.parent, scene_dir.name
+    stats = isotropic_translation_stats(root, scene) if budget.normalize_translation else None
     timings: dict[str, dict[str, float]] = {"scene": {"render_s": time.perf_counter() - t0}}
 
     results: dict[str, Any] = {}
@@ -150,7 +179,7 @@ def run_demo(
             log(f"[demo] {k}/{len(methods)} training {method.name} ({budget.steps} steps)")
             t0 = time.perf_counter()
             train(
-                demo_config(method, budget, seed),
+                demo_config(method, budget, seed, stats),
                 dataset="7scenes",
                 root=root,
                 scene=scene,

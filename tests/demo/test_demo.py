@@ -1,0 +1,75 @@
+import json
+
+import pytest
+
+from geoloc.demo import DEMO_METHODS, DemoBudget, ablation_summary, demo_config, run_demo
+
+TINY = DemoBudget(
+    steps=2,
+    clip_frames=3,
+    clip_skip=1,
+    clips_per_step=2,
+    width=0.0625,
+    shorter_side=32,
+    fc_hidden=16,
+    synth={"frames": 24, "size": (64, 48), "train_seqs": 2, "test_seqs": 1, "val_seqs": 1},
+)
+
+
+@pytest.fixture(scope="module")
+def demo_out(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    lines = []
+    results = run_demo(out, seed=3, budget=TINY, progress=False, log=lines.append)
+    return out, results, lines
+
+
+def test_every_method_is_trained_evaluated_and_reported(demo_out):
+    out, results, lines = demo_out
+    names = [m.name for m in DEMO_METHODS]
+    assert list(results) == names
+    on_disk = json.loads((out / "results.json").read_text())
+    assert list(on_disk) == names
+    for name in names:
+        metrics = json.loads((out / "eval" / name / "metrics.json").read_text())
+        assert on_disk[name]["median_translation_m"] == metrics["median_translation_m"]
+        assert metrics["frames"] == 24  # every test frame once
+    report = (out / "report.md").read_text()
+    for name in names:
+        assert f"| {name} |" in report
+    assert "full_over_posenet" in report
+    assert (out / "plots" / "cdf.png").stat().st_size > 0
+    assert any(p.name.startswith("trajectories_") for p in (out / "plots").iterdir())
+    assert any("report" in line for line in lines)
+
+
+def test_pgo_only_for_full(demo_out):
+    out, results, _ = demo_out
+    assert "without_pgo" in results["lsg-full"]
+    assert "without_pgo" not in results["lsg-full-nopgo"]
+    assert results["lsg-full"]["without_pgo"]["median_translation_m"] == pytest.approx(
+        results["lsg-full-nopgo"]["median_translation_m"]
+    )
+
+
+def test_same_budget_for_every_method():
+    configs = {m.name: demo_config(m, TINY, seed=0) for m in DEMO_METHODS if m.trains}
+    frames_per_step = {name: c.train.batch_size * c.data.steps for name, c in configs.items()}
+    assert len(set(frames_per_step.values())) == 1
+    assert len({c.train.max_steps for c in configs.values()}) == 1
+    assert len({(c.loss.beta, c.loss.gamma) for c in configs.values()}) == 1
+
+
+def test_ablation_summary_ratios():
+    a = {
+        "lsg-full": {"median_translation_m": 1.0, "median_rotation_deg": 1.0},
+        "posenet": {"median_translation_m": 2.0, "median_rotation_deg": 1.0},
+    }
+    b = {
+        "lsg-full": {"median_translation_m": 1.0, "median_rotation_deg": 1.0},
+        "posenet": {"median_translation_m": 4.0, "median_rotation_deg": 1.0},
+    }
+    s = ablation_summary([a, b])
+    assert s["ratios"]["full_over_posenet"]["per_seed"] == [0.5, 0.25]
+    assert s["ratios"]["full_over_posenet"]["mean"] == pytest.approx(0.375)
+    assert "full_over_basic" not in s["ratios"]
