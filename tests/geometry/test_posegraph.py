@@ -354,6 +354,18 @@ def test_gradcheck_through_the_optimum(model, smoothing):
     assert torch.autograd.gradcheck(optimized, (p, r), atol=1e-6, rtol=1e-4, fast_mode=True)
 
 
+def test_full_gradcheck_on_the_smallest_graph():
+    _, prior, rel, _ = random_problem(1, 2, seed=21)
+
+    def optimized(p: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+        X, _ = PoseGraph(pp.SE3(p), pp.SE3(r), model="se3", alpha=0.8).optimize(step_tol=1e-12)
+        return X.tensor()
+
+    p = prior.tensor().clone().requires_grad_(True)
+    r = rel.tensor().clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(optimized, (p, r), atol=1e-6, rtol=1e-4)
+
+
 def test_gradient_reaches_extra_relative():
     E = torch.tensor([[0, 3]])
     _, prior, rel, extra = random_problem(1, 4, seed=15, extra_edges=E)
