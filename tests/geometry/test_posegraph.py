@@ -176,6 +176,7 @@ def test_se3_cost_is_gtsam_error_at_any_poses():
         assert float(graph.cost(gt)[b]) == pytest.approx(g.error(values), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_10000_node_chain_is_one_call():
     _, prior, rel, _ = random_problem(1, 10_000, seed=3)
     X, result = PoseGraph(prior, rel, model="se3").optimize()
