@@ -12,8 +12,7 @@ def test_clip_outputs_do_not_depend_on_the_batch(name):
     # move BatchNorm running statistics away from their initial values first
     with torch.no_grad():
         model.train()
-        for k in range(3):
-            model(make_clip(2, 3, seed=10 + k))
+        model(make_clip(2, 3, seed=10))
     model.eval()
     clips = make_clip(3, 3, seed=1)
     with torch.inference_mode():

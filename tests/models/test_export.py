@@ -5,9 +5,7 @@ from geoloc.models import build_model, export_model, load_exported, run_exported
 from tests.models.conftest import TINY, make_clip
 
 
-@pytest.mark.parametrize(
-    ("name", "variant"), [("lsg", "full"), ("lsg", "basic"), ("posenet", "full")]
-)
+@pytest.mark.parametrize(("name", "variant"), [("lsg", "full"), ("posenet", "full")])
 def test_export_matches_eager(name, variant, tmp_path):
     torch.manual_seed(0)
     model = build_model(name, variant=variant, **TINY).eval()

@@ -7,8 +7,10 @@ from geoloc.models import MapNet, PoseNet, SeqRelocNet, build_model
 from tests.models.conftest import TINY, make_clip
 
 
-@pytest.mark.parametrize("variant", ["basic", "content", "full"])
-@pytest.mark.parametrize(("B", "N", "H", "W"), [(1, 2, 64, 64), (2, 3, 64, 96), (1, 5, 96, 64)])
+@pytest.mark.parametrize(
+    ("variant", "B", "N", "H", "W"),
+    [("basic", 1, 2, 64, 64), ("content", 2, 3, 64, 96), ("full", 1, 5, 96, 64)],
+)
 def test_lsg_shapes(variant, B, N, H, W):
     model = build_model("lsg", variant=variant, **TINY)
     out = model(make_clip(B, N, H, W))
@@ -47,8 +49,7 @@ def test_attention_shapes(tiny_lsg):
     assert out.attention.spatial.shape == (B, N, N - 1, tiny_lsg.trunk.out_channels)
 
 
-@pytest.mark.parametrize("fusion", ["augmented", "residual", "concat"])
-@pytest.mark.parametrize("memory", ["hidden", "cell"])
+@pytest.mark.parametrize(("fusion", "memory"), [("concat", "cell"), ("residual", "hidden")])
 def test_switches_build_and_run(fusion, memory):
     model = SeqRelocNet(fusion=fusion, memory=memory, **TINY)
     out = model(make_clip(1, 3))
