@@ -23,7 +23,8 @@ from geoloc.data.synth import (
     synthesize_scene,
 )
 from geoloc.data.synth import writer as synth_writer
-from geoloc.geometry import pose_to_matrix
+from geoloc.data.synth.paths import FILE_FROM_SCENE
+from geoloc.geometry import compose, pose_to_matrix
 
 TINY = dict(size=(32, 24), train_seqs=2, test_seqs=1, val_seqs=1, frames=5, texel_m=0.05)
 _NUMBER = r"-?\d\.\d{7}e[+-]\d{3}"
@@ -83,7 +84,7 @@ def test_no_val_split_file_without_val_sequences(tmp_path: Path) -> None:
 def test_pose_text_layout_and_values(scene_dir: Path) -> None:
     config = SynthConfig(name="tiny", **TINY)
     for number in (1, 3):
-        expected = pose_to_matrix(camera_path(config, number)).numpy()
+        expected = pose_to_matrix(compose(FILE_FROM_SCENE, camera_path(config, number))).numpy()
         for i in range(5):
             text = (scene_dir / f"seq-{number:02d}" / f"frame-{i:06d}.pose.txt").read_text()
             lines = text.split("\n")
@@ -158,7 +159,7 @@ def test_seven_scenes_loader_reads_it(scene_dir: Path) -> None:
     config = SynthConfig(name="tiny", **TINY)
     for seq, number in ((train[1], 2), (test[0], 3)):
         assert len(seq.image_paths) == 5 and seq.stamps.tolist() == list(range(5))
-        expected = pose_to_matrix(camera_path(config, number))
+        expected = pose_to_matrix(compose(FILE_FROM_SCENE, camera_path(config, number)))
         torch.testing.assert_close(pose_to_matrix(seq.poses), expected, atol=1e-6, rtol=0)
 
 

@@ -25,7 +25,7 @@ from geoloc.data.synth import (
     intrinsics_matrix,
     synthesize_scene,
 )
-from geoloc.data.synth.paths import camera_path, pose_from_angles
+from geoloc.data.synth.paths import FILE_FROM_SCENE, camera_path, pose_from_angles
 from geoloc.data.synth.scene import FREE_HI, FREE_LO
 from geoloc.geometry import invert, matrix_to_pose, pose_to_matrix, transform_points
 
@@ -179,8 +179,10 @@ def test_back_projected_depth_lies_on_scene_surfaces(scene_dir: Path, i: int) ->
         rays = np.stack([(uu - k["cx"]) / fx, (vv - k["cy"]) / fy, np.ones_like(uu)], -1)
         d = depth / np.linalg.norm(rays, axis=-1) if ray_length else depth
         Xc = torch.from_numpy(rays * d[..., None]).reshape(-1, 3)
-        Xw = transform_points(invert(pose) if inverted else pose, Xc).numpy()
-        return _on_a_surface(Xw, tol=0.002).mean()
+        Xw = transform_points(invert(pose) if inverted else pose, Xc)
+        # The files' world is the scene's turned by FILE_FROM_SCENE; the surfaces are the scene's.
+        Xs = transform_points(invert(FILE_FROM_SCENE), Xw).numpy()
+        return _on_a_surface(Xs, tol=0.002).mean()
 
     assert fraction_on() > 0.99
     assert fraction_on(fscale=1.03) < 0.9

@@ -1,7 +1,9 @@
 """Synthetic room-scale scenes in the 7-Scenes on-disk format, with the paper's hard cases.
 
 Conventions: poses are camera-to-world, metres; camera frame x right, y down, z forward;
-world frame x and z horizontal, y up (floor at y = 0). Intrinsics are 7-Scenes' scaled to the
+the files' world frame is x and z horizontal, y down, floor at y = 0 (the scene is built y up
+and turned by ``FILE_FROM_SCENE`` when written, so level cameras have near-identity rotations,
+as in 7-Scenes). Intrinsics are 7-Scenes' scaled to the
 image width (``fx = fy = 585 W / 640``, ``cx = W / 2``, ``cy = H / 2``). Depth is z-depth
 in millimetres (16-bit PNG, 65535 invalid). The same :class:`SynthConfig` (seed included)
 gives bit-identical files.

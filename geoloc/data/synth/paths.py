@@ -31,7 +31,24 @@ from geoloc.data.synth.config import SynthConfig
 from geoloc.data.synth.scene import ALCOVE_CENTRES_X, FREE_HI, FREE_LO, alcove_point
 from geoloc.geometry import compose, logq_to_pose
 
-__all__ = ["ALCOVE_VIEW_LOCAL", "camera_path", "look_angles", "pose_from_angles"]
+__all__ = [
+    "ALCOVE_VIEW_LOCAL",
+    "FILE_FROM_SCENE",
+    "camera_path",
+    "look_angles",
+    "pose_from_angles",
+]
+
+FILE_FROM_SCENE = logq_to_pose(
+    torch.tensor([0.0, 0.0, 0.0, 0.0, 0.0, math.pi / 2], dtype=torch.float64)
+)
+"""The world frame of the written files from the scene's (y up) frame: a half turn about z.
+
+In the files the world is ``x, z`` horizontal and ``y`` down, so a level camera looking
+along ``+z`` has the identity rotation, as in 7-Scenes (whose world is the first camera's
+frame). In the scene's own frame every level camera is a half turn from the identity, where
+``w = 0`` and the log quaternion that networks regress flips sign from frame to frame.
+"""
 
 ALCOVE_VIEW_LOCAL = np.array([0.0, 1.45, -2.0])
 """The standard spot in front of an alcove (alcove coordinates) from which it is looked into."""

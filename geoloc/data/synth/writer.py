@@ -5,7 +5,8 @@ Layout of ``DIR/NAME`` (what the 7-Scenes loader reads):
 - ``seq-XX/frame-XXXXXX.color.png``: 8-bit RGB PNG;
 - ``seq-XX/frame-XXXXXX.depth.png``: 16-bit PNG, z-depth in millimetres, 65535 = invalid
   (only beyond ``depth_max_m`` when it is set: the room is closed, so every ray hits);
-- ``seq-XX/frame-XXXXXX.pose.txt``: the 4x4 camera-to-world matrix, metres, four lines of
+- ``seq-XX/frame-XXXXXX.pose.txt``: the 4x4 camera-to-world matrix, metres, in the file
+  world frame (:data:`~geoloc.data.synth.paths.FILE_FROM_SCENE`: y down), four lines of
   four numbers in 7-Scenes' scientific notation (``9.9935108e-001``, three exponent
   digits), each number followed by a tab;
 - ``TrainSplit.txt`` / ``TestSplit.txt``: lines ``sequenceN`` (N without zero padding);
@@ -33,13 +34,14 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import torch
 
 import geoloc
 from geoloc.data.synth.config import SynthConfig, intrinsics_matrix
-from geoloc.data.synth.paths import camera_path
+from geoloc.data.synth.paths import FILE_FROM_SCENE, camera_path
 from geoloc.data.synth.render import Frame, Renderer
 from geoloc.data.synth.scene import ALCOVE_CENTRES_X, alcove_point, build_scene
-from geoloc.geometry import pose_to_matrix
+from geoloc.geometry import compose, pose_to_matrix, transform_points
 
 __all__ = [
     "DEPTH_INVALID",
@@ -116,13 +118,15 @@ def _write_sequence(
     seq_dir: Path, number: int, renderer: Renderer, config: SynthConfig, pool: ThreadPoolExecutor
 ) -> dict[str, list[list[int]]]:
     seq_dir.mkdir()
-    matrices = pose_to_matrix(camera_path(config, number)).numpy()
+    path = camera_path(config, number)
+    matrices = pose_to_matrix(path).numpy()
+    file_matrices = pose_to_matrix(compose(FILE_FROM_SCENE, path)).numpy()
     views: dict[str, list[bool]] = {name: [] for name in ALCOVE_CENTRES_X}
     pending: deque[Future] = deque()
-    for index, T in enumerate(matrices):
+    for index, (T, T_file) in enumerate(zip(matrices, file_matrices, strict=True)):
         frame = renderer.render(T[:3, :3], T[:3, 3])
         # PNG encoding releases the GIL: write on a second thread while the next frame renders.
-        pending.append(pool.submit(write_frame, seq_dir, index, frame, T, config))
+        pending.append(pool.submit(write_frame, seq_dir, index, frame, T_file, config))
         if len(pending) > _MAX_PENDING:
             pending.popleft().result()
         for name, flags in views.items():
@@ -151,13 +155,18 @@ def _metadata(config: SynthConfig, splits: dict[str, list[int]], lookalike: dict
         },
         "depth": {"kind": "z-depth", "unit": "mm", "invalid": DEPTH_INVALID},
         "frames": {
-            "world": "x, z horizontal, y up, metres, floor at y = 0",
+            "world": "x, z horizontal, y down, metres, floor at y = 0, ceiling at y = -3",
             "camera": "x right, y down, z forward",
             "pose": "camera-to-world",
         },
         "splits": {k: [f"seq-{n:02d}" for n in v] for k, v in splits.items()},
         "lookalike": {
-            "places": {n: alcove_point(n, np.zeros(3)).tolist() for n in ALCOVE_CENTRES_X},
+            "places": {
+                n: transform_points(
+                    FILE_FROM_SCENE, torch.from_numpy(alcove_point(n, np.zeros(3)))
+                ).tolist()
+                for n in ALCOVE_CENTRES_X
+            },
             "view_fraction": LOOKALIKE_VIEW_FRACTION,
             "sequences_passing": passing,
             "views": lookalike,
