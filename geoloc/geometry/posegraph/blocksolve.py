@@ -32,32 +32,61 @@ def _shift_down(x: torch.Tensor, dim: int) -> torch.Tensor:
     return torch.cat([zero, x.narrow(dim, 0, x.shape[dim] - 1)], dim=dim)
 
 
-# Systems of at most this many super-nodes are solved by sequential block elimination, which
-# does half the work of a cyclic reduction level but one step per super-node.
+# Systems of at most this many super-nodes are solved by two-sided block elimination, which
+# does half the work of a cyclic reduction level in about n / 2 sequential steps.
 SEQUENTIAL_MAX = 8
 
 
-def _solve_sequential(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
-    """Block LDL^T (block Thomas) elimination, ``n`` sequential steps."""
-    s, _, n, _ = D.shape
-    S = D[:, :, 0]
-    y = rhs[:, 0]
+def _pad_odd(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor):
+    """Append an identity super-node, uncoupled and with zero right-hand side."""
+    s, B = D.shape[0], D.shape[-1]
+    eye = torch.eye(s, dtype=D.dtype, device=D.device)[:, :, None, None].expand(s, s, 1, B)
+    D = torch.cat([D, eye], dim=2)
+    A = torch.cat([A, torch.zeros_like(A[:, :, :1])], dim=2)
+    return D, A, torch.cat([rhs, torch.zeros_like(rhs[:, :1])], dim=1)
+
+
+def _solve_twisted(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """Block elimination from both ends at once (a twisted factorization).
+
+    For ``n = 2m + 1`` super-nodes, one side eliminates ``0, ..., m-1`` and the other
+    ``n-1, ..., m+1`` in the same batched operations (stacked on a side axis), then the middle
+    super-node ``m`` is solved and both sides back-substitute: ``m`` sequential steps instead
+    of the ``n - 1`` of one-sided block Thomas elimination, at the same work.
+    """
+    n = D.shape[2]
+    if n % 2 == 0:
+        D, A, rhs = _pad_odd(D, A, rhs)
+    s, _, n_odd, B = D.shape
+    m = n_odd // 2
+    if m == 0:
+        return soa.spd_solve(D[:, :, 0], rhs[:, :1])
+    # Side 0 walks down: block i couples to i-1 through H[i, i-1] = A[i]. Side 1 walks up:
+    # block n-1-i couples to n-i through H[n-1-i, n-i] = A[n-i]^T.
+    diag = torch.stack([D[:, :, :m], D[:, :, m + 1 :].flip(2)], dim=3)  # (s, s, m, 2, B)
+    couple = torch.stack([A[:, :, 1 : m + 1], soa.mt(A[:, :, m + 1 :].flip(2))], dim=3)
+    b = torch.stack([rhs[:, :m], rhs[:, m + 1 :].flip(1)], dim=2)  # (s, m, 2, B)
+    S, y = diag[:, :, 0], b[:, 0]
     X: list[torch.Tensor] = []
     z: list[torch.Tensor] = []
-    for i in range(1, n):
-        Ai = A[:, :, i]
-        sol = soa.spd_solve(S, torch.cat([soa.mt(Ai), y[:, None]], dim=1))
+    for i in range(m):
+        G = couple[:, :, i]
+        sol = soa.spd_solve(S, torch.cat([soa.mt(G), y[:, None]], dim=1))
         X.append(sol[:, :s])
         z.append(sol[:, s])
-        update = soa.mm(Ai, sol)
-        S = D[:, :, i] - update[:, :s]
-        y = rhs[:, i] - update[:, s]
-    x = soa.spd_solve(S, y[:, None])[:, 0]
-    xs = [x]
-    for i in range(n - 2, -1, -1):
+        update = soa.mm(G, sol)
+        if i + 1 < m:
+            S = diag[:, :, i + 1] - update[:, :s]
+            y = b[:, i + 1] - update[:, s]
+    update = update.sum(2)  # the middle block gets both sides' Schur updates
+    x_mid = soa.spd_solve(D[:, :, m] - update[:, :s], (rhs[:, m] - update[:, s])[:, None])[:, 0]
+    x = x_mid[:, None].expand(s, 2, B)
+    sides: list[torch.Tensor] = [x] * m
+    for i in range(m - 1, -1, -1):
         x = z[i] - (X[i] * x[None]).sum(1)
-        xs.append(x)
-    return torch.stack(xs[::-1], dim=1)
+        sides[i] = x
+    out = torch.stack(sides, dim=1)  # (s, m, 2, B): blocks i and n-1-i
+    return torch.cat([out[:, :, 0], x_mid[:, None], out[:, :, 1].flip(1)], dim=1)[:, :n]
 
 
 def solve_block_tridiagonal(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
@@ -73,12 +102,9 @@ def solve_block_tridiagonal(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor)
     """
     s, _, n, B = D.shape
     if n <= SEQUENTIAL_MAX:
-        return _solve_sequential(D, A, rhs)
+        return _solve_twisted(D, A, rhs)
     if n % 2:
-        eye = torch.eye(s, dtype=D.dtype, device=D.device)[:, :, None, None].expand(s, s, 1, B)
-        D = torch.cat([D, eye], dim=2)
-        A = torch.cat([A, torch.zeros_like(A[:, :, :1])], dim=2)
-        rhs = torch.cat([rhs, torch.zeros_like(rhs[:, :1])], dim=1)
+        D, A, rhs = _pad_odd(D, A, rhs)
     # Odd super-node 2k+1 couples to 2k through Ao[k] = H[2k+1, 2k] and to 2k+2 through
     # An[k] = H[2k+2, 2k+1] (zero past the end).
     Ao = A[:, :, 1::2]

@@ -278,16 +278,23 @@ def jr_inv_se3_t_apply(
     return kt, jr_inv_so3_t_apply(phi, u[3:] - qt, coef)
 
 
-def _cholesky_columns(A: torch.Tensor) -> list[torch.Tensor]:
-    """Cholesky factor of ``(s, s, *)`` SPD matrices as its columns ``L[j:, j]``."""
+def _cholesky_columns(A: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Cholesky factor of ``(s, s, *)`` SPD matrices: its columns ``L[j:, j]`` and ``1 / L[j, j]``.
+
+    Products are fused into ``addcmul`` (one op instead of two: these kernels are bound by
+    the per-op overhead, not by arithmetic).
+    """
     s = A.shape[0]
     cols: list[torch.Tensor] = []
+    inv_diag: list[torch.Tensor] = []
     for j in range(s):
         acc = A[j:, j]
         for k in range(j):
-            acc = acc - cols[k][j - k :] * cols[k][j - k]
-        cols.append(acc / torch.sqrt(acc[0]))
-    return cols
+            acc = torch.addcmul(acc, cols[k][j - k :], cols[k][j - k], value=-1)
+        inv = torch.rsqrt(acc[0])
+        inv_diag.append(inv)
+        cols.append(acc * inv)
+    return cols, inv_diag
 
 
 def spd_solve(A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
@@ -299,17 +306,18 @@ def spd_solve(A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
         bb = rhs.reshape(s, rhs.shape[1], -1).permute(2, 0, 1)
         x = torch.cholesky_solve(bb, torch.linalg.cholesky(Ab))
         return x.permute(1, 2, 0).reshape(s, rhs.shape[1], *batch)
-    cols = _cholesky_columns(A)
+    cols, inv_diag = _cholesky_columns(A)
     ys: list[torch.Tensor] = []
     b = rhs
     for k in range(s):
-        yk = b[0] / cols[k][0]
+        yk = b[0] * inv_diag[k]
         ys.append(yk)
-        b = b[1:] - cols[k][1:, None] * yk[None]
+        if k + 1 < s:
+            b = torch.addcmul(b[1:], cols[k][1:, None], yk[None], value=-1)
     xs: list[torch.Tensor] = [ys[-1]] * s
     for i in range(s - 1, -1, -1):
         acc = ys[i]
         for k in range(i + 1, s):
-            acc = acc - cols[i][k - i] * xs[k]
-        xs[i] = acc / cols[i][0]
+            acc = torch.addcmul(acc, cols[i][k - i], xs[k], value=-1)
+        xs[i] = acc * inv_diag[i]
     return torch.stack(xs)
