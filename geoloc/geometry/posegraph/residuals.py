@@ -66,14 +66,23 @@ class Linearization(NamedTuple):
 
 def _endpoints(X: torch.Tensor, a_index: torch.Tensor, c_index: torch.Tensor):
     """``A`` ``(7, E, B)`` of the edges and ``C`` ``(7, F, B)`` of every factor."""
-    return X[:, a_index], torch.cat([X, X[:, c_index]], dim=1)
+    N = X.shape[1]
+    c_all = torch.cat([torch.arange(N, device=X.device), c_index])
+    return X[:, a_index], X[:, c_all]
 
 
 def _se3_residual(Z_inv, A_edges, C, N):
-    # Priors: A = I, so A^-1 C = C.
-    AinvC = torch.cat([C[:, :N], soa.compose(soa.invert(A_edges), C[:, N:])], dim=1)
-    rho, phi = soa.se3_log(soa.compose(Z_inv, AinvC))
-    return rho, phi, AinvC
+    """``r = Log(Z^-1 A^-1 C)`` of every factor (``A = I`` for the priors) and ``t_C - t_A``.
+
+    ``Z^-1 A^-1 C = ((R_A R_Z)^T R_C, (R_A R_Z)^T (t_C - t_A) + t_{Z^-1})``: one rotation of
+    the translation difference and one quaternion product per factor, the edges' extra
+    ``q_Z^-1 q_A^-1`` computed only for the edges.
+    """
+    q_edges = soa.qmul(Z_inv[3:, N:], soa.conjugate(A_edges[3:]))
+    q = torch.cat([Z_inv[3:, :N], q_edges], dim=1)  # (q_A q_Z)^-1
+    d = torch.cat([C[:3, :N], C[:3, N:] - A_edges[:3]], dim=1)
+    rho, phi = soa.se3_log_tq(soa.qrot(q, d) + Z_inv[:3], soa.qmul(q, C[3:]))
+    return rho, phi, d
 
 
 def _paper_residual(Z, A_edges, C, N):
@@ -101,10 +110,11 @@ def evaluate(model, X, Z, w, a_index, c_index, smoothing, Z_inv=None) -> Evaluat
     N = X.shape[1]
     A_edges, C = _endpoints(X, a_index, c_index)
     if model == "se3":
-        rho, phi, AinvC = _se3_residual(soa.invert(Z) if Z_inv is None else Z_inv, A_edges, C, N)
-        wr = w * torch.cat([rho, phi])
-        cost = 0.5 * (wr * torch.cat([rho, phi])).sum((0, 1))
-        return Evaluation(cost, (N, rho, phi, AinvC, wr))
+        rho, phi, d = _se3_residual(soa.invert(Z) if Z_inv is None else Z_inv, A_edges, C, N)
+        r = torch.cat([rho, phi])
+        wr = w * r
+        cost = 0.5 * (wr * r).sum((0, 1))
+        return Evaluation(cost, (N, rho, phi, A_edges, C, d, wr))
     r, phi_c, phi_az = _paper_residual(Z, A_edges, C, N)
     kernel, root = _charbonnier(r, smoothing)
     cost = (w * kernel).sum((0, 1))
@@ -126,10 +136,12 @@ def linearize_at(model, ev: Evaluation, Z, w, smoothing, step_dtype) -> Lineariz
     """
     sd = step_dtype
     if model == "se3":
-        N, rho, phi, AinvC, wr = ev.parts
+        N, rho, phi, A_edges, C, d, wr = ev.parts
         coef = soa.so3_coefficients(phi)
         p, q = soa.jr_inv_se3_t_apply(rho, phi, wr, coef)
-        S = soa.invert(AinvC[:, N:])  # Ad(S) moves a perturbation of A onto C
+        # S = C^-1 A: Ad(S) moves a perturbation of A onto C.
+        qc_inv = soa.conjugate(C[3:, N:])
+        S = torch.cat([-soa.qrot(qc_inv, d[:, N:]), soa.qmul(qc_inv, A_edges[3:])])
         qs_inv = soa.conjugate(S[3:])
         pe, qe = p[:, N:], q[:, N:]
         grad_a = -torch.cat([soa.qrot(qs_inv, pe), soa.qrot(qs_inv, qe - soa.cross(S[:3], pe))])

@@ -44,6 +44,7 @@ __all__ = [
     "rotation_vector",
     "se3_exp",
     "se3_log",
+    "se3_log_tq",
     "so3_coefficients",
     "spd_solve",
 ]
@@ -115,8 +116,12 @@ def _jinv_coefficient(t2: torch.Tensor) -> torch.Tensor:
 
 def se3_log(T: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Pose ``(7, *)`` to ``(rho, phi)``, each ``(3, *)``."""
-    t = T[:3]
-    phi = rotation_vector(T[3:])
+    return se3_log_tq(T[:3], T[3:])
+
+
+def se3_log_tq(t: torch.Tensor, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`se3_log` of the pose with translation ``t`` ``(3, *)`` and quaternion ``q``."""
+    phi = rotation_vector(q)
     c = _jinv_coefficient((phi * phi).sum(0))
     pt = cross(phi, t)
     return t - 0.5 * pt + c * cross(phi, pt), phi
@@ -145,8 +150,10 @@ def hat(v: torch.Tensor) -> torch.Tensor:
     return torch.stack([o, -z, y, z, o, -x, -y, x, o]).reshape(3, 3, *v.shape[1:])
 
 
-def _eye_like(x: torch.Tensor, n: int) -> torch.Tensor:
-    return torch.eye(n, dtype=x.dtype, device=x.device).reshape(n, n, *([1] * (x.dim() - 1)))
+def _eye_hat(e: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """``e I + hat(v)`` as ``(3, 3, *)``, for ``e`` ``(*)`` and ``v`` ``(3, *)``, in one stack."""
+    x, y, z = v
+    return torch.stack([e, -z, y, z, e, -x, -y, x, e]).reshape(3, 3, *v.shape[1:])
 
 
 def rotation_matrix(q: torch.Tensor) -> torch.Tensor:
@@ -209,8 +216,8 @@ def so3_coefficients(phi: torch.Tensor) -> So3Coefficients:
 def jr_inv_so3(phi: torch.Tensor, coef: So3Coefficients | None = None) -> torch.Tensor:
     """``J_r^-1(phi) = I + phi^/2 + c phi^2`` as ``(3, 3, *)``."""
     coef = so3_coefficients(phi) if coef is None else coef
-    outer = phi[:, None] * phi[None, :]
-    return _eye_like(phi, 3) * (1 - coef.cj * coef.t2) + 0.5 * hat(phi) + coef.cj * outer
+    base = _eye_hat(1 - coef.cj * coef.t2, 0.5 * phi)
+    return torch.addcmul(base, phi[:, None], (coef.cj * phi)[None])
 
 
 def _q_parts(rho: torch.Tensor, phi: torch.Tensor, coef: So3Coefficients):
@@ -229,9 +236,11 @@ def _q_parts(rho: torch.Tensor, phi: torch.Tensor, coef: So3Coefficients):
 
 def _q_matrix(rho: torch.Tensor, phi: torch.Tensor, coef: So3Coefficients) -> torch.Tensor:
     d, skew, e = _q_parts(rho, phi, coef)
-    sym = rho[:, None] * phi[None, :] + phi[:, None] * rho[None, :]
-    outer = phi[:, None] * phi[None, :]
-    return hat(skew) + coef.c1 * sym - 2 * coef.c3 * d * outer + _eye_like(phi, 3) * e
+    # c1 (rho phi^T + phi rho^T) - 2 c3 d phi phi^T = u phi^T + phi (u + v)^T.
+    u = coef.c1 * rho
+    v = (-2 * coef.c3 * d) * phi
+    out = torch.addcmul(_eye_hat(e, skew), u[:, None], phi[None])
+    return torch.addcmul(out, phi[:, None], (u + v)[None])
 
 
 def jr_inv_se3_blocks(
