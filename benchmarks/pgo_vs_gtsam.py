@@ -5,6 +5,10 @@ one batched call against GTSAM looping over the windows; (2) one 10,000-node cha
 construction is timed on both sides (geoloc: ``PoseGraph(...)`` from SE3 tensors; GTSAM:
 ``Pose3`` objects, factors and ``Values`` from 4x4 arrays). Both stop on the same relative
 cost decrease. Each timing is the best of ``--repeats`` runs, the two sides interleaved.
+geoloc is timed twice: with ``step_dtype=torch.float32`` (float32 Jacobians and linear solves,
+float64 cost, gradient and poses), which the headline ``windows_speedup`` / ``chain_speedup``
+use (``speedup_step_dtype``), and with the float64 default (``*_speedup_full_precision``);
+``max_rel_cost_gap`` covers both.
 A PNG shows the cost per iteration of both. The last line printed is one JSON object.
 
     .venv/bin/python benchmarks/pgo_vs_gtsam.py [--out DIR] [--device auto|cpu|cuda]
@@ -206,6 +210,9 @@ def main() -> None:
             seconds, (_, paper) = timed(run_geoloc, prior_d, rel_d, "paper", None)
             report["windows_paper_model_s"] = seconds
             report["windows_paper_model_iterations_max"] = int(paper.iterations.max())
+    # The headline ratios time geoloc with float32 steps (cost, gradient, poses in float64);
+    # the *_full_precision ratios time the float64 default.
+    report["speedup_step_dtype"] = "float32"
     report["windows_speedup"] = report.pop("windows_speedup")
     report["chain_speedup"] = report.pop("chain_speedup")
     report["max_rel_cost_gap"] = max(v for k, v in report.items() if k.endswith("rel_cost_gap"))

@@ -80,7 +80,7 @@ def test_spd_solve_both_paths(s):
     np.testing.assert_allclose(x.numpy(), torch.linalg.solve(A, b).numpy(), atol=1e-12)
 
 
-@pytest.mark.parametrize("n", [1, 2, 3, 5, 8, 9, 17, 40])
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 6, 7, 8, 9, 17, 40])  # <= 8: two-sided
 @pytest.mark.parametrize("s", [6, 18])
 def test_block_tridiagonal_solve_matches_dense(n, s):
     B = 3

@@ -57,7 +57,13 @@ def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``a x b`` for ``(3, *)`` vectors (written out: ``linalg.cross`` over dim 0 is slow)."""
     ax, ay, az = a
     bx, by, bz = b
-    return torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
+    return torch.stack(
+        [
+            torch.addcmul(ay * bz, az, by, value=-1),
+            torch.addcmul(az * bx, ax, bz, value=-1),
+            torch.addcmul(ax * by, ay, bx, value=-1),
+        ]
+    )
 
 
 def qmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
