@@ -376,6 +376,23 @@ def test_gradient_reaches_extra_relative():
     assert x.grad is not None and torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
 
 
+def test_windows_that_stop_early_do_not_poison_the_gradient():
+    # Window 0 has zero cost and stops at once; the others take about 90 to 115 iterations. A
+    # stopped window's damping used to keep doubling until it overflowed, its discarded
+    # steps became NaN, and backward turned 0 * NaN into NaN gradients for every window.
+    _, prior, rel, _ = random_problem(4, 7, seed=5)
+    p, q = prior.tensor().clone(), rel.tensor().clone()
+    p[0] = torch.tensor([0, 0, 0, 0, 0, 0, 1.0], dtype=p.dtype)
+    q[0] = p[0, :6]
+    p.requires_grad_(True)
+    graph = PoseGraph(pp.SE3(p), pp.SE3(q), model="paper", smoothing=1e-4)
+    X, result = graph.optimize()
+    assert result.all_converged and result.iterations[0] == 0
+    assert int(result.iterations.max()) > 60
+    X.tensor().sum().backward()
+    assert torch.isfinite(p.grad).all()
+
+
 # ---------------------------------------------------------------- bad input, non-convergence
 
 

@@ -214,15 +214,14 @@ class BlockLayout:
                     (H_cc[0], H_cc[1], H_cc[3]), (H_aa[0], H_aa[1], H_aa[3]), strict=True
                 )
             )
-            D = torch.cat([torch.cat([tl, tr], dim=1), torch.cat([soa.mt(tr), br], dim=1)])
-            # A[i] = H[i, i-1] = H_ca of edge i-1 = H_ac^T.
-            tl, tr, bl, br = (torch.cat([torch.zeros_like(m[:, :, :1]), m], dim=2) for m in H_ac)
-            A = torch.cat(
-                [
-                    torch.cat([soa.mt(tl), soa.mt(bl)], dim=1),
-                    torch.cat([soa.mt(tr), soa.mt(br)], dim=1),
-                ]
-            )
+            # Written block by block into one buffer: no intermediate concatenations.
+            D = tl.new_empty(6, 6, *tl.shape[2:])
+            D[:3, :3], D[:3, 3:], D[3:, :3], D[3:, 3:] = tl, tr, soa.mt(tr), br
+            # A[i] = H[i, i-1] = H_ca of edge i-1 = H_ac^T; A[0] is zero.
+            tl, tr, bl, br = (soa.mt(m) for m in H_ac)
+            A = tl.new_empty(6, 6, N, *tl.shape[3:])
+            A[:, :, 0] = 0
+            A[:3, :3, 1:], A[:3, 3:, 1:], A[3:, :3, 1:], A[3:, 3:, 1:] = tl, bl, tr, br
             return D, A
         full = [_six(*blocks) for blocks in (H_cc, H_aa, H_ac)]
         blocks = torch.cat([*full, soa.mt(full[2])], dim=2)

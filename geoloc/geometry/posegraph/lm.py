@@ -198,8 +198,12 @@ def levenberg_marquardt(
         # Nielsen's rule: shrink lambda by how well the quadratic model predicted the decrease.
         gain = change / predicted.clamp_min(torch.finfo(dtype).tiny)
         shrink = torch.clamp(1 - (2 * gain - 1) ** 3, min=1 / 3)
-        lam = torch.where(accept, (lam * shrink).clamp_min(LAMBDA_MIN), lam * nu)
-        nu = torch.where(accept, torch.full_like(nu, 2.0), nu * 2)
+        # Windows that have stopped keep their lambda: grown on and on, it would overflow and
+        # turn their (discarded) steps into NaN, which leaks into the unrolled derivatives.
+        rejected = active & ~accept
+        lam = torch.where(accept, (lam * shrink).clamp_min(LAMBDA_MIN), lam)
+        lam = torch.where(rejected, lam * nu, lam)
+        nu = torch.where(accept, torch.full_like(nu, 2.0), torch.where(rejected, nu * 2, nu))
         status = torch.where((status == RUNNING) & (lam > LAMBDA_MAX), DAMPING_LIMIT, status)
     status = torch.where(status == RUNNING, ITERATION_LIMIT, status)
     return LMState(X, cost, iterations, status, torch.stack(history))
