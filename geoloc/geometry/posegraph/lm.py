@@ -144,7 +144,6 @@ def levenberg_marquardt(
     resolution = 64 * torch.finfo(dtype).eps * max(1.0, terms**0.5)
     cost = lin.cost
     D, A, g, damp = _normal_equations(lin, layout)
-    eye = torch.eye(layout.size, dtype=D.dtype, device=device)[:, :, None, None]
     lam = torch.full((B,), LAMBDA_INIT, dtype=dtype, device=device)
     nu = torch.full((B,), 2.0, dtype=dtype, device=device)
     status = torch.where(cost == 0, CONVERGED, RUNNING).to(torch.int64)
@@ -155,7 +154,10 @@ def levenberg_marquardt(
         if not bool(active.any()):
             break
         lam_s = lam.to(D.dtype)
-        damped = D + eye * (lam_s * damp.clamp_min(torch.finfo(D.dtype).tiny))[None]
+        damped = D.clone()  # plus lambda diag(M), added on the diagonal only
+        damped.diagonal(dim1=0, dim2=1).add_(
+            (lam_s * damp.clamp_min(torch.finfo(D.dtype).tiny)).permute(1, 2, 0)
+        )
         step = solve_block_tridiagonal(damped, A, -g.to(D.dtype))
         # Model decrease -g.d - d.H d / 2 with (H + lam M) d = -g: (-g.d + lam d.M d) / 2.
         gd = (g * step.to(dtype)).sum((0, 1))
