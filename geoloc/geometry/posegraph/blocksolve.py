@@ -1,4 +1,4 @@
-"""Block-banded normal equations of a pose graph, solved by batched block cyclic reduction.
+"""Block-banded normal equations of a pose graph, solved by batched block elimination.
 
 Layout (component-first, see :mod:`.soa`): the ``N`` nodes are grouped into
 ``n = ceil(N / b)`` super-nodes of ``b`` consecutive nodes, ``b`` the graph's bandwidth (the
@@ -11,8 +11,11 @@ bandwidth is at least half its length is one dense block (``n = 1``).
 
 Cyclic reduction eliminates the odd super-nodes in one batched step, leaving a block
 tridiagonal system of half the size on the even ones (their Schur complement), recurses, and
-back-substitutes: ``ceil(log2 n)`` sequential levels of batched ``s x s`` Cholesky solves and
-products, ``O(N b^2)`` work and memory in all. All operations are differentiable torch ops.
+back-substitutes, until at most :data:`SEQUENTIAL_MAX` super-nodes are left; those (and any
+short system, such as a 7-node window) are eliminated from both ends at once, meeting in the
+middle (:func:`_solve_twisted`): about ``log2(n / 8) + 4`` sequential steps in all, each a
+batch of ``s x s`` Cholesky solves and products, ``O(N b^2)`` work and memory. All operations
+are differentiable torch ops.
 
 Which function to use: :class:`BlockLayout` to assemble, :func:`solve_block_tridiagonal` to solve.
 """
