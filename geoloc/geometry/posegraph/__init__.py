@@ -1,9 +1,9 @@
 """Differentiable, batched pose graph optimization (paper eq. (4); GTSAM-identical ``"se3"``).
 
 Modules, one job each: :mod:`.residuals` (the two residual models and their analytic
-Jacobians), :mod:`.blocksolve` (block tridiagonal normal equations, cyclic reduction),
-:mod:`.lm` (the batched Levenberg-Marquardt loop), :mod:`.graph` (:class:`PoseGraph`,
-input checks, the result record). docs/posegraph.md has the long form.
+Jacobians), :mod:`.blocksolve` (block tridiagonal normal equations; two-sided elimination,
+cyclic reduction), :mod:`.lm` (the batched Levenberg-Marquardt loop), :mod:`.graph`
+(:class:`PoseGraph`, input checks, the result record). docs/posegraph.md has the long form.
 """
 
 from geoloc.geometry.posegraph.graph import ConvergenceWarning, PoseGraph, PoseGraphResult
