@@ -71,6 +71,7 @@ class DemoBudget:
     backbone: str = "resnet18"
     shorter_side: int = 64
     fc_hidden: int = 256
+    baseline_dropout: float = 0.5
     normalize_translation: bool = True
     beta: float = 0.0
     gamma: float = -3.0
@@ -110,7 +111,10 @@ def demo_config(
                 "backbone": budget.backbone,
                 "width": budget.width,
                 "weights": "random",
-                "options": {"fc_hidden": budget.fc_hidden},
+                "options": {
+                    "fc_hidden": budget.fc_hidden,
+                    **({"dropout": budget.baseline_dropout} if method.model != "lsg" else {}),
+                },
             },
             "data": {
                 "steps": 1 if single else budget.clip_frames,
