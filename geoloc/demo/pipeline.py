@@ -60,9 +60,17 @@ DEMO_METHODS: tuple[DemoMethod, ...] = (
 
 @dataclass(frozen=True)
 class DemoBudget:
-    """What every method gets: the same steps, clips of the same length, the same frames per step."""
+    """What every method gets: the same steps, clips of the same length, the same frames per step.
 
-    steps: int = 400
+    The defaults were chosen on a development scene (``geoloc synth --seed 100``), never on
+    the demo's own seeds: the paper's initial ``beta = -3, gamma = 0`` for every loss term
+    (with MapNet's ``0, -3`` no method learnt positions within the budget), no dropout for
+    any method (with PoseNet's 0.5, MapNet's relative term only learnt to cancel the dropout
+    noise), clips spread over ``clip_skip`` frames so that a clip reaches back beyond a
+    glance into a look-alike alcove, translations normalized with one scale for all axes.
+    """
+
+    steps: int = 300
     clip_frames: int = 5
     clip_skip: int = 3
     clips_per_step: int = 8
@@ -71,10 +79,10 @@ class DemoBudget:
     backbone: str = "resnet18"
     shorter_side: int = 64
     fc_hidden: int = 256
-    baseline_dropout: float = 0.5
+    baseline_dropout: float = 0.0
     normalize_translation: bool = True
-    beta: float = 0.0
-    gamma: float = -3.0
+    beta: float = -3.0
+    gamma: float = 0.0
     synth: dict[str, Any] = field(default_factory=dict)
 
 
