@@ -44,7 +44,7 @@ def test_every_method_is_trained_evaluated_and_reported(demo_out):
 
 
 def test_pgo_only_for_full(demo_out):
-    out, results, _ = demo_out
+    _, results, _ = demo_out
     assert "without_pgo" in results["lsg-full"]
     assert "without_pgo" not in results["lsg-full-nopgo"]
     assert results["lsg-full"]["without_pgo"]["median_translation_m"] == pytest.approx(
