@@ -70,7 +70,7 @@ class DemoBudget:
     glance into a look-alike alcove, translations normalized with one scale for all axes.
     """
 
-    steps: int = 300
+    steps: int = 800
     clip_frames: int = 5
     clip_skip: int = 3
     clips_per_step: int = 8
