@@ -55,7 +55,7 @@ def test_gradients_reach_the_prediction():
 
 def test_paper_default_initialization():
     D = PoseDistance()
-    assert float(D.beta) == -3.0 and float(D.gamma) == 0.0
+    assert D.beta.item() == -3.0 and D.gamma.item() == 0.0
 
 
 def test_bad_arguments():
