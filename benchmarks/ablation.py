@@ -1,12 +1,15 @@
 """The demo's comparison over several seeds: per-method median errors and the paper's ratios.
 
 Each seed renders its own synthetic scene and trains every method with the same budget
-(``geoloc.demo.DemoBudget``). The last line printed is one JSON object:
-``{"seeds": [...], "methods": {name: {"median_translation_m": [...], ...}},
-"full_over_posenet": r, "full_over_basic": r, "content_over_basic": r, ...}`` where each
-ratio is the mean over seeds of the ratio of median translation errors.
+(``geoloc.demo.DemoBudget``), into ``OUT/seedN`` (a ``geoloc demo`` folder each). The last
+line printed is one JSON object: ``{"seeds": [...], "methods": {name: {"median_translation_m":
+[...], ...}}, "full_over_posenet": r, "full_over_basic": r, "content_over_basic": r, ...,
+"lookalike": {ratio: r, ...}}``; each ratio is the mean over seeds of the ratio of median
+translation errors, over all test frames, and under ``lookalike`` over the frames that look
+into one of the scene's two identical alcoves.
 
     .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
+    .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
 """
 
 from __future__ import annotations
@@ -19,7 +22,17 @@ import tempfile
 import time
 from pathlib import Path
 
-from geoloc.demo import DemoBudget, ablation_summary, run_demo
+from geoloc.data.synth import read_lookalike_frames
+from geoloc.demo import DemoBudget, ablation_summary, lookalike_results, run_demo
+
+
+def _log(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _seed_lookalike(seed_dir: Path, results: dict) -> dict:
+    frames = read_lookalike_frames(seed_dir / "scene" / "synth")
+    return lookalike_results(seed_dir, list(results), frames)
 
 
 def main() -> int:
@@ -27,31 +40,34 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--out", type=Path, help="keep each seed's demo output here")
     parser.add_argument("--steps", type=int, help="optimizer steps per method")
+    parser.add_argument(
+        "--summarize", type=Path, metavar="DIR", help="summarize DIR/seedN of an earlier run"
+    )
     args = parser.parse_args()
 
+    started = time.perf_counter()
     budget = DemoBudget()
     if args.steps is not None:
         budget = dataclasses.replace(budget, steps=args.steps)
-    out = args.out or Path(tempfile.mkdtemp(prefix="geoloc-ablation-"))
-    results, started = [], time.perf_counter()
+    out = args.summarize or args.out or Path(tempfile.mkdtemp(prefix="geoloc-ablation-"))
+    results, lookalike = [], []
     for seed in args.seeds:
-        print(f"[ablation] seed {seed}", file=sys.stderr, flush=True)
-        results.append(
-            run_demo(
-                out / f"seed{seed}",
-                seed=seed,
-                budget=budget,
-                progress=False,
-                log=lambda s: print(s, file=sys.stderr, flush=True),
-            )
-        )
-    summary = ablation_summary(results)
+        seed_dir = out / f"seed{seed}"
+        if args.summarize:
+            seed_results = json.loads((seed_dir / "results.json").read_text())
+        else:
+            _log(f"[ablation] seed {seed}")
+            seed_results = run_demo(seed_dir, seed=seed, budget=budget, progress=False, log=_log)
+        results.append(seed_results)
+        lookalike.append(_seed_lookalike(seed_dir, seed_results))
+    summary = ablation_summary(results, lookalike)
     line = {
         "seeds": args.seeds,
-        "steps": budget.steps,
+        "steps": None if args.summarize else budget.steps,
         "methods": summary["methods"],
         **{name: r["mean"] for name, r in summary["ratios"].items()},
         "per_seed_ratios": {name: r["per_seed"] for name, r in summary["ratios"].items()},
+        "lookalike": {name: r["mean"] for name, r in summary["lookalike_ratios"].items()},
         "wall_s": time.perf_counter() - started,
         "out": str(out),
     }

@@ -5,7 +5,7 @@ Which function to use: :func:`run_demo` (one seed, writes a report);
 """
 
 from geoloc.demo.pipeline import DEMO_METHODS, DemoBudget, DemoMethod, demo_config, run_demo
-from geoloc.demo.report import ablation_summary, write_demo_report
+from geoloc.demo.report import ablation_summary, lookalike_results, write_demo_report
 
 __all__ = [
     "DEMO_METHODS",
@@ -13,6 +13,7 @@ __all__ = [
     "DemoMethod",
     "ablation_summary",
     "demo_config",
+    "lookalike_results",
     "run_demo",
     "write_demo_report",
 ]

@@ -32,6 +32,7 @@ from geoloc.data.synth import read_lookalike_frames, synthesize_scene
 from geoloc.demo.report import write_demo_report
 from geoloc.engine import evaluate, train
 from geoloc.engine.config import Config, config_from_dict
+from geoloc.engine.rundir import write_json
 
 __all__ = ["DEMO_METHODS", "DemoBudget", "DemoMethod", "demo_config", "run_demo"]
 
@@ -152,12 +153,6 @@ def demo_config(
     )
 
 
-def _atomic_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
-
-
 def run_demo(
     out: str | os.PathLike,
     *,
@@ -216,7 +211,7 @@ def run_demo(
             f"{metrics['median_rotation_deg']:.2f} deg"
         )
 
-    _atomic_json(out / "results.json", results)
+    write_json(out / "results.json", results)
     scene_meta = json.loads((scene_dir / "scene.json").read_text())
     report = write_demo_report(
         out,

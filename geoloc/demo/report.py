@@ -17,10 +17,18 @@ import torch
 from matplotlib.figure import Figure
 
 from geoloc.engine.plots import plot_cdf
+from geoloc.engine.rundir import write_json
 from geoloc.engine.tum import read_tum
 from geoloc.geometry import error_summary, pose_errors
 
-__all__ = ["RATIOS", "ablation_summary", "lookalike_frames", "write_demo_report"]
+__all__ = [
+    "RATIOS",
+    "ablation_summary",
+    "lookalike_frames",
+    "lookalike_results",
+    "write_demo_report",
+]
+
 
 RATIOS = {
     "full_over_posenet": ("lsg-full", "posenet"),
@@ -81,6 +89,14 @@ def _lookalike_summary(errs: dict[str, dict[str, np.ndarray]], lookalike: dict) 
     return error_summary(torch.from_numpy(t_all), torch.from_numpy(r_all))
 
 
+def lookalike_results(
+    out: str | os.PathLike, methods: list[str], lookalike: dict[str, dict[str, list[int]]]
+) -> dict[str, dict[str, Any] | None]:
+    """Per method, the error summary of the look-alike frames of its written predictions."""
+    out = Path(out)
+    return {m: _lookalike_summary(_errors(out / "eval" / m), lookalike) for m in methods}
+
+
 def _fmt(m: dict[str, Any] | None, kind: str) -> str:
     if m is None:
         return "n/a"
@@ -123,8 +139,27 @@ def _plot_trajectories(
     return path
 
 
-def ablation_summary(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Per method, the median errors of each seed; per ratio, its value per seed and the mean."""
+def _ratios(results: list[dict[str, Any]]) -> dict[str, Any]:
+    ratios: dict[str, Any] = {}
+    for name, (num, den) in RATIOS.items():
+        values = [
+            r[num]["median_translation_m"] / r[den]["median_translation_m"]
+            for r in results
+            if r.get(num) and r.get(den)
+        ]
+        if values:
+            ratios[name] = {"per_seed": values, "mean": float(np.mean(values))}
+    return ratios
+
+
+def ablation_summary(
+    results: list[dict[str, Any]], lookalike: list[dict[str, Any]] | None = None
+) -> dict[str, Any]:
+    """Per method, the median errors of each seed; per ratio, its value per seed and the mean.
+
+    ``lookalike`` (one :func:`lookalike_results` per seed) adds the same ratios computed on
+    the look-alike frames alone, under ``lookalike_ratios``.
+    """
     methods = sorted({m for r in results for m in r})
     per_method = {
         m: {
@@ -133,16 +168,10 @@ def ablation_summary(results: list[dict[str, Any]]) -> dict[str, Any]:
         }
         for m in methods
     }
-    ratios: dict[str, Any] = {}
-    for name, (num, den) in RATIOS.items():
-        values = [
-            r[num]["median_translation_m"] / r[den]["median_translation_m"]
-            for r in results
-            if num in r and den in r
-        ]
-        if values:
-            ratios[name] = {"per_seed": values, "mean": float(np.mean(values))}
-    return {"methods": per_method, "ratios": ratios}
+    summary = {"methods": per_method, "ratios": _ratios(results)}
+    if lookalike is not None:
+        summary["lookalike_ratios"] = _ratios(lookalike)
+    return summary
 
 
 def write_demo_report(
@@ -160,6 +189,7 @@ def write_demo_report(
     out = Path(out)
     errs = {name: _errors(out / "eval" / name) for name in results}
     looks = {name: _lookalike_summary(e, lookalike) for name, e in errs.items()}
+    write_json(out / "lookalike.json", looks)
     sequences = sorted(next(iter(errs.values())))
     # The sequence with the most look-alike frames shows the point of the paper best.
     showcase = max(sequences, key=lambda s: lookalike_frames(lookalike, s).size)
@@ -178,7 +208,7 @@ def write_demo_report(
         ),
     ]
     cfg = scene_meta["config"]
-    summary = ablation_summary([results])
+    summary = ablation_summary([results], [looks])
     lines = [
         "# geoloc demo: sequence enhancement on a synthetic scene",
         "",
@@ -210,10 +240,16 @@ def write_demo_report(
     for name, m in results.items():
         cells = [_fmt(m["sequences"][s], "median") for s in sequences]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "## Ratios of median translation error", ""]
+    lines += [
+        "",
+        "## Ratios of median translation error (all test frames; look-alike frames)",
+        "",
+    ]
     for name, r in summary["ratios"].items():
         num, den = RATIOS[name]
-        lines.append(f"- `{name}` ({num} / {den}): {r['mean']:.3f}")
+        look = summary["lookalike_ratios"].get(name)
+        look_text = f"{look['mean']:.3f}" if look else "n/a"
+        lines.append(f"- `{name}` ({num} / {den}): {r['mean']:.3f}; look-alike frames {look_text}")
     lines += ["", _PAPER, "", "## Plots", ""]
     lines += [f"![{p.stem}](plots/{p.name})" for p in plots]
     lines += [

@@ -38,6 +38,8 @@ def test_every_method_is_trained_evaluated_and_reported(demo_out):
     for name in names:
         assert f"| {name} |" in report
     assert "full_over_posenet" in report
+    looks = json.loads((out / "lookalike.json").read_text())
+    assert list(looks) == names
     assert (out / "plots" / "cdf.png").stat().st_size > 0
     assert any(p.name.startswith("trajectories_") for p in (out / "plots").iterdir())
     assert any("report" in line for line in lines)
@@ -73,3 +75,5 @@ def test_ablation_summary_ratios():
     assert s["ratios"]["full_over_posenet"]["per_seed"] == [0.5, 0.25]
     assert s["ratios"]["full_over_posenet"]["mean"] == pytest.approx(0.375)
     assert "full_over_basic" not in s["ratios"]
+    s = ablation_summary([a, b], [a, {"lsg-full": None, "posenet": None}])
+    assert s["lookalike_ratios"]["full_over_posenet"]["per_seed"] == [0.5]
