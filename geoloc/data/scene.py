@@ -32,6 +32,7 @@ import torch
 
 from geoloc.data.errors import DatasetError
 from geoloc.data.sequence import Sequence
+from geoloc.geometry import affine_translation
 from geoloc.geometry._validate import pose_data
 
 __all__ = ["DATASETS", "Scene", "Split", "open_scene"]
@@ -141,12 +142,10 @@ class Scene(ABC):
         if stats is None:
             return raw
         mean, std = (s.to(torch.float64) for s in stats)
-        out = []
-        for seq in raw:
-            x = seq.poses.tensor().to(torch.float64)
-            t = (x[:, :3] - mean) / std
-            out.append(seq.with_poses(pp.SE3(torch.cat([t, x[:, 3:]], dim=-1))))
-        return out
+        return [
+            seq.with_poses(affine_translation(seq.poses.double(), 1 / std, -mean / std))
+            for seq in raw
+        ]
 
     @property
     def translation_stats(self) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -214,7 +213,7 @@ class Scene(ABC):
         if stats is None:
             return pp.SE3(x)
         mean, std = (s.to(device=x.device, dtype=torch.float64) for s in stats)
-        return pp.SE3(torch.cat([x[..., :3] * std + mean, x[..., 3:]], dim=-1))
+        return affine_translation(pp.SE3(x), std, mean)
 
 
 def open_scene(dataset: str, root: str | Path, scene_name: str, **options: Any) -> Scene:

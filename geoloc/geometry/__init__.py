@@ -26,7 +26,7 @@ Which function to use:
 - network output to pose and back: :func:`logq_to_pose`, :func:`pose_to_logq`
 - the motion between two frames: :func:`relative_pose`; along a clip: :func:`consecutive_relative_poses`
 - chain a global pose with VO (``P_i T_{i,i+1}``): :func:`compose`; :func:`invert`
-- move points: :func:`transform_points`
+- move points: :func:`transform_points`; rescale translations (normalization): :func:`affine_translation`
 - benchmark errors: :func:`pose_errors`, then :func:`error_summary`
 - the paper's loss term ``D``: :class:`PoseDistance`
 - test-time pose graph optimization (paper eq. (4)): :class:`PoseGraph`; SE(3) exp/log and
@@ -35,6 +35,7 @@ Which function to use:
 """
 
 from geoloc.geometry.composition import (
+    affine_translation,
     compose,
     consecutive_relative_poses,
     invert,
@@ -65,6 +66,7 @@ __all__ = [
     "PoseDistance",
     "PoseGraph",
     "PoseGraphResult",
+    "affine_translation",
     "compose",
     "consecutive_relative_poses",
     "error_summary",

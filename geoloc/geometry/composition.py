@@ -16,6 +16,7 @@ from geoloc.geometry._validate import check_last_dims, pose_data
 from geoloc.geometry.quaternion import quaternion_conjugate, quaternion_multiply, quaternion_rotate
 
 __all__ = [
+    "affine_translation",
     "compose",
     "consecutive_relative_poses",
     "invert",
@@ -64,3 +65,17 @@ def transform_points(P: pp.LieTensor, points: torch.Tensor) -> torch.Tensor:
     x = pose_data(P, "P")
     check_last_dims(points, (3,), "points")
     return x[..., :3] + quaternion_rotate(x[..., 3:], points)
+
+
+def affine_translation(
+    P: pp.LieTensor, scale: torch.Tensor | float, shift: torch.Tensor | float = 0.0
+) -> pp.LieTensor:
+    """Poses with translation ``t * scale + shift`` (per axis) and the same rotation.
+
+    This is how datasets normalize translations (``scale = 1 / std``, ``shift = -mean / std``)
+    and undo it. Only an equal scale on all axes keeps relative poses rigid motions.
+    """
+    x = pose_data(P, "P")
+    scale = torch.as_tensor(scale, dtype=x.dtype, device=x.device)
+    shift = torch.as_tensor(shift, dtype=x.dtype, device=x.device)
+    return pp.SE3(torch.cat([x[..., :3] * scale + shift, x[..., 3:]], dim=-1))

@@ -5,6 +5,7 @@ import torch
 from hypothesis import given
 
 from geoloc.geometry import (
+    affine_translation,
     compose,
     consecutive_relative_poses,
     identity_pose,
@@ -95,3 +96,13 @@ def test_broadcasting_and_dtype_device_follow_inputs():
     b = pp.randn_SE3(1, 5, dtype=torch.float32)
     out = compose(a, b)
     assert out.shape == (4, 5, 7) and out.dtype == torch.float32
+
+
+@given(poses())
+def test_affine_translation_round_trips_and_keeps_rotation(a):
+    mean = torch.tensor([1.0, -2.0, 3.0], dtype=torch.float64)
+    std = torch.tensor([2.0, 0.5, 4.0], dtype=torch.float64)
+    n = affine_translation(a, 1 / std, -mean / std)
+    assert torch.equal(n.tensor()[3:], a.tensor()[3:])
+    torch.testing.assert_close(n.tensor()[:3], (a.tensor()[:3] - mean) / std)
+    torch.testing.assert_close(affine_translation(n, std, mean).tensor(), a.tensor())
