@@ -37,3 +37,24 @@ def write_config(path: Path, **sections: dict) -> Path:
 @pytest.fixture
 def config_file(tmp_path: Path) -> Path:
     return write_config(tmp_path / "test.yaml")
+
+
+def train_argv(
+    root: Path, config: Path, out: Path, *, scene: str = SCENE, model: str = "lsg"
+) -> list[str]:
+    """``geoloc train`` arguments (after the program name) for a scene under ``root``."""
+    return [
+        "train",
+        "--dataset",
+        "7scenes",
+        "--root",
+        str(root),
+        "--scene",
+        scene,
+        "--model",
+        model,
+        "--config",
+        str(config),
+        "--out",
+        str(out),
+    ]

@@ -20,7 +20,7 @@ from geoloc.engine import checkpoint as ck
 from geoloc.engine.config import load_config
 from geoloc.engine.distributed import Dist
 from geoloc.engine.training import _build, _seed_all, train
-from tests.engine.conftest import REPO, SCENE, write_config
+from tests.engine.conftest import REPO, SCENE, train_argv, write_config
 
 
 def test_two_processes_match_one(scene_root: Path, tmp_path: Path) -> None:
@@ -43,19 +43,7 @@ def test_two_processes_match_one(scene_root: Path, tmp_path: Path) -> None:
             "2",
             "-m",
             "geoloc",
-            "train",
-            "--dataset",
-            "7scenes",
-            "--root",
-            str(scene_root),
-            "--scene",
-            SCENE,
-            "--model",
-            "lsg",
-            "--config",
-            str(cfg),
-            "--out",
-            str(tmp_path / "two"),
+            *train_argv(scene_root, cfg, tmp_path / "two"),
         ],
         cwd=REPO,
         env=env,

@@ -25,7 +25,7 @@ from geoloc.engine.distributed import EpochBatchSampler
 from geoloc.engine.inputs import split_train_val
 from geoloc.engine.rundir import RunDirError
 from geoloc.engine.training import NonFiniteLossError, train
-from tests.engine.conftest import REPO, SCENE, write_config
+from tests.engine.conftest import REPO, SCENE, train_argv, write_config
 
 
 def _train(config: Path, root: Path, out: Path, **kw):
@@ -72,19 +72,7 @@ def test_sigkill_then_resume_equals_uninterrupted(scene_root: Path, tmp_path: Pa
         sys.executable,
         "-m",
         "geoloc",
-        "train",
-        "--dataset",
-        "7scenes",
-        "--root",
-        str(scene_root),
-        "--scene",
-        SCENE,
-        "--model",
-        "lsg",
-        "--config",
-        str(cfg),
-        "--out",
-        str(out),
+        *train_argv(scene_root, cfg, out),
     ]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     killed_at = None
@@ -173,23 +161,7 @@ def test_unwritable_run_folder_fails_before_training(
     blocker.write_text("not a folder")
     with pytest.raises(RunDirError, match="a_file exists and is not a folder"):
         _train(config_file, scene_root, blocker / "run")
-    rc = main(
-        [
-            "train",
-            "--dataset",
-            "7scenes",
-            "--root",
-            str(scene_root),
-            "--scene",
-            SCENE,
-            "--model",
-            "lsg",
-            "--config",
-            str(config_file),
-            "--out",
-            str(blocker / "run"),
-        ]
-    )
+    rc = main(train_argv(scene_root, config_file, blocker / "run"))
     assert rc == 1 and "not a folder" in capsys.readouterr().err
 
 
@@ -220,21 +192,13 @@ def test_bad_input_fails_before_training(
     root = tmp_path / change["root"] if "root" in change else scene_root
     out = tmp_path / "run"
     rc = main(
-        [
-            "train",
-            "--dataset",
-            "7scenes",
-            "--root",
-            str(root),
-            "--scene",
-            change.get("scene", SCENE),
-            "--model",
-            change.get("model", "lsg"),
-            "--config",
-            str(config),
-            "--out",
-            str(out),
-        ]
+        train_argv(
+            root,
+            config,
+            out,
+            scene=change.get("scene", SCENE),
+            model=change.get("model", "lsg"),
+        )
     )
     err = capsys.readouterr().err
     assert rc == 1 and re.search(message, err), err
