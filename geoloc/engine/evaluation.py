@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import os
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -41,12 +40,12 @@ from geoloc.engine.checkpoint import load_checkpoint, load_state
 from geoloc.engine.config import Config, config_from_dict
 from geoloc.engine.inputs import eval_dataset, open_run_scene, stats_from_state
 from geoloc.engine.metrics import frame_errors, summarize
+from geoloc.engine.network import model_from_config
 from geoloc.engine.plots import plot_cdf, plot_errors_over_time, plot_trajectory
 from geoloc.engine.predict import assemble, predict_clips, refine_with_pgo
 from geoloc.engine.report import write_report
 from geoloc.engine.rundir import write_json
 from geoloc.engine.tum import write_tum
-from geoloc.models import build_model
 
 __all__ = ["evaluate", "find_checkpoint"]
 
@@ -169,16 +168,7 @@ def evaluate(
         raise NotADirectoryError(f"--out {out}: exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
 
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*starts from random weights.*")
-        model = build_model(
-            m.name,
-            variant=m.variant,
-            backbone=m.backbone,
-            width=m.width,
-            weights="random",
-            **m.options,
-        )
+    model = model_from_config(m, "random")
     load_state(model, ckpt["model"], "model", path)
     model.to(dev).eval()
     test = the_scene.sequences("test")

@@ -55,9 +55,9 @@ from geoloc.engine.distributed import Dist, EpochBatchSampler, setup, teardown
 from geoloc.engine.inputs import build_datasets, open_run_scene, stats_from_state, stats_to_state
 from geoloc.engine.losses import build_loss, loss_weights
 from geoloc.engine.metrics import frame_errors, summarize
+from geoloc.engine.network import model_from_config
 from geoloc.engine.predict import predict_sequences
 from geoloc.engine.rundir import ScalarLog, git_revision, prepare_run_dir, write_json
-from geoloc.models import build_model
 
 __all__ = ["NonFiniteLossError", "RunResult", "resolve_config", "train"]
 
@@ -173,17 +173,7 @@ def _check_resume_config(saved: dict[str, Any], cfg: Config, path: Path) -> None
 
 def _build(cfg: Config, dist: Dist) -> tuple[nn.Module, nn.Module]:
     m = cfg.model
-    with warnings.catch_warnings():
-        # A run from scratch is a choice made in the config, not something to warn about.
-        warnings.filterwarnings("ignore", message=".*starts from random weights.*")
-        model = build_model(
-            m.name,
-            variant=m.variant,
-            backbone=m.backbone,
-            width=m.width,
-            weights=m.weights,
-            **m.options,
-        )
+    model = model_from_config(m, m.weights)
     loss = build_loss(
         m.name, m.variant, beta=cfg.loss.beta, gamma=cfg.loss.gamma, learnable=cfg.loss.learnable
     )
