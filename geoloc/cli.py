@@ -201,6 +201,13 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
         help="alpha of eq. (4); several values are swept",
     )
     p.add_argument("--attention", action="store_true", help="save attention maps of sample frames")
+    p.add_argument(
+        "--split",
+        choices=["test", "val"],
+        default="test",
+        help="evaluate the test split (default) or the validation sequences, where "
+        "hyperparameters such as --pgo-alpha are chosen",
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=_run_eval)
 
@@ -220,6 +227,7 @@ def _run_eval(args: argparse.Namespace) -> int:
         pgo=args.pgo,
         pgo_alpha=args.pgo_alpha,
         attention=args.attention,
+        split=args.split,
     )
     print(
         json.dumps(

@@ -38,7 +38,7 @@ import torch
 from geoloc.engine.attention import attention_maps, plot_attention
 from geoloc.engine.checkpoint import load_checkpoint, load_state
 from geoloc.engine.config import Config, config_from_dict
-from geoloc.engine.inputs import eval_dataset, open_run_scene, stats_from_state
+from geoloc.engine.inputs import eval_dataset, open_run_scene, split_train_val, stats_from_state
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
 from geoloc.engine.plots import plot_cdf, plot_errors_over_time, plot_trajectory
@@ -136,8 +136,13 @@ def evaluate(
     attention: bool = False,
     device: str = "auto",
     plots: bool = True,
+    split: str = "test",
 ) -> dict[str, Any]:
     """Evaluate a trained model on the scene's test split; writes ``out`` (see module doc).
+
+    ``split="val"`` evaluates the validation sequences training used instead (the scene's
+    own val split, or ``data.val_sequences``): that is where hyperparameters such as the PGO
+    alpha are chosen, never on the test split.
 
     ``pgo=None`` follows the config (``pgo.enabled``), whose default is on for ``lsg``
     ``full`` and off otherwise. ``pgo_alpha``: the first value is the headline alpha; with
@@ -158,6 +163,8 @@ def evaluate(
         )
     if pgo_alpha is not None and not use_pgo:
         raise ValueError("--pgo-alpha needs PGO on (--pgo)")
+    if split not in ("test", "val"):
+        raise ValueError(f"--split: must be 'test' or 'val', got {split!r}")
 
     dev = torch.device(
         ("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device
@@ -171,7 +178,9 @@ def evaluate(
     model = model_from_config(m, "random")
     load_state(model, ckpt["model"], "model", path)
     model.to(dev).eval()
-    test = the_scene.sequences("test")
+    test = the_scene.sequences("test") if split == "test" else split_train_val(the_scene, cfg)[1]
+    if not test:
+        raise ValueError(f"--split val: scene {scene} has no validation sequences")
     ds = eval_dataset(test, cfg, stats_from_state(ckpt.get("stats")))
     clips = predict_clips(model, ds, batch_size=cfg.eval.batch_size, device=dev)
 
@@ -221,6 +230,7 @@ def evaluate(
         "variant": m.variant,
         "checkpoint": str(path),
         "step": int(ckpt["step"]),
+        "split": split,
         "test_sequences": [s.name for s in test],
     }
 

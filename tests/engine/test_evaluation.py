@@ -103,6 +103,22 @@ def test_pgo_off_and_alpha_sweep(run_dir: Path, scene_root: Path, tmp_path: Path
     assert any(abs(strong[k] - off[k]) > 1e-6 for k in KEYS)  # VO edges do move the poses
 
 
+def test_validation_split(run_dir: Path, scene_root: Path, tmp_path: Path) -> None:
+    # The tiny scene has no val split of its own: training held out its last train sequence.
+    m = _eval(run_dir, scene_root, tmp_path / "val", "--split", "val", "--no-pgo")
+    assert m["run"]["split"] == "val" and m["run"]["test_sequences"] == ["seq-02"]
+    assert set(m["sequences"]) == {"seq-02"} and m["frames"] == 14
+    with pytest.raises(ValueError, match="--split: must be 'test' or 'val', got 'train'"):
+        evaluate(
+            dataset="7scenes",
+            root=scene_root,
+            scene=SCENE,
+            out=tmp_path,
+            run=run_dir,
+            split="train",
+        )
+
+
 def test_eval_errors(run_dir: Path, scene_root: Path, tmp_path: Path, capsys) -> None:
     with pytest.raises(ValueError, match="not both"):
         evaluate(
