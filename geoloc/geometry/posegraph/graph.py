@@ -18,6 +18,11 @@ Models:
 
 Weights are ``(w_translation, w_rotation)`` pairs, applied to each of the three components.
 
+Backends of :meth:`PoseGraph.optimize`: ``"torch"`` (batched tensor operations: any graph,
+CPU or CUDA, differentiable) and ``"fused"`` (the compiled per-window kernel of :mod:`.fused`:
+CPU, no gradient, plain chains); ``"auto"`` (default) picks ``"fused"`` whenever it applies.
+Both apply the same LM rules to the same objective and fill the same result record.
+
 Which function to use: :class:`PoseGraph` then :meth:`PoseGraph.optimize`; :meth:`PoseGraph.cost`
 to evaluate the objective at any poses.
 """
@@ -33,12 +38,18 @@ import torch
 from geoloc.geometry._validate import check_finite, pose_data
 from geoloc.geometry.posegraph import soa
 from geoloc.geometry.posegraph.blocksolve import BlockLayout
-from geoloc.geometry.posegraph.lm import CONVERGED, STATUS_NAMES, levenberg_marquardt
+from geoloc.geometry.posegraph.lm import (
+    CONVERGED,
+    STATUS_NAMES,
+    cost_resolution,
+    levenberg_marquardt,
+)
 from geoloc.geometry.posegraph.residuals import Evaluation, evaluate, linearize_at
 
 __all__ = ["ConvergenceWarning", "PoseGraph", "PoseGraphResult"]
 
 MODELS = ("paper", "se3")
+BACKENDS = ("auto", "torch", "fused")
 DEFAULT_SMOOTHING = 1e-3
 # Quaternions further than this from unit norm are rejected, closer ones normalized.
 UNIT_TOLERANCE = 1e-3
@@ -58,6 +69,7 @@ class PoseGraphResult:
         converged: ``(B,)`` bool.
         status: one string per window: ``"converged"`` or why not.
         cost_history: ``(T + 1, B)`` objective before the first and after every iteration.
+        backend: which backend of :meth:`PoseGraph.optimize` ran, ``"torch"`` or ``"fused"``.
     """
 
     iterations: torch.Tensor
@@ -65,6 +77,7 @@ class PoseGraphResult:
     converged: torch.Tensor
     status: list[str] = field(default_factory=list)
     cost_history: torch.Tensor | None = None
+    backend: str = "torch"
 
     @property
     def all_converged(self) -> bool:
@@ -190,6 +203,7 @@ class PoseGraph:
         self._w = torch.cat([w_prior.expand(N, 6), w_edge.expand(a.numel(), 6)]).T[..., None]
         self._a, self._c = a, c
         self._layout = BlockLayout(N, a, c)
+        self._plain_chain = extra_edges is None
 
     @staticmethod
     def _check_edges(edges: torch.Tensor, N: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -233,6 +247,7 @@ class PoseGraph:
         step_tol: float | None = None,
         step_dtype: torch.dtype | None = None,
         warn: bool = True,
+        backend: str = "auto",
     ) -> tuple[pp.LieTensor, PoseGraphResult]:
         """Levenberg-Marquardt from ``initial`` (default: the priors).
 
@@ -250,13 +265,20 @@ class PoseGraph:
                 and reaches the same optimum: cost, gradient and poses stay in float64, and
                 only the step direction is rounded. Leave the default when differentiating
                 the result (the unrolled derivatives would be float32-accurate) or when
-                weights span more than about 1e6 (float32 Cholesky may fail).
+                weights span more than about 1e6 (float32 Cholesky may fail). Torch
+                backend only: the fused kernel always computes in float64.
             warn: emit a :class:`ConvergenceWarning` when some window did not converge.
+            backend: ``"torch"``, ``"fused"`` or ``"auto"`` (default): ``"fused"`` when it
+                applies (see :meth:`fused_unavailable`), else ``"torch"``. Asking for
+                ``"fused"`` where it does not apply is a ``ValueError`` saying why.
 
         Returns:
             The optimized poses SE3 ``(B, N)`` and a :class:`PoseGraphResult`. Gradients flow
-            to ``prior``, ``relative`` and ``extra_relative`` through the unrolled iterations.
+            to ``prior``, ``relative`` and ``extra_relative`` through the unrolled iterations
+            (torch backend; the fused one runs only when no gradient is needed).
         """
+        if backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
         if (
             isinstance(max_iterations, bool)
             or not isinstance(max_iterations, int)
@@ -281,25 +303,80 @@ class PoseGraph:
             raise ValueError(
                 f"step_dtype: expected torch.float32, torch.float64 or None, got {step_dtype!r}"
             )
-        state = levenberg_marquardt(
-            self._evaluate,
-            lambda ev: linearize_at(self.model, ev, self._Z, self._w, self.smoothing, step_dtype),
-            X0,
-            self._layout,
-            max_iterations,
-            tol,
-            step_tol,
-        )
-        converged = state.status == CONVERGED
-        names = [STATUS_NAMES[int(s)] for s in state.status.tolist()]
-        result = PoseGraphResult(state.iterations, state.cost, converged, names, state.cost_history)
+        why_not = self.fused_unavailable(initial)
+        if backend == "fused" and why_not is not None:
+            raise ValueError(f"backend: 'fused' does not apply here: {why_not}")
+        if backend != "torch" and why_not is None:
+            poses, result = self._optimize_fused(X0, max_iterations, tol, step_tol)
+        else:
+            state = levenberg_marquardt(
+                self._evaluate,
+                lambda ev: linearize_at(
+                    self.model, ev, self._Z, self._w, self.smoothing, step_dtype
+                ),
+                X0,
+                self._layout,
+                max_iterations,
+                tol,
+                step_tol,
+            )
+            poses = pp.SE3(state.poses.permute(2, 1, 0))
+            result = self._result(
+                state.iterations, state.cost, state.status, state.cost_history, "torch"
+            )
         if warn and not result.all_converged:
-            bad = torch.nonzero(~converged).squeeze(1).tolist()
-            reasons = sorted({names[k] for k in bad})
+            bad = torch.nonzero(~result.converged).squeeze(1).tolist()
+            reasons = sorted({result.status[k] for k in bad})
             warnings.warn(
                 f"PoseGraph.optimize: {len(bad)} of {self.num_windows} windows did not converge "
                 f"({'; '.join(reasons)}), e.g. window {bad[0]}",
                 ConvergenceWarning,
                 stacklevel=2,
             )
-        return pp.SE3(state.poses.permute(2, 1, 0)), result
+        return poses, result
+
+    def fused_unavailable(self, initial: pp.LieTensor | None = None) -> str | None:
+        """Why the ``"fused"`` backend cannot run this graph, or ``None`` if it can.
+
+        It needs: CPU tensors, no gradient (grad mode off, or neither the inputs nor
+        ``initial`` require grad), and no extra edges (a plain chain per window).
+        """
+        if self._prior.device.type != "cpu":
+            return f"the inputs are on {self._prior.device}; the fused kernel runs on CPU"
+        if not self._plain_chain:
+            return "the graph has extra edges; the fused kernel solves plain chains"
+        if torch.is_grad_enabled():
+            needs = [name for name, t in (("prior", self._prior), ("relative", self._Z))
+                     if t.requires_grad]  # fmt: skip
+            if initial is not None and initial.requires_grad:
+                needs.append("initial")
+            if needs:
+                return (
+                    f"a gradient is needed ({', '.join(needs)} requires grad); the fused "
+                    "kernel is not differentiable (use torch.no_grad() or detached inputs)"
+                )
+        return None
+
+    def _optimize_fused(self, X0, max_iterations, tol, step_tol):
+        from geoloc.geometry.posegraph import fused  # numba: loaded on first use
+
+        N = self.num_nodes
+        terms = 6 * (N + 2 * (N - 1))  # as the torch path counts them: 6 (F + E)
+        poses, cost, iterations, status, history = fused.optimize_chains(
+            self.model,
+            self._Z.permute(2, 1, 0),
+            self._w[..., 0].T,
+            self.smoothing,
+            X0.permute(2, 1, 0),
+            max_iterations,
+            tol,
+            step_tol,
+            cost_resolution(self._prior.dtype, terms),
+            torch.get_num_threads(),
+        )
+        return pp.SE3(poses), self._result(iterations, cost, status, history, "fused")
+
+    @staticmethod
+    def _result(iterations, cost, status, history, backend: str) -> PoseGraphResult:
+        names = [STATUS_NAMES[int(s)] for s in status.tolist()]
+        return PoseGraphResult(iterations, cost, status == CONVERGED, names, history, backend)

@@ -34,7 +34,7 @@ from geoloc.geometry.posegraph import soa
 from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal
 from geoloc.geometry.posegraph.residuals import Evaluation, Jacobian, Linearization
 
-__all__ = ["LAMBDA_MAX", "LMState", "levenberg_marquardt"]
+__all__ = ["LAMBDA_MAX", "LMState", "cost_resolution", "levenberg_marquardt"]
 
 LAMBDA_INIT = 1e-4
 LAMBDA_MIN = 1e-12
@@ -57,6 +57,11 @@ class LMState:
     iterations: torch.Tensor  # (B,) int64
     status: torch.Tensor  # (B,) int64 status code
     cost_history: torch.Tensor  # (T + 1, B)
+
+
+def cost_resolution(dtype: torch.dtype, terms: int) -> float:
+    """Relative resolution of a cost summed from ``terms`` terms: about ``sqrt(terms)`` roundings."""
+    return 64 * torch.finfo(dtype).eps * max(1.0, terms**0.5)
 
 
 def _slice(J: Jacobian, start: int) -> Jacobian:
@@ -139,9 +144,8 @@ def levenberg_marquardt(
     dtype, device = X0.dtype, X0.device
     X = X0
     lin = linearize(evaluate(X))
-    # A cost summed from n terms is only known to about sqrt(n) rounding errors.
     terms = lin.grad_c.shape[0] * (lin.grad_c.shape[1] + lin.grad_a.shape[1])
-    resolution = 64 * torch.finfo(dtype).eps * max(1.0, terms**0.5)
+    resolution = cost_resolution(dtype, terms)
     cost = lin.cost
     D, A, g, damp = _normal_equations(lin, layout)
     lam = torch.full((B,), LAMBDA_INIT, dtype=dtype, device=device)
