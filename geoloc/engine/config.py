@@ -87,6 +87,10 @@ class LossConfig:
 class OptimConfig:
     lr: float = 1e-4
     weight_decay: float = 5e-4
+    # "constant": the paper's fixed learning rate; "cosine": lr * (1 + cos(pi s / S)) / 2 at
+    # step s of S, after a linear warm-up of ``warmup_steps`` (short budgets end sharper).
+    schedule: Literal["constant", "cosine"] = "constant"
+    warmup_steps: int = 0
 
 
 @dataclass
@@ -234,6 +238,7 @@ def _check_ranges(cfg: Config, source: str) -> None:
     need(d.num_workers >= 0, "data.num_workers", ">= 0", d.num_workers)
     need(o.lr > 0, "optim.lr", "> 0", o.lr)
     need(o.weight_decay >= 0, "optim.weight_decay", ">= 0", o.weight_decay)
+    need(o.warmup_steps >= 0, "optim.warmup_steps", ">= 0", o.warmup_steps)
     need(t.batch_size >= 1, "train.batch_size", ">= 1", t.batch_size)
     need(t.epochs >= 1, "train.epochs", ">= 1", t.epochs)
     need(t.max_steps is None or t.max_steps >= 1, "train.max_steps", ">= 1 or null", t.max_steps)

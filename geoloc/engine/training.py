@@ -7,7 +7,8 @@ Conventions:
   An epoch is ``floor(clips / batch_size)`` steps. ``train.max_steps`` (``--max-steps``), when
   set, ends training at that step whatever ``train.epochs`` says.
 - Adam (``optim.lr``, ``optim.weight_decay`` on the network's weights; the loss's ``beta`` and
-  ``gamma`` get no weight decay: their ``+ beta`` term already bounds them).
+  ``gamma`` get no weight decay: their ``+ beta`` term already bounds them). The rate follows
+  ``optim.schedule`` (:mod:`geoloc.engine.schedule`, a function of the step alone).
 - ``last.pt`` is written every ``train.checkpoint_every`` steps, after each validation and at
   the end; ``best.pt`` whenever validation (``train.validate_every`` steps, default each epoch)
   improves ``train.best_metric``. Both hold everything needed to continue exactly
@@ -58,6 +59,7 @@ from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
 from geoloc.engine.predict import predict_sequences
 from geoloc.engine.rundir import ScalarLog, git_revision, prepare_run_dir, write_json
+from geoloc.engine.schedule import learning_rate
 
 __all__ = ["NonFiniteLossError", "RunResult", "resolve_config", "train"]
 
@@ -377,11 +379,11 @@ def _train(
             "scene": scene_name,
         }
 
-    total = t.max_steps
+    total = t.max_steps or steps_per_epoch * t.epochs
     done = (t.max_steps is not None and step >= t.max_steps) or (
         t.max_steps is None and epoch >= t.epochs
     )
-    bar = _Progress(total or steps_per_epoch * t.epochs, progress and dist.is_main)
+    bar = _Progress(total, progress and dist.is_main)
     final_loss = float("nan")
     tick, frames_since = time.perf_counter(), 0
     while not done:
@@ -419,6 +421,8 @@ def _train(
                 )
             optimizer.zero_grad(set_to_none=True)
             total_loss.backward()
+            for group in optimizer.param_groups:
+                group["lr"] = learning_rate(cfg.optim, step, total)
             optimizer.step()
             step += 1
             batch += 1
@@ -437,6 +441,7 @@ def _train(
                 part_means = {k: float(dist.mean(v.detach())) for k, v in parts.items()}
                 if log is not None:  # (the means above are collectives: every process takes part)
                     row = {"step": step, "epoch": epoch, "loss": mean_loss, "frames_per_s": fps}
+                    row["lr"] = optimizer.param_groups[0]["lr"]
                     row.update(part_means)
                     for name, w in loss_weights(loss).items():
                         row[f"{name}.beta"], row[f"{name}.gamma"] = w["beta"], w["gamma"]

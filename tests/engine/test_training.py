@@ -24,12 +24,23 @@ from geoloc.engine.config import ConfigError, load_config
 from geoloc.engine.distributed import EpochBatchSampler
 from geoloc.engine.inputs import split_train_val
 from geoloc.engine.rundir import RunDirError
+from geoloc.engine.schedule import learning_rate
 from geoloc.engine.training import NonFiniteLossError, train
 from tests.engine.conftest import REPO, SCENE, train_argv, write_config
 
 
 def _train(config: Path, root: Path, out: Path, **kw):
     return train(config, dataset="7scenes", root=root, scene=SCENE, out=out, progress=False, **kw)
+
+
+def test_cosine_schedule_reaches_the_optimizer(scene_root: Path, tmp_path: Path) -> None:
+    cfg = write_config(tmp_path / "c.yaml", optim={"schedule": "cosine", "warmup_steps": 2})
+    out = tmp_path / "run"
+    r = _train(cfg, scene_root, out)
+    with (out / "train_log.csv").open() as f:
+        rates = [float(x["lr"]) for x in csv.DictReader(f)]
+    expected = [learning_rate(r.config.optim, s, r.step) for s in range(r.step)]
+    assert rates == pytest.approx(expected) and rates[1] > rates[0] and rates[-1] < rates[2]
 
 
 def test_run_folder_contents(scene_root: Path, config_file: Path, tmp_path: Path) -> None:
@@ -45,6 +56,7 @@ def test_run_folder_contents(scene_root: Path, config_file: Path, tmp_path: Path
         rows = list(csv.DictReader(f))
     assert [int(x["step"]) for x in rows] == [1, 2, 3, 4, 5, 6]
     assert {"loss", "L_g", "L_vo", "L_joint", "frames_per_s", "joint_distance.beta"} <= set(rows[0])
+    assert {float(x["lr"]) for x in rows} == {r.config.optim.lr}
     last = ck.load_checkpoint(out / "last.pt")
     assert (last["step"], last["epoch"], last["batch"]) == (6, 1, 0)
     assert set(last["loss"]) == {
