@@ -204,6 +204,8 @@ class PoseGraph:
         self._a, self._c = a, c
         self._layout = BlockLayout(N, a, c)
         self._plain_chain = extra_edges is None
+        named = zip(("prior", "relative", "extra_relative"), Z, strict=False)
+        self._grad_inputs = [name for name, t in named if t.requires_grad]
 
     @staticmethod
     def _check_edges(edges: torch.Tensor, N: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -346,8 +348,7 @@ class PoseGraph:
         if not self._plain_chain:
             return "the graph has extra edges; the fused kernel solves plain chains"
         if torch.is_grad_enabled():
-            needs = [name for name, t in (("prior", self._prior), ("relative", self._Z))
-                     if t.requires_grad]  # fmt: skip
+            needs = list(self._grad_inputs)
             if initial is not None and initial.requires_grad:
                 needs.append("initial")
             if needs:
