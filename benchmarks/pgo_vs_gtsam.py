@@ -1,15 +1,20 @@
 """PoseGraph (model "se3") against GTSAM's Levenberg-Marquardt on the same random problems.
 
 Measured side by side in one run: (1) 1024 windows of 7 poses, geoloc solving all windows in
-one batched call against GTSAM looping over the windows; (2) one 10,000-node chain. Graph
+one call against GTSAM looping over the windows; (2) one 10,000-node chain. Graph
 construction is timed on both sides (geoloc: ``PoseGraph(...)`` from SE3 tensors; GTSAM:
 ``Pose3`` objects, factors and ``Values`` from 4x4 arrays). Both stop on the same relative
-cost decrease. Each timing is the best of ``--repeats`` runs, the two sides interleaved.
-geoloc is timed twice: with ``step_dtype=torch.float32`` (float32 Jacobians and linear solves,
-float64 cost, gradient and poses), which the headline ``windows_speedup`` / ``chain_speedup``
-use (``speedup_step_dtype``), and with the float64 default (``*_speedup_full_precision``);
-``max_rel_cost_gap`` covers both.
-A PNG shows the cost per iteration of both. The last line printed is one JSON object.
+cost decrease. Each timing is the best of ``--repeats`` runs, the sides interleaved.
+
+The headline ``windows_speedup`` / ``chain_speedup`` time the default ``optimize()``, which on
+CPU without gradients runs the fused kernel (``*_backend`` in the JSON says which ran). The
+torch backend is timed beside it with ``step_dtype=torch.float32`` (``*_torch_speedup``) and
+with its float64 default (``*_torch_speedup_full_precision``). ``fused_compile_s`` is the
+one-time numba compile or cache load, measured first and left out of every timed run.
+``windows_speedup_2_threads`` times the default path again with 2 torch threads (the fused
+kernel then splits the windows over 2 threads; graph construction's torch operations use
+2 threads too). ``max_rel_cost_gap`` covers every geoloc run against GTSAM. A PNG shows the
+cost per iteration of both. The last line printed is one JSON object.
 
     .venv/bin/python benchmarks/pgo_vs_gtsam.py [--out DIR] [--device auto|cpu|cuda]
 """
@@ -31,6 +36,7 @@ import torch
 from geoloc.geometry import PoseGraph, pose_to_matrix
 from geoloc.geometry.composition import _compose, _invert
 from geoloc.geometry.lie import se3_exp
+from geoloc.geometry.posegraph import fused
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -102,11 +108,13 @@ def gtsam_history(prior_m: np.ndarray, rel_m: np.ndarray) -> list[float]:
     return history
 
 
-def run_geoloc(prior: pp.LieTensor, rel: pp.LieTensor, model: str, step_dtype):
+def run_geoloc(
+    prior: pp.LieTensor, rel: pp.LieTensor, model: str, step_dtype, backend: str = "auto"
+):
     graph = PoseGraph(
         prior, rel, model=model, alpha=ALPHA, prior_weights=W_PRIOR, edge_weights=W_EDGE
     )
-    poses, result = graph.optimize(tol=TOL, step_dtype=step_dtype)
+    poses, result = graph.optimize(tol=TOL, step_dtype=step_dtype, backend=backend)
     if prior.device.type == "cuda":
         torch.cuda.synchronize()
     return poses, result
@@ -131,6 +139,15 @@ def best_of(repeats: int, sides: dict) -> tuple[dict, dict]:
 
 def gtsam_matrices(values_list, N: int) -> np.ndarray:
     return np.stack([np.stack([v.atPose3(i).matrix() for i in range(N)]) for v in values_list])
+
+
+def with_threads(threads: int, fn, *args):
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        return fn(*args)
+    finally:
+        torch.set_num_threads(before)
 
 
 def compare(name, ours, ours_result, theirs, errors):
@@ -169,6 +186,9 @@ def main() -> None:
         "tol_relative_cost": TOL,
         "repeats": args.repeats,
     }
+    # One-time cost, outside every timed run: numba compiles the kernel, or loads it from
+    # its cache (geoloc/geometry/posegraph/__pycache__) when an earlier process compiled it.
+    report["fused_compile_s"] = fused.compile_kernel()
     figures: dict = {}
     for case, (B, N, seed) in {
         "windows": (args.windows, args.window_size, 0),
@@ -177,29 +197,38 @@ def main() -> None:
         prior, rel = random_problem(B, N, seed)
         prior_m, rel_m = pose_to_matrix(prior).numpy(), pose_to_matrix(rel).numpy()
         prior_d, rel_d = pp.SE3(prior.tensor().to(device)), pp.SE3(rel.tensor().to(device))
-        run_geoloc(prior_d, rel_d, "se3", None)  # warm-up (allocator, CUDA context)
+        for backend in ("auto", "torch"):  # warm-up (allocator, CUDA context)
+            run_geoloc(prior_d, rel_d, "se3", None, backend)
         best, out = best_of(
             args.repeats,
             {
                 "gtsam": (run_gtsam, (prior_m, rel_m)),
-                "geoloc": (run_geoloc, (prior_d, rel_d, "se3", torch.float32)),
-                "geoloc_full": (run_geoloc, (prior_d, rel_d, "se3", None)),
+                "geoloc": (run_geoloc, (prior_d, rel_d, "se3", None)),
+                "torch": (run_geoloc, (prior_d, rel_d, "se3", torch.float32, "torch")),
+                "torch_full": (run_geoloc, (prior_d, rel_d, "se3", None, "torch")),
             },
         )
         g_values, g_errors, g_iterations = out["gtsam"]
         theirs = gtsam_matrices(g_values, N)
-        for side in ("geoloc", "geoloc_full"):
+        for side in ("geoloc", "torch", "torch_full"):
             poses, result = out[side]
             if not bool(result.converged.all()):
                 raise RuntimeError(f"{case}/{side}: {result.status}")
             report.update(compare(f"{case}_{side}", poses, result, theirs, g_errors))
+        report[f"{case}_backend"] = out["geoloc"][1].backend
         report[f"{case}_gtsam_s"] = best["gtsam"]
         report[f"{case}_geoloc_s"] = best["geoloc"]
-        report[f"{case}_geoloc_full_precision_s"] = best["geoloc_full"]
+        report[f"{case}_torch_s"] = best["torch"]
+        report[f"{case}_torch_full_precision_s"] = best["torch_full"]
         report[f"{case}_speedup"] = best["gtsam"] / best["geoloc"]
-        report[f"{case}_speedup_full_precision"] = best["gtsam"] / best["geoloc_full"]
+        report[f"{case}_torch_speedup"] = best["gtsam"] / best["torch"]
+        report[f"{case}_torch_speedup_full_precision"] = best["gtsam"] / best["torch_full"]
         report[f"{case}_iterations_geoloc_max"] = int(out["geoloc"][1].iterations.max())
+        report[f"{case}_iterations_torch_max"] = int(out["torch_full"][1].iterations.max())
         report[f"{case}_iterations_gtsam_max"] = int(g_iterations.max())
+        report[f"{case}_iterations_equal_fused_torch"] = bool(
+            torch.equal(out["geoloc"][1].iterations, out["torch_full"][1].iterations)
+        )
         count = min(B, 64)  # GTSAM's per-iteration history is re-run (untimed) on these
         ours_h = out["geoloc"][1].cost_history[:, :count].mean(1).cpu().numpy()
         histories = [gtsam_history(prior_m[b], rel_m[b]) for b in range(count)]
@@ -207,12 +236,18 @@ def main() -> None:
         theirs_h = np.mean([_pad(h, length) for h in histories], axis=0)
         figures[case] = (ours_h, theirs_h, count, N)
         if case == "windows":
-            seconds, (_, paper) = timed(run_geoloc, prior_d, rel_d, "paper", None)
-            report["windows_paper_model_s"] = seconds
-            report["windows_paper_model_iterations_max"] = int(paper.iterations.max())
-    # The headline ratios time geoloc with float32 steps (cost, gradient, poses in float64);
-    # the *_full_precision ratios time the float64 default.
-    report["speedup_step_dtype"] = "float32"
+            threaded = min(
+                timed(with_threads, 2, run_geoloc, prior_d, rel_d, "se3", None)[0]
+                for _ in range(args.repeats)
+            )
+            report["windows_geoloc_2_threads_s"] = threaded
+            report["windows_speedup_2_threads"] = best["gtsam"] / threaded
+            for label, backend in (("", "auto"), ("_torch", "torch")):
+                seconds, (_, paper) = timed(run_geoloc, prior_d, rel_d, "paper", None, backend)
+                report[f"windows_paper_model{label}_s"] = seconds
+                report[f"windows_paper_model{label}_iterations_max"] = int(paper.iterations.max())
+    # The headline ratios time the default optimize() (the fused kernel here); the torch
+    # backend's ratios are *_torch_speedup (float32 steps) and *_torch_speedup_full_precision.
     report["windows_speedup"] = report.pop("windows_speedup")
     report["chain_speedup"] = report.pop("chain_speedup")
     report["max_rel_cost_gap"] = max(v for k, v in report.items() if k.endswith("rel_cost_gap"))
