@@ -81,6 +81,9 @@ class LossConfig:
     beta: float = -3.0
     gamma: float = 0.0
     learnable: bool = True
+    # Initial beta/gamma of L_joint (eq. 3) alone; null: beta/gamma, as the paper.
+    joint_beta: float | None = None
+    joint_gamma: float | None = None
 
 
 @dataclass

@@ -73,12 +73,26 @@ class SeqRelocLoss(nn.Module):
     """The paper's total loss (eq. 8); ``joint=False`` for the basic and content variants."""
 
     def __init__(
-        self, beta: float = -3.0, gamma: float = 0.0, learnable: bool = True, joint: bool = True
+        self,
+        beta: float = -3.0,
+        gamma: float = 0.0,
+        learnable: bool = True,
+        joint: bool = True,
+        joint_beta: float | None = None,
+        joint_gamma: float | None = None,
     ) -> None:
         super().__init__()
         self.global_distance = _distance(beta, gamma, learnable)  # L_g, eq. (5)
         self.vo_distance = _distance(beta, gamma, learnable)  # L_vo, eq. (6)
-        self.joint_distance = _distance(beta, gamma, learnable) if joint else None  # eq. (3)
+        self.joint_distance = (  # L_joint, eq. (3)
+            _distance(
+                beta if joint_beta is None else joint_beta,
+                gamma if joint_gamma is None else joint_gamma,
+                learnable,
+            )
+            if joint
+            else None
+        )
 
     def forward(self, out: object, target: pp.LieTensor) -> LossTerms:
         """``out``: a PoseOutput with relative poses; ``target``: ground truth SE3 ``(B, N)``."""
@@ -136,17 +150,32 @@ class MapNetLoss(nn.Module):
 
 
 def build_loss(
-    model: str, variant: str, *, beta: float, gamma: float, learnable: bool = True
+    model: str,
+    variant: str,
+    *,
+    beta: float,
+    gamma: float,
+    learnable: bool = True,
+    joint_beta: float | None = None,
+    joint_gamma: float | None = None,
 ) -> nn.Module:
     """The loss for ``model`` in {posenet, mapnet, lsg} and ``variant`` in {basic, content, full}.
 
-    ``beta`` and ``gamma`` initialise every ``D`` of the loss. Only ``lsg`` has variants that
-    change the loss (``full`` adds ``L_joint``); the baselines accept any variant.
+    ``beta`` and ``gamma`` initialise every ``D`` of the loss, except ``L_joint``'s when
+    ``joint_beta`` / ``joint_gamma`` are given. Only ``lsg`` has variants that change the loss
+    (``full`` adds ``L_joint``); the baselines accept any variant.
     """
     if variant not in VARIANTS:
         raise ValueError(f"variant: expected one of {VARIANTS}, got {variant!r}")
     if model == "lsg":
-        return SeqRelocLoss(beta, gamma, learnable, joint=variant == "full")
+        return SeqRelocLoss(
+            beta,
+            gamma,
+            learnable,
+            joint=variant == "full",
+            joint_beta=joint_beta,
+            joint_gamma=joint_gamma,
+        )
     if model == "posenet":
         return PoseNetLoss(beta, gamma, learnable)
     if model == "mapnet":

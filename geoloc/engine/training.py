@@ -176,8 +176,15 @@ def _check_resume_config(saved: dict[str, Any], cfg: Config, path: Path) -> None
 def _build(cfg: Config, dist: Dist) -> tuple[nn.Module, nn.Module]:
     m = cfg.model
     model = model_from_config(m, m.weights)
+    c = cfg.loss
     loss = build_loss(
-        m.name, m.variant, beta=cfg.loss.beta, gamma=cfg.loss.gamma, learnable=cfg.loss.learnable
+        m.name,
+        m.variant,
+        beta=c.beta,
+        gamma=c.gamma,
+        learnable=c.learnable,
+        joint_beta=c.joint_beta,
+        joint_gamma=c.joint_gamma,
     )
     if dist.enabled and dist.device.type == "cuda" and cfg.train.sync_bn:
         model = nn.SyncBatchNorm.convert_sync_batchnorm(model)

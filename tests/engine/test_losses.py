@@ -8,6 +8,7 @@ import pypose as pp
 import pytest
 import torch
 
+from geoloc.engine.config import config_from_dict
 from geoloc.engine.losses import MapNetLoss, PoseNetLoss, SeqRelocLoss, build_loss, loss_weights
 from geoloc.geometry import (
     compose,
@@ -89,6 +90,15 @@ def test_each_term_learns_its_own_weights() -> None:
     assert len(set(grads.values())) == 6, grads  # independent parameters, independent gradients
     assert pred.grad.abs().sum() > 0 and vo.grad.abs().sum() > 0
     assert loss_weights(loss)["joint_distance"] == {"beta": -3.0, "gamma": 0.0}
+
+
+def test_joint_term_can_start_from_its_own_weights() -> None:
+    loss = build_loss("lsg", "full", beta=-3.0, gamma=0.0, joint_beta=0.0, joint_gamma=3.0)
+    w = loss_weights(loss)
+    assert w["joint_distance"] == {"beta": 0.0, "gamma": 3.0}
+    assert w["global_distance"] == w["vo_distance"] == {"beta": -3.0, "gamma": 0.0}
+    cfg = config_from_dict({"loss": {"joint_beta": 0.0}})
+    assert (cfg.loss.joint_beta, cfg.loss.joint_gamma) == (0.0, None)
 
 
 def test_lsg_loss_needs_relative_poses() -> None:
