@@ -45,8 +45,9 @@ __all__ = ["MODEL_CODES", "compile_kernel", "optimize_chains", "solve_windows"]
 MODEL_CODES = {"se3": 0, "paper": 1}
 RUNNING, CONVERGED, DAMPING_LIMIT, ITERATION_LIMIT = 0, 1, 2, 3
 
-# "contract" lets LLVM fuse multiply-adds; NaN and infinity semantics are kept (a failed
-# Cholesky must still turn into a rejected step, as in the torch path).
+# "contract" lets LLVM fuse multiply-adds; NaN and infinity semantics are kept, and with
+# NumPy's error model a division by zero gives inf instead of raising (a failed Cholesky must
+# turn into a rejected step, as in the torch path, not into an exception).
 _FLAGS = {"contract"}
 _SMALL2 = _SERIES_ANGLE**2
 _EPS = float(np.finfo(np.float64).eps)
@@ -59,7 +60,7 @@ _J0, _J1, _J2, _J3 = _CJ
 
 
 def _jit(fn):
-    return njit(cache=True, fastmath=_FLAGS, nogil=True)(fn)
+    return njit(cache=True, fastmath=_FLAGS, nogil=True, error_model="numpy")(fn)
 
 
 # ---- quaternions and rotations (x, y, z, w), scalars in and out -------------------------
@@ -727,7 +728,7 @@ def optimize_chains(
         entries after it stopped repeat its final cost, as in the torch path).
     """
     dtype = X0.dtype
-    X = X0.detach().to(torch.float64, copy=True).contiguous().numpy()
+    X = np.array(X0.detach().to(torch.float64).numpy(), order="C")  # a copy: solved in place
     Zn = Z.detach().to(torch.float64).contiguous().numpy()
     wn = w.detach().to(torch.float64).contiguous().numpy()
     cost, iters, status, hist = solve_windows(

@@ -29,6 +29,7 @@ to evaluate the objective at any poses.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import dataclass, field
 
@@ -196,16 +197,27 @@ class PoseGraph:
         self.smoothing = smoothing
         self.num_windows, self.num_nodes = B, N
         self._prior = P
-        self._Z = _soa(torch.cat(Z, dim=1))
-        self._Z_inv = soa.invert(self._Z) if model == "se3" else None
+        self._Z_batch = torch.cat(Z, dim=1)  # (B, F, 7): priors, then edges
         w_prior = torch.tensor([wp[0]] * 3 + [wp[1]] * 3, dtype=P.dtype, device=device)
         w_edge = alpha * torch.tensor([we[0]] * 3 + [we[1]] * 3, dtype=P.dtype, device=device)
         self._w = torch.cat([w_prior.expand(N, 6), w_edge.expand(a.numel(), 6)]).T[..., None]
         self._a, self._c = a, c
-        self._layout = BlockLayout(N, a, c)
         self._plain_chain = extra_edges is None
         named = zip(("prior", "relative", "extra_relative"), Z, strict=False)
         self._grad_inputs = [name for name, t in named if t.requires_grad]
+
+    # The torch backend's layouts, built on its first use (the fused backend needs none).
+    @functools.cached_property
+    def _Z(self) -> torch.Tensor:
+        return _soa(self._Z_batch)
+
+    @functools.cached_property
+    def _Z_inv(self) -> torch.Tensor | None:
+        return soa.invert(self._Z) if self.model == "se3" else None
+
+    @functools.cached_property
+    def _layout(self) -> BlockLayout:
+        return BlockLayout(self.num_nodes, self._a, self._c)
 
     @staticmethod
     def _check_edges(edges: torch.Tensor, N: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -365,7 +377,7 @@ class PoseGraph:
         terms = 6 * (N + 2 * (N - 1))  # as the torch path counts them: 6 (F + E)
         poses, cost, iterations, status, history = fused.optimize_chains(
             self.model,
-            self._Z.permute(2, 1, 0),
+            self._Z_batch,
             self._w[..., 0].T,
             self.smoothing,
             X0.permute(2, 1, 0),
