@@ -15,15 +15,15 @@ thresholds and coefficients of :mod:`geoloc.geometry.lie`. Jacobians are the ana
 ``6N x 6N`` normal equations are block tridiagonal with 6x6 blocks and are solved by block
 Cholesky (one-sided block elimination, ``N`` sequential 6x6 factorizations, ``O(N)``).
 LM: Marquardt damping with ``diag(J^T diag(damp) J)``, Nielsen's update, the stopping tests
-and status codes of :mod:`.lm` (``0`` running, ``1`` converged, ``2`` damping limit, ``3``
-iteration limit).
+and status codes of :mod:`.lm`.
 
 Compiled with ``cache=True`` (the first call in a fresh environment compiles for some
 seconds and writes the cache next to this file; later processes load it) and ``nogil=True``
 (:func:`solve_windows` may run slices of the batch in several threads).
 
-Which function to use: :func:`solve_windows`; :func:`compile_kernel` to load or compile it
-ahead of time and measure how long that takes.
+Which function to use: :func:`optimize_chains` (torch tensors in and out, what
+:meth:`PoseGraph.optimize` calls), :func:`solve_windows` (NumPy, in place);
+:func:`compile_kernel` to load or compile the kernel ahead of time and time it.
 """
 
 from __future__ import annotations
@@ -38,12 +38,19 @@ import torch
 from numba import njit
 
 from geoloc.geometry.lie import _A, _C1, _C2, _C3, _CJ, _SERIES_ANGLE
-from geoloc.geometry.posegraph.lm import LAMBDA_INIT, LAMBDA_MAX, LAMBDA_MIN
+from geoloc.geometry.posegraph.lm import (
+    CONVERGED,
+    DAMPING_LIMIT,
+    ITERATION_LIMIT,
+    LAMBDA_INIT,
+    LAMBDA_MAX,
+    LAMBDA_MIN,
+    RUNNING,
+)
 
 __all__ = ["MODEL_CODES", "compile_kernel", "optimize_chains", "solve_windows"]
 
 MODEL_CODES = {"se3": 0, "paper": 1}
-RUNNING, CONVERGED, DAMPING_LIMIT, ITERATION_LIMIT = 0, 1, 2, 3
 
 # "contract" lets LLVM fuse multiply-adds; NaN and infinity semantics are kept, and with
 # NumPy's error model a division by zero gives inf instead of raising (a failed Cholesky must
@@ -566,7 +573,7 @@ def _window(model, Z, w, c, X, max_iterations, tol, step_tol, resolution, hist, 
 
     Returns ``(cost, iterations, status)``; ``hist[k]`` is the cost after ``k`` iterations.
     The rules are those of :func:`.lm.levenberg_marquardt`, line by line; ``work``:
-    scratch from :func:`_workspace`.
+    scratch from :func:`_solve_windows` (allocated once per call, reused by every window).
     """
     N = X.shape[0]
     F = Z.shape[0]
@@ -630,6 +637,7 @@ def _solve_windows(
     model, Z, w, c, X, max_iterations, tol, step_tol, resolution, cost, iters, status, hist
 ):
     N, F = X.shape[1], Z.shape[1]
+    # par, par_new, Zi, X_new, D, A, Lc, V, g, dm, v, x, S, 6x6 scratch, 6-vector scratch
     work = (
         np.empty((F, PAR)),
         np.empty((F, PAR)),
