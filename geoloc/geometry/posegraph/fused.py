@@ -190,15 +190,82 @@ def _jr_inv_so3(par, k, o, M, r0, c0, scale):
     )
 
 
+# ---- 3x3 matrices as row-major 9-tuples (kept in registers, not in memory) ---------------
+
+
 @_jit
-def _se3_jr_inv(par, k, J, Q, T):
-    """``J = J_r^-1(r)`` of the residual ``r = par[k, :6]`` as ``[[K, L], [0, K]]``
-    (the zero block is not written), ``L = -K Q(-rho, -phi) K`` (Barfoot's ``Q``)."""
-    _jr_inv_so3(par, k, 3, J, 0, 0, 1.0)
+def _mul(a, b):
+    """``a b``."""
+    return (
+        a[0] * b[0] + a[1] * b[3] + a[2] * b[6],
+        a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+        a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
+        a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
+        a[3] * b[1] + a[4] * b[4] + a[5] * b[7],
+        a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+        a[6] * b[0] + a[7] * b[3] + a[8] * b[6],
+        a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+        a[6] * b[2] + a[7] * b[5] + a[8] * b[8],
+    )
+
+
+@_jit
+def _atb(a, b):
+    """``a^T b``."""
+    return (
+        a[0] * b[0] + a[3] * b[3] + a[6] * b[6],
+        a[0] * b[1] + a[3] * b[4] + a[6] * b[7],
+        a[0] * b[2] + a[3] * b[5] + a[6] * b[8],
+        a[1] * b[0] + a[4] * b[3] + a[7] * b[6],
+        a[1] * b[1] + a[4] * b[4] + a[7] * b[7],
+        a[1] * b[2] + a[4] * b[5] + a[7] * b[8],
+        a[2] * b[0] + a[5] * b[3] + a[8] * b[6],
+        a[2] * b[1] + a[5] * b[4] + a[8] * b[7],
+        a[2] * b[2] + a[5] * b[5] + a[8] * b[8],
+    )
+
+
+@_jit
+def _atv(a, x, y, z):
+    """``a^T (x, y, z)``."""
+    return (
+        a[0] * x + a[3] * y + a[6] * z,
+        a[1] * x + a[4] * y + a[7] * z,
+        a[2] * x + a[5] * y + a[8] * z,
+    )
+
+
+@_jit
+def _add(H, h, r0, c0, m, s):
+    """``H[h, r0:r0+3, c0:c0+3] += s m``."""
     for i in range(3):
         for j in range(3):
-            J[3 + i, 3 + j] = J[i, j]
-    t2 = par[k, 6]
+            H[h, r0 + i, c0 + j] += s * m[3 * i + j]
+
+
+@_jit
+def _rotation(qx, qy, qz, qw):
+    xx, yy, zz, xy, xz, yz = qx * qx, qy * qy, qz * qz, qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    return (
+        1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+        2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+        2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
+    )  # fmt: skip
+
+
+@_jit
+def _se3_jr_inv(par, k):
+    """``(K, L)`` of ``J_r^-1(r) = [[K, L], [0, K]]`` for the residual ``r = par[k, :6]``:
+    ``K = J_r^-1(phi)``, ``L = -K Q(-rho, -phi) K`` (Barfoot's ``Q``, as ``soa._q_matrix``)."""
+    px, py, pz = par[k, 3], par[k, 4], par[k, 5]
+    t2, cj = par[k, 6], par[k, 7]
+    e = 1 - cj * t2
+    K = (
+        e + cj * px * px, cj * px * py - 0.5 * pz, cj * px * pz + 0.5 * py,
+        cj * py * px + 0.5 * pz, e + cj * py * py, cj * py * pz - 0.5 * px,
+        cj * pz * px - 0.5 * py, cj * pz * py + 0.5 * px, e + cj * pz * pz,
+    )  # fmt: skip
     if t2 < _SMALL2:
         c1 = _B0 + t2 * (_B1 + t2 * (_B2 + t2 * _B3))
         c2 = _D0 + t2 * (_D1 + t2 * (_D2 + t2 * _D3))
@@ -210,9 +277,8 @@ def _se3_jr_inv(par, k, J, Q, T):
         c1 = (theta - sin) / (theta * t2)
         c2 = (0.5 * t2 + cos - 1) / s4
         c3 = (2 * theta - 3 * sin + theta * cos) / (2 * s4 * theta)
-    # Q(rho', phi') with rho' = -rho, phi' = -phi (soa._q_matrix).
-    rx, ry, rz = -par[k, 0], -par[k, 1], -par[k, 2]
-    fx, fy, fz = -par[k, 3], -par[k, 4], -par[k, 5]
+    rx, ry, rz = -par[k, 0], -par[k, 1], -par[k, 2]  # rho' = -rho, phi' = -phi
+    fx, fy, fz = -px, -py, -pz
     d = fx * rx + fy * ry + fz * rz
     ax, ay, az = fy * rz - fz * ry, fz * rx - fx * rz, fx * ry - fy * rx  # phi' x rho'
     bx, by, bz = fy * az - fz * ay, fz * ax - fx * az, fx * ay - fy * ax
@@ -223,25 +289,76 @@ def _se3_jr_inv(par, k, J, Q, T):
         0.5 * rz + c2 * bz + g * fz,
     )
     e = 2 * d * (c3 * t2 - c1)
-    u = (c1 * rx, c1 * ry, c1 * rz)
-    f = (fx, fy, fz)
+    ux, uy, uz = c1 * rx, c1 * ry, c1 * rz
     h = -2 * c3 * d
-    for i in range(3):
-        for j in range(3):
-            Q[i, j] = u[i] * f[j] + f[i] * (u[j] + h * f[j])
-        Q[i, i] += e
-    Q[0, 1] -= sz
-    Q[0, 2] += sy
-    Q[1, 0] += sz
-    Q[1, 2] -= sx
-    Q[2, 0] -= sy
-    Q[2, 1] += sx
-    for i in range(3):  # T = Q K
-        for j in range(3):
-            T[i, j] = Q[i, 0] * J[0, j] + Q[i, 1] * J[1, j] + Q[i, 2] * J[2, j]
-    for i in range(3):  # L = -K T
-        for j in range(3):
-            J[i, 3 + j] = -(J[i, 0] * T[0, j] + J[i, 1] * T[1, j] + J[i, 2] * T[2, j])
+    vx, vy, vz = ux + h * fx, uy + h * fy, uz + h * fz
+    # Q = e I + skew^ + u phi'^T + phi' (u + v)^T
+    Q = (
+        ux * fx + fx * vx + e, ux * fy + fx * vy - sz, ux * fz + fx * vz + sy,
+        uy * fx + fy * vx + sz, uy * fy + fy * vy + e, uy * fz + fy * vz - sx,
+        uz * fx + fz * vx - sy, uz * fy + fz * vy + sx, uz * fz + fz * vz + e,
+    )  # fmt: skip
+    L = _mul(K, _mul(Q, K))
+    return K, (-L[0], -L[1], -L[2], -L[3], -L[4], -L[5], -L[6], -L[7], -L[8])
+
+
+@_jit
+def _linearize_se3(X, w, par, D, A, g):
+    """The ``"se3"`` part of :func:`_linearize`, with the block structure of its Jacobians.
+
+    ``dr/dC = [[K, L], [0, K]]``; for an edge, with ``S = C^-1 A``, ``dr/dA = -J_r^-1 Ad(S)
+    = -[[P, Mp], [0, P]]``, ``P = K R_S``, ``Mp = (K t_S^ + L) R_S``. The weights are ``w1``
+    on the three translation and ``w2`` on the three rotation residuals (as
+    :class:`PoseGraph` builds them); ``u = w r``. Only the upper-right 3x3 block of each
+    diagonal ``D`` block is written (the caller mirrors it).
+    """
+    N = X.shape[0]
+    F = par.shape[0]
+    for f in range(F):
+        ci = f if f < N else f - N + 1
+        K, L = _se3_jr_inv(par, f)
+        w1, w2 = w[f, 0], w[f, 3]
+        u0, u1, u2 = w[f, 0] * par[f, 0], w[f, 1] * par[f, 1], w[f, 2] * par[f, 2]
+        u3, u4, u5 = w[f, 3] * par[f, 3], w[f, 4] * par[f, 4], w[f, 5] * par[f, 5]
+        KK = _atb(K, K)
+        _add(D, ci, 0, 0, KK, w1)
+        _add(D, ci, 0, 3, _atb(K, L), w1)
+        _add(D, ci, 3, 3, _atb(L, L), w1)
+        _add(D, ci, 3, 3, KK, w2)
+        kt, lt, kr = _atv(K, u0, u1, u2), _atv(L, u0, u1, u2), _atv(K, u3, u4, u5)
+        for i in range(3):
+            g[ci, i] += kt[i]
+            g[ci, 3 + i] += lt[i] + kr[i]
+        if f < N:
+            continue
+        ai = f - N
+        iqx, iqy, iqz, iqw = -X[ci, 3], -X[ci, 4], -X[ci, 5], X[ci, 6]
+        dx, dy, dz = X[ci, 0] - X[ai, 0], X[ci, 1] - X[ai, 1], X[ci, 2] - X[ai, 2]
+        sx, sy, sz = _qrot(iqx, iqy, iqz, iqw, dx, dy, dz)
+        sx, sy, sz = -sx, -sy, -sz  # t_S
+        R = _rotation(*_qmul(iqx, iqy, iqz, iqw, X[ai, 3], X[ai, 4], X[ai, 5], X[ai, 6]))
+        M = (
+            K[1] * sz - K[2] * sy + L[0], K[2] * sx - K[0] * sz + L[1], K[0] * sy - K[1] * sx + L[2],
+            K[4] * sz - K[5] * sy + L[3], K[5] * sx - K[3] * sz + L[4], K[3] * sy - K[4] * sx + L[5],
+            K[7] * sz - K[8] * sy + L[6], K[8] * sx - K[6] * sz + L[7], K[6] * sy - K[7] * sx + L[8],
+        )  # fmt: skip
+        P, Mp = _mul(K, R), _mul(M, R)
+        PP = _atb(P, P)
+        _add(D, ai, 0, 0, PP, w1)
+        _add(D, ai, 0, 3, _atb(P, Mp), w1)
+        _add(D, ai, 3, 3, _atb(Mp, Mp), w1)
+        _add(D, ai, 3, 3, PP, w2)
+        # H_ca = Jc^T W dr/dA = -[[w1 K^T P, w1 K^T Mp], [w1 L^T P, w1 L^T Mp + w2 K^T P]].
+        KP = _atb(K, P)
+        _add(A, ci, 0, 0, KP, -w1)
+        _add(A, ci, 0, 3, _atb(K, Mp), -w1)
+        _add(A, ci, 3, 0, _atb(L, P), -w1)
+        _add(A, ci, 3, 3, _atb(L, Mp), -w1)
+        _add(A, ci, 3, 3, KP, -w2)
+        pt, mt, pr = _atv(P, u0, u1, u2), _atv(Mp, u0, u1, u2), _atv(P, u3, u4, u5)
+        for i in range(3):
+            g[ai, i] -= pt[i]
+            g[ai, 3 + i] -= mt[i] + pr[i]
 
 
 # ---- one window: evaluation, linearization, normal equations, solve -----------------------
@@ -362,146 +479,66 @@ def _diag_jtwj(J, w, dm, h):
 
 
 @_jit
-def _se3_normal_blocks(Jc, Ja, w1, w2, u, D, A, g, ci, ai, edge):
-    """Add one ``"se3"`` factor to the normal equations, using its block structure.
-
-    ``Jc[:3]`` holds ``[K, L]`` of ``dr/dC = [[K, L], [0, K]]``, ``Ja[:3]`` holds ``[P, Mp]``
-    of ``dr/dA = -[[P, Mp], [0, P]]``; the weights are ``w1`` on the three translation and
-    ``w2`` on the three rotation residuals (as :class:`PoseGraph` builds them), ``u = w r``.
-    """
-    for i in range(3):
-        for j in range(3):
-            kk = Jc[0, i] * Jc[0, j] + Jc[1, i] * Jc[1, j] + Jc[2, i] * Jc[2, j]
-            kl = Jc[0, i] * Jc[0, 3 + j] + Jc[1, i] * Jc[1, 3 + j] + Jc[2, i] * Jc[2, 3 + j]
-            ll = (
-                Jc[0, 3 + i] * Jc[0, 3 + j]
-                + Jc[1, 3 + i] * Jc[1, 3 + j]
-                + Jc[2, 3 + i] * Jc[2, 3 + j]
-            )
-            D[ci, i, j] += w1 * kk
-            D[ci, i, 3 + j] += w1 * kl
-            D[ci, 3 + i, 3 + j] += w1 * ll + w2 * kk
-    for i in range(3):
-        kt = Jc[0, i] * u[0] + Jc[1, i] * u[1] + Jc[2, i] * u[2]
-        lt = Jc[0, 3 + i] * u[0] + Jc[1, 3 + i] * u[1] + Jc[2, 3 + i] * u[2]
-        kr = Jc[0, i] * u[3] + Jc[1, i] * u[4] + Jc[2, i] * u[5]
-        g[ci, i] += kt
-        g[ci, 3 + i] += lt + kr
-    if not edge:
-        return
-    for i in range(3):
-        for j in range(3):
-            pp = Ja[0, i] * Ja[0, j] + Ja[1, i] * Ja[1, j] + Ja[2, i] * Ja[2, j]
-            pm = Ja[0, i] * Ja[0, 3 + j] + Ja[1, i] * Ja[1, 3 + j] + Ja[2, i] * Ja[2, 3 + j]
-            mm = (
-                Ja[0, 3 + i] * Ja[0, 3 + j]
-                + Ja[1, 3 + i] * Ja[1, 3 + j]
-                + Ja[2, 3 + i] * Ja[2, 3 + j]
-            )
-            D[ai, i, j] += w1 * pp
-            D[ai, i, 3 + j] += w1 * pm
-            D[ai, 3 + i, 3 + j] += w1 * mm + w2 * pp
-            # H_ca = Jc^T W dr/dA = -[[w1 K^T P, w1 K^T Mp], [w1 L^T P, w1 L^T Mp + w2 K^T P]].
-            kp = Jc[0, i] * Ja[0, j] + Jc[1, i] * Ja[1, j] + Jc[2, i] * Ja[2, j]
-            km = Jc[0, i] * Ja[0, 3 + j] + Jc[1, i] * Ja[1, 3 + j] + Jc[2, i] * Ja[2, 3 + j]
-            lp = Jc[0, 3 + i] * Ja[0, j] + Jc[1, 3 + i] * Ja[1, j] + Jc[2, 3 + i] * Ja[2, j]
-            lm = (
-                Jc[0, 3 + i] * Ja[0, 3 + j]
-                + Jc[1, 3 + i] * Ja[1, 3 + j]
-                + Jc[2, 3 + i] * Ja[2, 3 + j]
-            )
-            A[ci, i, j] -= w1 * kp
-            A[ci, i, 3 + j] -= w1 * km
-            A[ci, 3 + i, j] -= w1 * lp
-            A[ci, 3 + i, 3 + j] -= w1 * lm + w2 * kp
-    for i in range(3):
-        pt = Ja[0, i] * u[0] + Ja[1, i] * u[1] + Ja[2, i] * u[2]
-        mt = Ja[0, 3 + i] * u[0] + Ja[1, 3 + i] * u[1] + Ja[2, 3 + i] * u[2]
-        pr = Ja[0, i] * u[3] + Ja[1, i] * u[4] + Ja[2, i] * u[5]
-        g[ai, i] -= pt
-        g[ai, 3 + i] -= mt + pr
+def _linearize_paper(X, Z, w, c, par, D, A, g, dm, ws, vs):
+    """The ``"paper"`` part of :func:`_linearize`: ``H = J^T diag(w rho'') J``, gradient
+    ``J^T (w rho')``, damping diagonal ``diag(J^T diag(w rho' / r) J)`` (IRLS weights)."""
+    N = X.shape[0]
+    F = Z.shape[0]
+    Jc, Ja, WB, R, M = ws[0], ws[1], ws[2], ws[3], ws[4]
+    u, hw, dw = vs[0], vs[1], vs[2]
+    for f in range(F):
+        ci = f if f < N else f - N + 1
+        ai = f - N
+        for j in range(6):
+            root = par[f, 6 + j]
+            u[j] = w[f, j] * par[f, j] / root
+            hw[j] = w[f, j] * (c * c) / (root * root * root)
+            dw[j] = w[f, j] / root
+        # dr/dC = [[R_C, 0], [0, J_r^-1(phi_C) / 2]].
+        _rotation_matrix(X[ci, 3], X[ci, 4], X[ci, 5], X[ci, 6], R)
+        for i in range(3):
+            for j in range(3):
+                Jc[i, j] = R[i, j]
+                Jc[i, 3 + j] = 0.0
+        _jr_inv_so3(par, f, 12, Jc, 3, 3, 0.5)
+        _jtwj(Jc, Jc, hw, WB, D, ci, True)
+        _jtu(Jc, u, g, ci)
+        _diag_jtwj(Jc, dw, dm, ci)
+        if f < N:
+            continue
+        # dr/dA = [[-R_A, R_A t_Z^], [0, -J_r^-1(phi_AZ) R_Z^T / 2]].
+        _rotation_matrix(X[ai, 3], X[ai, 4], X[ai, 5], X[ai, 6], R)
+        zx, zy, zz = Z[f, 0], Z[f, 1], Z[f, 2]
+        for i in range(3):
+            r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
+            Ja[i, 0], Ja[i, 1], Ja[i, 2] = -r0, -r1, -r2
+            Ja[i, 3] = r1 * zz - r2 * zy
+            Ja[i, 4] = r2 * zx - r0 * zz
+            Ja[i, 5] = r0 * zy - r1 * zx
+        _jr_inv_so3(par, f, 19, M, 0, 0, 0.5)
+        _rotation_matrix(Z[f, 3], Z[f, 4], Z[f, 5], Z[f, 6], R)
+        for i in range(3):
+            for j in range(3):
+                Ja[3 + i, 3 + j] = -(M[i, 0] * R[j, 0] + M[i, 1] * R[j, 1] + M[i, 2] * R[j, 2])
+        _jtwj(Ja, Ja, hw, WB, D, ai, True)
+        _jtwj(Jc, Ja, hw, WB, A, ci, False)
+        _jtu(Ja, u, g, ai)
+        _diag_jtwj(Ja, dw, dm, ai)
 
 
 @_jit
 def _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs):
     """Normal equations at the evaluated ``X``: ``D``, ``A`` ``(N, 6, 6)`` (``A[i] = H[i, i-1]``),
     gradient ``g`` and damping diagonal ``dm`` ``(N, 6)`` (``diag(D)`` for ``"se3"``)."""
-    N = X.shape[0]
-    F = Z.shape[0]
-    Jc, Ja, WB = ws[0], ws[1], ws[2]
-    Q, T, R, M = ws[3], ws[4], ws[5], ws[6]
-    u, hw, dw = vs[0], vs[1], vs[2]
     D[:] = 0.0
     A[:] = 0.0
     g[:] = 0.0
     dm[:] = 0.0
-    for f in range(F):
-        ci = f if f < N else f - N + 1
-        ai = f - N
-        if model == 0:
-            _se3_jr_inv(par, f, Jc, Q, T)
-            for j in range(6):
-                u[j] = w[f, j] * par[f, j]
-            if f >= N:
-                # S = C^-1 A; dr/dA = -J_r^-1 Ad(S) = [[-P, -Mp], [0, -P]] with P = K R_S,
-                # Mp = (K t_S^ + L) R_S.
-                iqx, iqy, iqz, iqw = -X[ci, 3], -X[ci, 4], -X[ci, 5], X[ci, 6]
-                dx, dy, dz = X[ci, 0] - X[ai, 0], X[ci, 1] - X[ai, 1], X[ci, 2] - X[ai, 2]
-                sx, sy, sz = _qrot(iqx, iqy, iqz, iqw, dx, dy, dz)
-                sx, sy, sz = -sx, -sy, -sz
-                qx, qy, qz, qw = _qmul(iqx, iqy, iqz, iqw, X[ai, 3], X[ai, 4], X[ai, 5], X[ai, 6])
-                _rotation_matrix(qx, qy, qz, qw, R)
-                for i in range(3):  # M = K t_S^ + L
-                    k0, k1, k2 = Jc[i, 0], Jc[i, 1], Jc[i, 2]
-                    M[i, 0] = k1 * sz - k2 * sy + Jc[i, 3]
-                    M[i, 1] = k2 * sx - k0 * sz + Jc[i, 4]
-                    M[i, 2] = k0 * sy - k1 * sx + Jc[i, 5]
-                for i in range(3):
-                    for j in range(3):
-                        Ja[i, j] = Jc[i, 0] * R[0, j] + Jc[i, 1] * R[1, j] + Jc[i, 2] * R[2, j]
-                        Ja[i, 3 + j] = M[i, 0] * R[0, j] + M[i, 1] * R[1, j] + M[i, 2] * R[2, j]
-            _se3_normal_blocks(Jc, Ja, w[f, 0], w[f, 3], u, D, A, g, ci, ai, f >= N)
-            continue
-        else:
-            for j in range(6):
-                root = par[f, 6 + j]
-                u[j] = w[f, j] * par[f, j] / root
-                hw[j] = w[f, j] * (c * c) / (root * root * root)
-                dw[j] = w[f, j] / root
-            _rotation_matrix(X[ci, 3], X[ci, 4], X[ci, 5], X[ci, 6], R)
-            for i in range(3):
-                for j in range(3):
-                    Jc[i, j] = R[i, j]
-                    Jc[i, 3 + j] = 0.0
-            _jr_inv_so3(par, f, 12, Jc, 3, 3, 0.5)
-            if f >= N:
-                # dr/dA = [[-R_A, R_A t_Z^], [0, -J_r^-1(phi_AZ) R_Z^T / 2]].
-                _rotation_matrix(X[ai, 3], X[ai, 4], X[ai, 5], X[ai, 6], R)
-                zx, zy, zz = Z[f, 0], Z[f, 1], Z[f, 2]
-                for i in range(3):
-                    r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
-                    Ja[i, 0], Ja[i, 1], Ja[i, 2] = -r0, -r1, -r2
-                    Ja[i, 3] = r1 * zz - r2 * zy
-                    Ja[i, 4] = r2 * zx - r0 * zz
-                    Ja[i, 5] = r0 * zy - r1 * zx
-                _jr_inv_so3(par, f, 19, M, 0, 0, 0.5)
-                _rotation_matrix(Z[f, 3], Z[f, 4], Z[f, 5], Z[f, 6], R)
-                for i in range(3):
-                    for j in range(3):
-                        Ja[3 + i, 3 + j] = -(
-                            M[i, 0] * R[j, 0] + M[i, 1] * R[j, 1] + M[i, 2] * R[j, 2]
-                        )
-        _jtwj(Jc, Jc, hw, WB, D, ci, True)
-        _jtu(Jc, u, g, ci)
-        if model == 1:
-            _diag_jtwj(Jc, dw, dm, ci)
-        if f >= N:
-            _jtwj(Ja, Ja, hw, WB, D, ai, True)
-            _jtwj(Jc, Ja, hw, WB, A, ci, False)
-            _jtu(Ja, u, g, ai)
-            if model == 1:
-                _diag_jtwj(Ja, dw, dm, ai)
-    for i in range(N):
+    if model == 0:
+        _linearize_se3(X, w, par, D, A, g)
+    else:
+        _linearize_paper(X, Z, w, c, par, D, A, g, dm, ws, vs)
+    for i in range(X.shape[0]):
         for r in range(3, 6):
             for s in range(3):
                 D[i, r, s] = D[i, s, r]
@@ -652,7 +689,7 @@ def _solve_windows(
         np.empty((N, 6)),
         np.empty((N, 6)),
         np.empty((6, 6)),
-        np.empty((7, 6, 6)),
+        np.empty((5, 6, 6)),
         np.empty((3, 6)),
     )
     for b in range(X.shape[0]):
