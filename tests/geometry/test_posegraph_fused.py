@@ -146,6 +146,9 @@ def test_extra_edges_stay_on_torch():
     assert "extra edges" in graph.fused_unavailable()
     with pytest.raises(ValueError, match=r"backend: 'fused' does not apply here: .*extra edges"):
         graph.optimize(backend="fused")
+    none = torch.zeros((0, 2), dtype=torch.int64)
+    empty = se3_graph(prior, rel, extra_edges=none, extra_relative=pp.SE3(extra.tensor()[:, :0]))
+    assert empty.optimize()[1].backend == "fused"
 
 
 def test_backend_argument_is_checked():

@@ -202,7 +202,7 @@ class PoseGraph:
         w_edge = alpha * torch.tensor([we[0]] * 3 + [we[1]] * 3, dtype=P.dtype, device=device)
         self._w = torch.cat([w_prior.expand(N, 6), w_edge.expand(a.numel(), 6)]).T[..., None]
         self._a, self._c = a, c
-        self._plain_chain = extra_edges is None
+        self._plain_chain = a.numel() == N - 1  # no extra edges (none given, or zero of them)
         named = zip(("prior", "relative", "extra_relative"), Z, strict=False)
         self._grad_inputs = [name for name, t in named if t.requires_grad]
 
