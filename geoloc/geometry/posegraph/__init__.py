@@ -3,7 +3,9 @@
 Modules, one job each: :mod:`.residuals` (the two residual models and their analytic
 Jacobians), :mod:`.blocksolve` (block tridiagonal normal equations; two-sided elimination,
 cyclic reduction), :mod:`.lm` (the batched Levenberg-Marquardt loop), :mod:`.graph`
-(:class:`PoseGraph`, input checks, the result record). docs/posegraph.md has the long form.
+(:class:`PoseGraph`, input checks, the result record, backend choice), :mod:`.fused` (the
+compiled CPU kernel for plain chains; numba, imported on first use). docs/posegraph.md has
+the long form.
 """
 
 from geoloc.geometry.posegraph.graph import ConvergenceWarning, PoseGraph, PoseGraphResult

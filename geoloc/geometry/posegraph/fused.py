@@ -715,7 +715,9 @@ def solve_windows(
     Args:
         model: ``"se3"`` or ``"paper"``.
         Z: ``(B, 2N - 1, 7)`` float64 measurements, the ``N`` priors then the ``N - 1`` edges.
-        w: ``(2N - 1, 6)`` weights per factor (edges already times ``alpha``).
+        w: ``(2N - 1, 6)`` weights per factor (edges already times ``alpha``), equal within
+            the translation and within the rotation triple (as :class:`PoseGraph` builds them;
+            the ``"se3"`` linearization relies on it).
         smoothing: Charbonnier ``c`` of ``"paper"``.
         X: ``(B, N, 7)`` float64 initial poses, overwritten with the result.
         max_iterations, tol, step_tol: as :meth:`PoseGraph.optimize`.
