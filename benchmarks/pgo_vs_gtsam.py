@@ -189,6 +189,7 @@ def main() -> None:
     # One-time cost, outside every timed run: numba compiles the kernel, or loads it from
     # its cache (geoloc/geometry/posegraph/__pycache__) when an earlier process compiled it.
     report["fused_compile_s"] = fused.compile_kernel()
+    report["fused_compile_note"] = "one-time compile or cache load, excluded from timed runs"
     figures: dict = {}
     for case, (B, N, seed) in {
         "windows": (args.windows, args.window_size, 0),
