@@ -736,10 +736,21 @@ def solve_windows(
     code, c = MODEL_CODES[model], float(smoothing)
 
     def run(lo: int, hi: int) -> None:
-        _solve_windows(
-            code, Z[lo:hi], w, c, X[lo:hi], *settings, cost[lo:hi], iters[lo:hi],
-            status[lo:hi], hist[lo:hi],
-        )  # fmt: skip
+        if model == "se3":  # full chunks of lanes.CH windows go to the SIMD kernel
+            from geoloc.geometry.posegraph import lanes
+
+            while hi - lo >= lanes.CH:
+                end = lo + lanes.CH
+                lanes.solve_chunk(
+                    Z[lo:end], w, X[lo:end], *settings, cost[lo:end], iters[lo:end],
+                    status[lo:end], hist[lo:end],
+                )  # fmt: skip
+                lo = end
+        if hi > lo:
+            _solve_windows(
+                code, Z[lo:hi], w, c, X[lo:hi], *settings, cost[lo:hi], iters[lo:hi],
+                status[lo:hi], hist[lo:hi],
+            )  # fmt: skip
 
     threads = max(1, min(int(threads), B))
     if threads == 1:
@@ -795,9 +806,11 @@ def optimize_chains(
 
 def compile_kernel() -> float:
     """Compile the kernel (or load it from numba's cache) by solving a tiny problem; seconds."""
+    from geoloc.geometry.posegraph.lanes import CH
+
     start = time.perf_counter()
-    Z = np.zeros((1, 3, 7))
-    Z[..., 6] = 1.0
-    for model in MODEL_CODES:
+    for model, B in (("se3", CH + 1), ("paper", 1)):  # se3: the SIMD kernel and the scalar one
+        Z = np.zeros((B, 3, 7))
+        Z[..., 6] = 1.0
         solve_windows(model, Z, np.ones((3, 6)), 1e-3, Z[:, :2].copy(), 2, 0.0, 1.0, 0.0)
     return time.perf_counter() - start
