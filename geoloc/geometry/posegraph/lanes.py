@@ -143,9 +143,16 @@ def _evaluate(X, Zi, w, N, F, par, cost):
 @_jit
 def _add(H, base, r0, c0, mt, s, m):
     """``H[block](r0:r0+3, c0:c0+3) += s mt`` for lane ``m`` of the 6x6 block at ``base``."""
-    for i in range(3):
-        for j in range(3):
-            H[base + ((r0 + i) * 6 + c0 + j) * CH + m] += s * mt[3 * i + j]
+    o = base + (r0 * 6 + c0) * CH + m  # written out: a loop would index the tuple at run time
+    H[o] += s * mt[0]
+    H[o + CH] += s * mt[1]
+    H[o + 2 * CH] += s * mt[2]
+    H[o + 6 * CH] += s * mt[3]
+    H[o + 7 * CH] += s * mt[4]
+    H[o + 8 * CH] += s * mt[5]
+    H[o + 12 * CH] += s * mt[6]
+    H[o + 13 * CH] += s * mt[7]
+    H[o + 14 * CH] += s * mt[8]
 
 
 @_jit
@@ -160,8 +167,9 @@ def _row9(Jw, r, m):
 @_jit
 def _put9(Jw, r, m, t):
     o = r * CH + m
-    for k in range(9):
-        Jw[o + k * CH] = t[k]
+    Jw[o], Jw[o + CH], Jw[o + 2 * CH] = t[0], t[1], t[2]
+    Jw[o + 3 * CH], Jw[o + 4 * CH], Jw[o + 5 * CH] = t[3], t[4], t[5]
+    Jw[o + 6 * CH], Jw[o + 7 * CH], Jw[o + 8 * CH] = t[6], t[7], t[8]
 
 
 @_jit
@@ -230,9 +238,12 @@ def _linearize(X, w, N, F, par, D, A, g, dm, Jw):
             _add(D, d0, 3, 3, _atb(L, L), w1, m)
             _add(D, d0, 3, 3, KK, w2, m)
             kt, lt, kr = _atv(K, u0, u1, u2), _atv(L, u0, u1, u2), _atv(K, u3, u4, u5)
-            for i in range(3):
-                g[g0 + i * CH + m] += kt[i]
-                g[g0 + (3 + i) * CH + m] += lt[i] + kr[i]
+            g[g0 + m] += kt[0]
+            g[g0 + CH + m] += kt[1]
+            g[g0 + 2 * CH + m] += kt[2]
+            g[g0 + 3 * CH + m] += lt[0] + kr[0]
+            g[g0 + 4 * CH + m] += lt[1] + kr[1]
+            g[g0 + 5 * CH + m] += lt[2] + kr[2]
         if f < N:
             continue
         ai = f - N
@@ -270,9 +281,12 @@ def _linearize(X, w, N, F, par, D, A, g, dm, Jw):
             _add(D, da, 3, 3, _atb(Mp, Mp), w1, m)
             _add(D, da, 3, 3, PP, w2, m)
             pt, mt, pr = _atv(P, u0, u1, u2), _atv(Mp, u0, u1, u2), _atv(P, u3, u4, u5)
-            for i in range(3):
-                g[ga + i * CH + m] -= pt[i]
-                g[ga + (3 + i) * CH + m] -= mt[i] + pr[i]
+            g[ga + m] -= pt[0]
+            g[ga + CH + m] -= pt[1]
+            g[ga + 2 * CH + m] -= pt[2]
+            g[ga + 3 * CH + m] -= mt[0] + pr[0]
+            g[ga + 4 * CH + m] -= mt[1] + pr[1]
+            g[ga + 5 * CH + m] -= mt[2] + pr[2]
         for m in range(CH):  # H_ca into A[c]
             K, L = _row9(Jw, 0, m), _row9(Jw, 9, m)
             P, Mp = _row9(Jw, 18, m), _row9(Jw, 27, m)
