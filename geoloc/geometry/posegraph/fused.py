@@ -17,6 +17,9 @@ Cholesky (one-sided block elimination, ``N`` sequential 6x6 factorizations, ``O(
 LM: Marquardt damping with ``diag(J^T diag(damp) J)``, Nielsen's update, the stopping tests
 and status codes of :mod:`.lm`.
 
+For ``"se3"``, :func:`solve_windows` hands every full chunk of :data:`.lanes.CH` windows to
+:mod:`.lanes` (the same solve, SIMD across windows) and only the rest to this kernel.
+
 Compiled with ``cache=True`` (the first call in a fresh environment compiles for some
 seconds and writes the cache next to this file; later processes load it) and ``nogil=True``
 (:func:`solve_windows` may run slices of the batch in several threads).
