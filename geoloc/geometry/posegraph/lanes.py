@@ -5,10 +5,11 @@ memory layout differs. Every per-window quantity of a chunk of :data:`CH` window
 "lanes last" in flat float64 arrays: element ``k`` of window ``m`` at ``k * CH + m``, with
 ``CH`` a compile-time constant. Written that way, each loop over the lanes touches
 addresses whose distances LLVM can prove, and it turns the loop into AVX/AVX-512
-instructions (the linearization and the block solve, about two thirds of the work, run 2-3
-times faster than one window at a time). Cost evaluation and retraction call ``atan2``,
-``sin`` and ``cos``, which stay scalar. :func:`.fused.solve_windows` hands full chunks of
-``"se3"`` windows to :func:`solve_chunk` and the rest to the per-window kernel.
+instructions wherever the body allows (``atan2``, ``sin`` and ``cos`` stay scalar calls).
+Per LM iteration of 1024 windows on the machine of docs/results.md: linearization 1.4
+against 1.8 ms window by window, block solve 1.0-1.15 against 1.5 ms, cost evaluation 0.3
+against 0.8 ms. :func:`.fused.solve_windows` hands full chunks of ``"se3"`` windows to
+:func:`solve_chunk` and the rest to the per-window kernel.
 
 Layout of a chunk: poses ``(N, 7)``, measurements and their inverses ``(F, 7)``
 (``F = 2N - 1``: priors then edges), per-factor evaluation values ``(F, NP)``
