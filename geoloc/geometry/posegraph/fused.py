@@ -17,8 +17,9 @@ Cholesky (one-sided block elimination, ``N`` sequential 6x6 factorizations, ``O(
 LM: Marquardt damping with ``diag(J^T diag(damp) J)``, Nielsen's update, the stopping tests
 and status codes of :mod:`.lm`.
 
-For ``"se3"``, :func:`solve_windows` hands every full chunk of :data:`.lanes.CH` windows to
-:mod:`.lanes` (the same solve, SIMD across windows) and only the rest to this kernel.
+For ``"se3"`` windows of up to :data:`.lanes.MAX_NODES` poses, :func:`solve_windows` hands
+every full chunk of :data:`.lanes.CH` windows to :mod:`.lanes` (the same solve, SIMD across windows) and only the
+rest to this kernel.
 
 Compiled with ``cache=True`` (the first call in a fresh environment compiles for some
 seconds and writes the cache next to this file; later processes load it) and ``nogil=True``
@@ -739,10 +740,10 @@ def solve_windows(
     code, c = MODEL_CODES[model], float(smoothing)
 
     def run(lo: int, hi: int) -> None:
-        if model == "se3":  # full chunks of lanes.CH windows go to the SIMD kernel
-            from geoloc.geometry.posegraph import lanes
+        if model == "se3":  # full chunks of short windows go to the SIMD kernel
+            from geoloc.geometry.posegraph import lanes  # it imports this module
 
-            while hi - lo >= lanes.CH:
+            while X.shape[1] <= lanes.MAX_NODES and hi - lo >= lanes.CH:
                 end = lo + lanes.CH
                 lanes.solve_chunk(
                     Z[lo:end], w, X[lo:end], *settings, cost[lo:end], iters[lo:end],

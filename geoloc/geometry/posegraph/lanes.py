@@ -68,9 +68,12 @@ from geoloc.geometry.posegraph.lm import (
     RUNNING,
 )
 
-__all__ = ["CH", "solve_chunk"]
+__all__ = ["CH", "MAX_NODES", "solve_chunk"]
 
 CH = 128  # windows per chunk (lanes)
+# Longer windows stay on the per-window kernel: a chunk's arrays grow as N * 36 * CH doubles
+# (2.4 MB each at this bound), and past the caches the lanes stop paying off.
+MAX_NODES = 64
 NP = 10  # evaluation values per factor
 
 
