@@ -69,6 +69,10 @@ class DemoBudget:
     any method (with PoseNet's 0.5, MapNet's relative term only learnt to cancel the dropout
     noise), clips spread over ``clip_skip`` frames so that a clip reaches back beyond a
     glance into a look-alike alcove, translations normalized with one scale for all axes.
+    ``L_joint`` (SeqRelocNet full only) starts at ``joint_beta = 0, joint_gamma = 3``, a
+    weight e^-3 of the others': from random initialization, tying the global poses to the
+    still-poor VO chain with the same weight made full worse than basic (0.53 against
+    0.43 m on the development scene; 0.40 m with the smaller weight).
     """
 
     steps: int = 800
@@ -84,6 +88,8 @@ class DemoBudget:
     normalize_translation: bool = True
     beta: float = -3.0
     gamma: float = 0.0
+    joint_beta: float = 0.0
+    joint_gamma: float = 3.0
     synth: dict[str, Any] = field(default_factory=dict)
 
 
@@ -135,7 +141,12 @@ def demo_config(
                 "normalization": "mean_image",
                 "crop": "center",
             },
-            "loss": {"beta": budget.beta, "gamma": budget.gamma},
+            "loss": {
+                "beta": budget.beta,
+                "gamma": budget.gamma,
+                "joint_beta": budget.joint_beta,
+                "joint_gamma": budget.joint_gamma,
+            },
             "optim": {"lr": budget.lr, "weight_decay": 5e-4},
             "train": {
                 "batch_size": budget.clips_per_step * (budget.clip_frames if single else 1),

@@ -219,7 +219,9 @@ def write_demo_report(
         f"Budget, the same for every method: {budget['steps']} Adam steps of "
         f"{budget['clips_per_step']} clips x {budget['clip_frames']} frames "
         f"(PoseNet: as many single frames), {budget['backbone']} at width {budget['width']}, "
-        f"shorter side {budget['shorter_side']} px, lr {budget['lr']}. "
+        f"shorter side {budget['shorter_side']} px, lr {budget['lr']}, initial beta "
+        f"{budget['beta']} / gamma {budget['gamma']} for every loss term but L_joint "
+        f"(SeqRelocNet full: {budget['joint_beta']} / {budget['joint_gamma']}). "
         f"Total wall time {total_s / 60:.1f} min (scene rendering {timings['scene']['render_s']:.0f} s).",
         "",
         "## Comparison (median and mean over all test frames; look-alike frames separately)",

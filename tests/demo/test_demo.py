@@ -60,6 +60,12 @@ def test_same_budget_for_every_method():
     assert len(set(frames_per_step.values())) == 1
     assert len({c.train.max_steps for c in configs.values()}) == 1
     assert len({(c.loss.beta, c.loss.gamma) for c in configs.values()}) == 1
+    assert len({(c.optim.lr, c.optim.schedule) for c in configs.values()}) == 1
+    # Only L_joint (SeqRelocNet full) has its own initial weights.
+    assert (configs["lsg-full"].loss.joint_beta, configs["lsg-full"].loss.joint_gamma) == (
+        TINY.joint_beta,
+        TINY.joint_gamma,
+    )
 
 
 def test_ablation_summary_ratios():
