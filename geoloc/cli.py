@@ -203,10 +203,11 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--attention", action="store_true", help="save attention maps of sample frames")
     p.add_argument(
         "--split",
-        choices=["test", "val"],
+        choices=["test", "val", "train"],
         default="test",
-        help="evaluate the test split (default) or the validation sequences, where "
-        "hyperparameters such as --pgo-alpha are chosen",
+        help="evaluate the test split (default), the validation sequences (where "
+        "hyperparameters such as --pgo-alpha are chosen) or the training sequences "
+        "(the generalization gap)",
     )
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=_run_eval)

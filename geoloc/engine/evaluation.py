@@ -142,7 +142,8 @@ def evaluate(
 
     ``split="val"`` evaluates the validation sequences training used instead (the scene's
     own val split, or ``data.val_sequences``): that is where hyperparameters such as the PGO
-    alpha are chosen, never on the test split.
+    alpha are chosen, never on the test split. ``split="train"`` evaluates the sequences it
+    trained on, to measure the generalization gap.
 
     ``pgo=None`` follows the config (``pgo.enabled``), whose default is on for ``lsg``
     ``full`` and off otherwise. ``pgo_alpha``: the first value is the headline alpha; with
@@ -163,8 +164,8 @@ def evaluate(
         )
     if pgo_alpha is not None and not use_pgo:
         raise ValueError("--pgo-alpha needs PGO on (--pgo)")
-    if split not in ("test", "val"):
-        raise ValueError(f"--split: must be 'test' or 'val', got {split!r}")
+    if split not in ("test", "val", "train"):
+        raise ValueError(f"--split: must be 'test', 'val' or 'train', got {split!r}")
 
     dev = torch.device(
         ("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device
@@ -178,9 +179,12 @@ def evaluate(
     model = model_from_config(m, "random")
     load_state(model, ckpt["model"], "model", path)
     model.to(dev).eval()
-    test = the_scene.sequences("test") if split == "test" else split_train_val(the_scene, cfg)[1]
+    if split == "test":
+        test = the_scene.sequences("test")
+    else:
+        test = split_train_val(the_scene, cfg)[split == "val"]
     if not test:
-        raise ValueError(f"--split val: scene {scene} has no validation sequences")
+        raise ValueError(f"--split {split}: scene {scene} has no such sequences")
     ds = eval_dataset(test, cfg, stats_from_state(ckpt.get("stats")))
     clips = predict_clips(model, ds, batch_size=cfg.eval.batch_size, device=dev)
 

@@ -108,14 +108,11 @@ def test_validation_split(run_dir: Path, scene_root: Path, tmp_path: Path) -> No
     m = _eval(run_dir, scene_root, tmp_path / "val", "--split", "val", "--no-pgo")
     assert m["run"]["split"] == "val" and m["run"]["test_sequences"] == ["seq-02"]
     assert set(m["sequences"]) == {"seq-02"} and m["frames"] == 14
-    with pytest.raises(ValueError, match="--split: must be 'test' or 'val', got 'train'"):
+    seen = _eval(run_dir, scene_root, tmp_path / "train", "--split", "train", "--no-pgo")
+    assert seen["run"]["test_sequences"] == ["seq-01"]
+    with pytest.raises(ValueError, match="--split: must be 'test', 'val' or 'train', got 'all'"):
         evaluate(
-            dataset="7scenes",
-            root=scene_root,
-            scene=SCENE,
-            out=tmp_path,
-            run=run_dir,
-            split="train",
+            dataset="7scenes", root=scene_root, scene=SCENE, out=tmp_path, run=run_dir, split="all"
         )
 
 
