@@ -3,7 +3,7 @@
 Conventions: every loader returns :class:`Sequence` objects whose poses are camera-to-world
 pypose SE3 (``[t, qx qy qz qw]``), converted at the file boundary (7-Scenes 4x4 matrices,
 Cambridge's w-first world-to-camera NVM quaternions, RobotCar INS Euler angles, TUM
-x-y-z-w lines); translations are z-scored with the training split's statistics when
+x-y-z-w lines); translations are normalized with the training split's statistics when
 ``scene.translation_stats`` is set, and ``scene.denormalize`` undoes it. Bad data raises
 :class:`DatasetError` (a ``ValueError``) naming the file and the problem; no frame is ever
 skipped silently. docs/datasets.md has the long form.
@@ -23,7 +23,7 @@ from geoloc.data.clips import ClipDataset, eval_windows, train_starts
 from geoloc.data.errors import DatasetError
 from geoloc.data.inspection import inspect_scene
 from geoloc.data.robotcar_prepare import prepare_robotcar
-from geoloc.data.scene import DATASETS, Scene, open_scene
+from geoloc.data.scene import DATASETS, Scene, isotropic_std, open_scene
 from geoloc.data.sequence import Sequence
 from geoloc.data.statistics import ImageStatistics, compute_statistics
 from geoloc.data.synth import SynthConfig, synthesize_scene
@@ -41,6 +41,7 @@ __all__ = [
     "compute_statistics",
     "eval_windows",
     "inspect_scene",
+    "isotropic_std",
     "make_transform",
     "open_scene",
     "prepare_robotcar",

@@ -18,8 +18,8 @@ Raw layout, per traverse folder ``<root>/<date>/`` (``date`` like ``2014-06-26-0
 ``<date>/geoloc/centre_<size>/<timestamp>.png`` (demosaiced, shorter side ``size``),
 ``<date>/geoloc/poses.txt`` (TUM format: seconds, UTM translation, quaternion xyzw: the
 INS interpolated at each image timestamp) and ``<date>/geoloc/report.json``. This loader
-reads only that prepared output. Translations are z-scored with the training split's
-mean and std (:mod:`geoloc.data.scene`); ``stamps`` are microseconds.
+reads only that prepared output. Translations are normalized with the training split's
+mean and spread (:mod:`geoloc.data.scene`); ``stamps`` are microseconds.
 
 Scenes (MapNet's splits, and the paper's extra FULL tests): ``loop`` (test LOOP1 and LOOP2),
 ``loop1``, ``loop2``, ``full`` (test FULL1 and FULL2), ``full1`` ... ``full8``; sequence names

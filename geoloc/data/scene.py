@@ -1,10 +1,14 @@
 """A scene: its train and test sequences, and the translation normalization of its poses.
 
 Conventions: ``scene.sequences(split)`` returns camera-to-world poses whose translations are
-z-scored, ``(t - mean) / std`` per axis, with the mean and std of the *training* split's
+normalized, ``(t - mean) / std``, with the mean and spread of the *training* split's
 translations, whenever ``scene.translation_stats`` is not None (RobotCar, Cambridge and TUM
 by default; 7-Scenes is never normalized, as in MapNet whose 7-Scenes stats are mean 0,
-std 1). Rotations are never changed. ``scene.denormalize(poses)`` undoes it, in float64
+std 1). Rotations are never changed. By default (``translation_scale="isotropic"``) one
+std serves all three axes, the root mean square of the per-axis (population) stds, so a
+normalized trajectory is the metric one scaled rigidly and relative poses (VO, eqs. 3, 4, 6)
+stay SE(3) motions. ``translation_scale="per_axis"`` z-scores each axis with its own
+(sample) std, as MapNet does; that shears relative poses whenever the stds differ. ``scene.denormalize(poses)`` undoes it, in float64
 (absolute UTM coordinates need more than float32's ~0.5 m resolution at 5e6 m).
 The statistics are written once to ``cache_dir/translation_stats.json`` (keyed by the
 training image list) so that a run can record exactly what it trained with; passing
@@ -35,9 +39,10 @@ from geoloc.data.sequence import Sequence
 from geoloc.geometry import affine_translation
 from geoloc.geometry._validate import pose_data
 
-__all__ = ["DATASETS", "Scene", "Split", "open_scene"]
+__all__ = ["DATASETS", "Scene", "Split", "TranslationScale", "isotropic_std", "open_scene"]
 
 Split = Literal["train", "val", "test"]
+TranslationScale = Literal["isotropic", "per_axis"]
 DATASETS = ("7scenes", "cambridge", "robotcar", "tum")
 
 
@@ -81,10 +86,16 @@ class Scene(ABC):
         *,
         normalize_translation: bool,
         translation_stats: tuple[torch.Tensor, torch.Tensor] | None = None,
+        translation_scale: TranslationScale = "isotropic",
         cache_dir: str | Path | None = None,
     ) -> None:
         self.root = Path(root)
         self.name = name
+        if translation_scale not in ("isotropic", "per_axis"):
+            raise ValueError(
+                f"translation_scale: expected 'isotropic' or 'per_axis', got {translation_scale!r}"
+            )
+        self._scale = translation_scale
         if not self.root.is_dir():
             raise DatasetError(self.root, "dataset root folder does not exist")
         self._normalize = normalize_translation or translation_stats is not None
@@ -163,14 +174,17 @@ class Scene(ABC):
             )
         else:
             train = self.raw_sequences("train")
-            key = image_list_key(train, "translation")
+            key = image_list_key(train, f"translation/{self._scale}")
             path = self.cache_dir / "translation_stats.json"
             cached = self._read_cached_stats(path, key)
             if cached is not None:
                 return cached
             t = torch.cat([s.poses.tensor()[:, :3].to(torch.float64) for s in train])
             mean = t.mean(0)
-            std = t.std(0) if t.shape[0] > 1 else torch.ones(3, dtype=torch.float64)
+            if self._scale == "isotropic":
+                std = isotropic_std(t).expand(3).clone()
+            else:
+                std = t.std(0) if t.shape[0] > 1 else torch.ones(3, dtype=torch.float64)
             std = torch.where(std > 0, std, torch.ones_like(std))
             record = {
                 "key": key,
@@ -216,11 +230,20 @@ class Scene(ABC):
         return affine_translation(pp.SE3(x), std, mean)
 
 
+def isotropic_std(t: torch.Tensor) -> torch.Tensor:
+    """One spread for the three axes of translations ``t (M, 3)``: the RMS of the population stds.
+
+    Scaling by it keeps a trajectory's shape (the same factor on every axis).
+    """
+    return ((t - t.mean(0)) ** 2).sum(1).mean().sqrt() / 3**0.5
+
+
 def open_scene(dataset: str, root: str | Path, scene_name: str, **options: Any) -> Scene:
     """Open ``scene_name`` of ``dataset`` (one of :data:`DATASETS`) under ``root``.
 
     Options (all datasets): ``normalize_translation`` (bool), ``translation_stats``
-    (``(mean, std)``), ``cache_dir``. 7-Scenes: ``orthonormalize``. Cambridge:
+    (``(mean, std)``), ``translation_scale`` (``"isotropic"``, default, or ``"per_axis"``),
+    ``cache_dir``. 7-Scenes: ``orthonormalize``. Cambridge:
     ``quaternion="world_to_camera" | "camera_to_world"``. RobotCar: ``size``,
     ``train_dates``, ``test_dates``. Nothing is decoded here: frames and poses are listed
     and checked, and the splits are read when first asked for.

@@ -27,7 +27,7 @@ from typing import Any
 
 import torch
 
-from geoloc.data import open_scene
+from geoloc.data import isotropic_std, open_scene
 from geoloc.data.synth import read_lookalike_frames, synthesize_scene
 from geoloc.demo.report import write_demo_report
 from geoloc.engine import evaluate, train
@@ -96,13 +96,12 @@ class DemoBudget:
 def isotropic_translation_stats(root: Path, scene: str) -> list[list[float]]:
     """Mean of the training positions and one standard deviation shared by the three axes.
 
-    One scale for all axes keeps normalized poses rigid, so relative poses (VO, eq. 3 and 4)
-    stay proper SE(3) motions; a per-axis z-score would shear them.
+    The other datasets' loaders normalize this way by default; a 7-Scenes-format scene is
+    never normalized unless given numbers, so the demo computes them here.
     """
     train = open_scene("7scenes", root, scene).raw_sequences("train")
     t = torch.cat([s.poses.tensor()[:, :3].to(torch.float64) for s in train])
-    std = float(((t - t.mean(0)) ** 2).sum(1).mean().sqrt() / 3**0.5)
-    return [t.mean(0).tolist(), [std] * 3]
+    return [t.mean(0).tolist(), [float(isotropic_std(t))] * 3]
 
 
 def demo_config(

@@ -8,7 +8,11 @@ import pytest
 import torch
 
 from geoloc.data import DatasetError, open_scene
-from geoloc.geometry import pose_errors, pose_from_translation_quaternion
+from geoloc.geometry import (
+    consecutive_relative_poses,
+    pose_errors,
+    pose_from_translation_quaternion,
+)
 from tests.data.fixtures import write_cambridge
 
 
@@ -50,6 +54,9 @@ def test_translation_normalization_round_trip(kings) -> None:
     mean, std = scene.translation_stats
     train_t = torch.cat([torch.from_numpy(truth[n][:, :3]) for n in ("seq1", "seq4")])
     torch.testing.assert_close(mean, train_t.mean(0), atol=1e-5, rtol=0)
+    # One spread for all axes (the default): the RMS of the per-axis population stds.
+    iso = train_t.double().var(0, unbiased=False).mean().sqrt()
+    torch.testing.assert_close(std, iso.expand(3), atol=1e-5, rtol=0)
     seq = scene.sequences("test")[0]
     expected = (torch.from_numpy(truth["seq2"][:, :3]) - mean) / std
     torch.testing.assert_close(seq.poses.tensor()[:, :3], expected, atol=1e-5, rtol=0)
@@ -59,6 +66,28 @@ def test_translation_normalization_round_trip(kings) -> None:
     # A second opening reads the cached numbers.
     again = open_scene("cambridge", root, "KingsCollege").translation_stats
     torch.testing.assert_close(again[1], std)
+
+
+def test_isotropic_scale_keeps_relative_poses_rigid(kings, tmp_path) -> None:
+    root, _ = kings
+    iso = open_scene("cambridge", root, "KingsCollege", cache_dir=tmp_path / "a")
+    per_axis = open_scene(
+        "cambridge", root, "KingsCollege", translation_scale="per_axis", cache_dir=tmp_path / "a"
+    )
+    raw = iso.raw_sequences("test")[0].poses.double()
+    metric = consecutive_relative_poses(raw).tensor()
+    for scene, rigid in ((iso, True), (per_axis, False)):
+        rel = consecutive_relative_poses(scene.sequences("test")[0].poses.double()).tensor()
+        torch.testing.assert_close(rel[:, 3:], metric[:, 3:], atol=1e-9, rtol=0)
+        # Rigid scaling: every relative translation shrinks by the same factor, 1 / std.
+        ratio = rel[:, :3].norm(dim=1) / metric[:, :3].norm(dim=1)
+        spread = float(ratio.max() - ratio.min())
+        assert (spread < 1e-9) is rigid, spread
+    train_t = torch.cat([s.poses.tensor()[:, :3] for s in iso.raw_sequences("train")]).double()
+    torch.testing.assert_close(per_axis.translation_stats[1], train_t.std(0))
+    assert not torch.allclose(per_axis.translation_stats[1], iso.translation_stats[1])
+    with pytest.raises(ValueError, match="translation_scale: expected 'isotropic' or 'per_axis'"):
+        open_scene("cambridge", root, "KingsCollege", translation_scale="unit")
 
 
 def test_header_is_three_lines(kings) -> None:
