@@ -109,14 +109,15 @@ def _rotation_matrix(qx, qy, qz, qw, R):
 
 
 @_jit
-def _log_quaternion(qx, qy, qz, qw, out, k, o):
+def _so3_log(qx, qy, qz, qw):
     """Rotation vector ``phi`` of a unit quaternion (hemisphere ``w >= 0``) and its angle
-    functions, into ``out[k, o : o + 7]``: ``phi, t2 = |phi|^2, cj, sin(theta), cos(theta)``.
+    functions: ``(phi_x, phi_y, phi_z, t2 = |phi|^2, cj, sin(theta), cos(theta))``.
 
     ``cj`` is the ``c`` of ``J_r^-1(phi) = I + phi^/2 + c phi^2``. With ``theta / 2 =
     atan2(s, w)``, ``s = |q_xyz|``, the half-angle cotangent is ``w / s`` and the double
     angle's sine and cosine are ``2 s w / n`` and ``(w^2 - s^2) / n``, ``n = s^2 + w^2``:
-    one ``atan2`` for everything the log and its Jacobians need.
+    one ``atan2`` for everything the log and its Jacobians need. Below the series threshold
+    the sine and cosine are unused (the series serve small angles) and returned as 0, 1.
     """
     if qw < 0:
         qx, qy, qz, qw = -qx, -qy, -qz, -qw
@@ -129,16 +130,19 @@ def _log_quaternion(qx, qy, qz, qw, out, k, o):
         ratio = math.atan2(s, qw) / s
     px, py, pz = 2.0 * qx * ratio, 2.0 * qy * ratio, 2.0 * qz * ratio
     t2 = px * px + py * py + pz * pz
-    out[k, o], out[k, o + 1], out[k, o + 2] = px, py, pz
-    out[k, o + 3] = t2
     if t2 < _SMALL2:
-        out[k, o + 4] = _J0 + t2 * (_J1 + t2 * (_J2 + t2 * _J3))
-        out[k, o + 5], out[k, o + 6] = 0.0, 1.0  # unused: the series serve small angles
-    else:
-        theta = math.sqrt(t2)
-        n = s2 + qw * qw
-        out[k, o + 4] = 1 / t2 - (qw / s) / (2 * theta)
-        out[k, o + 5], out[k, o + 6] = 2 * s * qw / n, (qw * qw - s2) / n
+        return px, py, pz, t2, _J0 + t2 * (_J1 + t2 * (_J2 + t2 * _J3)), 0.0, 1.0
+    theta = math.sqrt(t2)
+    n = s2 + qw * qw
+    return px, py, pz, t2, 1 / t2 - (qw / s) / (2 * theta), 2 * s * qw / n, (qw * qw - s2) / n
+
+
+@_jit
+def _log_quaternion(qx, qy, qz, qw, out, k, o):
+    """:func:`_so3_log` into ``out[k, o : o + 7]``."""
+    px, py, pz, t2, cj, sn, cs = _so3_log(qx, qy, qz, qw)
+    out[k, o], out[k, o + 1], out[k, o + 2], out[k, o + 3] = px, py, pz, t2
+    out[k, o + 4], out[k, o + 5], out[k, o + 6] = cj, sn, cs
 
 
 @_jit

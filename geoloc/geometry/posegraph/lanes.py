@@ -43,12 +43,7 @@ from geoloc.geometry.posegraph.fused import (
     _E1,
     _E2,
     _E3,
-    _EPS,
     _FLAGS,
-    _J0,
-    _J1,
-    _J2,
-    _J3,
     _SMALL2,
     _TINY,
     _atb,
@@ -57,6 +52,7 @@ from geoloc.geometry.posegraph.fused import (
     _qmul,
     _qrot,
     _rotation,
+    _so3_log,
 )
 from geoloc.geometry.posegraph.lm import (
     CONVERGED,
@@ -114,26 +110,8 @@ def _evaluate(X, Zi, w, N, F, par, cost):
             ex, ey, ez = _qrot(qx, qy, qz, qw, dx, dy, dz)
             tx, ty, tz = ex + Zi[z0 + m], ey + Zi[z0 + CH + m], ez + Zi[z0 + 2 * CH + m]
             eqx, eqy, eqz, eqw = _qmul(qx, qy, qz, qw, cqx, cqy, cqz, cqw)
-            # Log of the rotation (as fused._log_quaternion), then rho.
-            if eqw < 0:
-                eqx, eqy, eqz, eqw = -eqx, -eqy, -eqz, -eqw
-            s2 = eqx * eqx + eqy * eqy + eqz * eqz
-            if s2 < _EPS:
-                ratio = (1 - s2 / (3 * eqw * eqw)) / eqw
-                s = 0.0
-            else:
-                s = math.sqrt(s2)
-                ratio = math.atan2(s, eqw) / s
-            px, py, pz = 2.0 * eqx * ratio, 2.0 * eqy * ratio, 2.0 * eqz * ratio
-            t2 = px * px + py * py + pz * pz
-            if t2 < _SMALL2:
-                cj = _J0 + t2 * (_J1 + t2 * (_J2 + t2 * _J3))
-                sn, cs = 0.0, 1.0
-            else:
-                theta = math.sqrt(t2)
-                n = s2 + eqw * eqw
-                cj = 1 / t2 - (eqw / s) / (2 * theta)
-                sn, cs = 2 * s * eqw / n, (eqw * eqw - s2) / n
+            # Log of the rotation, then rho.
+            px, py, pz, t2, cj, sn, cs = _so3_log(eqx, eqy, eqz, eqw)
             ax, ay, az = py * tz - pz * ty, pz * tx - px * tz, px * ty - py * tx
             bx, by, bz = py * az - pz * ay, pz * ax - px * az, px * ay - py * ax
             rx, ry, rz = tx - 0.5 * ax + cj * bx, ty - 0.5 * ay + cj * by, tz - 0.5 * az + cj * bz
