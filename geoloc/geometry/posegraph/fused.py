@@ -146,10 +146,8 @@ def _log_quaternion(qx, qy, qz, qw, out, k, o):
 
 
 @_jit
-def _retract(X, i, delta, out):
-    """``out[i] = X[i] Exp(delta[i])``."""
-    rx, ry, rz = delta[i, 0], delta[i, 1], delta[i, 2]
-    px, py, pz = delta[i, 3], delta[i, 4], delta[i, 5]
+def _compose_exp(tx, ty, tz, qx, qy, qz, qw, rx, ry, rz, px, py, pz):
+    """``[t, q] Exp([rho, phi])`` (full SE(3) exponential), as 7 scalars ``t', q'``."""
     t2 = px * px + py * py + pz * pz
     h2 = 0.25 * t2
     if t2 < _SMALL2:
@@ -167,11 +165,26 @@ def _retract(X, i, delta, out):
     ux, uy, uz = py * rz - pz * ry, pz * rx - px * rz, px * ry - py * rx  # phi x rho
     vx, vy, vz = py * uz - pz * uy, pz * ux - px * uz, px * uy - py * ux
     ex, ey, ez = rx + a * ux + b * vx, ry + a * uy + b * vy, rz + a * uz + b * vz
-    qx, qy, qz, qw = X[i, 3], X[i, 4], X[i, 5], X[i, 6]
     sx, sy, sz = _qrot(qx, qy, qz, qw, ex, ey, ez)
-    out[i, 0], out[i, 1], out[i, 2] = X[i, 0] + sx, X[i, 1] + sy, X[i, 2] + sz
     fx, fy, fz, fw = _qmul(qx, qy, qz, qw, 0.5 * px * sinc, 0.5 * py * sinc, 0.5 * pz * sinc, cos)
-    out[i, 3], out[i, 4], out[i, 5], out[i, 6] = fx, fy, fz, fw
+    return tx + sx, ty + sy, tz + sz, fx, fy, fz, fw
+
+
+@_jit
+def _retract(X, i, delta, out):
+    """``out[i] = X[i] Exp(delta[i])``."""
+    (
+        out[i, 0],
+        out[i, 1],
+        out[i, 2],
+        out[i, 3],
+        out[i, 4],
+        out[i, 5],
+        out[i, 6],
+    ) = _compose_exp(
+        X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6],
+        delta[i, 0], delta[i, 1], delta[i, 2], delta[i, 3], delta[i, 4], delta[i, 5],
+    )  # fmt: skip
 
 
 @_jit

@@ -27,10 +27,6 @@ import numpy as np
 from numba import njit
 
 from geoloc.geometry.posegraph.fused import (
-    _A0,
-    _A1,
-    _A2,
-    _A3,
     _B0,
     _B1,
     _B2,
@@ -48,6 +44,7 @@ from geoloc.geometry.posegraph.fused import (
     _TINY,
     _atb,
     _atv,
+    _compose_exp,
     _mul,
     _qmul,
     _qrot,
@@ -386,40 +383,20 @@ def _retract(X, x, N, Xn):
     for i in range(N):
         xo, do = i * 7 * CH, i * 6 * CH
         for m in range(CH):
-            rx, ry, rz = x[do + m], x[do + CH + m], x[do + 2 * CH + m]
-            px, py, pz = x[do + 3 * CH + m], x[do + 4 * CH + m], x[do + 5 * CH + m]
-            t2 = px * px + py * py + pz * pz
-            h2 = 0.25 * t2
-            if t2 < _SMALL2:
-                a = _A0 + t2 * (_A1 + t2 * (_A2 + t2 * _A3))
-                b = _B0 + t2 * (_B1 + t2 * (_B2 + t2 * _B3))
-                sinc = 1 - h2 / 6 * (1 - h2 / 20 * (1 - h2 / 42))
-                cos = 1 - h2 / 2 * (1 - h2 / 12 * (1 - h2 / 30))
-            else:
-                theta = math.sqrt(t2)
-                half = 0.5 * theta
-                sh, cos = math.sin(half), math.cos(half)
-                a = 2 * sh * sh / t2
-                b = (theta - 2 * sh * cos) / (theta * t2)
-                sinc = sh / half
-            ux, uy, uz = py * rz - pz * ry, pz * rx - px * rz, px * ry - py * rx
-            vx, vy, vz = py * uz - pz * uy, pz * ux - px * uz, px * uy - py * ux
-            ex, ey, ez = rx + a * ux + b * vx, ry + a * uy + b * vy, rz + a * uz + b * vz
-            qx, qy, qz, qw = (
-                X[xo + 3 * CH + m],
-                X[xo + 4 * CH + m],
-                X[xo + 5 * CH + m],
-                X[xo + 6 * CH + m],
-            )
-            sx, sy, sz = _qrot(qx, qy, qz, qw, ex, ey, ez)
-            Xn[xo + m] = X[xo + m] + sx
-            Xn[xo + CH + m] = X[xo + CH + m] + sy
-            Xn[xo + 2 * CH + m] = X[xo + 2 * CH + m] + sz
-            fx, fy, fz, fw = _qmul(
-                qx, qy, qz, qw, 0.5 * px * sinc, 0.5 * py * sinc, 0.5 * pz * sinc, cos
-            )
-            Xn[xo + 3 * CH + m], Xn[xo + 4 * CH + m] = fx, fy
-            Xn[xo + 5 * CH + m], Xn[xo + 6 * CH + m] = fz, fw
+            (
+                Xn[xo + m],
+                Xn[xo + CH + m],
+                Xn[xo + 2 * CH + m],
+                Xn[xo + 3 * CH + m],
+                Xn[xo + 4 * CH + m],
+                Xn[xo + 5 * CH + m],
+                Xn[xo + 6 * CH + m],
+            ) = _compose_exp(
+                X[xo + m], X[xo + CH + m], X[xo + 2 * CH + m],
+                X[xo + 3 * CH + m], X[xo + 4 * CH + m], X[xo + 5 * CH + m], X[xo + 6 * CH + m],
+                x[do + m], x[do + CH + m], x[do + 2 * CH + m],
+                x[do + 3 * CH + m], x[do + 4 * CH + m], x[do + 5 * CH + m],
+            )  # fmt: skip
 
 
 @_jit
