@@ -4,9 +4,10 @@ Each seed renders its own synthetic scene and trains every method with the same 
 (``geoloc.demo.DemoBudget``), into ``OUT/seedN`` (a ``geoloc demo`` folder each). The last
 line printed is one JSON object: ``{"seeds": [...], "methods": {name: {"median_translation_m":
 [...], ...}}, "full_over_posenet": r, "full_over_basic": r, "content_over_basic": r, ...,
-"lookalike": {ratio: r, ...}}``; each ratio is the mean over seeds of the ratio of median
-translation errors, over all test frames, and under ``lookalike`` over the frames that look
-into one of the scene's two identical alcoves.
+"tours": {ratio: r, ...}, "walks": {...}, "lookalike_frames": {...}}``; each ratio is the
+mean over seeds of the ratio of median translation errors, over all test frames, and under
+``tours`` / ``walks`` / ``lookalike_frames`` over the test sequences that tour the room, those
+that are look-alike walks, and the frames that look into one of the two identical alcoves.
 
     .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
     .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
@@ -22,17 +23,19 @@ import tempfile
 import time
 from pathlib import Path
 
-from geoloc.data.synth import read_lookalike_frames
-from geoloc.demo import DemoBudget, ablation_summary, lookalike_results, run_demo
+from geoloc.data.synth import read_lookalike_frames, read_sequence_plans
+from geoloc.demo import SUBSETS, DemoBudget, ablation_summary, run_demo, subset_results
 
 
 def _log(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def _seed_lookalike(seed_dir: Path, results: dict) -> dict:
-    frames = read_lookalike_frames(seed_dir / "scene" / "synth")
-    return lookalike_results(seed_dir, list(results), frames)
+def _seed_subsets(seed_dir: Path, results: dict) -> dict:
+    scene = seed_dir / "scene" / "synth"
+    return subset_results(
+        seed_dir, list(results), read_lookalike_frames(scene), read_sequence_plans(scene)
+    )
 
 
 def main() -> int:
@@ -50,7 +53,7 @@ def main() -> int:
     if args.steps is not None:
         budget = dataclasses.replace(budget, steps=args.steps)
     out = args.summarize or args.out or Path(tempfile.mkdtemp(prefix="geoloc-ablation-"))
-    results, lookalike = [], []
+    results, subsets = [], []
     for seed in args.seeds:
         seed_dir = out / f"seed{seed}"
         if args.summarize:
@@ -59,15 +62,18 @@ def main() -> int:
             _log(f"[ablation] seed {seed}")
             seed_results = run_demo(seed_dir, seed=seed, budget=budget, progress=False, log=_log)
         results.append(seed_results)
-        lookalike.append(_seed_lookalike(seed_dir, seed_results))
-    summary = ablation_summary(results, lookalike)
+        subsets.append(_seed_subsets(seed_dir, seed_results))
+    summary = ablation_summary(results, subsets)
     line = {
         "seeds": args.seeds,
         "steps": None if args.summarize else budget.steps,
         "methods": summary["methods"],
         **{name: r["mean"] for name, r in summary["ratios"].items()},
         "per_seed_ratios": {name: r["per_seed"] for name, r in summary["ratios"].items()},
-        "lookalike": {name: r["mean"] for name, r in summary["lookalike_ratios"].items()},
+        **{
+            subset: {name: r["mean"] for name, r in summary["subset_ratios"][subset].items()}
+            for subset in SUBSETS
+        },
         "wall_s": time.perf_counter() - started,
         "out": str(out),
     }

@@ -54,6 +54,12 @@ def _add_synth(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-seqs", type=int, help="training sequences (default 4)")
     p.add_argument("--test-seqs", type=int, help="test sequences (default 2)")
     p.add_argument("--val-seqs", type=int, help="validation sequences, in ValSplit.txt (default 1)")
+    for split in ("train", "test", "val"):
+        p.add_argument(
+            f"--{split}-walks",
+            type=int,
+            help=f"how many {split} sequences (the last) are look-alike walks (default 0)",
+        )
     p.add_argument("--frames", type=int, help="frames per sequence (default 400)")
     p.add_argument("--step", type=float, dest="step_m", help="metres per frame (default 0.03)")
     p.add_argument("--turn", type=float, dest="turn_deg", help="degrees per frame (default 2.5)")

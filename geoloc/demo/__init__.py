@@ -4,16 +4,25 @@ Which function to use: :func:`run_demo` (one seed, writes a report);
 :func:`ablation_summary` (ratios between methods, as ``benchmarks/ablation.py`` prints).
 """
 
-from geoloc.demo.pipeline import DEMO_METHODS, DemoBudget, DemoMethod, demo_config, run_demo
-from geoloc.demo.report import ablation_summary, lookalike_results, write_demo_report
+from geoloc.demo.pipeline import (
+    DEMO_METHODS,
+    DEMO_SCENE,
+    DemoBudget,
+    DemoMethod,
+    demo_config,
+    run_demo,
+)
+from geoloc.demo.report import SUBSETS, ablation_summary, subset_results, write_demo_report
 
 __all__ = [
     "DEMO_METHODS",
+    "DEMO_SCENE",
+    "SUBSETS",
     "DemoBudget",
     "DemoMethod",
     "ablation_summary",
     "demo_config",
-    "lookalike_results",
     "run_demo",
+    "subset_results",
     "write_demo_report",
 ]

@@ -8,8 +8,9 @@ test-time PGO) and writes ``OUT/report.md`` and ``OUT/results.json``.
 
 ``OUT/`` receives ``scene/`` (the rendered scene), ``runs/METHOD/`` (checkpoints, logs),
 ``eval/METHOD/`` (each method's metrics.json, predictions, plots, report), ``plots/``
-(trajectories and error CDFs side by side), ``results.json`` (method name -> metrics.json)
-and ``report.md``.
+(trajectories and error CDFs side by side), ``results.json`` (method name -> metrics.json),
+``subsets.json`` (method name -> errors on the tours, the look-alike walks and the look-alike
+frames) and ``report.md``.
 
 Which function to use: :func:`run_demo`; ``geoloc demo`` calls it, ``benchmarks/ablation.py``
 runs it over several seeds.
@@ -28,13 +29,13 @@ from typing import Any
 import torch
 
 from geoloc.data import isotropic_std, open_scene
-from geoloc.data.synth import read_lookalike_frames, synthesize_scene
+from geoloc.data.synth import read_lookalike_frames, read_sequence_plans, synthesize_scene
 from geoloc.demo.report import write_demo_report
 from geoloc.engine import evaluate, train
 from geoloc.engine.config import Config, config_from_dict
 from geoloc.engine.rundir import write_json
 
-__all__ = ["DEMO_METHODS", "DemoBudget", "DemoMethod", "demo_config", "run_demo"]
+__all__ = ["DEMO_METHODS", "DEMO_SCENE", "DemoBudget", "DemoMethod", "demo_config", "run_demo"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,19 @@ DEMO_METHODS: tuple[DemoMethod, ...] = (
     DemoMethod("lsg-full", "lsg", "full", pgo=True),
     DemoMethod("lsg-full-nopgo", "lsg", "full", trains=False, weights_of="lsg-full"),
 )
+
+
+DEMO_SCENE: dict[str, Any] = {
+    "train_seqs": 6,
+    "train_walks": 2,
+    "val_seqs": 2,
+    "val_walks": 1,
+    "test_seqs": 4,
+    "test_walks": 2,
+}
+"""The demo scene's sequences (:class:`~geoloc.data.synth.SynthConfig` fields): in each split
+tours of the whole room and look-alike walks along the far wall, whose glances into the two
+identical alcoves make up 10-27 % of their frames (a tour's: 5-10 %)."""
 
 
 @dataclass(frozen=True)
@@ -90,7 +104,7 @@ class DemoBudget:
     gamma: float = 0.0
     joint_beta: float = 0.0
     joint_gamma: float = 3.0
-    synth: dict[str, Any] = field(default_factory=dict)
+    synth: dict[str, Any] = field(default_factory=lambda: dict(DEMO_SCENE))
 
 
 def isotropic_translation_stats(root: Path, scene: str) -> list[list[float]]:
@@ -229,6 +243,7 @@ def run_demo(
         timings=timings,
         scene_meta=scene_meta,
         lookalike=read_lookalike_frames(scene_dir),
+        plans=read_sequence_plans(scene_dir),
         budget=budget.__dict__,
         seed=seed,
         total_s=time.perf_counter() - started,

@@ -1,9 +1,11 @@
 """The demo's report: paper-style tables, side-by-side plots and the ratios between methods.
 
 Errors are re-read from each method's written TUM files (``eval/METHOD/predictions`` against
-``eval/METHOD/ground_truth``), so the tables describe exactly what was written. "Look-alike
-frames" are the frames that ``scene.json`` lists as looking into one of the two identical
-alcoves: a single image cannot tell which alcove it sees, a sequence can.
+``eval/METHOD/ground_truth``), so the tables describe exactly what was written. Besides all
+test frames, every table and ratio is also given on three subsets (:data:`SUBSETS`): the
+test sequences that are tours of the room, those that are look-alike walks along the far
+wall, and the "look-alike frames" that ``scene.json`` lists as looking into one of the two
+identical alcoves: a single image cannot tell which alcove it sees, a sequence can.
 """
 
 from __future__ import annotations
@@ -23,9 +25,10 @@ from geoloc.geometry import error_summary, pose_errors
 
 __all__ = [
     "RATIOS",
+    "SUBSETS",
     "ablation_summary",
     "lookalike_frames",
-    "lookalike_results",
+    "subset_results",
     "write_demo_report",
 ]
 
@@ -38,6 +41,13 @@ RATIOS = {
     "pgo_over_nopgo": ("lsg-full", "lsg-full-nopgo"),
 }
 """Ratio name -> (numerator, denominator) methods, compared by median translation error."""
+
+SUBSETS = {
+    "tours": "tour sequences",
+    "walks": "look-alike walks",
+    "lookalike_frames": "look-alike frames",
+}
+"""Subset of the test frames -> its name in the report."""
 
 _PAPER = (
     "For context, the paper's 7-Scenes averages (median): PoseNet17 0.23 m, 8.12 deg; "
@@ -77,24 +87,49 @@ def _errors(eval_dir: Path) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def _lookalike_summary(errs: dict[str, dict[str, np.ndarray]], lookalike: dict) -> dict | None:
-    t, r = [], []
-    for seq, e in errs.items():
-        mask = np.isin(e["stamps"], lookalike_frames(lookalike, seq))
-        t.append(e["t_err"][mask])
-        r.append(e["r_err"][mask])
-    t_all, r_all = np.concatenate(t), np.concatenate(r)
-    if t_all.size == 0:
-        return None
-    return error_summary(torch.from_numpy(t_all), torch.from_numpy(r_all))
+def _subset_masks(
+    sequence: str, stamps: np.ndarray, lookalike: dict, plans: dict[str, str]
+) -> dict[str, np.ndarray]:
+    plan = plans.get(sequence, "tour")
+    return {
+        "tours": np.full(stamps.shape, plan == "tour"),
+        "walks": np.full(stamps.shape, plan == "walk"),
+        "lookalike_frames": np.isin(stamps, lookalike_frames(lookalike, sequence)),
+    }
 
 
-def lookalike_results(
-    out: str | os.PathLike, methods: list[str], lookalike: dict[str, dict[str, list[int]]]
+def _subset_summaries(
+    errs: dict[str, dict[str, np.ndarray]], lookalike: dict, plans: dict[str, str]
 ) -> dict[str, dict[str, Any] | None]:
-    """Per method, the error summary of the look-alike frames of its written predictions."""
+    """Per subset, the error summary of its frames (``None`` when it has none)."""
+    t: dict[str, list[np.ndarray]] = {name: [] for name in SUBSETS}
+    r: dict[str, list[np.ndarray]] = {name: [] for name in SUBSETS}
+    for seq, e in errs.items():
+        for name, mask in _subset_masks(seq, e["stamps"], lookalike, plans).items():
+            t[name].append(e["t_err"][mask])
+            r[name].append(e["r_err"][mask])
+    out: dict[str, dict[str, Any] | None] = {}
+    for name in SUBSETS:
+        t_all, r_all = np.concatenate(t[name]), np.concatenate(r[name])
+        out[name] = (
+            error_summary(torch.from_numpy(t_all), torch.from_numpy(r_all)) if t_all.size else None
+        )
+    return out
+
+
+def subset_results(
+    out: str | os.PathLike,
+    methods: list[str],
+    lookalike: dict[str, dict[str, list[int]]],
+    plans: dict[str, str],
+) -> dict[str, dict[str, dict[str, Any] | None]]:
+    """Per method, per subset of :data:`SUBSETS`, the error summary of its written predictions.
+
+    ``lookalike`` and ``plans`` are :func:`geoloc.data.synth.read_lookalike_frames` and
+    :func:`geoloc.data.synth.read_sequence_plans` of the scene.
+    """
     out = Path(out)
-    return {m: _lookalike_summary(_errors(out / "eval" / m), lookalike) for m in methods}
+    return {m: _subset_summaries(_errors(out / "eval" / m), lookalike, plans) for m in methods}
 
 
 def _fmt(m: dict[str, Any] | None, kind: str) -> str:
@@ -153,12 +188,13 @@ def _ratios(results: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def ablation_summary(
-    results: list[dict[str, Any]], lookalike: list[dict[str, Any]] | None = None
+    results: list[dict[str, Any]],
+    subsets: list[dict[str, dict[str, Any]]] | None = None,
 ) -> dict[str, Any]:
     """Per method, the median errors of each seed; per ratio, its value per seed and the mean.
 
-    ``lookalike`` (one :func:`lookalike_results` per seed) adds the same ratios computed on
-    the look-alike frames alone, under ``lookalike_ratios``.
+    ``subsets`` (one :func:`subset_results` per seed) adds, under ``subset_ratios``, the same
+    ratios computed on each subset of :data:`SUBSETS` alone.
     """
     methods = sorted({m for r in results for m in r})
     per_method = {
@@ -168,9 +204,12 @@ def ablation_summary(
         }
         for m in methods
     }
-    summary = {"methods": per_method, "ratios": _ratios(results)}
-    if lookalike is not None:
-        summary["lookalike_ratios"] = _ratios(lookalike)
+    summary: dict[str, Any] = {"methods": per_method, "ratios": _ratios(results)}
+    if subsets is not None:
+        summary["subset_ratios"] = {
+            name: _ratios([{m: per.get(name) for m, per in seed.items()} for seed in subsets])
+            for name in SUBSETS
+        }
     return summary
 
 
@@ -181,20 +220,30 @@ def write_demo_report(
     timings: dict[str, dict[str, float]],
     scene_meta: dict[str, Any],
     lookalike: dict[str, dict[str, list[int]]],
+    plans: dict[str, str],
     budget: dict[str, Any],
     seed: int,
     total_s: float,
 ) -> Path:
-    """Write ``out/report.md`` and ``out/plots/*.png``; returns the report's path."""
+    """Write ``out/report.md``, ``out/subsets.json`` (:func:`subset_results`) and
+    ``out/plots/*.png``; returns the report's path."""
     out = Path(out)
     errs = {name: _errors(out / "eval" / name) for name in results}
-    looks = {name: _lookalike_summary(e, lookalike) for name, e in errs.items()}
-    write_json(out / "lookalike.json", looks)
+    subsets = {name: _subset_summaries(e, lookalike, plans) for name, e in errs.items()}
+    write_json(out / "subsets.json", subsets)
     sequences = sorted(next(iter(errs.values())))
-    # The sequence with the most look-alike frames shows the point of the paper best.
-    showcase = max(sequences, key=lambda s: lookalike_frames(lookalike, s).size)
+    # Of the tours and of the walks, the sequence with the most look-alike frames shows the
+    # point of the paper best.
+    showcase = [
+        max(group, key=lambda s: lookalike_frames(lookalike, s).size)
+        for plan in ("tour", "walk")
+        if (group := [s for s in sequences if plans.get(s, "tour") == plan])
+    ]
     plots = [
-        _plot_trajectories(out / "plots" / f"trajectories_{showcase}.png", errs, showcase),
+        *(
+            _plot_trajectories(out / "plots" / f"trajectories_{seq}.png", errs, seq)
+            for seq in showcase
+        ),
         plot_cdf(
             out / "plots" / "cdf.png",
             {
@@ -208,14 +257,18 @@ def write_demo_report(
         ),
     ]
     cfg = scene_meta["config"]
-    summary = ablation_summary([results], [looks])
+    splits = scene_meta["splits"]
+    walks = {split: sum(plans.get(s) == "walk" for s in seqs) for split, seqs in splits.items()}
+    summary = ablation_summary([results], [subsets])
     lines = [
         "# geoloc demo: sequence enhancement on a synthetic scene",
         "",
         f"Scene: `geoloc synth` seed {seed}, {cfg['size'][0]}x{cfg['size'][1]}, "
-        f"{len(scene_meta['splits']['train'])} train / {len(scene_meta['splits'].get('val', []))} "
-        f"val / {len(scene_meta['splits']['test'])} test sequences of {cfg['frames']} frames, "
-        f"hard cases {scene_meta['hard_cases']}.",
+        + ", ".join(
+            f"{len(splits.get(split, []))} {split} ({walks.get(split, 0)} look-alike walks)"
+            for split in ("train", "val", "test")
+        )
+        + f" sequences of {cfg['frames']} frames, hard cases {scene_meta['hard_cases']}.",
         f"Budget, the same for every method: {budget['steps']} Adam steps of "
         f"{budget['clips_per_step']} clips x {budget['clip_frames']} frames "
         f"(PoseNet: as many single frames), {budget['backbone']} at width {budget['width']}, "
@@ -224,34 +277,41 @@ def write_demo_report(
         f"(SeqRelocNet full: {budget['joint_beta']} / {budget['joint_gamma']}). "
         f"Total wall time {total_s / 60:.1f} min (scene rendering {timings['scene']['render_s']:.0f} s).",
         "",
-        "## Comparison (median and mean over all test frames; look-alike frames separately)",
+        "## Comparison (median and mean over all test frames; median over each subset)",
         "",
-        "| method | median | mean | median, look-alike frames | 10cm_10deg | train | eval |",
-        "|---|---|---|---|---|---|---|",
+        "| method | median | mean | "
+        + " | ".join(f"median, {label}" for label in SUBSETS.values())
+        + " | 10cm_10deg | train | eval |",
+        "|---|---|---|" + "---|" * len(SUBSETS) + "---|---|---|",
     ]
     for name, m in results.items():
         t = timings.get(name, {})
+        cells = [_fmt(subsets[name][subset], "median") for subset in SUBSETS]
         lines.append(
-            f"| {name} | {_fmt(m, 'median')} | {_fmt(m, 'mean')} | {_fmt(looks[name], 'median')} | "
+            f"| {name} | {_fmt(m, 'median')} | {_fmt(m, 'mean')} | " + " | ".join(cells) + " | "
             f"{m['recall'].get('10cm_10deg', float('nan')):.2f} | {t.get('train_s', 0):.0f} s | "
             f"{t.get('eval_s', 0):.0f} s |"
         )
     lines += ["", "## Per test sequence (median translation, rotation)", ""]
-    lines.append("| method | " + " | ".join(sequences) + " |")
+    lines.append(
+        "| method | " + " | ".join(f"{s} ({plans.get(s, 'tour')})" for s in sequences) + " |"
+    )
     lines.append("|---|" + "---|" * len(sequences))
     for name, m in results.items():
         cells = [_fmt(m["sequences"][s], "median") for s in sequences]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "## Ratios of median translation error (all test frames; look-alike frames)",
+        "## Ratios of median translation error (all test frames; each subset)",
         "",
     ]
     for name, r in summary["ratios"].items():
         num, den = RATIOS[name]
-        look = summary["lookalike_ratios"].get(name)
-        look_text = f"{look['mean']:.3f}" if look else "n/a"
-        lines.append(f"- `{name}` ({num} / {den}): {r['mean']:.3f}; look-alike frames {look_text}")
+        parts = []
+        for subset, label in SUBSETS.items():
+            ratio = summary["subset_ratios"][subset].get(name)
+            parts.append(f"{label} {ratio['mean']:.3f}" if ratio else f"{label} n/a")
+        lines.append(f"- `{name}` ({num} / {den}): {r['mean']:.3f}; " + "; ".join(parts))
     lines += ["", _PAPER, "", "## Plots", ""]
     lines += [f"![{p.stem}](plots/{p.name})" for p in plots]
     lines += [

@@ -22,6 +22,8 @@ def test_synth_writes_scene(tmp_path: Path, capsys) -> None:
         "0.05",
         "--glance-speed",
         "3",
+        "--test-walks",
+        "1",
     ]
     assert main([*args, *extra]) == 0
     root = tmp_path / "demo"
@@ -30,6 +32,7 @@ def test_synth_writes_scene(tmp_path: Path, capsys) -> None:
     assert config["seed"] == 3 and config["size"] == [32, 24] and config["frames"] == 2
     assert config["lookalike"] is False and config["textureless_strength"] == 0.25
     assert config["val_seqs"] == 0 and config["texel_m"] == 0.05 and config["glance_speed"] == 3.0
+    assert config["test_walks"] == 1 and config["train_walks"] == 0
     assert sorted(p.name for p in (root / "seq-02").iterdir())[0] == "frame-000000.color.png"
 
 

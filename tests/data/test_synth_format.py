@@ -20,13 +20,16 @@ from geoloc.data.synth import (
     camera_path,
     format_pose,
     read_lookalike_frames,
+    read_sequence_plans,
     synthesize_scene,
 )
 from geoloc.data.synth import writer as synth_writer
 from geoloc.data.synth.paths import FILE_FROM_SCENE
 from geoloc.geometry import compose, pose_to_matrix
 
-TINY = dict(size=(32, 24), train_seqs=2, test_seqs=1, val_seqs=1, frames=5, texel_m=0.05)
+TINY = dict(
+    size=(32, 24), train_seqs=2, test_seqs=1, val_seqs=1, train_walks=1, frames=5, texel_m=0.05
+)
 _NUMBER = r"-?\d\.\d{7}e[+-]\d{3}"
 _POSE_LINE = re.compile(rf"^(?:{_NUMBER}\t){{4}}$")
 
@@ -122,7 +125,7 @@ def test_png_formats(scene_dir: Path) -> None:
 
 
 def test_depth_beyond_range_is_invalid(tmp_path: Path) -> None:
-    config = {**TINY, "train_seqs": 1, "test_seqs": 0, "val_seqs": 0, "frames": 3}
+    config = {**TINY, "train_seqs": 1, "train_walks": 0, "test_seqs": 0, "val_seqs": 0, "frames": 3}
     full = synthesize_scene(tmp_path, name="full", **config)
     cut = synthesize_scene(tmp_path, name="cut", depth_max_m=2.5, **config)
     for i in range(3):
@@ -150,6 +153,33 @@ def test_scene_json(scene_dir: Path) -> None:
     }
     assert meta["splits"] == {"train": ["seq-01", "seq-02"], "test": ["seq-03"], "val": ["seq-04"]}
     assert set(meta["lookalike"]["views"]) == {"seq-01", "seq-02", "seq-03", "seq-04"}
+    assert meta["plans"] == {"seq-01": "tour", "seq-02": "walk", "seq-03": "tour", "seq-04": "tour"}
+
+
+def test_plans_number_walks_last_in_each_split() -> None:
+    config = SynthConfig(
+        train_seqs=3, train_walks=1, test_seqs=2, test_walks=2, val_seqs=2, val_walks=0
+    )
+    assert [config.plan(n) for n in range(1, 8)] == [
+        "tour", "tour", "walk", "walk", "walk", "tour", "tour"
+    ]  # fmt: skip
+    for bad in (0, 8):
+        with pytest.raises(ValueError, match=f"sequence: expected 1..7, got {bad}"):
+            config.plan(bad)
+
+
+def test_read_sequence_plans(scene_dir: Path, tmp_path: Path) -> None:
+    assert read_sequence_plans(scene_dir) == {
+        "seq-01": "tour", "seq-02": "walk", "seq-03": "tour", "seq-04": "tour"
+    }  # fmt: skip
+    meta = json.loads((scene_dir / "scene.json").read_text())
+    del meta["plans"]  # written before look-alike walks existed: every sequence is a tour
+    (tmp_path / "scene.json").write_text(json.dumps(meta))
+    assert set(read_sequence_plans(tmp_path).values()) == {"tour"}
+    meta["plans"] = {"seq-01": "stroll"}
+    (tmp_path / "scene.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"scene\.json: not a geoloc synth.*stroll"):
+        read_sequence_plans(tmp_path)
 
 
 def test_seven_scenes_loader_reads_it(scene_dir: Path) -> None:
@@ -215,6 +245,8 @@ def test_failure_leaves_nothing_behind(tmp_path: Path, monkeypatch) -> None:
         ("depth_max_m", 70.0),
         ("png_compression", 10),
         ("train_seqs", -1),
+        ("train_walks", 3),
+        ("val_walks", -1),
     ],
 )
 def test_bad_options_are_named(tmp_path: Path, option: str, value: object) -> None:

@@ -71,8 +71,8 @@ def _look(position, yaw_deg: float, pitch_deg: float = 0.0, roll_deg: float = 0.
 
 
 def test_poses_are_rotations_inside_the_free_space() -> None:
-    config = SynthConfig(frames=300)
-    for number in (1, 2):
+    config = SynthConfig(frames=300, train_seqs=2, train_walks=1)
+    for number in (1, 2):  # a tour and a look-alike walk
         T = pose_to_matrix(camera_path(config, number))
         R = T[:, :3, :3]
         eye = torch.eye(3, dtype=T.dtype).expand_as(R)

@@ -90,18 +90,32 @@ def test_lookalike_strength_and_switch() -> None:
 
 def test_sequence_disambiguates_lookalike_visits(tmp_path: Path) -> None:
     root = synthesize_scene(
-        tmp_path, size=(32, 24), train_seqs=2, test_seqs=0, val_seqs=0, texel_m=0.05
+        tmp_path,
+        size=(32, 24),
+        train_seqs=3,
+        train_walks=1,
+        test_seqs=0,
+        val_seqs=0,
+        texel_m=0.05,
     )
     meta = json.loads((root / "scene.json").read_text())["lookalike"]
-    assert meta["sequences_passing"] == ["seq-01", "seq-02"]
+    assert meta["sequences_passing"] == ["seq-01", "seq-02", "seq-03"]
+    share = {
+        seq: sum(last - first + 1 for spans in runs.values() for first, last in spans) / 400
+        for seq, runs in meta["views"].items()
+    }
+    # a tour glances into each alcove once a round; the walk (seq-03) again and again
+    assert max(share["seq-01"], share["seq-02"]) < 0.1
+    assert share["seq-03"] > 0.15
     before = {"A": [], "B": []}
     for seq, runs in meta["views"].items():
         for name, spans in runs.items():
             lengths = [last - first + 1 for first, last in spans]
-            # each sequence glances into each alcove (dwell 3 + turning in and out) ...
-            assert max(lengths, default=0) >= 6, f"{seq} should look into alcove {name}"
+            # each tour glances into each alcove (dwell 3 + turning in and out) ...
+            if seq != "seq-03":
+                assert max(lengths, default=0) >= 6, f"{seq} should look into alcove {name}"
             # ... briefly: a clip a little longer than the glance always sees its lead-in
-            assert max(lengths) <= 16
+            assert max(lengths, default=0) <= 16
             for first, _ in spans:
                 if first >= 8:
                     path = root / seq / f"frame-{first - 8:06d}.color.png"

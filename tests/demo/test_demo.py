@@ -12,7 +12,15 @@ TINY = DemoBudget(
     width=0.0625,
     shorter_side=32,
     fc_hidden=16,
-    synth={"frames": 24, "size": (64, 48), "train_seqs": 2, "test_seqs": 1, "val_seqs": 1},
+    synth={
+        "frames": 24,
+        "size": (64, 48),
+        "train_seqs": 2,
+        "train_walks": 1,
+        "test_seqs": 2,
+        "test_walks": 1,
+        "val_seqs": 1,
+    },
 )
 
 
@@ -33,15 +41,24 @@ def test_every_method_is_trained_evaluated_and_reported(demo_out):
     for name in names:
         metrics = json.loads((out / "eval" / name / "metrics.json").read_text())
         assert on_disk[name]["median_translation_m"] == metrics["median_translation_m"]
-        assert metrics["frames"] == 24  # every test frame once
+        assert metrics["frames"] == 48  # every test frame once
     report = (out / "report.md").read_text()
     for name in names:
         assert f"| {name} |" in report
     assert "full_over_posenet" in report
-    looks = json.loads((out / "lookalike.json").read_text())
-    assert list(looks) == names
+    assert "seq-03 (tour)" in report and "seq-04 (walk)" in report
+    subsets = json.loads((out / "subsets.json").read_text())
+    assert list(subsets) == names
+    for name in names:
+        # the tour and the walk each hold one of the two test sequences
+        assert subsets[name]["tours"]["frames"] == subsets[name]["walks"]["frames"] == 24
+        sequences = results[name]["sequences"]
+        assert subsets[name]["walks"]["median_translation_m"] == pytest.approx(
+            sequences["seq-04"]["median_translation_m"]
+        )
     assert (out / "plots" / "cdf.png").stat().st_size > 0
-    assert any(p.name.startswith("trajectories_") for p in (out / "plots").iterdir())
+    trajectories = {p.name for p in (out / "plots").iterdir() if p.name.startswith("traj")}
+    assert trajectories == {"trajectories_seq-03.png", "trajectories_seq-04.png"}
     assert any("report" in line for line in lines)
 
 
@@ -81,5 +98,10 @@ def test_ablation_summary_ratios():
     assert s["ratios"]["full_over_posenet"]["per_seed"] == [0.5, 0.25]
     assert s["ratios"]["full_over_posenet"]["mean"] == pytest.approx(0.375)
     assert "full_over_basic" not in s["ratios"]
-    s = ablation_summary([a, b], [a, {"lsg-full": None, "posenet": None}])
-    assert s["lookalike_ratios"]["full_over_posenet"]["per_seed"] == [0.5]
+    subsets = [
+        {"lsg-full": {"walks": a["lsg-full"], "tours": None}, "posenet": {"walks": a["posenet"]}},
+        {"lsg-full": {"walks": None}, "posenet": {"walks": b["posenet"]}},
+    ]
+    s = ablation_summary([a, b], subsets)
+    assert s["subset_ratios"]["walks"]["full_over_posenet"]["per_seed"] == [0.5]
+    assert s["subset_ratios"]["tours"] == {} and s["subset_ratios"]["lookalike_frames"] == {}

@@ -11,19 +11,22 @@ gives bit-identical files.
 The room has the hard cases the paper names, each with a switch and a strength:
 texture-less surfaces, highly repetitive textures (bricks, stairs) and two look-alike
 alcoves that render the same image from corresponding spots but are reached along
-different paths (``scene.json`` lists the frames that look into one).
+different paths (``scene.json`` lists the frames that look into one). Sequences are tours
+of the room or, as many as asked for, look-alike walks that glance into the alcoves again
+and again.
 
 Which function to use:
 
 - write a scene (what ``geoloc synth`` and ``geoloc demo`` call): :func:`synthesize_scene`
 - its options: :class:`SynthConfig`; intrinsics: :func:`intrinsics_matrix`
-- which frames look into a look-alike alcove (to score them apart): :func:`read_lookalike_frames`
+- which frames look into a look-alike alcove (to score them apart): :func:`read_lookalike_frames`;
+  which sequences are tours and which look-alike walks: :func:`read_sequence_plans`
 - render single views (tests, notebooks): :func:`build_scene`, :class:`Renderer`,
   :func:`camera_path`
 """
 
 from geoloc.data.synth.config import SynthConfig, intrinsics_matrix
-from geoloc.data.synth.metadata import read_lookalike_frames
+from geoloc.data.synth.metadata import read_lookalike_frames, read_sequence_plans
 from geoloc.data.synth.paths import camera_path
 from geoloc.data.synth.render import Frame, Renderer
 from geoloc.data.synth.scene import Room, build_scene
@@ -40,5 +43,6 @@ __all__ = [
     "format_pose",
     "intrinsics_matrix",
     "read_lookalike_frames",
+    "read_sequence_plans",
     "synthesize_scene",
 ]

@@ -43,6 +43,12 @@ class SynthConfig:
       turning in and out ``glance_speed`` times faster than elsewhere (the ambiguous run
       is then about ``lookalike_dwell + 7`` frames at speed 2, ``+ 4`` at speed 3).
 
+    Path plans (:mod:`geoloc.data.synth.paths`): every sequence is a *tour* of the room's
+    points of interest with one glance into each alcove per round, except the last
+    ``train_walks`` / ``test_walks`` / ``val_walks`` sequences of each split, which are
+    *look-alike walks*: they stay by the far wall and glance into the alcoves again and again,
+    so that ambiguous views are a large share of the sequence, not a few percent.
+
     ``depth_max_m``: depths beyond it are written as invalid (65535), like a sensor's range;
     ``None`` keeps every pixel valid (the room is closed, every ray hits a surface).
     ``texel_m``: texture resolution on the surfaces. ``png_compression``: zlib level 0-9.
@@ -54,6 +60,9 @@ class SynthConfig:
     train_seqs: int = 4
     test_seqs: int = 2
     val_seqs: int = 1
+    train_walks: int = 0
+    test_walks: int = 0
+    val_walks: int = 0
     frames: int = 400
     step_m: float = 0.03
     turn_deg: float = 2.5
@@ -93,6 +102,13 @@ class SynthConfig:
             raise ValueError("train_seqs, test_seqs, val_seqs: at least one sequence is needed")
         if self.train_seqs + self.test_seqs + self.val_seqs > 99:
             raise ValueError("train_seqs + test_seqs + val_seqs: at most 99 (seq-XX folders)")
+        for split in ("train", "test", "val"):
+            walks, seqs = getattr(self, f"{split}_walks"), getattr(self, f"{split}_seqs")
+            _check_int(f"{split}_walks", walks, 0)
+            if walks > seqs:
+                raise ValueError(
+                    f"{split}_walks: {walks} look-alike walks but only {seqs} {split} sequences"
+                )
         _check_int("frames", self.frames, 1)
         if self.frames > 999_999:
             raise ValueError(f"frames: at most 999999 per sequence, got {self.frames}")
@@ -126,6 +142,18 @@ class SynthConfig:
     @property
     def height(self) -> int:
         return self.size[1]
+
+    def plan(self, sequence: int) -> str:
+        """``"tour"`` or ``"walk"``: the path plan of sequence number ``sequence`` (1-based;
+        numbered train first, then test, then validation)."""
+        first = 1
+        for split in ("train", "test", "val"):
+            seqs = getattr(self, f"{split}_seqs")
+            if first <= sequence < first + seqs:
+                walks = getattr(self, f"{split}_walks")
+                return "walk" if sequence >= first + seqs - walks else "tour"
+            first += seqs
+        raise ValueError(f"sequence: expected 1..{first - 1}, got {sequence!r}")
 
     def effective(self, case: str) -> float:
         """The strength of hard case ``case`` actually applied (0 when switched off)."""

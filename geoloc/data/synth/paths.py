@@ -1,10 +1,16 @@
 """Handheld-like camera paths through the synthetic room, as camera-to-world SE3 poses.
 
-A path is planned as keyframes (position, yaw, pitch) at integer frame times: a tour of
-points of interest (posters, bricks, stairs, the flat wall, furniture) in random order, with
-one visit to each look-alike alcove in every round of the tour: come in from one side,
-look straight into it from a standard spot for ``lookalike_dwell`` frames, turn away
-quickly. Keyframe times follow from the configured step and turn rates. Keyframes are
+A path is planned as keyframes (position, yaw, pitch) at integer frame times, by one of two
+plans (:meth:`SynthConfig.plan <geoloc.data.synth.config.SynthConfig.plan>`):
+
+- a *tour* of points of interest (posters, bricks, stairs, the flat wall, furniture) in
+  random order, with one glance into each look-alike alcove in every round;
+- a *look-alike walk* along the far wall: glance after glance into either alcove (the same
+  one again or the other, at random), now and then a look at a point of interest by the
+  far wall in between.
+
+A glance comes in from one side, looks straight into the alcove from a standard spot for
+``lookalike_dwell`` frames and turns away quickly to a random side. Keyframe times follow from the configured step and turn rates. Keyframes are
 joined by monotone cubic (Fritsch-Carlson) interpolation per coordinate: C1, at rest where
 a coordinate turns back or holds, and never outside the box spanned by two consecutive
 keyframes, so the camera never leaves :data:`~geoloc.data.synth.scene.FREE_LO` ..
@@ -158,17 +164,20 @@ class _Planner:
         position = self.rng.uniform(lo, hi)
         self.add(position, np.asarray(look) + self.rng.normal(0.0, 0.15, size=3))
 
-    def visit_alcove(self, name: str, dwell: int) -> None:
-        """Glance into alcove ``name``: come in from one side, look straight in from the
-        standard spot for ``dwell`` frames, turn away to a random side (both turns quick)."""
+    def visit_alcove(self, name: str, dwell: int, come: float | None = None) -> float:
+        """Glance into alcove ``name``: come in from side ``come`` (-1 or +1; random when
+        ``None``), look straight in from the standard spot for ``dwell`` frames, turn away to
+        a random side (both turns quick). Returns the side it left to."""
         spot = ALCOVE_VIEW_LOCAL + self.rng.uniform(-0.06, 0.06, size=3)
-        come, leave = self.rng.choice([-1.0, 1.0], size=2)
+        sides = self.rng.choice([-1.0, 1.0], size=2)
+        come, leave = (sides[0] if come is None else come), sides[1]
         self._beside(name, spot, come, speed=1.0)
         # Quick turns in and out keep the run of ambiguous frames short.
         quick = self.config.glance_speed
         self.add(alcove_point(name, spot), alcove_point(name, _ALCOVE_LOOK_LOCAL), speed=quick)
         self.hold(dwell)
         self._beside(name, spot, leave, speed=quick)
+        return float(leave)
 
     def _beside(self, name: str, spot: np.ndarray, side: float, speed: float) -> None:
         """Stand beside the alcove's spot, looking along the wall towards x = 0 (``side`` -1)
@@ -177,10 +186,7 @@ class _Planner:
         self.add(position, alcove_point(name, np.array([2.5 * side, 1.3, -0.5])), speed=speed)
 
 
-def camera_path(config: SynthConfig, sequence: int) -> pp.LieTensor:
-    """The ``config.frames`` float64 camera-to-world poses of sequence number ``sequence``."""
-    rng = np.random.default_rng([config.seed, 2, sequence])
-    plan = _Planner(config, rng)
+def _plan_tour(plan: _Planner, config: SynthConfig, rng: np.random.Generator) -> None:
     generic = sorted(_POIS)
     plan.visit(generic[int(rng.integers(len(generic)))])  # start somewhere, not at an alcove
     while plan.times[-1] < config.frames - 1:
@@ -193,6 +199,32 @@ def camera_path(config: SynthConfig, sequence: int) -> pp.LieTensor:
         plan.visit(_BETWEEN[int(rng.integers(len(_BETWEEN)))])
         plan.visit_alcove(alcoves[1], config.lookalike_dwell)
         plan.visit(generic[int(rng.integers(len(generic)))])
+
+
+_WALK_SWITCH = 0.2  # chance, after each glance of a look-alike walk, of moving to the other alcove
+
+
+def _plan_walk(plan: _Planner, config: SynthConfig, rng: np.random.Generator) -> None:
+    alcoves = sorted(ALCOVE_CENTRES_X)
+    here, side = alcoves[int(rng.integers(len(alcoves)))], None
+    while not plan.times or plan.times[-1] < config.frames - 1:
+        # Glances repeat at one alcove, each coming back in from the side the last one left
+        # to, and move on at random to the other alcove (4 m along the wall), entering it from
+        # the near side: which alcove a glance shows follows from what the camera saw before,
+        # not from a fixed pattern.
+        side = plan.visit_alcove(here, config.lookalike_dwell, come=side)
+        if rng.random() < _WALK_SWITCH:
+            there = alcoves[1 - alcoves.index(here)]
+            side = math.copysign(1.0, ALCOVE_CENTRES_X[here] - ALCOVE_CENTRES_X[there])
+            here = there
+
+
+def camera_path(config: SynthConfig, sequence: int) -> pp.LieTensor:
+    """The ``config.frames`` float64 camera-to-world poses of sequence number ``sequence``."""
+    plan_kind = config.plan(sequence)
+    rng = np.random.default_rng([config.seed, 2, sequence])
+    plan = _Planner(config, rng)
+    (_plan_walk if plan_kind == "walk" else _plan_tour)(plan, config, rng)
     if len(plan.times) == 1:
         plan.hold(1)
     times = np.array(plan.times)

@@ -13,8 +13,9 @@ Layout of ``DIR/NAME`` (what the 7-Scenes loader reads):
   sequences are numbered train first, then test, then validation;
 - ``ValSplit.txt`` (only when there are validation sequences): the same, for sequences
   the loader's train/test splits leave out, for the engine's model selection;
-- ``scene.json``: seed, options, intrinsics, frames and which frames of which sequences
-  look into a look-alike alcove (at least ``LOOKALIKE_VIEW_FRACTION`` of the pixels).
+- ``scene.json``: seed, options, intrinsics, frames, each sequence's path plan (``tour`` or
+  ``walk``) and which frames of which sequences look into a look-alike alcove (at least
+  ``LOOKALIKE_VIEW_FRACTION`` of the pixels).
 
 The scene is written into a temporary folder beside the target and renamed into place at
 the end, so a failed or interrupted run leaves nothing half-written behind.
@@ -160,6 +161,7 @@ def _metadata(config: SynthConfig, splits: dict[str, list[int]], lookalike: dict
             "pose": "camera-to-world",
         },
         "splits": {k: [f"seq-{n:02d}" for n in v] for k, v in splits.items()},
+        "plans": {f"seq-{n:02d}": config.plan(n) for v in splits.values() for n in v},
         "lookalike": {
             "places": {
                 n: transform_points(
