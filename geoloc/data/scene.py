@@ -52,12 +52,13 @@ def _check_split(split: str) -> None:
 
 
 def image_list_key(sequences: list[Sequence], extra: str = "") -> str:
-    """A hash of the image paths (in order) and ``extra``: the key of cached statistics."""
+    """The key of cached image statistics: a hash of ``extra`` and of each image's path (in
+    order), size and modification time, so that an image rewritten in place is a new key."""
     h = hashlib.sha256(extra.encode())
     for seq in sequences:
         for path in seq.image_paths:
-            h.update(str(path.resolve()).encode())
-            h.update(b"\0")
+            st = path.stat()
+            h.update(f"{path.resolve()}\0{st.st_size}\0{st.st_mtime_ns}\0".encode())
     return h.hexdigest()
 
 
@@ -174,12 +175,14 @@ class Scene(ABC):
             )
         else:
             train = self.raw_sequences("train")
-            key = image_list_key(train, f"translation/{self._scale}")
+            t = torch.cat([s.poses.tensor()[:, :3].to(torch.float64) for s in train])
+            # Keyed by the positions themselves: edited pose files are never served stale.
+            key = hashlib.sha256(f"translation/{self._scale}\0".encode() + t.numpy().tobytes())
+            key = key.hexdigest()
             path = self.cache_dir / "translation_stats.json"
             cached = self._read_cached_stats(path, key)
             if cached is not None:
                 return cached
-            t = torch.cat([s.poses.tensor()[:, :3].to(torch.float64) for s in train])
             mean = t.mean(0)
             if self._scale == "isotropic":
                 std = isotropic_std(t).expand(3).clone()

@@ -8,8 +8,9 @@ Two normalizations are supported (:func:`geoloc.data.make_transform`):
 Both are computed in one pass over the images, each first resized so its shorter side is
 ``size`` exactly as the transforms resize it, in units of ``[0, 1]`` intensities. The
 result is cached as ``image_stats-<key>.npz`` in ``cache_dir`` (the scene's cache folder or
-a run folder), keyed by a hash of the image paths in order and ``size``; a cache file with
-another key is never used. The mean image needs all resized images to share one size.
+a run folder), keyed by a hash of ``size`` and of the images' paths in order, file sizes and
+modification times; a cache file with another key is never used, and a cache folder that
+cannot be written is a warning, not an error (the statistics are still returned). The mean image needs all resized images to share one size.
 
 Which function to use: :func:`compute_statistics`.
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -142,5 +144,8 @@ def compute_statistics(
         key,
     )
     if path is not None:
-        _save(path, stats)
+        try:
+            _save(path, stats)
+        except OSError as err:  # a read-only dataset still trains; the numbers are in memory
+            warnings.warn(f"{path}: could not cache image statistics ({err})", stacklevel=2)
     return stats

@@ -5,8 +5,9 @@ Conventions: validation sequences are never test sequences. ``data.val_sequences
 split is used (``ValSplit.txt``, as ``geoloc synth`` writes), else the last training sequence
 is held out when there are at least two, else there is no validation (and no ``best.pt``).
 Test sequences are never used for validation or statistics. Pixel statistics (the
-per-scene mean image the paper subtracts) are computed from the remaining training sequences
-and stored in every checkpoint, so evaluation normalizes its images exactly as training did.
+per-scene mean image the paper subtracts) are computed from the remaining training sequences,
+cached in the scene's cache folder (``.geoloc_cache`` for 7-Scenes) for the next run, and
+stored in every checkpoint, so evaluation normalizes its images exactly as training did.
 
 Which function to use: :func:`open_run_scene` (fails early, naming a bad root, scene or
 sequence), :func:`split_train_val`, :func:`build_datasets` (train / val), :func:`eval_dataset`.
@@ -120,7 +121,7 @@ def build_datasets(scene: Any, cfg: Config, stats: ImageStatistics | None = None
     """Train and validation clip datasets; ``stats`` from a checkpoint, else computed."""
     train, val = split_train_val(scene, cfg)
     if stats is None and cfg.data.normalization != "none":
-        stats = compute_statistics(train, size=cfg.data.shorter_side)
+        stats = compute_statistics(train, size=cfg.data.shorter_side, cache_dir=scene.cache_dir)
     d = cfg.data
     train_ds = ClipDataset(
         train,

@@ -68,6 +68,19 @@ def test_translation_normalization_round_trip(kings) -> None:
     torch.testing.assert_close(again[1], std)
 
 
+def test_edited_poses_are_not_served_from_the_cache(kings, tmp_path) -> None:
+    root, _ = kings
+    cache = tmp_path / "cache"
+    before = open_scene("cambridge", root, "KingsCollege", cache_dir=cache).translation_stats
+    split = root / "KingsCollege" / "dataset_train.txt"
+    lines = split.read_text().splitlines()
+    fields = lines[3].split()
+    fields[1] = str(float(fields[1]) + 50.0)  # move one training camera 50 m along x
+    split.write_text("\n".join([*lines[:3], " ".join(fields), *lines[4:]]) + "\n")
+    after = open_scene("cambridge", root, "KingsCollege", cache_dir=cache).translation_stats
+    assert float(after[0][0] - before[0][0]) > 1.0
+
+
 def test_isotropic_scale_keeps_relative_poses_rigid(kings, tmp_path) -> None:
     root, _ = kings
     iso = open_scene("cambridge", root, "KingsCollege", cache_dir=tmp_path / "a")

@@ -32,25 +32,42 @@ def test_statistics_values_at_native_size(scene) -> None:
     assert stats.frames == 5
 
 
-def test_statistics_are_cached_by_image_list_and_size(scene, tmp_path: Path) -> None:
+def test_statistics_are_cached_by_image_list_and_size(scene, tmp_path: Path, monkeypatch) -> None:
     train = scene.sequences("train")
     cache = tmp_path / "run"
     first = compute_statistics(train, size=16, cache_dir=cache)
     assert first.mean_image.shape == (3, 16, 21)
     (path,) = cache.glob("image_stats-*.npz")
-    # Overwrite an image: a cached result must be returned without reading images again.
-    victim = train[0].image_paths[0]
-    victim.write_bytes(b"not a png")
+
+    def no_reading(path):
+        raise AssertionError(f"{path} read although the statistics are cached")
+
+    # Unchanged images: the cached result, without reading a single image.
+    monkeypatch.setattr("geoloc.data.statistics.read_image", no_reading)
     again = compute_statistics(train, size=16, cache_dir=cache)
     torch.testing.assert_close(again.mean_image, first.mean_image)
     assert again.key == first.key
-    # Another size or another image list is another key (and so reads the images).
+    monkeypatch.undo()
+    # Another size is another key (and so reads the images) ...
+    other_size = compute_statistics(train, size=12, cache_dir=cache)
+    assert other_size.key != first.key and other_size.mean_image.shape == (3, 12, 16)
+    # ... and so is an image rewritten in place: never a stale cache.
+    victim = train[0].image_paths[0]
+    victim.write_bytes(b"not a png")
     with pytest.raises(ValueError, match=r"frame-000000\.color\.png"):
-        compute_statistics(train, size=12, cache_dir=cache)
+        compute_statistics(train, size=16, cache_dir=cache)
     test = scene.sequences("test")
     other = compute_statistics(test, size=16, cache_dir=cache)
-    assert other.key != first.key and len(list(cache.glob("image_stats-*.npz"))) == 2
+    assert other.key != first.key and len(list(cache.glob("image_stats-*.npz"))) == 3
     assert path.is_file()
+
+
+def test_unwritable_cache_is_a_warning(scene, tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")  # a cache folder below a file cannot be made, even by root
+    with pytest.warns(UserWarning, match=r"could not cache image statistics"):
+        stats = compute_statistics(scene.sequences("train"), size=16, cache_dir=blocker / "c")
+    assert stats.frames == 5 and not list(tmp_path.glob("**/image_stats-*"))
 
 
 def test_transform_shapes_and_shared_crop(scene) -> None:

@@ -63,6 +63,8 @@ def test_run_folder_contents(scene_root: Path, config_file: Path, tmp_path: Path
         f"{n}_distance.{p}" for n in ("global", "vo", "joint") for p in ("beta", "gamma")
     }
     assert last["stats"]["mean_image"].shape == (3, 48, 64)
+    # Computed once per scene: the next run reads them from the scene's cache folder.
+    assert list((scene_root / SCENE / ".geoloc_cache").glob("image_stats-*.npz"))
     assert {"state", "param_groups"} <= set(last["optimizer"])
     assert not list(out.glob(".*tmp"))
     # The same seed gives the same run.
