@@ -8,6 +8,8 @@ line printed is one JSON object: ``{"seeds": [...], "methods": {name: {"median_t
 mean over seeds of the ratio of median translation errors, over all test frames, and under
 ``tours`` / ``walks`` / ``lookalike_frames`` over the test sequences that tour the room, those
 that are look-alike walks, and the frames that look into one of the two identical alcoves.
+``mean_error_ratios`` holds the same ratios of *mean* translation errors over all test
+frames (the paper's ablation table reports means).
 
     .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
     .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
@@ -70,6 +72,7 @@ def main() -> int:
         "methods": summary["methods"],
         **{name: r["mean"] for name, r in summary["ratios"].items()},
         "per_seed_ratios": {name: r["per_seed"] for name, r in summary["ratios"].items()},
+        "mean_error_ratios": {name: r["mean"] for name, r in summary["mean_ratios"].items()},
         **{
             subset: {name: r["mean"] for name, r in summary["subset_ratios"][subset].items()}
             for subset in SUBSETS

@@ -174,14 +174,10 @@ def _plot_trajectories(
     return path
 
 
-def _ratios(results: list[dict[str, Any]]) -> dict[str, Any]:
+def _ratios(results: list[dict[str, Any]], key: str = "median_translation_m") -> dict[str, Any]:
     ratios: dict[str, Any] = {}
     for name, (num, den) in RATIOS.items():
-        values = [
-            r[num]["median_translation_m"] / r[den]["median_translation_m"]
-            for r in results
-            if r.get(num) and r.get(den)
-        ]
+        values = [r[num][key] / r[den][key] for r in results if r.get(num) and r.get(den)]
         if values:
             ratios[name] = {"per_seed": values, "mean": float(np.mean(values))}
     return ratios
@@ -193,8 +189,10 @@ def ablation_summary(
 ) -> dict[str, Any]:
     """Per method, the median errors of each seed; per ratio, its value per seed and the mean.
 
-    ``subsets`` (one :func:`subset_results` per seed) adds, under ``subset_ratios``, the same
-    ratios computed on each subset of :data:`SUBSETS` alone.
+    Ratios compare median translation errors (the issue's bar); ``mean_ratios`` compares the
+    mean translation errors, the measure of the paper's own ablation table, where a few far
+    outliers weigh in. ``subsets`` (one :func:`subset_results` per seed) adds, under
+    ``subset_ratios``, the median ratios computed on each subset of :data:`SUBSETS` alone.
     """
     methods = sorted({m for r in results for m in r})
     per_method = {
@@ -204,7 +202,11 @@ def ablation_summary(
         }
         for m in methods
     }
-    summary: dict[str, Any] = {"methods": per_method, "ratios": _ratios(results)}
+    summary: dict[str, Any] = {
+        "methods": per_method,
+        "ratios": _ratios(results),
+        "mean_ratios": _ratios(results, "mean_translation_m"),
+    }
     if subsets is not None:
         summary["subset_ratios"] = {
             name: _ratios([{m: per.get(name) for m, per in seed.items()} for seed in subsets])
@@ -265,7 +267,8 @@ def write_demo_report(
         "",
         f"Scene: `geoloc synth` seed {seed}, {cfg['size'][0]}x{cfg['size'][1]}, "
         + ", ".join(
-            f"{len(splits.get(split, []))} {split} ({walks.get(split, 0)} look-alike walks)"
+            f"{len(splits.get(split, []))} {split} ({walks.get(split, 0)} look-alike "
+            f"walk{'' if walks.get(split, 0) == 1 else 's'})"
             for split in ("train", "val", "test")
         )
         + f" sequences of {cfg['frames']} frames, hard cases {scene_meta['hard_cases']}.",
@@ -311,7 +314,12 @@ def write_demo_report(
         for subset, label in SUBSETS.items():
             ratio = summary["subset_ratios"][subset].get(name)
             parts.append(f"{label} {ratio['mean']:.3f}" if ratio else f"{label} n/a")
-        lines.append(f"- `{name}` ({num} / {den}): {r['mean']:.3f}; " + "; ".join(parts))
+        mean_error = summary["mean_ratios"][name]["mean"]
+        lines.append(
+            f"- `{name}` ({num} / {den}): {r['mean']:.3f}; "
+            + "; ".join(parts)
+            + f" (ratio of mean errors, all frames: {mean_error:.3f})"
+        )
     lines += ["", _PAPER, "", "## Plots", ""]
     lines += [f"![{p.stem}](plots/{p.name})" for p in plots]
     lines += [

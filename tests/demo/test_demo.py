@@ -94,8 +94,11 @@ def test_ablation_summary_ratios():
         "lsg-full": {"median_translation_m": 1.0, "median_rotation_deg": 1.0},
         "posenet": {"median_translation_m": 4.0, "median_rotation_deg": 1.0},
     }
+    a["lsg-full"]["mean_translation_m"], a["posenet"]["mean_translation_m"] = 3.0, 4.0
+    b["lsg-full"]["mean_translation_m"], b["posenet"]["mean_translation_m"] = 1.0, 4.0
     s = ablation_summary([a, b])
     assert s["ratios"]["full_over_posenet"]["per_seed"] == [0.5, 0.25]
+    assert s["mean_ratios"]["full_over_posenet"]["per_seed"] == [0.75, 0.25]
     assert s["ratios"]["full_over_posenet"]["mean"] == pytest.approx(0.375)
     assert "full_over_basic" not in s["ratios"]
     subsets = [
