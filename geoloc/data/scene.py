@@ -57,7 +57,10 @@ def image_list_key(sequences: list[Sequence], extra: str = "") -> str:
     h = hashlib.sha256(extra.encode())
     for seq in sequences:
         for path in seq.image_paths:
-            st = path.stat()
+            try:
+                st = path.stat()
+            except OSError as err:
+                raise DatasetError(path, f"cannot read the image ({err.strerror})") from None
             h.update(f"{path.resolve()}\0{st.st_size}\0{st.st_mtime_ns}\0".encode())
     return h.hexdigest()
 

@@ -62,6 +62,14 @@ def test_statistics_are_cached_by_image_list_and_size(scene, tmp_path: Path, mon
     assert path.is_file()
 
 
+def test_missing_image_is_named(scene, tmp_path: Path) -> None:
+    train = scene.sequences("train")
+    victim = train[0].image_paths[1]
+    victim.unlink()
+    with pytest.raises(ValueError, match=rf"{victim.name}: cannot read the image"):
+        compute_statistics(train, size=16, cache_dir=tmp_path / "cache")
+
+
 def test_unwritable_cache_is_a_warning(scene, tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("")  # a cache folder below a file cannot be made, even by root
