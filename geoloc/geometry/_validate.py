@@ -13,7 +13,8 @@ def pose_data(P: pp.LieTensor, name: str = "pose") -> torch.Tensor:
             f"{name}: expected a pypose SE3 LieTensor, got {type(P).__name__}"
             + (f" of type {P.ltype}" if isinstance(P, pp.LieTensor) else "")
         )
-    return P.tensor()
+    data: torch.Tensor = P.tensor()
+    return data
 
 
 def check_last_dims(x: torch.Tensor, dims: tuple[int, ...], name: str) -> None:

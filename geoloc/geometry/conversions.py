@@ -50,7 +50,14 @@ __all__ = [
 def identity_pose(
     *shape: int, dtype: torch.dtype | None = None, device: torch.device | str | None = None
 ) -> pp.LieTensor:
-    """Identity poses of batch shape ``shape``."""
+    """Identity poses of batch shape ``shape``.
+
+    Examples:
+        >>> from geoloc.geometry import identity_pose
+        >>> identity_pose(2).tensor()
+        tensor([[0., 0., 0., 0., 0., 0., 1.],
+                [0., 0., 0., 0., 0., 0., 1.]])
+    """
     return pp.identity_SE3(*shape, dtype=dtype, device=device)
 
 
@@ -64,7 +71,8 @@ def _nearest_rotation(R: torch.Tensor) -> torch.Tensor:
     U, _, Vh = torch.linalg.svd(R)
     d = torch.sign(torch.linalg.det(U @ Vh))
     D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
-    return U @ D @ Vh
+    nearest: torch.Tensor = U @ D @ Vh
+    return nearest
 
 
 def _checked_rotation(
@@ -95,7 +103,15 @@ def pose_from_rotation_translation(
     atol: float = ORTHONORMAL_ATOL,
     name: str = "rotation",
 ) -> pp.LieTensor:
-    """SE3 from rotation matrices ``(..., 3, 3)`` and translations ``(..., 3)``."""
+    """SE3 from rotation matrices ``(..., 3, 3)`` and translations ``(..., 3)``.
+
+    Examples:
+        >>> import torch
+        >>> from geoloc.geometry import pose_from_rotation_translation
+        >>> R = torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])  # 90 deg about z
+        >>> pose_from_rotation_translation(R, torch.tensor([1.0, 2, 3])).tensor().round(decimals=4)
+        tensor([1.0000, 2.0000, 3.0000, 0.0000, 0.0000, 0.7071, 0.7071])
+    """
     check_last_dims(R, (3, 3), name)
     check_last_dims(t, (3,), f"{name} translation")
     check_finite(R, name)
@@ -118,6 +134,19 @@ def matrix_to_pose(
     ``[0, 0, 0, 1]``, or a rotation block whose ``max |R^T R - I|`` or ``|det R - 1|``
     exceeds ``atol``. ``orthonormalize=True`` projects blocks off by up to
     :data:`ORTHONORMALIZE_MAX` onto the nearest rotation (SVD) instead.
+
+    Examples:
+        >>> import torch
+        >>> from geoloc.geometry import matrix_to_pose, pose_to_matrix
+        >>> T = torch.eye(4, dtype=torch.float64)
+        >>> T[:3, 3] = torch.tensor([0.5, 0.0, 1.5])  # e.g. a 7-Scenes pose.txt
+        >>> bool(torch.equal(pose_to_matrix(matrix_to_pose(T)), T))
+        True
+        >>> T[0, 0] = 1.1
+        >>> matrix_to_pose(T)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: T: rotation block is not orthonormal: max |R^T R - I| or |det R - 1| is 0.21 ...
     """
     check_last_dims(T, (4, 4), name)
     check_finite(T, name)
@@ -131,7 +160,17 @@ def matrix_to_pose(
 
 
 def pose_to_matrix(P: pp.LieTensor) -> torch.Tensor:
-    """SE3 to ``(..., 4, 4)`` homogeneous matrices."""
+    """SE3 to ``(..., 4, 4)`` homogeneous matrices.
+
+    Examples:
+        >>> import torch
+        >>> from geoloc.geometry import logq_to_pose, pose_to_matrix
+        >>> pose_to_matrix(logq_to_pose(torch.tensor([1.0, 2, 3, 0, 0, 0])))
+        tensor([[1., 0., 0., 1.],
+                [0., 1., 0., 2.],
+                [0., 0., 1., 3.],
+                [0., 0., 0., 1.]])
+    """
     x = pose_data(P, "P")
     R = quaternion_to_matrix(x[..., 3:])
     top = torch.cat([R, x[..., :3, None]], dim=-1)
@@ -146,6 +185,13 @@ def pose_from_translation_quaternion(
     """SE3 from translations ``(..., 3)`` and quaternions ``(..., 4)`` in ``order``.
 
     The quaternion is normalized; a zero, NaN or infinite one raises ``ValueError``.
+
+    Examples:
+        >>> import torch
+        >>> from geoloc.geometry import pose_from_translation_quaternion
+        >>> t, q_wxyz = torch.tensor([1.0, 2, 3]), torch.tensor([2.0, 0, 0, 0])  # w first, not unit
+        >>> pose_from_translation_quaternion(t, q_wxyz, order="wxyz").tensor()
+        tensor([1., 2., 3., 0., 0., 0., 1.])
     """
     check_last_dims(t, (3,), f"{name} translation")
     check_last_dims(q, (4,), f"{name} quaternion")
@@ -164,7 +210,15 @@ def pose_from_translation_quaternion(
 def pose_to_translation_quaternion(
     P: pp.LieTensor, *, order: QuaternionOrder = "xyzw"
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """SE3 to ``(t, q)``, the quaternion unit, canonical (``w >= 0``) and in ``order``."""
+    """SE3 to ``(t, q)``, the quaternion unit, canonical (``w >= 0``) and in ``order``.
+
+    Examples:
+        >>> import pypose as pp
+        >>> from geoloc.geometry import pose_to_translation_quaternion
+        >>> t, q = pose_to_translation_quaternion(pp.randn_SE3(5), order="wxyz")
+        >>> t.shape, q.shape, bool((q[:, 0] >= 0).all())
+        (torch.Size([5, 3]), torch.Size([5, 4]), True)
+    """
     x = pose_data(P, "P")
     q = quaternion_canonical(quaternion_normalize(x[..., 3:]))
     if order == "wxyz":

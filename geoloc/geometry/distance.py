@@ -30,6 +30,15 @@ class PoseDistance(nn.Module):
         gamma: initial rotation weight; the default 0 is the paper's (MapNet starts at -3).
         learnable: make ``beta`` and ``gamma`` parameters; otherwise they are fixed buffers.
         reduction: ``"mean"`` or ``"sum"`` over the batch, or ``"none"`` for the batch shape.
+
+    Examples:
+        >>> import math, torch
+        >>> from geoloc.geometry import PoseDistance, logq_to_pose
+        >>> D = PoseDistance(beta=0.0, gamma=0.0)
+        >>> pred = logq_to_pose(torch.tensor([[0.1, 0.2, 0.0, 0.0, 0.0, 0.05]]))
+        >>> gt = logq_to_pose(torch.zeros(1, 6))
+        >>> round(float(D(pred, gt)), 6)  # |dt|_1 e^0 + 0 + |dw|_1 e^0 + 0
+        0.35
     """
 
     def __init__(

@@ -22,7 +22,18 @@ __all__ = ["error_summary", "pose_errors", "rotation_angle_deg"]
 
 
 def rotation_angle_deg(q_a: torch.Tensor, q_b: torch.Tensor) -> torch.Tensor:
-    """Angle in degrees of the rotation between unit quaternions ``(..., 4)``, in ``[0, 180]``."""
+    """Angle in degrees of the rotation between unit quaternions ``(..., 4)``, in ``[0, 180]``.
+
+    Examples:
+        >>> import math, torch
+        >>> from geoloc.geometry import rotation_angle_deg
+        >>> s = math.sqrt(0.5)
+        >>> identity, quarter = torch.tensor([0, 0, 0, 1.0]), torch.tensor([s, 0, 0, s])
+        >>> round(float(rotation_angle_deg(identity, quarter)), 4)
+        90.0
+        >>> round(float(rotation_angle_deg(quarter, -quarter)), 4)  # q and -q: one rotation
+        0.0
+    """
     d = quaternion_multiply(
         quaternion_conjugate(quaternion_normalize(q_a)), quaternion_normalize(q_b)
     )
@@ -31,7 +42,17 @@ def rotation_angle_deg(q_a: torch.Tensor, q_b: torch.Tensor) -> torch.Tensor:
 
 
 def pose_errors(P_pred: pp.LieTensor, P_gt: pp.LieTensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(translation_m, rotation_deg)``, each of the batch shape of the inputs."""
+    """``(translation_m, rotation_deg)``, each of the batch shape of the inputs.
+
+    Examples:
+        >>> import math, torch
+        >>> from geoloc.geometry import logq_to_pose, pose_errors
+        >>> gt = logq_to_pose(torch.zeros(6))
+        >>> pred = logq_to_pose(torch.tensor([0.3, 0.4, 0, 0, 0, math.pi / 36]))  # 10 deg about z
+        >>> t_err, r_err = pose_errors(pred, gt)
+        >>> round(float(t_err), 6), round(float(r_err), 4)
+        (0.5, 10.0)
+    """
     a, b = pose_data(P_pred, "P_pred"), pose_data(P_gt, "P_gt")
     check_same_batch(a, b, "P_pred", "P_gt")
     t_err = torch.linalg.vector_norm(a[..., :3] - b[..., :3], dim=-1)
@@ -52,6 +73,13 @@ def error_summary(
     """Median and mean of both errors plus recall at ``(metres, degrees)`` thresholds.
 
     Recall names are like ``"5cm_5deg"`` or ``"5m_10deg"``.
+
+    Examples:
+        >>> import torch
+        >>> from geoloc.geometry import error_summary
+        >>> s = error_summary(torch.tensor([0.02, 0.04, 0.2, 1.0]), torch.tensor([1.0, 6.0, 2.0, 3.0]))
+        >>> s["frames"], round(s["median_translation_m"], 6), s["recall"]["5cm_5deg"]
+        (4, 0.12, 0.25)
     """
     t = translation_m.detach().double().flatten().cpu()
     r = rotation_deg.detach().double().flatten().cpu()

@@ -23,7 +23,15 @@ __all__ = ["euler_to_matrix", "pose_from_xyz_rpy"]
 
 
 def euler_to_matrix(rpy: torch.Tensor) -> torch.Tensor:
-    """``(..., 3)`` angles ``[roll, pitch, yaw]`` to ``(..., 3, 3)`` rotations ``Rz Ry Rx``."""
+    """``(..., 3)`` angles ``[roll, pitch, yaw]`` to ``(..., 3, 3)`` rotations ``Rz Ry Rx``.
+
+    Examples:
+        >>> import math, torch
+        >>> from geoloc.geometry import euler_to_matrix
+        >>> R = euler_to_matrix(torch.tensor([0, 0, math.pi / 2]))  # yaw 90 deg
+        >>> torch.allclose(R @ torch.tensor([1.0, 0, 0]), torch.tensor([0.0, 1, 0]), atol=1e-7)
+        True
+    """
     check_last_dims(rpy, (3,), "rpy")
     check_finite(rpy, "rpy")
     cr, cp, cy = torch.cos(rpy).unbind(-1)
@@ -45,6 +53,14 @@ def euler_to_matrix(rpy: torch.Tensor) -> torch.Tensor:
 def pose_from_xyz_rpy(
     xyz: torch.Tensor, rpy: torch.Tensor, *, name: str = "xyzrpy"
 ) -> pp.LieTensor:
-    """SE3 from translations ``(..., 3)`` and RobotCar Euler angles ``(..., 3)``."""
+    """SE3 from translations ``(..., 3)`` and RobotCar Euler angles ``(..., 3)``.
+
+    Examples:
+        >>> import math, torch
+        >>> from geoloc.geometry import pose_from_xyz_rpy, pose_to_matrix
+        >>> P = pose_from_xyz_rpy(torch.tensor([10.0, 20, 0]), torch.tensor([0, 0, math.pi]))
+        >>> pose_to_matrix(P)[:3, 3], round(float(pose_to_matrix(P)[0, 0]), 6)
+        (tensor([10., 20.,  0.]), -1.0)
+    """
     check_last_dims(xyz, (3,), f"{name} translation")
     return pose_from_rotation_translation(euler_to_matrix(rpy), xyz, name=name)

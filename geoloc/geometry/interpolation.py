@@ -66,7 +66,16 @@ def bracket(
 def interpolate_poses(
     stamps: torch.Tensor, poses: pp.LieTensor, query: torch.Tensor
 ) -> pp.LieTensor:
-    """SE3 poses ``(M,)`` at ``query`` times from poses ``(K,)`` at ``stamps`` (see module doc)."""
+    """SE3 poses ``(M,)`` at ``query`` times from poses ``(K,)`` at ``stamps`` (see module doc).
+
+    Examples:
+        >>> import math, torch
+        >>> from geoloc.geometry import interpolate_poses, logq_to_pose, pose_to_logq
+        >>> poses = logq_to_pose(torch.tensor([[0.0, 0, 0, 0, 0, 0], [2, 0, 0, 0, 0, math.pi / 4]]))
+        >>> mid = interpolate_poses(torch.tensor([0.0, 1.0]), poses, torch.tensor([0.5]))
+        >>> (pose_to_logq(mid) / torch.tensor([1, 1, 1, 1, 1, math.pi])).round(decimals=6)
+        tensor([[1.0000, 0.0000, 0.0000, 0.0000, 0.0000, 0.1250]])
+    """
     x = pose_data(poses, "poses")
     if x.dim() != 2 or x.shape[0] != stamps.shape[0]:
         raise ValueError(

@@ -48,7 +48,8 @@ def quaternion_wxyz_to_xyzw(q: torch.Tensor) -> torch.Tensor:
 
 def quaternion_normalize(q: torch.Tensor) -> torch.Tensor:
     """Scale to unit norm."""
-    return q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
+    unit: torch.Tensor = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
+    return unit
 
 
 def quaternion_canonical(q: torch.Tensor) -> torch.Tensor:
@@ -68,7 +69,7 @@ def quaternion_conjugate(q: torch.Tensor) -> torch.Tensor:
 
 def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Hamilton product ``a b`` (rotate by ``b`` first, then by ``a``)."""
-    a, b = torch.broadcast_tensors(a, b)
+    a, b = torch.broadcast_tensors(a, b)  # type: ignore[no-untyped-call]
     av, aw = a[..., :3], a[..., 3:]
     bv, bw = b[..., :3], b[..., 3:]
     v = aw * bv + bw * av + torch.linalg.cross(av, bv, dim=-1)
@@ -79,9 +80,10 @@ def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def quaternion_rotate(q: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     """Rotate 3-vectors ``x`` by unit quaternions ``q`` (``q x q^*``)."""
     v, w = q[..., :3], q[..., 3:]
-    v, x = torch.broadcast_tensors(v, x)
+    v, x = torch.broadcast_tensors(v, x)  # type: ignore[no-untyped-call]
     t = 2.0 * torch.linalg.cross(v, x, dim=-1)
-    return x + w * t + torch.linalg.cross(v, t, dim=-1)
+    rotated: torch.Tensor = x + w * t + torch.linalg.cross(v, t, dim=-1)
+    return rotated
 
 
 def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:

@@ -3,6 +3,7 @@ bit-identical per seed, written atomically, bad options rejected by name."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import re
@@ -142,7 +143,16 @@ def test_depth_beyond_range_is_invalid(tmp_path: Path) -> None:
 
 def test_scene_json(scene_dir: Path) -> None:
     meta = json.loads((scene_dir / "scene.json").read_text())
-    assert meta["config"] == SynthConfig(name="tiny", **TINY).to_dict()
+    config = meta["config"]
+    # what the options asked for, as plain JSON (tuples become lists) ...
+    assert config["name"] == "tiny" and config["size"] == [32, 24] and config["frames"] == 5
+    assert (config["train_seqs"], config["test_seqs"], config["val_seqs"]) == (2, 1, 1)
+    assert config["train_walks"] == 1 and config["texel_m"] == 0.05
+    # ... and every other setting, so that the scene can be rendered again from scene.json
+    assert set(config) == {f.name for f in dataclasses.fields(SynthConfig)}
+    assert SynthConfig(**{**config, "size": tuple(config["size"])}) == SynthConfig(
+        name="tiny", **TINY
+    )
     assert meta["intrinsics"] == {
         "width": 32,
         "height": 24,

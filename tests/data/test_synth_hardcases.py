@@ -107,7 +107,7 @@ def test_sequence_disambiguates_lookalike_visits(tmp_path: Path) -> None:
     # a tour glances into each alcove once a round; the walk (seq-03) again and again
     assert max(share["seq-01"], share["seq-02"]) < 0.1
     assert share["seq-03"] > 0.15
-    before = {"A": [], "B": []}
+    glances: dict[str, list[tuple[str, int]]] = {"A": [], "B": []}
     for seq, runs in meta["views"].items():
         for name, spans in runs.items():
             lengths = [last - first + 1 for first, last in spans]
@@ -116,15 +116,21 @@ def test_sequence_disambiguates_lookalike_visits(tmp_path: Path) -> None:
                 assert max(lengths, default=0) >= 6, f"{seq} should look into alcove {name}"
             # ... briefly: a clip a little longer than the glance always sees its lead-in
             assert max(lengths, default=0) <= 16
-            for first, _ in spans:
-                if first >= 8:
-                    path = root / seq / f"frame-{first - 8:06d}.color.png"
-                    before[name].append(cv2.imread(str(path)).astype(np.float64))
-    assert before["A"] and before["B"]
-    # eight frames before the ambiguous views, the two places look different
-    for a in before["A"]:
-        for b in before["B"]:
-            assert np.abs(a - b).mean() > 10
+            glances[name] += [(seq, i) for first, last in spans for i in range(first, last + 1)]
+
+    def image(seq: str, i: int) -> np.ndarray:
+        return cv2.imread(str(root / seq / f"frame-{i:06d}.color.png")).astype(np.float64)
+
+    lead = 8
+    frames = {k: [(s, i) for s, i in v if i >= lead] for k, v in glances.items()}
+    difference, a, b = min(
+        (float(np.abs(image(*a) - image(*b)).mean()), a, b) for a in frames["A"] for b in frames["B"]
+    )
+    # one frame from each alcove looks (nearly) the same: a single image cannot tell them apart
+    assert difference < 6, f"the most alike glances {a} and {b} differ by {difference:.1f}"
+    # ... and the frames a clip reaches back to from those two differ clearly
+    earlier = float(np.abs(image(a[0], a[1] - lead) - image(b[0], b[1] - lead)).mean())
+    assert earlier > 4 * difference and earlier > 20
 
 
 def _std(image: np.ndarray) -> float:

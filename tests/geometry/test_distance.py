@@ -1,20 +1,42 @@
 import math
 
+import numpy as np
 import pypose as pp
 import pytest
 import torch
-from hypothesis import given
+from hypothesis import assume, given
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from geoloc.geometry import PoseDistance, logq_to_pose, pose_to_logq
 from tests.geometry.strategies import poses
 
 
+def _scipy_distance(a: pp.LieTensor, b: pp.LieTensor, beta: float, gamma: float) -> float:
+    """Eq. (7) from scipy's rotation vectors: log q on the w >= 0 hemisphere is half of it."""
+    xa, xb = a.tensor().numpy(), b.tensor().numpy()
+    wa = Rotation.from_quat(xa[3:]).as_rotvec() / 2
+    wb = Rotation.from_quat(xb[3:]).as_rotvec() / 2
+    dt = np.abs(xa[:3] - xb[:3]).sum()
+    return float(dt * math.exp(-beta) + beta + np.abs(wa - wb).sum() * math.exp(-gamma) + gamma)
+
+
+@given(poses(), poses(), st.floats(-3, 3), st.floats(-3, 3))
+def test_distance_matches_scipy_rotation_vectors(a, b, beta, gamma):
+    # at exactly w = 0 the two hemispheres meet and either log q is right
+    assume(abs(float(a.tensor()[6])) > 1e-9 and abs(float(b.tensor()[6])) > 1e-9)
+    D = PoseDistance(beta=beta, gamma=gamma).double()
+    # the weights are stored in float32 until .double(); compare at the stored values
+    expected = _scipy_distance(a, b, D.beta.item(), D.gamma.item())
+    assert D(a, b).item() == pytest.approx(expected, rel=1e-9, abs=1e-9)
+
+
 @given(poses(), poses())
-def test_distance_is_smallest_at_equality(a, b):
-    D = PoseDistance(beta=-3.0, gamma=0.5)
-    at_equality = D(a, a).item()
-    assert at_equality == pytest.approx(-3.0 + 0.5)
-    assert D(a, b).item() >= at_equality
+def test_distance_ignores_the_quaternion_sign(a, b):
+    assume(abs(float(b.tensor()[6])) > 1e-9)
+    flipped = pp.SE3(torch.cat([b.tensor()[:3], -b.tensor()[3:]]))
+    D = PoseDistance(beta=-3.0, gamma=0.5).double()
+    assert D(a, flipped).item() == pytest.approx(D(a, b).item(), rel=1e-12, abs=1e-12)
 
 
 def test_distance_value_by_hand():
