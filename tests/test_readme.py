@@ -42,7 +42,9 @@ def test_geometry_example():
     P, v, T01, P1 = ns["P"], ns["v"], ns["T01"], ns["P1"]
     assert P.lshape == (2,) and v.shape == (2, 6)
     torch.testing.assert_close(v[1, :3], torch.tensor([0.1, 0.0, 0.2], dtype=torch.float64))
-    torch.testing.assert_close(T01.translation(), torch.tensor([0.1, 0.0, 0.2], dtype=torch.float64))
+    torch.testing.assert_close(
+        T01.translation(), torch.tensor([0.1, 0.0, 0.2], dtype=torch.float64)
+    )
     torch.testing.assert_close(P1.tensor(), P[1].tensor())
     assert float(ns["t_err"]) < 1e-12 and float(ns["r_err"]) < 1e-6
     assert (ns["D"].beta.item(), ns["D"].gamma.item()) == (-3.0, 0.0)

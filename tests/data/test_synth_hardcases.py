@@ -124,7 +124,9 @@ def test_sequence_disambiguates_lookalike_visits(tmp_path: Path) -> None:
     lead = 8
     frames = {k: [(s, i) for s, i in v if i >= lead] for k, v in glances.items()}
     difference, a, b = min(
-        (float(np.abs(image(*a) - image(*b)).mean()), a, b) for a in frames["A"] for b in frames["B"]
+        (float(np.abs(image(*a) - image(*b)).mean()), a, b)
+        for a in frames["A"]
+        for b in frames["B"]
     )
     # one frame from each alcove looks (nearly) the same: a single image cannot tell them apart
     assert difference < 6, f"the most alike glances {a} and {b} differ by {difference:.1f}"
