@@ -10,6 +10,8 @@ from geoloc.geometry import (
     consecutive_relative_poses,
     identity_pose,
     invert,
+    logq_to_pose,
+    pose_to_logq,
     pose_to_matrix,
     relative_pose,
     transform_points,
@@ -106,3 +108,22 @@ def test_affine_translation_round_trips_and_keeps_rotation(a):
     assert torch.equal(n.tensor()[3:], a.tensor()[3:])
     torch.testing.assert_close(n.tensor()[:3], (a.tensor()[:3] - mean) / std)
     torch.testing.assert_close(affine_translation(n, std, mean).tensor(), a.tensor())
+
+
+def test_gradients_are_ordinary_derivatives_unlike_pypose_operators():
+    # docs/conventions.md, "pypose's operators or geoloc's functions"
+    torch.manual_seed(0)
+    v = torch.randn(6, dtype=torch.float64, requires_grad=True)
+    T = pp.randn_SE3(dtype=torch.float64)
+
+    def with_geoloc(v):
+        return pose_to_logq(compose(logq_to_pose(v), T)).sum()
+
+    def with_pypose(v):
+        return pose_to_logq(logq_to_pose(v) @ T).sum()
+
+    assert torch.autograd.gradcheck(with_geoloc, (v,))
+    (grad_pypose,) = torch.autograd.grad(with_pypose(v), v)
+    (grad_geoloc,) = torch.autograd.grad(with_geoloc(v), v)
+    torch.testing.assert_close(with_pypose(v), with_geoloc(v))  # the same value ...
+    assert float((grad_pypose - grad_geoloc).abs().max()) > 0.1  # ... another gradient
