@@ -11,12 +11,12 @@ import importlib
 import warnings
 from typing import Any
 
+from geoloc._version import __version__
+
 with warnings.catch_warnings():
     # pypose 0.9 calls the deprecated torch.jit.script at import time; users cannot act on it.
     warnings.filterwarnings("ignore", category=FutureWarning, module="torch.jit")
     import pypose  # noqa: F401
-
-__version__ = "0.1.0.dev0"
 
 _LAZY = {
     "PoseGraph": "geoloc.geometry",

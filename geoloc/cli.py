@@ -11,7 +11,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-import geoloc
+from geoloc._version import __version__
 
 
 class UsageError(Exception):
@@ -23,7 +23,7 @@ def _build_parser() -> argparse.ArgumentParser:
         prog="geoloc",
         description="Camera relocalization from image sequences (Local Supports Global, ICCV 2019).",
     )
-    parser.add_argument("--version", action="version", version=f"geoloc {geoloc.__version__}")
+    parser.add_argument("--version", action="version", version=f"geoloc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for add in _SUBCOMMANDS:
         add(sub)

@@ -42,7 +42,7 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader
 
-import geoloc
+from geoloc._version import __version__
 from geoloc.engine.checkpoint import (
     CheckpointError,
     load_checkpoint,
@@ -356,7 +356,7 @@ def _train(
                     "variant": cfg.model.variant,
                     "train_sequences": data.train_names,
                     "val_sequences": data.val_names,
-                    "geoloc_version": geoloc.__version__,
+                    "geoloc_version": __version__,
                     "torch_version": torch.__version__,
                     **info,
                 },

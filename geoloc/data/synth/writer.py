@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 import torch
 
-import geoloc
+from geoloc._version import __version__
 from geoloc.data.synth.config import SynthConfig, intrinsics_matrix
 from geoloc.data.synth.paths import FILE_FROM_SCENE, camera_path
 from geoloc.data.synth.render import Frame, Renderer
@@ -142,7 +142,7 @@ def _metadata(config: SynthConfig, splits: dict[str, list[int]], lookalike: dict
     passing = sorted(s for s, runs in lookalike.items() if any(runs.values()))
     return {
         "generator": "geoloc.data.synth",
-        "geoloc_version": geoloc.__version__,
+        "geoloc_version": __version__,
         "format": "7scenes",
         "config": config.to_dict(),
         "hard_cases": {c: config.effective(c) for c in ("textureless", "repetitive", "lookalike")},
