@@ -10,7 +10,8 @@ skipped silently. docs/datasets.md has the long form.
 
 Which function to use:
 
-- open a dataset: :func:`open_scene` (``"7scenes"``, ``"cambridge"``, ``"robotcar"``, ``"tum"``)
+- open a dataset: :func:`open_scene` (the names of :data:`DATASETS`: ``"7scenes"``,
+  ``"cambridge"``, ``"robotcar"``, ``"tum"``)
 - clips for training or evaluation: :class:`ClipDataset`; which clip predicts each test
   frame: :meth:`ClipDataset.eval_assignment`
 - normalization statistics of the training split: :func:`compute_statistics`
@@ -22,8 +23,9 @@ Which function to use:
 from geoloc.data.clips import ClipDataset, eval_windows, train_starts
 from geoloc.data.errors import DatasetError
 from geoloc.data.inspection import inspect_scene
+from geoloc.data.registry import DATASETS, open_scene
 from geoloc.data.robotcar_prepare import prepare_robotcar
-from geoloc.data.scene import DATASETS, Scene, isotropic_std, open_scene
+from geoloc.data.scene import Scene, isotropic_std
 from geoloc.data.sequence import Sequence
 from geoloc.data.statistics import ImageStatistics, compute_statistics
 from geoloc.data.synth import SynthConfig, synthesize_scene

@@ -19,7 +19,7 @@ import torch
 
 from geoloc.data.errors import DatasetError
 from geoloc.data.images import check_image, read_image
-from geoloc.data.scene import open_scene
+from geoloc.data.registry import open_scene
 from geoloc.geometry import pose_errors
 
 __all__ = ["inspect_scene"]

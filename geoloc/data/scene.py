@@ -12,11 +12,13 @@ stay SE(3) motions. ``translation_scale="per_axis"`` z-scores each axis with its
 (absolute UTM coordinates need more than float32's ~0.5 m resolution at 5e6 m).
 The statistics are written once to ``cache_dir/translation_stats.json`` (keyed by the
 training image list) so that a run can record exactly what it trained with; passing
-``translation_stats=(mean, std)`` to :func:`open_scene` uses given numbers instead.
+``translation_stats=(mean, std)`` to :func:`~geoloc.data.registry.open_scene` uses given
+numbers instead.
 
 Which function to use:
 
-- open any supported dataset: :func:`open_scene`
+- open any supported dataset: :func:`geoloc.data.registry.open_scene` (this module knows none
+  of its subclasses)
 - its frames: :meth:`Scene.sequences`; back to metres: :meth:`Scene.denormalize`
 """
 
@@ -39,11 +41,10 @@ from geoloc.data.sequence import Sequence
 from geoloc.geometry import affine_translation
 from geoloc.geometry._validate import pose_data
 
-__all__ = ["DATASETS", "Scene", "Split", "TranslationScale", "isotropic_std", "open_scene"]
+__all__ = ["Scene", "Split", "TranslationScale", "isotropic_std"]
 
 Split = Literal["train", "val", "test"]
 TranslationScale = Literal["isotropic", "per_axis"]
-DATASETS = ("7scenes", "cambridge", "robotcar", "tum")
 
 
 def _check_split(split: str) -> None:
@@ -242,32 +243,3 @@ def isotropic_std(t: torch.Tensor) -> torch.Tensor:
     Scaling by it keeps a trajectory's shape (the same factor on every axis).
     """
     return ((t - t.mean(0)) ** 2).sum(1).mean().sqrt() / 3**0.5
-
-
-def open_scene(dataset: str, root: str | Path, scene_name: str, **options: Any) -> Scene:
-    """Open ``scene_name`` of ``dataset`` (one of :data:`DATASETS`) under ``root``.
-
-    Options (all datasets): ``normalize_translation`` (bool), ``translation_stats``
-    (``(mean, std)``), ``translation_scale`` (``"isotropic"``, default, or ``"per_axis"``),
-    ``cache_dir``. 7-Scenes: ``orthonormalize``. Cambridge:
-    ``quaternion="world_to_camera" | "camera_to_world"``. RobotCar: ``size``,
-    ``train_dates``, ``test_dates``. Nothing is decoded here: frames and poses are listed
-    and checked, and the splits are read when first asked for.
-    """
-    if dataset == "7scenes":
-        from geoloc.data.seven_scenes import SevenScenes
-
-        return SevenScenes(root, scene_name, **options)
-    if dataset == "cambridge":
-        from geoloc.data.cambridge import Cambridge
-
-        return Cambridge(root, scene_name, **options)
-    if dataset == "robotcar":
-        from geoloc.data.robotcar import RobotCar
-
-        return RobotCar(root, scene_name, **options)
-    if dataset == "tum":
-        from geoloc.data.tum import TumScene
-
-        return TumScene(root, scene_name, **options)
-    raise ValueError(f"dataset: expected one of {', '.join(DATASETS)}, got {dataset!r}")
