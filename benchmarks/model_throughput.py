@@ -92,7 +92,7 @@ def main() -> None:
     torch.manual_seed(0)
     common = {"backbone": args.backbone, "width": args.width, "weights": "random"}
     models = {
-        "lsg": build_model("lsg", variant="full", **common),
+        "lsg": build_model("lsg", **common),
         "posenet": build_model("posenet", **common),
     }
     for name, m in models.items():

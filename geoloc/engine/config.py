@@ -6,7 +6,8 @@ A config file is a YAML mapping of sections (``model``, ``data``, ``loss``, ``op
 beta/gamma initialised to -3 and 0). A key that is not known, a value of the wrong type or out of
 range raises :class:`ConfigError` naming the file and the dotted key. docs/training.md lists every
 key. The resolved config (defaults plus file plus command line) is saved in each run folder as
-``config.yaml`` and inside every checkpoint.
+``config.yaml`` and inside every checkpoint. ``model.variant`` names an ablation variant;
+:attr:`ModelConfig.switches` expands it into what it switches (:mod:`geoloc.engine.variants`).
 
 Which function to use: :func:`load_config` (file or ``None`` for defaults, plus overrides as a
 nested dict), :meth:`Config.to_dict` / :func:`config_from_dict`, :func:`dump_config`.
@@ -24,7 +25,10 @@ from typing import Any, Literal
 
 import yaml
 
+from geoloc.engine.variants import BASELINE, VARIANTS, Variant
+
 __all__ = [
+    "MODEL_NAMES",
     "Config",
     "ConfigError",
     "DataConfig",
@@ -38,6 +42,11 @@ __all__ = [
     "dump_config",
     "load_config",
 ]
+
+ModelName = Literal["posenet", "mapnet", "lsg"]
+# The names the model registry (geoloc.models.MODELS) builds; kept here too so that reading
+# a config, or the command line's choices, does not import the networks (torchvision).
+MODEL_NAMES: tuple[str, ...] = typing.get_args(ModelName)
 
 BEST_METRICS = (
     "median_translation_m",
@@ -53,13 +62,18 @@ class ConfigError(ValueError):
 
 @dataclass
 class ModelConfig:
-    name: Literal["posenet", "mapnet", "lsg"] = "lsg"
-    variant: Literal["basic", "content", "full"] = "full"
+    name: ModelName = "lsg"
+    variant: str = "full"  # a name of geoloc.engine.variants.VARIANTS
     backbone: str = "resnet34"
     width: float = 1.0
     weights: str | None = None
     freeze_bn: bool = False
     options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def switches(self) -> Variant:
+        """What ``variant`` switches on for this model; the baselines have none of the parts."""
+        return VARIANTS[self.variant] if self.name == "lsg" else BASELINE
 
 
 @dataclass
@@ -227,6 +241,24 @@ def _check_ranges(cfg: Config, source: str) -> None:
             raise ConfigError(f"{source}: {key!r} must be {what}, got {value!r}")
 
     d, t, o, p, m = cfg.data, cfg.train, cfg.optim, cfg.pgo, cfg.model
+    need(
+        m.variant in VARIANTS,
+        "model.variant",
+        f"one of {', '.join(map(repr, VARIANTS))}",
+        m.variant,
+    )
+    need(
+        m.name == "lsg" or m.variant == "full",
+        "model.variant",
+        f"'full' for {m.name} (only lsg has ablation variants)",
+        m.variant,
+    )
+    need(
+        "content_augmentation" not in m.options,
+        "model.options",
+        "without content_augmentation (model.variant switches it)",
+        m.options,
+    )
     need(m.width > 0, "model.width", "> 0", m.width)
     need(d.steps >= 2 or m.name == "posenet", "data.steps", ">= 2 for sequence models", d.steps)
     need(d.steps >= 1, "data.steps", ">= 1", d.steps)

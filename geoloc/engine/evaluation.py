@@ -157,7 +157,7 @@ def evaluate(
         raise ValueError(f"--pgo-alpha: need one or more values >= 0, got {pgo_alpha}")
     use_pgo = pgo if pgo is not None else cfg.pgo.enabled
     if use_pgo is None:
-        use_pgo = m.name == "lsg" and m.variant == "full"
+        use_pgo = m.switches.test_time_pgo
     if use_pgo and m.name != "lsg":
         raise ValueError(
             f"--pgo: model {m.name} predicts no relative poses (no VO head); use --no-pgo"

@@ -8,14 +8,15 @@ the frames (or frame pairs) of a clip, as the paper's equations do, and averages
 - :class:`SeqRelocLoss` (``lsg``): eq. (8) ``L_total = L_g + L_vo + L_joint`` with
   eq. (5) ``L_g = sum_i D(P_hat_i, P_i)``, eq. (6) ``L_vo = sum_i D(T_hat_{i,i+1}, T_{i,i+1})`` and
   eq. (3) ``L_joint = sum_i D(P_{i+1}, P_i T_{i,i+1})`` on the predictions alone (the paper's
-  ``P^vo_{i+1,i} P_i`` in world-to-camera notation is ``P_i T_{i,i+1}`` here). The ``basic`` and
-  ``content`` ablation variants drop ``L_joint``.
+  ``P^vo_{i+1,i} P_i`` in world-to-camera notation is ``P_i T_{i,i+1}`` here). ``joint=False``
+  (the ``basic`` and ``content`` ablation variants) drops ``L_joint``.
 - :class:`PoseNetLoss`: ``D(P_hat, P)`` per frame, averaged (Kendall et al. 2017, learnt weights).
 - :class:`MapNetLoss`: the absolute term plus ``D`` between true SE(3) relative poses of
   consecutive ground-truth and predicted frames (Brahmbhatt et al. 2018), each averaged.
 
-Which function to use: :func:`build_loss` from a model name, a variant and a
-:class:`LossConfig`; every loss returns a :class:`LossTerms` (``total`` plus named parts).
+Which function to use: :func:`build_loss` from a model name, the variant's ``joint_loss``
+switch and a :class:`LossConfig`; every loss returns a :class:`LossTerms` (``total`` plus
+named parts).
 """
 
 from __future__ import annotations
@@ -41,9 +42,6 @@ __all__ = [
     "build_loss",
     "loss_weights",
 ]
-
-MODELS = ("posenet", "mapnet", "lsg")
-VARIANTS = ("basic", "content", "full")
 
 
 @dataclass
@@ -149,38 +147,42 @@ class MapNetLoss(nn.Module):
         return LossTerms(total=l_abs + l_rel, parts={"L_abs": l_abs, "L_rel": l_rel})
 
 
+_BASELINE_LOSSES: dict[str, type[PoseNetLoss | MapNetLoss]] = {
+    "posenet": PoseNetLoss,
+    "mapnet": MapNetLoss,
+}
+
+
 def build_loss(
     model: str,
-    variant: str,
     *,
+    joint: bool,
     beta: float,
     gamma: float,
     learnable: bool = True,
     joint_beta: float | None = None,
     joint_gamma: float | None = None,
 ) -> nn.Module:
-    """The loss for ``model`` in {posenet, mapnet, lsg} and ``variant`` in {basic, content, full}.
+    """The loss for ``model`` (``"lsg"``, ``"posenet"`` or ``"mapnet"``).
 
-    ``beta`` and ``gamma`` initialise every ``D`` of the loss, except ``L_joint``'s when
-    ``joint_beta`` / ``joint_gamma`` are given. Only ``lsg`` has variants that change the loss
-    (``full`` adds ``L_joint``); the baselines accept any variant.
+    ``joint`` (the variant's ``joint_loss`` switch; ``lsg`` only) adds ``L_joint``. ``beta``
+    and ``gamma`` initialise every ``D`` of the loss, except ``L_joint``'s when
+    ``joint_beta`` / ``joint_gamma`` are given.
     """
-    if variant not in VARIANTS:
-        raise ValueError(f"variant: expected one of {VARIANTS}, got {variant!r}")
     if model == "lsg":
         return SeqRelocLoss(
             beta,
             gamma,
             learnable,
-            joint=variant == "full",
+            joint=joint,
             joint_beta=joint_beta,
             joint_gamma=joint_gamma,
         )
-    if model == "posenet":
-        return PoseNetLoss(beta, gamma, learnable)
-    if model == "mapnet":
-        return MapNetLoss(beta, gamma, learnable)
-    raise ValueError(f"model: expected one of {MODELS}, got {model!r}")
+    if model not in _BASELINE_LOSSES:
+        raise ValueError(f"model: expected one of {['lsg', *_BASELINE_LOSSES]}, got {model!r}")
+    if joint:
+        raise ValueError(f"joint=True: L_joint needs relative poses; {model} predicts none")
+    return _BASELINE_LOSSES[model](beta, gamma, learnable)
 
 
 def loss_weights(loss: nn.Module) -> dict[str, dict[str, float]]:

@@ -17,13 +17,9 @@ def model_from_config(m: ModelConfig, weights: str | None) -> nn.Module:
 
     A run from scratch is a choice made in the config, so the random-start warning is muted.
     """
+    options = dict(m.options)
+    if m.name == "lsg":  # the baselines have no content augmentation to switch
+        options["content_augmentation"] = m.switches.content_augmentation
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*starts from random weights.*")
-        return build_model(
-            m.name,
-            variant=m.variant,
-            backbone=m.backbone,
-            width=m.width,
-            weights=weights,
-            **m.options,
-        )
+        return build_model(m.name, backbone=m.backbone, width=m.width, weights=weights, **options)

@@ -179,7 +179,7 @@ def _build(cfg: Config, dist: Dist) -> tuple[nn.Module, nn.Module]:
     c = cfg.loss
     loss = build_loss(
         m.name,
-        m.variant,
+        joint=m.switches.joint_loss,
         beta=c.beta,
         gamma=c.gamma,
         learnable=c.learnable,

@@ -14,7 +14,8 @@ Conventions:
 
 Which to use:
 
-- from a configuration: :func:`build_model` ``(name, variant=..., backbone=..., width=...)``
+- from a configuration: :func:`build_model` ``(name, backbone=..., width=..., **options)``,
+  ``name`` a key of :data:`MODELS`
 - the paper's network: :class:`SeqRelocNet`; baselines: :class:`PoseNet`, :class:`MapNet`
 - a deployable graph: :func:`export_model`, :func:`save_exported`, :func:`load_exported`,
   :func:`run_exported`
@@ -24,14 +25,13 @@ from geoloc.models.attention import ContentAugmentation
 from geoloc.models.backbone import RandomInitWarning, ResNetTrunk, build_trunk
 from geoloc.models.convlstm import ConvLSTM
 from geoloc.models.export import export_model, load_exported, run_exported, save_exported
-from geoloc.models.factory import MODELS, VARIANTS, build_model
+from geoloc.models.factory import MODELS, build_model
 from geoloc.models.output import AttentionWeights, PoseOutput
 from geoloc.models.posenet import MapNet, PoseNet
 from geoloc.models.seqreloc import SeqRelocNet
 
 __all__ = [
     "MODELS",
-    "VARIANTS",
     "AttentionWeights",
     "ContentAugmentation",
     "ConvLSTM",

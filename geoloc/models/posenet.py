@@ -45,7 +45,6 @@ class PoseNet(nn.Module):
         self.head = msra_init_(
             PoseHead(self.trunk.out_channels, scaled_channels(fc_hidden, width), dropout)
         )
-        self.variant = "full"
         self._config: dict[str, Any] = {
             "backbone": backbone,
             "width": width,
@@ -55,7 +54,7 @@ class PoseNet(nn.Module):
 
     def build_config(self) -> dict[str, Any]:
         """Keyword arguments of :func:`geoloc.models.build_model` that rebuild this network."""
-        return {"name": self.name, "variant": self.variant, **self._config}
+        return {"name": self.name, **self._config}
 
     def parameter_counts(self) -> dict[str, int]:
         """Number of parameters of the trunk and of the head."""

@@ -21,7 +21,7 @@ Conventions (docs/model.md gives the reasons for each choice):
 - Initialization: trunk from ``weights`` (see :mod:`geoloc.models.backbone`), everything else
   MSRA (:func:`geoloc.models.init.msra_init_`).
 
-Which to use: :func:`geoloc.models.build_model` ``("lsg", variant=...)``, or this class.
+Which to use: :func:`geoloc.models.build_model` ``("lsg", ...)``, or this class.
 """
 
 from __future__ import annotations
@@ -99,10 +99,10 @@ class SeqRelocNet(nn.Module):
             msra_init_(part)
         self.fusion = fusion
         self.memory = memory
-        self.variant = "full" if content_augmentation else "basic"
         self._config: dict[str, Any] = {
             "backbone": backbone,
             "width": width,
+            "content_augmentation": content_augmentation,
             "fusion": fusion,
             "memory": memory,
             "temporal_norm": temporal_norm,
@@ -116,7 +116,7 @@ class SeqRelocNet(nn.Module):
 
     def build_config(self) -> dict[str, Any]:
         """Keyword arguments of :func:`geoloc.models.build_model` that rebuild this network."""
-        return {"name": self.name, "variant": self.variant, **self._config}
+        return {"name": self.name, **self._config}
 
     def parameter_counts(self) -> dict[str, int]:
         """Number of parameters of each component (trunk, vo_fusion, convlstm, ...)."""
@@ -129,7 +129,10 @@ class SeqRelocNet(nn.Module):
     def forward(self, clip: torch.Tensor, return_attention: bool = False) -> PoseOutput:
         """Poses of a clip ``(B, N, 3, H, W)``; ``return_attention`` adds eq. (2)'s weights."""
         if return_attention and self.attention is None:
-            raise ValueError("return_attention=True: the basic variant has no content attention")
+            raise ValueError(
+                "return_attention=True: built with content_augmentation=False (the basic "
+                "variant), this network has no content attention"
+            )
         global_logq, relative_logq, weights = self.forward_logq(clip)
         return make_output(global_logq, relative_logq, weights if return_attention else None)
 

@@ -12,7 +12,10 @@ import torch
 from torch import nn
 
 from geoloc.engine import checkpoint as ck
-from geoloc.engine.config import ConfigError, load_config
+from geoloc.engine.config import ConfigError, config_from_dict, load_config
+from geoloc.engine.network import model_from_config
+from geoloc.engine.variants import VARIANTS
+from geoloc.models import SeqRelocNet
 
 
 def _state(model: nn.Module, step: int) -> dict:
@@ -151,3 +154,26 @@ def test_overrides_apply_over_the_file(tmp_path: Path) -> None:
 @pytest.mark.parametrize("path", sorted(Path(__file__).parents[2].glob("configs/*.yaml")))
 def test_shipped_configs_are_valid(path: Path) -> None:
     load_config(path)
+
+
+def test_config_saved_with_a_variant_name_still_loads() -> None:
+    # The model section as checkpoints and config.yaml files hold it: the variant by name.
+    saved = load_config().to_dict()
+    saved["model"] = {
+        "name": "lsg",
+        "variant": "basic",
+        "backbone": "resnet18",
+        "width": 0.125,
+        "weights": "random",
+        "freeze_bn": False,
+        "options": {},
+    }
+    cfg = config_from_dict(saved, "checkpoint")
+    assert cfg.to_dict() == saved
+    assert cfg.model.switches == VARIANTS["basic"]
+    old = SeqRelocNet(
+        content_augmentation=False, backbone="resnet18", width=0.125, weights="random"
+    )
+    net = model_from_config(cfg.model, "random")
+    assert net.attention is None
+    net.load_state_dict(old.state_dict())

@@ -7,8 +7,9 @@ from types import SimpleNamespace
 import pypose as pp
 import pytest
 import torch
+from torch import nn
 
-from geoloc.engine.config import config_from_dict
+from geoloc.engine.config import MODEL_NAMES, config_from_dict
 from geoloc.engine.losses import MapNetLoss, PoseNetLoss, SeqRelocLoss, build_loss, loss_weights
 from geoloc.geometry import (
     compose,
@@ -67,9 +68,8 @@ def test_joint_loss_vanishes_for_consistent_predictions() -> None:
     assert loss(_output(pred, vo_bad), pred).parts["L_joint"] > terms.parts["L_joint"] + 1
 
 
-@pytest.mark.parametrize("variant", ["basic", "content"])
-def test_ablation_variants_have_no_joint_loss(variant: str) -> None:
-    loss = build_loss("lsg", variant, beta=-3.0, gamma=0.0)
+def test_without_joint_switch_there_is_no_joint_loss() -> None:
+    loss = build_loss("lsg", joint=False, beta=-3.0, gamma=0.0)
     assert loss.joint_distance is None
     terms = loss.double()(
         _output(_random_poses(1, 3, 0), _random_poses(1, 2, 1)), _random_poses(1, 3, 2)
@@ -79,7 +79,7 @@ def test_ablation_variants_have_no_joint_loss(variant: str) -> None:
 
 
 def test_each_term_learns_its_own_weights() -> None:
-    loss = build_loss("lsg", "full", beta=-3.0, gamma=0.0).double()
+    loss = build_loss("lsg", joint=True, beta=-3.0, gamma=0.0).double()
     pred = _random_poses(2, 4, 0).tensor().requires_grad_(True)
     vo = _random_poses(2, 3, 1).tensor().requires_grad_(True)
     terms = loss(_output(pp.SE3(pred), pp.SE3(vo)), _random_poses(2, 4, 2))
@@ -93,7 +93,7 @@ def test_each_term_learns_its_own_weights() -> None:
 
 
 def test_joint_term_can_start_from_its_own_weights() -> None:
-    loss = build_loss("lsg", "full", beta=-3.0, gamma=0.0, joint_beta=0.0, joint_gamma=3.0)
+    loss = build_loss("lsg", joint=True, beta=-3.0, gamma=0.0, joint_beta=0.0, joint_gamma=3.0)
     w = loss_weights(loss)
     assert w["joint_distance"] == {"beta": 0.0, "gamma": 3.0}
     assert w["global_distance"] == w["vo_distance"] == {"beta": -3.0, "gamma": 0.0}
@@ -125,8 +125,10 @@ def test_mapnet_relative_term_uses_true_se3_relative_poses() -> None:
     torch.testing.assert_close(moved.parts["L_rel"], terms.parts["L_rel"])
 
 
-def test_build_loss_rejects_unknown_names() -> None:
-    with pytest.raises(ValueError, match="model"):
-        build_loss("vidloc", "full", beta=0.0, gamma=0.0)
-    with pytest.raises(ValueError, match="variant"):
-        build_loss("lsg", "tiny", beta=0.0, gamma=0.0)
+def test_build_loss_covers_every_model() -> None:
+    for name in MODEL_NAMES:
+        assert isinstance(build_loss(name, joint=False, beta=0.0, gamma=0.0), nn.Module)
+    with pytest.raises(ValueError, match="model: expected one of"):
+        build_loss("vidloc", joint=False, beta=0.0, gamma=0.0)
+    with pytest.raises(ValueError, match="mapnet predicts none"):
+        build_loss("mapnet", joint=True, beta=0.0, gamma=0.0)

@@ -5,10 +5,10 @@ from geoloc.models import build_model, export_model, load_exported, run_exported
 from tests.models.conftest import TINY, make_clip
 
 
-@pytest.mark.parametrize(("name", "variant"), [("lsg", "full"), ("posenet", "full")])
-def test_export_matches_eager(name, variant, tmp_path):
+@pytest.mark.parametrize("name", ["lsg", "posenet"])
+def test_export_matches_eager(name, tmp_path):
     torch.manual_seed(0)
-    model = build_model(name, variant=variant, **TINY).eval()
+    model = build_model(name, **TINY).eval()
     program = export_model(model, make_clip(2, 3, 64, 96))
     path = save_exported(program, tmp_path / "model.pt2")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.pt2"]  # no temp file left

@@ -6,17 +6,17 @@ from tests.models.conftest import TINY, make_clip
 
 
 @pytest.mark.parametrize(
-    ("name", "variant", "kw"),
+    ("name", "kw"),
     [
-        ("lsg", "full", {}),
-        ("lsg", "full", {"fusion": "concat", "memory": "cell"}),
-        ("lsg", "basic", {}),
-        ("posenet", "full", {"dropout": 0.0}),
+        ("lsg", {}),
+        ("lsg", {"fusion": "concat", "memory": "cell"}),
+        ("lsg", {"content_augmentation": False}),
+        ("posenet", {"dropout": 0.0}),
     ],
 )
-def test_every_parameter_gets_a_gradient(name, variant, kw):
+def test_every_parameter_gets_a_gradient(name, kw):
     torch.manual_seed(0)
-    model = build_model(name, variant=variant, **TINY, **kw).train()
+    model = build_model(name, **TINY, **kw).train()
     out = model(make_clip(2, 3))
     loss = out.global_logq.square().sum()
     if out.relative_logq is not None:

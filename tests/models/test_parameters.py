@@ -74,6 +74,7 @@ def test_posenet_counts():
 
 def test_basic_variant_has_same_parameters():
     # content augmentation is parameter-free; "basic" only changes what the estimator sees
-    basic = build_model("lsg", variant="basic", backbone="resnet18", width=0.25, weights="random")
-    full = build_model("lsg", variant="full", backbone="resnet18", width=0.25, weights="random")
+    small = {"backbone": "resnet18", "width": 0.25, "weights": "random"}
+    basic = build_model("lsg", content_augmentation=False, **small)
+    full = build_model("lsg", **small)
     assert basic.parameter_counts() == full.parameter_counts()

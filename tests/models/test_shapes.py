@@ -8,11 +8,11 @@ from tests.models.conftest import TINY, make_clip
 
 
 @pytest.mark.parametrize(
-    ("variant", "B", "N", "H", "W"),
-    [("basic", 1, 2, 64, 64), ("content", 2, 3, 64, 96), ("full", 1, 5, 96, 64)],
+    ("content_augmentation", "B", "N", "H", "W"),
+    [(False, 1, 2, 64, 64), (True, 2, 3, 64, 96), (True, 1, 5, 96, 64)],
 )
-def test_lsg_shapes(variant, B, N, H, W):
-    model = build_model("lsg", variant=variant, **TINY)
+def test_lsg_shapes(content_augmentation, B, N, H, W):
+    model = build_model("lsg", content_augmentation=content_augmentation, **TINY)
     out = model(make_clip(B, N, H, W))
     assert isinstance(out.global_poses, pp.LieTensor) and out.global_poses.ltype == pp.SE3_type
     assert out.global_poses.shape == (B, N, 7)

@@ -36,10 +36,8 @@ def test_posenet_accepts_single_frames():
 def test_factory_errors():
     with pytest.raises(ValueError, match="model: expected one of"):
         build_model("vidloc")
-    with pytest.raises(ValueError, match="variant"):
-        build_model("lsg", variant="nopgo", **TINY)
-    with pytest.raises(ValueError, match="applies to model 'lsg' only"):
-        build_model("posenet", variant="basic", **TINY)
+    with pytest.raises(ValueError, match=r"unknown option\(s\) \['content_augmentation'\]"):
+        build_model("posenet", content_augmentation=False, **TINY)
     with pytest.raises(ValueError, match=r"unknown option\(s\) \['hidden'\]"):
         build_model("lsg", hidden=3, **TINY)
     with pytest.raises(ValueError, match="backbone"):
@@ -59,23 +57,23 @@ def test_factory_errors():
 
 
 def test_return_attention_without_attention():
-    with pytest.raises(ValueError, match="basic variant"):
-        build_model("lsg", variant="basic", **TINY)(make_clip(), return_attention=True)
+    with pytest.raises(ValueError, match="content_augmentation=False"):
+        build_model("lsg", content_augmentation=False, **TINY)(make_clip(), return_attention=True)
     with pytest.raises(ValueError, match="posenet has no content attention"):
         build_model("posenet", **TINY)(make_clip(), return_attention=True)
 
 
 def test_build_config_rebuilds_the_same_network():
-    model = build_model("lsg", variant="content", fusion="residual", **TINY)
+    model = build_model("lsg", fusion="residual", **TINY)
     config = model.build_config()
-    assert config["variant"] == "content" and config["name"] == "lsg"
+    assert config["content_augmentation"] is True and config["name"] == "lsg"
     again = build_model(**config, weights="random")
     again.load_state_dict(model.state_dict())
     model.eval()
     again.eval()
     clip = make_clip(1, 3)
     torch.testing.assert_close(again(clip).global_logq, model(clip).global_logq)
-    basic = build_model("lsg", variant="basic", **TINY).build_config()
+    basic = build_model("lsg", content_augmentation=False, **TINY).build_config()
     assert build_model(**basic, weights="random").attention is None
     posenet = build_model("mapnet", **TINY).build_config()
     assert build_model(**posenet, weights="random").name == "mapnet"
