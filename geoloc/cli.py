@@ -2,7 +2,10 @@
 
 Each subcommand is a pair: ``_add_NAME(subparsers)`` declares its arguments and sets
 ``func`` to ``_run_NAME(args) -> int``, which imports its layer lazily (so ``geoloc --help``
-stays fast) and calls one library function.
+stays fast) and calls one library function. The choices of ``--dataset``, ``--model`` and
+``--variant`` are the registries' names: :data:`geoloc.data.DATASETS`, the config's
+``MODEL_NAMES`` (those of :data:`geoloc.models.MODELS`, without importing the networks) and
+:data:`geoloc.engine.variants.VARIANTS`.
 """
 
 from __future__ import annotations
@@ -12,6 +15,9 @@ import sys
 from collections.abc import Callable, Sequence
 
 from geoloc._version import __version__
+from geoloc.data.registry import DATASETS
+from geoloc.engine.config import MODEL_NAMES
+from geoloc.engine.variants import VARIANTS
 
 
 class UsageError(Exception):
@@ -92,7 +98,7 @@ def _run_synth(args: argparse.Namespace) -> int:
 
 def _add_inspect(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("inspect", help="validate a dataset scene and print a JSON summary")
-    p.add_argument("--dataset", required=True, choices=["7scenes", "cambridge", "robotcar", "tum"])
+    p.add_argument("--dataset", required=True, choices=list(DATASETS))
     p.add_argument("--root", required=True, help="dataset root folder")
     p.add_argument("--scene", required=True, help="scene name (RobotCar: loop, full, full1..full8)")
     p.add_argument("--steps", type=int, default=7, help="clip length that must fit (default 7)")
@@ -136,11 +142,11 @@ def _run_prepare(args: argparse.Namespace) -> int:
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train a model; checkpoints and logs go to --out")
-    p.add_argument("--dataset", required=True, choices=["7scenes", "cambridge", "robotcar", "tum"])
+    p.add_argument("--dataset", required=True, choices=list(DATASETS))
     p.add_argument("--root", required=True, help="dataset root folder")
     p.add_argument("--scene", required=True, help="scene name")
-    p.add_argument("--model", required=True, choices=["posenet", "mapnet", "lsg"])
-    p.add_argument("--variant", choices=["basic", "content", "full"], help="ablation (lsg)")
+    p.add_argument("--model", required=True, choices=MODEL_NAMES)
+    p.add_argument("--variant", choices=list(VARIANTS), help="ablation (lsg)")
     p.add_argument("--config", help="YAML config (see configs/ and docs/training.md)")
     p.add_argument("--out", required=True, help="run folder (RUN_DIR)")
     length = p.add_mutually_exclusive_group()
@@ -190,7 +196,7 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--run", help="run folder (uses best.pt, else last.pt)")
     which.add_argument("--checkpoint", help="checkpoint file")
-    p.add_argument("--dataset", required=True, choices=["7scenes", "cambridge", "robotcar", "tum"])
+    p.add_argument("--dataset", required=True, choices=list(DATASETS))
     p.add_argument("--root", required=True, help="dataset root folder")
     p.add_argument("--scene", required=True, help="scene name")
     p.add_argument(
