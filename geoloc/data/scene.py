@@ -181,8 +181,9 @@ class Scene(ABC):
             train = self.raw_sequences("train")
             t = torch.cat([s.poses.tensor()[:, :3].to(torch.float64) for s in train])
             # Keyed by the positions themselves: edited pose files are never served stale.
-            key = hashlib.sha256(f"translation/{self._scale}\0".encode() + t.numpy().tobytes())
-            key = key.hexdigest()
+            key = hashlib.sha256(
+                f"translation/{self._scale}\0".encode() + t.numpy().tobytes()
+            ).hexdigest()
             path = self.cache_dir / "translation_stats.json"
             cached = self._read_cached_stats(path, key)
             if cached is not None:

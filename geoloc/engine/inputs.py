@@ -24,6 +24,7 @@ from geoloc.data import (
     ClipDataset,
     ClipTransform,
     ImageStatistics,
+    Scene,
     Sequence,
     compute_statistics,
     make_transform,
@@ -46,7 +47,7 @@ __all__ = [
 class RunData:
     """The scene, the clip datasets of a run and the statistics its transform uses."""
 
-    scene: Any
+    scene: Scene
     train: ClipDataset
     val: ClipDataset | None
     train_names: list[str]
@@ -54,7 +55,7 @@ class RunData:
     stats: ImageStatistics | None
 
 
-def open_run_scene(dataset: str, root: str | Path, scene: str, cfg: Config) -> Any:
+def open_run_scene(dataset: str, root: str | Path, scene: str, cfg: Config) -> Scene:
     """``open_scene`` and read every split now, so that bad data fails before any training."""
     root = Path(root)
     if not root.exists():
@@ -66,7 +67,7 @@ def open_run_scene(dataset: str, root: str | Path, scene: str, cfg: Config) -> A
     return s
 
 
-def split_train_val(scene: Any, cfg: Config) -> tuple[list[Sequence], list[Sequence]]:
+def split_train_val(scene: Scene, cfg: Config) -> tuple[list[Sequence], list[Sequence]]:
     """``(train, val)`` sequences by ``data.val_sequences`` (see the module docstring)."""
     train, test = scene.sequences("train"), scene.sequences("test")
     own_val = scene.sequences("val") if scene.has_split("val") else []
@@ -99,12 +100,16 @@ def split_train_val(scene: Any, cfg: Config) -> tuple[list[Sequence], list[Seque
 
 def _transform(stats: ImageStatistics | None, cfg: Config, *, train: bool) -> ClipTransform:
     d = cfg.data
+    jitter = None
+    if train and d.color_jitter:
+        brightness, contrast, saturation, hue = d.color_jitter  # four: the config checks it
+        jitter = (brightness, contrast, saturation, hue)
     return make_transform(
         size=d.shorter_side,
         normalization=d.normalization,
         statistics=stats,
         crop=d.crop if train else "center",
-        color_jitter=tuple(d.color_jitter) if (train and d.color_jitter) else None,
+        color_jitter=jitter,
     )
 
 
@@ -117,7 +122,7 @@ def stats_from_state(state: dict[str, Any] | None) -> ImageStatistics | None:
     return None if state is None else ImageStatistics(**state)
 
 
-def build_datasets(scene: Any, cfg: Config, stats: ImageStatistics | None = None) -> RunData:
+def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = None) -> RunData:
     """Train and validation clip datasets; ``stats`` from a checkpoint, else computed."""
     train, val = split_train_val(scene, cfg)
     if stats is None and cfg.data.normalization != "none":

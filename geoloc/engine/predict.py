@@ -20,6 +20,7 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader
 
+from geoloc.data import ClipDataset
 from geoloc.geometry import PoseGraph, PoseGraphResult
 
 __all__ = [
@@ -53,7 +54,7 @@ class SequencePrediction:
 
 @torch.no_grad()
 def predict_clips(
-    model: nn.Module, dataset: object, *, batch_size: int, device: torch.device | str = "cpu"
+    model: nn.Module, dataset: ClipDataset, *, batch_size: int, device: torch.device | str = "cpu"
 ) -> ClipPredictions:
     """Run ``model`` (in eval mode; its mode is restored) over every clip of ``dataset``."""
     was_training = model.training
@@ -98,14 +99,14 @@ def refine_with_pgo(
         clips.relative_poses,
         alpha=alpha,
         model=model,
-        prior_weights=tuple(prior_weights),
-        edge_weights=tuple(edge_weights),
+        prior_weights=prior_weights,
+        edge_weights=edge_weights,
     )
     poses, result = graph.optimize(max_iterations=max_iterations, tol=tol, warn=False)
     return pp.SE3(poses.tensor().detach()), result
 
 
-def assemble(dataset: object, clip_poses: pp.LieTensor) -> dict[str, SequencePrediction]:
+def assemble(dataset: ClipDataset, clip_poses: pp.LieTensor) -> dict[str, SequencePrediction]:
     """Pick each frame's pose from ``clip_poses`` ``(K, N)`` by ``dataset.eval_assignment()``."""
     x = clip_poses.tensor()
     out: dict[str, SequencePrediction] = {}
@@ -127,7 +128,7 @@ def assemble(dataset: object, clip_poses: pp.LieTensor) -> dict[str, SequencePre
 
 
 def predict_sequences(
-    model: nn.Module, dataset: object, *, batch_size: int, device: torch.device | str = "cpu"
+    model: nn.Module, dataset: ClipDataset, *, batch_size: int, device: torch.device | str = "cpu"
 ) -> dict[str, SequencePrediction]:
     """Every frame's network prediction, without PGO."""
     clips = predict_clips(model, dataset, batch_size=batch_size, device=device)

@@ -32,6 +32,7 @@ import tempfile
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -181,7 +182,7 @@ def synthesize_scene(
     config: SynthConfig | None = None,
     *,
     overwrite: bool = False,
-    **options: object,
+    **options: Any,
 ) -> Path:
     """Render and write a synthetic scene at ``out_dir / name``; returns that path.
 
