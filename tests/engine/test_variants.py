@@ -36,21 +36,13 @@ def test_variant_switches_network_loss_and_pgo(
 ) -> None:
     content, joint, pgo = EXPECTED[variant]
     cfg = write_config(tmp_path / "c.yaml", model={"variant": variant}, train={"max_steps": 1})
-    run = train(
-        cfg, dataset="7scenes", root=scene_root, scene=SCENE, out=tmp_path / "run", progress=False
-    )
+    where = {"dataset": "7scenes", "root": scene_root, "scene": SCENE}
+    run = train(cfg, **where, out=tmp_path / "run", progress=False)
     assert run.config.model.switches == VARIANTS[variant]
     assert (model_from_config(run.config.model, "random").attention is not None) is content
     loss_state = load_checkpoint(run.last_checkpoint)["loss"]
     assert ("joint_distance.beta" in loss_state) is joint
-    m = evaluate(
-        dataset="7scenes",
-        root=scene_root,
-        scene=SCENE,
-        out=tmp_path / "eval",
-        run=tmp_path / "run",
-        plots=False,
-    )
+    m = evaluate(**where, out=tmp_path / "eval", run=tmp_path / "run", plots=False)
     assert m["pgo"]["enabled"] is pgo
     assert m["run"]["variant"] == variant
 
