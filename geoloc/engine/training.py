@@ -60,6 +60,7 @@ from geoloc.engine.network import model_from_config
 from geoloc.engine.predict import predict_sequences
 from geoloc.engine.rundir import ScalarLog, git_revision, prepare_run_dir, write_json
 from geoloc.engine.schedule import learning_rate
+from geoloc.engine.trainstate import TrainState
 
 __all__ = ["NonFiniteLossError", "RunResult", "resolve_config", "train"]
 
@@ -311,7 +312,7 @@ def _train(
         ],
         lr=cfg.optim.lr,
     )
-    step, epoch, batch, best = 0, 0, 0, None
+    state = TrainState()
     if ckpt is not None:
         load_state(net, ckpt["model"], "model", out / "last.pt")
         load_state(loss, ckpt["loss"], "loss weights", out / "last.pt")
@@ -319,7 +320,7 @@ def _train(
             optimizer.load_state_dict(ckpt["optimizer"])
         except (ValueError, KeyError) as err:
             raise CheckpointError(f"checkpoint {out / 'last.pt'}: optimizer state: {err}") from err
-        step, epoch, batch, best = ckpt["step"], ckpt["epoch"], ckpt["batch"], ckpt["best"]
+        state = TrainState.from_checkpoint(ckpt, out / "last.pt")
         states = ckpt["rng"]
         set_rng_state(states[dist.rank] if dist.rank < len(states) else states[0])
     else:
@@ -343,7 +344,7 @@ def _train(
         if ckpt is not None and (out / "run.json").is_file():
             # Keep what the run started with; record each resume beside it.
             run_info = json.loads((out / "run.json").read_text())
-            run_info.setdefault("resumed", []).append({"step": step, **info})
+            run_info.setdefault("resumed", []).append({"step": state.step, **info})
             write_json(out / "run.json", run_info)
         else:
             write_json(
@@ -363,43 +364,22 @@ def _train(
             )
         log = ScalarLog(out / "train_log.csv", out / "tensorboard")
         val_log = ScalarLog(out / "val_log.csv")
-        log.truncate_after(step)
-        val_log.truncate_after(step)
+        log.truncate_after(state.step)
+        val_log.truncate_after(state.step)
 
     last_path, best_path = out / "last.pt", out / "best.pt"
-    last_good = last_path if ckpt is not None else None
-
-    def state(next_epoch: int, next_batch: int) -> dict[str, Any]:
-        return {
-            "step": step,
-            "epoch": next_epoch,
-            "batch": next_batch,
-            "model": net.state_dict(),
-            "loss": loss.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "rng": rngs,
-            "config": cfg.to_dict(),
-            "best": best,
-            "stats": stats_to_state(data.stats),
-            "world_size": dist.world_size,
-            "dataset": dataset,
-            "scene": scene_name,
-        }
-
     total = t.max_steps or steps_per_epoch * t.epochs
-    done = (t.max_steps is not None and step >= t.max_steps) or (
-        t.max_steps is None and epoch >= t.epochs
-    )
     bar = _Progress(total, progress and dist.is_main)
     final_loss = float("nan")
     tick, frames_since = time.perf_counter(), 0
-    while not done:
+    while not state.done(t):
+        epoch = state.epoch
         sampler = EpochBatchSampler(
             len(data.train),
             t.batch_size,
             seed=t.seed,
             epoch=epoch,
-            start=batch,
+            start=state.batch,
             rank=dist.rank,
             world_size=dist.world_size,
         )
@@ -419,44 +399,45 @@ def _train(
             mean_loss = float(dist.mean(total_loss.detach()))
             if not math.isfinite(mean_loss):
                 where = (
-                    f"last good checkpoint: {last_good}" if last_good else "no checkpoint was saved"
+                    f"last good checkpoint: {state.last_good}"
+                    if state.last_good
+                    else "no checkpoint was saved"
                 )
                 named = ", ".join(f"{k}={float(v.detach()):.4g}" for k, v in parts.items())
                 raise NonFiniteLossError(
-                    f"step {step + 1}: the loss is {mean_loss} ({named}); training stopped, "
+                    f"step {state.step + 1}: the loss is {mean_loss} ({named}); training stopped, "
                     f"nothing saved for this step; {where}"
                 )
             optimizer.zero_grad(set_to_none=True)
             total_loss.backward()
             for group in optimizer.param_groups:
-                group["lr"] = learning_rate(cfg.optim, step, total)
+                group["lr"] = learning_rate(cfg.optim, state.step, total)
             optimizer.step()
-            step += 1
-            batch += 1
+            state.advance(steps_per_epoch)
             final_loss = mean_loss
             frames_since += images.shape[0] * images.shape[1] * dist.world_size
-            if batch == steps_per_epoch:
-                epoch, batch = epoch + 1, 0
-            done = (t.max_steps is not None and step >= t.max_steps) or (
-                t.max_steps is None and epoch >= t.epochs
-            )
-            if step % t.log_every == 0 or done:
+            done = state.done(t)
+            if state.step % t.log_every == 0 or done:
                 now = time.perf_counter()
                 fps = frames_since / max(now - tick, 1e-9)
                 tick, frames_since = now, 0
-                bar.show(step, epoch, mean_loss, fps)
+                bar.show(state.step, state.epoch, mean_loss, fps)
                 part_means = {k: float(dist.mean(v.detach())) for k, v in parts.items()}
                 if log is not None:  # (the means above are collectives: every process takes part)
-                    row = {"step": step, "epoch": epoch, "loss": mean_loss, "frames_per_s": fps}
+                    row = {
+                        "step": state.step,
+                        "epoch": state.epoch,
+                        "loss": mean_loss,
+                        "frames_per_s": fps,
+                    }
                     row["lr"] = optimizer.param_groups[0]["lr"]
                     row.update(part_means)
                     for name, w in loss_weights(loss).items():
                         row[f"{name}.beta"], row[f"{name}.gamma"] = w["beta"], w["gamma"]
                     log.log(row)
-            end_of_epoch = batch == 0
             validate = data.val is not None and (
-                (t.validate_every is not None and step % t.validate_every == 0)
-                or (t.validate_every is None and end_of_epoch)
+                (t.validate_every is not None and state.step % t.validate_every == 0)
+                or (t.validate_every is None and state.at_epoch_start())
                 or done
             )
             improved = False
@@ -464,30 +445,39 @@ def _train(
                 if dist.is_main:
                     summary = _validate(net, data, cfg, dist.device)
                     value = float(summary[t.best_metric])
-                    improved = best is None or value < best["value"]
-                    if improved:
-                        best = {"metric": t.best_metric, "value": value, "step": step}
+                    improved = state.record_validation(t.best_metric, value)
                     val_log.log(
                         {
-                            "step": step,
-                            "epoch": epoch,
+                            "step": state.step,
+                            "epoch": state.epoch,
                             **{k: v for k, v in summary.items() if isinstance(v, int | float)},
                         }
                     )
-                best, improved = dist.broadcast((best, improved))
-            if validate or done or step % t.checkpoint_every == 0:
+                state.best, improved = dist.broadcast((state.best, improved))
+            if validate or done or state.step % t.checkpoint_every == 0:
                 rngs = dist.gather(rng_state())
                 if not _all_finite(net) or not _all_finite(loss):
                     raise NonFiniteLossError(
-                        f"step {step}: a weight is NaN or infinite; not saved; last good "
-                        f"checkpoint: {last_good or 'none'}"
+                        f"step {state.step}: a weight is NaN or infinite; not saved; last good "
+                        f"checkpoint: {state.last_good or 'none'}"
                     )
                 if dist.is_main:
-                    st = state(epoch, batch)
+                    st = {
+                        **state.to_checkpoint(),
+                        "model": net.state_dict(),
+                        "loss": loss.state_dict(),
+                        "optimizer": optimizer.state_dict(),
+                        "rng": rngs,
+                        "config": cfg.to_dict(),
+                        "stats": stats_to_state(data.stats),
+                        "world_size": dist.world_size,
+                        "dataset": dataset,
+                        "scene": scene_name,
+                    }
                     save_checkpoint(last_path, st)
                     if improved:
                         save_checkpoint(best_path, st)
-                last_good = last_path
+                state.last_good = last_path
                 dist.barrier()
             if done:
                 break
@@ -497,11 +487,11 @@ def _train(
         val_log.close()
     return RunResult(
         run_dir=out,
-        step=step,
-        epoch=epoch,
+        step=state.step,
+        epoch=state.epoch,
         last_checkpoint=last_path,
         best_checkpoint=best_path if best_path.exists() else None,
-        best=best,
+        best=state.best,
         final_loss=final_loss,
         config=cfg,
     )

@@ -20,12 +20,13 @@ import yaml
 from geoloc.cli import main
 from geoloc.engine import checkpoint as ck
 from geoloc.engine import losses
-from geoloc.engine.config import ConfigError, load_config
+from geoloc.engine.config import ConfigError, TrainConfig, load_config
 from geoloc.engine.distributed import EpochBatchSampler
 from geoloc.engine.inputs import split_train_val
 from geoloc.engine.rundir import RunDirError
 from geoloc.engine.schedule import learning_rate
 from geoloc.engine.training import NonFiniteLossError, train
+from geoloc.engine.trainstate import TrainState
 from tests.engine.conftest import REPO, SCENE, train_argv, write_config
 
 
@@ -59,6 +60,7 @@ def test_run_folder_contents(scene_root: Path, config_file: Path, tmp_path: Path
     assert {float(x["lr"]) for x in rows} == {r.config.optim.lr}
     last = ck.load_checkpoint(out / "last.pt")
     assert (last["step"], last["epoch"], last["batch"]) == (6, 1, 0)
+    assert TrainState.from_checkpoint(last, out / "last.pt") == TrainState(6, 1, 0, r.best)
     assert set(last["loss"]) == {
         f"{n}_distance.{p}" for n in ("global", "vo", "joint") for p in ("beta", "gamma")
     }
@@ -347,3 +349,39 @@ def test_tensorboard_is_used_when_importable(tmp_path: Path, monkeypatch) -> Non
     log.close()
     assert seen == [("dir", str(tmp_path / "tb")), ("train_log/loss", 0.5, 3), "closed"]
     assert (tmp_path / "train_log.csv").read_text().splitlines() == ["step,loss", "3,0.5"]
+
+
+def test_train_state_round_trips_through_a_checkpoint(tmp_path: Path) -> None:
+    best = {"metric": "median_translation_m", "value": 0.25, "step": 6}
+    state = TrainState(step=7, epoch=2, batch=1, best=best)
+    rest = {"model": {}, "loss": {}, "optimizer": {}, "rng": [], "config": {}}
+    path = ck.save_checkpoint(tmp_path / "last.pt", {**state.to_checkpoint(), **rest})
+    back = TrainState.from_checkpoint(ck.load_checkpoint(path), path)
+    assert back == state and back.last_good == path
+    assert back != TrainState(step=7, epoch=2, batch=0, best=best)
+
+
+@pytest.mark.parametrize(
+    ("max_steps", "epochs", "steps_to_done"),
+    [(None, 2, 6), (4, 2, 4), (8, 1, 8), (1, 5, 1)],
+)
+def test_one_stop_condition(max_steps: int | None, epochs: int, steps_to_done: int) -> None:
+    t = TrainConfig(max_steps=max_steps, epochs=epochs)
+    state, taken = TrainState(), 0
+    while not state.done(t):
+        state.advance(steps_per_epoch=3)
+        taken += 1
+    assert taken == steps_to_done
+    assert (state.epoch, state.batch) == divmod(steps_to_done, 3)
+    assert state.at_epoch_start() == (steps_to_done % 3 == 0)
+
+
+def test_best_validation_is_the_lowest_and_never_nan() -> None:
+    state = TrainState(step=2)
+    assert state.record_validation("median_rotation_deg", 5.0)
+    state.step = 4
+    assert not state.record_validation("median_rotation_deg", 6.0)
+    assert not state.record_validation("median_rotation_deg", float("nan"))
+    state.step = 6
+    assert state.record_validation("median_rotation_deg", 3.0)
+    assert state.best == {"metric": "median_rotation_deg", "value": 3.0, "step": 6}
