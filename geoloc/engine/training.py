@@ -28,7 +28,6 @@ Which function to use: :func:`train`; the command ``geoloc train`` calls it.
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 import time
@@ -37,7 +36,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import pypose as pp
 import torch
 from torch import nn
 from torch.utils.data import DataLoader
@@ -46,7 +44,6 @@ import geoloc
 from geoloc.engine.checkpoint import (
     CheckpointError,
     load_checkpoint,
-    load_state,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -61,6 +58,12 @@ from geoloc.engine.predict import predict_sequences
 from geoloc.engine.rundir import ScalarLog, git_revision, prepare_run_dir, write_json
 from geoloc.engine.schedule import learning_rate
 from geoloc.engine.trainstate import TrainState
+from geoloc.engine.trainstep import (
+    Learner,
+    ModelAndLoss,
+    NonFiniteLossError,
+    train_step,
+)
 
 __all__ = ["NonFiniteLossError", "RunResult", "resolve_config", "train"]
 
@@ -76,10 +79,6 @@ _RESUMABLE_CHANGES = {
 }
 
 
-class NonFiniteLossError(RuntimeError):
-    """The loss (or a weight) became NaN or infinite; training stopped without saving."""
-
-
 @dataclass
 class RunResult:
     """What :func:`train` returns."""
@@ -92,21 +91,6 @@ class RunResult:
     best: dict[str, Any] | None
     final_loss: float
     config: Config
-
-
-class _TrainStep(nn.Module):
-    """Model and loss in one module, so that DDP synchronizes the loss weights too."""
-
-    def __init__(self, model: nn.Module, loss: nn.Module) -> None:
-        super().__init__()
-        self.model = model
-        self.loss = loss
-
-    def forward(
-        self, images: torch.Tensor, poses: torch.Tensor
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        terms = self.loss(self.model(images), pp.SE3(poses))
-        return terms.total, terms.parts
 
 
 def resolve_config(
@@ -192,14 +176,6 @@ def _build(cfg: Config, dist: Dist) -> tuple[nn.Module, nn.Module]:
     return model.to(dist.device), loss.to(dist.device)
 
 
-def _set_train_mode(model: nn.Module, freeze_bn: bool) -> None:
-    model.train()
-    if freeze_bn:
-        for mod in model.modules():
-            if isinstance(mod, nn.modules.batchnorm._BatchNorm):
-                mod.eval()
-
-
 def _seed_all(seed: int) -> None:
     import random
 
@@ -208,10 +184,6 @@ def _seed_all(seed: int) -> None:
     torch.manual_seed(seed)
     np.random.seed(seed % 2**32)  # noqa: NPY002 (libraries draw from the global generator)
     random.seed(seed)
-
-
-def _all_finite(module: nn.Module) -> bool:
-    return all(bool(torch.isfinite(p).all()) for p in module.parameters())
 
 
 class _Progress:
@@ -231,6 +203,25 @@ class _Progress:
     def close(self) -> None:
         if self.tty:
             print(file=sys.stderr)
+
+
+def _learner(cfg: Config, dist: Dist) -> Learner:
+    """Network, loss and Adam, with the same initial weights in every process."""
+    _seed_all(cfg.train.seed)
+    net, loss = _build(cfg, dist)
+    optimizer = torch.optim.Adam(
+        [
+            {"params": list(net.parameters()), "weight_decay": cfg.optim.weight_decay},
+            {"params": list(loss.parameters()), "weight_decay": 0.0},
+        ],
+        lr=cfg.optim.lr,
+    )
+    module: nn.Module = ModelAndLoss(net, loss)
+    if dist.enabled:
+        module = nn.parallel.DistributedDataParallel(
+            module, device_ids=[dist.device.index] if dist.device.type == "cuda" else None
+        )
+    return Learner(net, loss, optimizer, module, dist, cfg.model.freeze_bn)
 
 
 def _validate(model: nn.Module, data: Any, cfg: Config, device: torch.device) -> dict[str, Any]:
@@ -303,34 +294,15 @@ def _train(
         len(data.train), t.batch_size, seed=t.seed, epoch=0, world_size=dist.world_size
     )  # raises now if the batch does not fit the data or the processes
 
-    _seed_all(t.seed)  # identical initial weights in every process
-    net, loss = _build(cfg, dist)
-    optimizer = torch.optim.Adam(
-        [
-            {"params": list(net.parameters()), "weight_decay": cfg.optim.weight_decay},
-            {"params": list(loss.parameters()), "weight_decay": 0.0},
-        ],
-        lr=cfg.optim.lr,
-    )
+    learner = _learner(cfg, dist)
     state = TrainState()
     if ckpt is not None:
-        load_state(net, ckpt["model"], "model", out / "last.pt")
-        load_state(loss, ckpt["loss"], "loss weights", out / "last.pt")
-        try:
-            optimizer.load_state_dict(ckpt["optimizer"])
-        except (ValueError, KeyError) as err:
-            raise CheckpointError(f"checkpoint {out / 'last.pt'}: optimizer state: {err}") from err
+        learner.restore(ckpt, out / "last.pt")
         state = TrainState.from_checkpoint(ckpt, out / "last.pt")
         states = ckpt["rng"]
         set_rng_state(states[dist.rank] if dist.rank < len(states) else states[0])
     else:
         _seed_all(t.seed + dist.rank)  # dropout and augmentation differ between processes
-
-    step_module: nn.Module = _TrainStep(net, loss)
-    if dist.enabled:
-        step_module = nn.parallel.DistributedDataParallel(
-            step_module, device_ids=[dist.device.index] if dist.device.type == "cuda" else None
-        )
 
     log = val_log = None
     if dist.is_main:
@@ -392,47 +364,28 @@ def _train(
             pin_memory=dist.device.type == "cuda",
         )
         for sample in loader:
-            _set_train_mode(net, cfg.model.freeze_bn)
-            images = sample["images"].to(dist.device, non_blocking=True)
-            poses = sample["poses"].to(dist.device, non_blocking=True)
-            total_loss, parts = step_module(images, poses)
-            mean_loss = float(dist.mean(total_loss.detach()))
-            if not math.isfinite(mean_loss):
-                where = (
-                    f"last good checkpoint: {state.last_good}"
-                    if state.last_good
-                    else "no checkpoint was saved"
-                )
-                named = ", ".join(f"{k}={float(v.detach()):.4g}" for k, v in parts.items())
-                raise NonFiniteLossError(
-                    f"step {state.step + 1}: the loss is {mean_loss} ({named}); training stopped, "
-                    f"nothing saved for this step; {where}"
-                )
-            optimizer.zero_grad(set_to_none=True)
-            total_loss.backward()
-            for group in optimizer.param_groups:
-                group["lr"] = learning_rate(cfg.optim, state.step, total)
-            optimizer.step()
+            lr = learning_rate(cfg.optim, state.step, total)
+            out_step = train_step(learner, sample, lr, state)
             state.advance(steps_per_epoch)
-            final_loss = mean_loss
-            frames_since += images.shape[0] * images.shape[1] * dist.world_size
+            final_loss = out_step.loss
+            frames_since += out_step.frames
             done = state.done(t)
             if state.step % t.log_every == 0 or done:
                 now = time.perf_counter()
                 fps = frames_since / max(now - tick, 1e-9)
                 tick, frames_since = now, 0
-                bar.show(state.step, state.epoch, mean_loss, fps)
-                part_means = {k: float(dist.mean(v.detach())) for k, v in parts.items()}
+                bar.show(state.step, state.epoch, out_step.loss, fps)
+                part_means = {k: float(dist.mean(v)) for k, v in out_step.parts.items()}
                 if log is not None:  # (the means above are collectives: every process takes part)
                     row = {
                         "step": state.step,
                         "epoch": state.epoch,
-                        "loss": mean_loss,
+                        "loss": out_step.loss,
                         "frames_per_s": fps,
                     }
-                    row["lr"] = optimizer.param_groups[0]["lr"]
+                    row["lr"] = out_step.lr
                     row.update(part_means)
-                    for name, w in loss_weights(loss).items():
+                    for name, w in loss_weights(learner.loss).items():
                         row[f"{name}.beta"], row[f"{name}.gamma"] = w["beta"], w["gamma"]
                     log.log(row)
             validate = data.val is not None and (
@@ -443,7 +396,7 @@ def _train(
             improved = False
             if validate:
                 if dist.is_main:
-                    summary = _validate(net, data, cfg, dist.device)
+                    summary = _validate(learner.net, data, cfg, dist.device)
                     value = float(summary[t.best_metric])
                     improved = state.record_validation(t.best_metric, value)
                     val_log.log(
@@ -456,7 +409,7 @@ def _train(
                 state.best, improved = dist.broadcast((state.best, improved))
             if validate or done or state.step % t.checkpoint_every == 0:
                 rngs = dist.gather(rng_state())
-                if not _all_finite(net) or not _all_finite(loss):
+                if not learner.all_finite():
                     raise NonFiniteLossError(
                         f"step {state.step}: a weight is NaN or infinite; not saved; last good "
                         f"checkpoint: {state.last_good or 'none'}"
@@ -464,9 +417,7 @@ def _train(
                 if dist.is_main:
                     st = {
                         **state.to_checkpoint(),
-                        "model": net.state_dict(),
-                        "loss": loss.state_dict(),
-                        "optimizer": optimizer.state_dict(),
+                        **learner.state_dict(),
                         "rng": rngs,
                         "config": cfg.to_dict(),
                         "stats": stats_to_state(data.stats),

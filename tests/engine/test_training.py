@@ -16,17 +16,19 @@ from types import SimpleNamespace
 import pytest
 import torch
 import yaml
+from torch import nn
 
 from geoloc.cli import main
 from geoloc.engine import checkpoint as ck
 from geoloc.engine import losses
 from geoloc.engine.config import ConfigError, TrainConfig, load_config
-from geoloc.engine.distributed import EpochBatchSampler
+from geoloc.engine.distributed import Dist, EpochBatchSampler
 from geoloc.engine.inputs import split_train_val
 from geoloc.engine.rundir import RunDirError
 from geoloc.engine.schedule import learning_rate
 from geoloc.engine.training import NonFiniteLossError, train
 from geoloc.engine.trainstate import TrainState
+from geoloc.engine.trainstep import Learner, train_step
 from tests.engine.conftest import REPO, SCENE, train_argv, write_config
 
 
@@ -385,3 +387,47 @@ def test_best_validation_is_the_lowest_and_never_nan() -> None:
     state.step = 6
     assert state.record_validation("median_rotation_deg", 3.0)
     assert state.best == {"metric": "median_rotation_deg", "value": 3.0, "step": 6}
+
+
+class _ScaledMean(nn.Module):
+    """A stand-in for model and loss: the loss is ``w * scale * mean(images)``."""
+
+    def __init__(self, scale: float) -> None:
+        super().__init__()
+        self.w, self.scale = nn.Parameter(torch.ones(2)), scale
+
+    def forward(self, images: torch.Tensor, poses: torch.Tensor):
+        total = (self.w * self.scale * images.mean()).sum()
+        return total, {"L_g": total}
+
+
+def _toy_learner(scale: float) -> Learner:
+    net = _ScaledMean(scale)
+    optimizer = torch.optim.Adam(net.parameters(), lr=1.0)
+    return Learner(net, nn.Module(), optimizer, net, Dist(0, 1, 0, torch.device("cpu")), False)
+
+
+def test_train_step_updates_at_the_given_rate() -> None:
+    learner = _toy_learner(1.0)
+    sample = {"images": torch.ones(2, 3, 3, 4, 4), "poses": torch.zeros(2, 3, 7)}
+    out = train_step(learner, sample, 0.25, TrainState())
+    assert (out.loss, out.lr, out.frames) == (2.0, 0.25, 6)
+    assert not out.parts["L_g"].requires_grad
+    assert learner.optimizer.param_groups[0]["lr"] == 0.25
+    torch.testing.assert_close(learner.net.w.detach(), torch.full((2,), 0.75))  # Adam: lr * sign
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_train_step_with_a_non_finite_loss_changes_nothing(tmp_path: Path, bad: float) -> None:
+    learner = _toy_learner(bad)
+    sample = {"images": torch.ones(2, 3, 3, 4, 4), "poses": torch.zeros(2, 3, 7)}
+    state = TrainState(step=3, last_good=tmp_path / "last.pt")
+    with pytest.raises(
+        NonFiniteLossError,
+        match=rf"^step 4: the loss is {bad} \(L_g={bad}\);.*last good checkpoint: .*last\.pt$",
+    ):
+        train_step(learner, sample, 0.25, state)
+    assert torch.equal(learner.net.w.detach(), torch.ones(2)) and learner.net.w.grad is None
+    assert not learner.optimizer.state
+    with pytest.raises(NonFiniteLossError, match="no checkpoint was saved"):
+        train_step(learner, sample, 0.25, TrainState())

@@ -1,0 +1,144 @@
+"""One optimizer step (:func:`train_step`) and what it changes (:class:`Learner`).
+
+Conventions: the network and the loss run as one module (:class:`ModelAndLoss`), so that
+DistributedDataParallel synchronizes the learnable ``beta``/``gamma`` too. The loss is averaged
+over processes before it is checked, so every process stops at the same step; a NaN or
+infinite loss raises :class:`NonFiniteLossError` before ``backward``, so nothing is updated.
+
+Which function to use: :func:`train_step` for a batch; :meth:`Learner.state_dict` /
+:meth:`Learner.restore` for the checkpoint entries ``model``, ``loss`` and ``optimizer``;
+:meth:`Learner.all_finite` before a save.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pypose as pp
+import torch
+from torch import nn
+
+from geoloc.engine.checkpoint import CheckpointError, load_state
+from geoloc.engine.distributed import Dist
+from geoloc.engine.trainstate import TrainState
+
+__all__ = ["Learner", "ModelAndLoss", "NonFiniteLossError", "StepOutput", "train_step"]
+
+
+class NonFiniteLossError(RuntimeError):
+    """The loss (or a weight) became NaN or infinite; training stopped without saving."""
+
+
+class ModelAndLoss(nn.Module):
+    """Model and loss in one module, so that DDP synchronizes the loss weights too."""
+
+    def __init__(self, model: nn.Module, loss: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+        self.loss = loss
+
+    def forward(
+        self, images: torch.Tensor, poses: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        terms = self.loss(self.model(images), pp.SE3(poses))
+        return terms.total, terms.parts
+
+
+@dataclass
+class Learner:
+    """What training changes: network, loss weights, optimizer; ``module`` runs the first two.
+
+    ``module`` is :class:`ModelAndLoss` of ``net`` and ``loss``, wrapped in DDP under torchrun.
+    """
+
+    net: nn.Module
+    loss: nn.Module
+    optimizer: torch.optim.Optimizer
+    module: nn.Module
+    dist: Dist
+    freeze_bn: bool
+
+    def train_mode(self) -> None:
+        """Training mode, but frozen BatchNorm layers keep using their running statistics."""
+        self.net.train()
+        if self.freeze_bn:
+            for mod in self.net.modules():
+                if isinstance(mod, nn.modules.batchnorm._BatchNorm):
+                    mod.eval()
+
+    def all_finite(self) -> bool:
+        return all(
+            bool(torch.isfinite(p).all()) for m in (self.net, self.loss) for p in m.parameters()
+        )
+
+    def state_dict(self) -> dict[str, Any]:
+        """The checkpoint entries ``model``, ``loss`` and ``optimizer``."""
+        return {
+            "model": self.net.state_dict(),
+            "loss": self.loss.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+        }
+
+    def restore(self, ckpt: dict[str, Any], path: Path) -> None:
+        """Load what :meth:`state_dict` saved; ``CheckpointError`` naming what does not fit."""
+        load_state(self.net, ckpt["model"], "model", path)
+        load_state(self.loss, ckpt["loss"], "loss weights", path)
+        try:
+            self.optimizer.load_state_dict(ckpt["optimizer"])
+        except (ValueError, KeyError) as err:
+            raise CheckpointError(f"checkpoint {path}: optimizer state: {err}") from err
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What a step reports: the loss averaged over processes, this process's loss terms
+    (detached), the learning rate it used and the frames it trained on over all processes."""
+
+    loss: float
+    parts: dict[str, torch.Tensor]
+    lr: float
+    frames: int
+
+
+def train_step(
+    learner: Learner, sample: dict[str, torch.Tensor], lr: float, state: TrainState
+) -> StepOutput:
+    """Forward, loss, backward and an optimizer step at rate ``lr`` on one batch of clips.
+
+    ``state`` is read only, to name the step and the last good checkpoint in an error.
+    """
+    device = learner.dist.device
+    learner.train_mode()
+    images = sample["images"].to(device, non_blocking=True)
+    poses = sample["poses"].to(device, non_blocking=True)
+    total, parts = learner.module(images, poses)
+    loss = float(learner.dist.mean(total.detach()))
+    if not math.isfinite(loss):
+        raise _non_finite_loss(loss, parts, state)
+    learner.optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    for group in learner.optimizer.param_groups:
+        group["lr"] = lr
+    learner.optimizer.step()
+    return StepOutput(
+        loss=loss,
+        parts={k: v.detach() for k, v in parts.items()},
+        lr=lr,
+        frames=images.shape[0] * images.shape[1] * learner.dist.world_size,
+    )
+
+
+def _non_finite_loss(
+    loss: float, parts: dict[str, torch.Tensor], state: TrainState
+) -> NonFiniteLossError:
+    where = (
+        f"last good checkpoint: {state.last_good}" if state.last_good else "no checkpoint was saved"
+    )
+    named = ", ".join(f"{k}={float(v.detach()):.4g}" for k, v in parts.items())
+    return NonFiniteLossError(
+        f"step {state.step + 1}: the loss is {loss} ({named}); training stopped, nothing saved "
+        f"for this step; {where}"
+    )
