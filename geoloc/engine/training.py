@@ -22,16 +22,25 @@ Conventions:
   DistributedDataParallel; BatchNorm becomes SyncBatchNorm on GPUs (``train.sync_bn``); on CPUs
   each process normalizes with its own statistics unless ``model.freeze_bn`` is set.
 
+The parts, in the order :func:`train` runs them: ``prepare_run_dir`` checks the run folder;
+``_read_resume`` reads and checks ``last.pt`` (it writes nothing); the data, the
+:class:`~geoloc.engine.trainstep.Learner` and the :class:`~geoloc.engine.trainstate.TrainState`
+are built and restored; ``_open_run_folder`` makes the run's first writes (``config.yaml``,
+``run.json``, the logs); ``_loop`` calls :func:`~geoloc.engine.trainstep.train_step` until
+``TrainState.done``, and after each step ``_after_step`` runs the hooks in a fixed order, each
+when due: log row, validation, checkpoint.
+
 Which function to use: :func:`train`; the command ``geoloc train`` calls it.
 """
 
 from __future__ import annotations
 
-import json
+import itertools
+import math
 import os
 import sys
-import time
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,20 +57,28 @@ from geoloc.engine.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from geoloc.engine.config import Config, ConfigError, dump_config, load_config
+from geoloc.engine.config import Config, ConfigError, TrainConfig, dump_config, load_config
 from geoloc.engine.distributed import Dist, EpochBatchSampler, setup, teardown
-from geoloc.engine.inputs import build_datasets, open_run_scene, stats_from_state, stats_to_state
-from geoloc.engine.losses import build_loss, loss_weights
+from geoloc.engine.inputs import (
+    RunData,
+    build_datasets,
+    open_run_scene,
+    stats_from_state,
+    stats_to_state,
+)
+from geoloc.engine.losses import build_loss
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
 from geoloc.engine.predict import predict_sequences
-from geoloc.engine.rundir import ScalarLog, git_revision, prepare_run_dir, write_json
+from geoloc.engine.rundir import git_revision, prepare_run_dir
 from geoloc.engine.schedule import learning_rate
+from geoloc.engine.trainlog import Progress, TrainLog, open_log_files, write_run_info
 from geoloc.engine.trainstate import TrainState
 from geoloc.engine.trainstep import (
     Learner,
     ModelAndLoss,
     NonFiniteLossError,
+    StepOutput,
     train_step,
 )
 
@@ -186,44 +203,6 @@ def _seed_all(seed: int) -> None:
     random.seed(seed)
 
 
-class _Progress:
-    """One stderr line per log step: step, epoch, loss, frames per second."""
-
-    def __init__(self, total: int | None, enabled: bool) -> None:
-        self.total, self.enabled = total, enabled
-        self.tty = enabled and sys.stderr.isatty()
-
-    def show(self, step: int, epoch: int, loss: float, fps: float) -> None:
-        if not self.enabled:
-            return
-        of = f"/{self.total}" if self.total else ""
-        line = f"step {step}{of}  epoch {epoch}  loss {loss:.4f}  {fps:.1f} frames/s"
-        print(("\r" + line) if self.tty else line, end="" if self.tty else "\n", file=sys.stderr)
-
-    def close(self) -> None:
-        if self.tty:
-            print(file=sys.stderr)
-
-
-def _learner(cfg: Config, dist: Dist) -> Learner:
-    """Network, loss and Adam, with the same initial weights in every process."""
-    _seed_all(cfg.train.seed)
-    net, loss = _build(cfg, dist)
-    optimizer = torch.optim.Adam(
-        [
-            {"params": list(net.parameters()), "weight_decay": cfg.optim.weight_decay},
-            {"params": list(loss.parameters()), "weight_decay": 0.0},
-        ],
-        lr=cfg.optim.lr,
-    )
-    module: nn.Module = ModelAndLoss(net, loss)
-    if dist.enabled:
-        module = nn.parallel.DistributedDataParallel(
-            module, device_ids=[dist.device.index] if dist.device.type == "cuda" else None
-        )
-    return Learner(net, loss, optimizer, module, dist, cfg.model.freeze_bn)
-
-
 def _validate(model: nn.Module, data: Any, cfg: Config, device: torch.device) -> dict[str, Any]:
     preds = predict_sequences(model, data.val, batch_size=cfg.eval.batch_size, device=device)
     errors = {
@@ -261,188 +240,281 @@ def train(
         teardown(dist)
 
 
+@dataclass(frozen=True)
+class _Run:
+    """What the loop works with, fixed for the whole run."""
+
+    cfg: Config
+    dist: Dist
+    dataset: str
+    root: str | os.PathLike
+    scene: str
+    out: Path
+    data: RunData
+    steps_per_epoch: int
+    learner: Learner
+
+    @property
+    def total_steps(self) -> int:
+        """The steps the learning-rate schedule spans and the progress line counts to."""
+        t = self.cfg.train
+        return t.max_steps or self.steps_per_epoch * t.epochs
+
+    @property
+    def last(self) -> Path:
+        return self.out / "last.pt"
+
+    @property
+    def best(self) -> Path:
+        return self.out / "best.pt"
+
+
 def _train(
     cfg: Config,
     dist: Dist,
     dataset: str,
     root: str | os.PathLike,
-    scene_name: str,
+    scene: str,
     out: Path,
     resume: bool,
     progress: bool,
 ) -> RunResult:
-    t = cfg.train
+    """Check, build, restore, then open the run folder and loop.
+
+    The run folder's files are written only once the checkpoint to resume, the data and the
+    model have been read and checked.
+    """
     if dist.is_main:
         prepare_run_dir(out, resume=resume)
     dist.barrier()
-    ckpt = None
-    if resume:
-        ckpt = load_checkpoint(out / "last.pt")
-        _check_resume_config(ckpt["config"], cfg, out / "last.pt")
-        if ckpt.get("world_size", 1) != dist.world_size:
-            warnings.warn(
-                f"resuming a run of {ckpt.get('world_size', 1)} process(es) with "
-                f"{dist.world_size}: the data order is kept, per-process RNG streams are not",
-                stacklevel=2,
-            )
-    scene = open_run_scene(dataset, root, scene_name, cfg)
-    data = build_datasets(
-        scene, cfg, stats=None if ckpt is None else stats_from_state(ckpt["stats"])
-    )
-    steps_per_epoch = EpochBatchSampler.batches_per_epoch(len(data.train), t.batch_size)
-    EpochBatchSampler(
-        len(data.train), t.batch_size, seed=t.seed, epoch=0, world_size=dist.world_size
-    )  # raises now if the batch does not fit the data or the processes
-
-    learner = _learner(cfg, dist)
-    state = TrainState()
-    if ckpt is not None:
-        learner.restore(ckpt, out / "last.pt")
-        state = TrainState.from_checkpoint(ckpt, out / "last.pt")
-        states = ckpt["rng"]
-        set_rng_state(states[dist.rank] if dist.rank < len(states) else states[0])
-    else:
-        _seed_all(t.seed + dist.rank)  # dropout and augmentation differ between processes
-
-    log = val_log = None
-    if dist.is_main:
-        dump_config(cfg, out / "config.yaml")
-        info = {
-            "git_revision": git_revision(),
-            "command": sys.argv,
-            "world_size": dist.world_size,
-            "device": str(dist.device),
-        }
-        if ckpt is not None and (out / "run.json").is_file():
-            # Keep what the run started with; record each resume beside it.
-            run_info = json.loads((out / "run.json").read_text())
-            run_info.setdefault("resumed", []).append({"step": state.step, **info})
-            write_json(out / "run.json", run_info)
-        else:
-            write_json(
-                out / "run.json",
-                {
-                    "dataset": dataset,
-                    "root": str(Path(root).resolve()),
-                    "scene": scene_name,
-                    "model": cfg.model.name,
-                    "variant": cfg.model.variant,
-                    "train_sequences": data.train_names,
-                    "val_sequences": data.val_names,
-                    "geoloc_version": geoloc.__version__,
-                    "torch_version": torch.__version__,
-                    **info,
-                },
-            )
-        log = ScalarLog(out / "train_log.csv", out / "tensorboard")
-        val_log = ScalarLog(out / "val_log.csv")
-        log.truncate_after(state.step)
-        val_log.truncate_after(state.step)
-
-    last_path, best_path = out / "last.pt", out / "best.pt"
-    total = t.max_steps or steps_per_epoch * t.epochs
-    bar = _Progress(total, progress and dist.is_main)
-    final_loss = float("nan")
-    tick, frames_since = time.perf_counter(), 0
-    while not state.done(t):
-        epoch = state.epoch
-        sampler = EpochBatchSampler(
-            len(data.train),
-            t.batch_size,
-            seed=t.seed,
-            epoch=epoch,
-            start=state.batch,
-            rank=dist.rank,
-            world_size=dist.world_size,
-        )
-        loader = DataLoader(
-            data.train,
-            batch_sampler=sampler,
-            num_workers=cfg.data.num_workers,
-            # its own generator: creating the iterator must not draw from the global RNG
-            generator=torch.Generator().manual_seed(t.seed * 7919 + epoch),
-            pin_memory=dist.device.type == "cuda",
-        )
-        for sample in loader:
-            lr = learning_rate(cfg.optim, state.step, total)
-            out_step = train_step(learner, sample, lr, state)
-            state.advance(steps_per_epoch)
-            final_loss = out_step.loss
-            frames_since += out_step.frames
-            done = state.done(t)
-            if state.step % t.log_every == 0 or done:
-                now = time.perf_counter()
-                fps = frames_since / max(now - tick, 1e-9)
-                tick, frames_since = now, 0
-                bar.show(state.step, state.epoch, out_step.loss, fps)
-                part_means = {k: float(dist.mean(v)) for k, v in out_step.parts.items()}
-                if log is not None:  # (the means above are collectives: every process takes part)
-                    row = {
-                        "step": state.step,
-                        "epoch": state.epoch,
-                        "loss": out_step.loss,
-                        "frames_per_s": fps,
-                    }
-                    row["lr"] = out_step.lr
-                    row.update(part_means)
-                    for name, w in loss_weights(learner.loss).items():
-                        row[f"{name}.beta"], row[f"{name}.gamma"] = w["beta"], w["gamma"]
-                    log.log(row)
-            validate = data.val is not None and (
-                (t.validate_every is not None and state.step % t.validate_every == 0)
-                or (t.validate_every is None and state.at_epoch_start())
-                or done
-            )
-            improved = False
-            if validate:
-                if dist.is_main:
-                    summary = _validate(learner.net, data, cfg, dist.device)
-                    value = float(summary[t.best_metric])
-                    improved = state.record_validation(t.best_metric, value)
-                    val_log.log(
-                        {
-                            "step": state.step,
-                            "epoch": state.epoch,
-                            **{k: v for k, v in summary.items() if isinstance(v, int | float)},
-                        }
-                    )
-                state.best, improved = dist.broadcast((state.best, improved))
-            if validate or done or state.step % t.checkpoint_every == 0:
-                rngs = dist.gather(rng_state())
-                if not learner.all_finite():
-                    raise NonFiniteLossError(
-                        f"step {state.step}: a weight is NaN or infinite; not saved; last good "
-                        f"checkpoint: {state.last_good or 'none'}"
-                    )
-                if dist.is_main:
-                    st = {
-                        **state.to_checkpoint(),
-                        **learner.state_dict(),
-                        "rng": rngs,
-                        "config": cfg.to_dict(),
-                        "stats": stats_to_state(data.stats),
-                        "world_size": dist.world_size,
-                        "dataset": dataset,
-                        "scene": scene_name,
-                    }
-                    save_checkpoint(last_path, st)
-                    if improved:
-                        save_checkpoint(best_path, st)
-                state.last_good = last_path
-                dist.barrier()
-            if done:
-                break
-    bar.close()
-    if log is not None:
-        log.close()
-        val_log.close()
+    saved = _read_resume(out / "last.pt", cfg, dist) if resume else None
+    data = _run_data(dataset, root, scene, cfg, saved)
+    steps_per_epoch = _steps_per_epoch(data, cfg.train, dist)
+    run = _Run(cfg, dist, dataset, root, scene, out, data, steps_per_epoch, _learner(cfg, dist))
+    state = _start(run, saved)
+    log = _open_run_folder(run, state, resumed=saved is not None, progress=progress)
+    final_loss = _loop(run, state, log)
+    log.close()
     return RunResult(
         run_dir=out,
         step=state.step,
         epoch=state.epoch,
-        last_checkpoint=last_path,
-        best_checkpoint=best_path if best_path.exists() else None,
+        last_checkpoint=run.last,
+        best_checkpoint=run.best if run.best.exists() else None,
         best=state.best,
         final_loss=final_loss,
         config=cfg,
     )
+
+
+def _read_resume(path: Path, cfg: Config, dist: Dist) -> dict[str, Any]:
+    """The checkpoint at ``path``, checked to continue a run of ``cfg``; writes nothing."""
+    ckpt = load_checkpoint(path)
+    _check_resume_config(ckpt["config"], cfg, path)
+    saved_world = ckpt.get("world_size", 1)
+    if saved_world != dist.world_size:
+        warnings.warn(
+            f"resuming a run of {saved_world} process(es) with {dist.world_size}: the data "
+            "order is kept, per-process RNG streams are not",
+            stacklevel=3,
+        )
+    return ckpt
+
+
+def _run_data(
+    dataset: str,
+    root: str | os.PathLike,
+    scene: str,
+    cfg: Config,
+    saved: dict[str, Any] | None,
+) -> RunData:
+    """The run's datasets; a resumed run normalizes with its checkpoint's statistics."""
+    opened = open_run_scene(dataset, root, scene, cfg)
+    return build_datasets(
+        opened, cfg, stats=None if saved is None else stats_from_state(saved["stats"])
+    )
+
+
+def _steps_per_epoch(data: RunData, t: TrainConfig, dist: Dist) -> int:
+    """Optimizer steps per epoch; raises now if the batch does not fit the data or processes."""
+    EpochBatchSampler(
+        len(data.train), t.batch_size, seed=t.seed, epoch=0, world_size=dist.world_size
+    )
+    return EpochBatchSampler.batches_per_epoch(len(data.train), t.batch_size)
+
+
+def _learner(cfg: Config, dist: Dist) -> Learner:
+    """Network, loss and Adam, with the same initial weights in every process."""
+    _seed_all(cfg.train.seed)
+    net, loss = _build(cfg, dist)
+    optimizer = torch.optim.Adam(
+        [
+            {"params": list(net.parameters()), "weight_decay": cfg.optim.weight_decay},
+            {"params": list(loss.parameters()), "weight_decay": 0.0},
+        ],
+        lr=cfg.optim.lr,
+    )
+    module: nn.Module = ModelAndLoss(net, loss)
+    if dist.enabled:
+        module = nn.parallel.DistributedDataParallel(
+            module, device_ids=[dist.device.index] if dist.device.type == "cuda" else None
+        )
+    return Learner(net, loss, optimizer, module, dist, cfg.model.freeze_bn)
+
+
+def _start(run: _Run, saved: dict[str, Any] | None) -> TrainState:
+    """The state to train from: the checkpoint's, with its weights and generator states put
+    back; else step 0, with generators seeded per process."""
+    if saved is None:
+        _seed_all(run.cfg.train.seed + run.dist.rank)  # dropout and augmentation differ
+        return TrainState()
+    run.learner.restore(saved, run.last)
+    states = saved["rng"]
+    set_rng_state(states[run.dist.rank] if run.dist.rank < len(states) else states[0])
+    return TrainState.from_checkpoint(saved, run.last)
+
+
+def _open_run_folder(run: _Run, state: TrainState, *, resumed: bool, progress: bool) -> TrainLog:
+    """Write ``config.yaml`` and ``run.json`` and open the logs at ``state.step`` (rank 0)."""
+    files = None
+    if run.dist.is_main:
+        dump_config(run.cfg, run.out / "config.yaml")
+        write_run_info(
+            run.out / "run.json",
+            _run_start(run),
+            _session(run.dist),
+            resumed_at=state.step if resumed else None,
+        )
+        files = open_log_files(run.out, state.step)
+    return TrainLog(files, Progress(run.total_steps, progress and run.dist.is_main), run.dist)
+
+
+def _run_start(run: _Run) -> dict[str, Any]:
+    """What ``run.json`` records of the run as it starts."""
+    return {
+        "dataset": run.dataset,
+        "root": str(Path(run.root).resolve()),
+        "scene": run.scene,
+        "model": run.cfg.model.name,
+        "variant": run.cfg.model.variant,
+        "train_sequences": run.data.train_names,
+        "val_sequences": run.data.val_names,
+        "geoloc_version": geoloc.__version__,
+        "torch_version": torch.__version__,
+    }
+
+
+def _session(dist: Dist) -> dict[str, Any]:
+    """What ``run.json`` records of each session: the first and every resume."""
+    return {
+        "git_revision": git_revision(),
+        "command": sys.argv,
+        "world_size": dist.world_size,
+        "device": str(dist.device),
+    }
+
+
+def _loop(run: _Run, state: TrainState, log: TrainLog) -> float:
+    """Train from ``state`` until it is done; the last step's loss (NaN if none was taken)."""
+    samples = _samples(run, state.epoch, state.batch)
+    loss = math.nan
+    while not state.done(run.cfg.train):
+        lr = learning_rate(run.cfg.optim, state.step, run.total_steps)
+        out = train_step(run.learner, next(samples), lr, state)
+        state.advance(run.steps_per_epoch)
+        loss = out.loss
+        _after_step(run, state, out, log)
+    return loss
+
+
+def _samples(run: _Run, epoch: int, batch: int) -> Iterator[dict[str, torch.Tensor]]:
+    """Training batches from batch ``batch`` of ``epoch`` on, epoch after epoch, without end."""
+    for e in itertools.count(epoch):
+        yield from _epoch_loader(run, e, start=batch if e == epoch else 0)
+
+
+def _epoch_loader(run: _Run, epoch: int, start: int) -> DataLoader:
+    """This process's share of the batches of ``epoch``, from batch ``start`` on."""
+    t, dist = run.cfg.train, run.dist
+    sampler = EpochBatchSampler(
+        len(run.data.train),
+        t.batch_size,
+        seed=t.seed,
+        epoch=epoch,
+        start=start,
+        rank=dist.rank,
+        world_size=dist.world_size,
+    )
+    return DataLoader(
+        run.data.train,
+        batch_sampler=sampler,
+        num_workers=run.cfg.data.num_workers,
+        # its own generator: creating the iterator must not draw from the global RNG
+        generator=torch.Generator().manual_seed(t.seed * 7919 + epoch),
+        pin_memory=dist.device.type == "cuda",
+    )
+
+
+def _after_step(run: _Run, state: TrainState, out: StepOutput, log: TrainLog) -> None:
+    """The hooks of a step taken, in this order when due: log, validate, checkpoint."""
+    t = run.cfg.train
+    done = state.done(t)
+    log.count(out.frames)
+    if done or state.step % t.log_every == 0:
+        log.step(state, out, run.learner.loss)
+    validated = run.data.val is not None and _validation_due(t, state, done)
+    improved = _validation(run, state, log) if validated else False
+    if validated or done or state.step % t.checkpoint_every == 0:
+        _checkpoint(run, state, improved=improved)
+
+
+def _validation_due(t: TrainConfig, state: TrainState, done: bool) -> bool:
+    """Every ``validate_every`` steps, else at the end of each epoch; and at the end."""
+    if t.validate_every is not None:
+        return done or state.step % t.validate_every == 0
+    return done or state.at_epoch_start()
+
+
+def _validation(run: _Run, state: TrainState, log: TrainLog) -> bool:
+    """Validate and log on rank 0 and keep the best; whether it improved, on every process."""
+    metric, improved = run.cfg.train.best_metric, False
+    if run.dist.is_main:
+        summary = _validate(run.learner.net, run.data, run.cfg, run.dist.device)
+        improved = state.record_validation(metric, float(summary[metric]))
+        log.validation(state, summary)
+    state.best, improved = run.dist.broadcast((state.best, improved))
+    return improved
+
+
+def _checkpoint(run: _Run, state: TrainState, *, improved: bool) -> None:
+    """Write ``last.pt``, and ``best.pt`` when validation improved, from rank 0.
+
+    A NaN or infinite weight raises instead, so the last good checkpoint stays.
+    """
+    rngs = run.dist.gather(rng_state())
+    if not run.learner.all_finite():
+        raise NonFiniteLossError(
+            f"step {state.step}: a weight is NaN or infinite; not saved; last good "
+            f"checkpoint: {state.last_good or 'none'}"
+        )
+    if run.dist.is_main:
+        payload = _checkpoint_dict(run, state, rngs)
+        save_checkpoint(run.last, payload)
+        if improved:
+            save_checkpoint(run.best, payload)
+    state.last_good = run.last
+    run.dist.barrier()
+
+
+def _checkpoint_dict(run: _Run, state: TrainState, rngs: list[Any]) -> dict[str, Any]:
+    """Everything a resume needs (the layout is in :mod:`geoloc.engine.checkpoint`)."""
+    return {
+        **state.to_checkpoint(),
+        **run.learner.state_dict(),
+        "rng": rngs,
+        "config": run.cfg.to_dict(),
+        "stats": stats_to_state(run.data.stats),
+        "world_size": run.dist.world_size,
+        "dataset": run.dataset,
+        "scene": run.scene,
+    }

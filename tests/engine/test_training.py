@@ -26,7 +26,8 @@ from geoloc.engine.distributed import Dist, EpochBatchSampler
 from geoloc.engine.inputs import split_train_val
 from geoloc.engine.rundir import RunDirError
 from geoloc.engine.schedule import learning_rate
-from geoloc.engine.training import NonFiniteLossError, train
+from geoloc.engine.training import NonFiniteLossError, _samples, _validation_due, train
+from geoloc.engine.trainlog import write_run_info
 from geoloc.engine.trainstate import TrainState
 from geoloc.engine.trainstep import Learner, train_step
 from tests.engine.conftest import REPO, SCENE, train_argv, write_config
@@ -431,3 +432,51 @@ def test_train_step_with_a_non_finite_loss_changes_nothing(tmp_path: Path, bad: 
     assert not learner.optimizer.state
     with pytest.raises(NonFiniteLossError, match="no checkpoint was saved"):
         train_step(learner, sample, 0.25, TrainState())
+
+
+def test_samples_continue_from_mid_epoch_into_the_next_epochs() -> None:
+    run = SimpleNamespace(
+        cfg=load_config(overrides={"train": {"batch_size": 3, "seed": 5}}),
+        dist=Dist(0, 1, 0, torch.device("cpu")),
+        data=SimpleNamespace(train=list(range(10))),
+    )
+    got = [b.tolist() for b, _ in zip(_samples(run, 2, 1), range(6), strict=False)]
+    expected = [
+        *EpochBatchSampler(10, 3, seed=5, epoch=2, start=1),
+        *EpochBatchSampler(10, 3, seed=5, epoch=3),
+        *EpochBatchSampler(10, 3, seed=5, epoch=4),
+    ][:6]
+    assert got == expected and len(got) == 6
+
+
+@pytest.mark.parametrize(
+    ("validate_every", "step", "batch", "done", "due"),
+    [
+        (None, 5, 0, False, True),  # an epoch ended
+        (None, 5, 2, False, False),
+        (None, 5, 2, True, True),  # the end of training
+        (3, 6, 2, False, True),
+        (3, 7, 0, False, False),  # with validate_every, epochs do not count
+        (3, 7, 1, True, True),
+    ],
+)
+def test_validation_is_due(
+    validate_every: int | None, step: int, batch: int, done: bool, due: bool
+) -> None:
+    t = TrainConfig(validate_every=validate_every)
+    assert _validation_due(t, TrainState(step=step, batch=batch), done) is due
+
+
+def test_run_info_keeps_the_start_and_appends_each_resume(tmp_path: Path) -> None:
+    path = tmp_path / "run.json"
+    write_run_info(path, {"scene": "a"}, {"device": "cpu"}, resumed_at=None)
+    write_run_info(path, {"scene": "b"}, {"device": "cuda:0"}, resumed_at=4)
+    write_run_info(path, {"scene": "c"}, {"device": "cuda:1"}, resumed_at=9)
+    assert json.loads(path.read_text()) == {
+        "scene": "a",
+        "device": "cpu",
+        "resumed": [{"step": 4, "device": "cuda:0"}, {"step": 9, "device": "cuda:1"}],
+    }
+    path.unlink()  # a resume without run.json writes it anew
+    write_run_info(path, {"scene": "d"}, {"device": "cpu"}, resumed_at=3)
+    assert json.loads(path.read_text()) == {"scene": "d", "device": "cpu"}
