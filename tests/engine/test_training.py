@@ -16,16 +16,20 @@ from types import SimpleNamespace
 import pytest
 import torch
 import yaml
+from torch import nn
 
 from geoloc.cli import main
 from geoloc.engine import checkpoint as ck
 from geoloc.engine import losses
-from geoloc.engine.config import ConfigError, load_config
-from geoloc.engine.distributed import EpochBatchSampler
+from geoloc.engine.config import ConfigError, TrainConfig, load_config
+from geoloc.engine.distributed import Dist, EpochBatchSampler
 from geoloc.engine.inputs import split_train_val
 from geoloc.engine.rundir import RunDirError
 from geoloc.engine.schedule import learning_rate
-from geoloc.engine.training import NonFiniteLossError, train
+from geoloc.engine.training import NonFiniteLossError, _samples, _validation_due, train
+from geoloc.engine.trainlog import write_run_info
+from geoloc.engine.trainstate import TrainState
+from geoloc.engine.trainstep import Learner, train_step
 from tests.engine.conftest import REPO, SCENE, train_argv, write_config
 
 
@@ -59,6 +63,7 @@ def test_run_folder_contents(scene_root: Path, config_file: Path, tmp_path: Path
     assert {float(x["lr"]) for x in rows} == {r.config.optim.lr}
     last = ck.load_checkpoint(out / "last.pt")
     assert (last["step"], last["epoch"], last["batch"]) == (6, 1, 0)
+    assert TrainState.from_checkpoint(last, out / "last.pt") == TrainState(6, 1, 0, r.best)
     assert set(last["loss"]) == {
         f"{n}_distance.{p}" for n in ("global", "vo", "joint") for p in ("beta", "gamma")
     }
@@ -347,3 +352,131 @@ def test_tensorboard_is_used_when_importable(tmp_path: Path, monkeypatch) -> Non
     log.close()
     assert seen == [("dir", str(tmp_path / "tb")), ("train_log/loss", 0.5, 3), "closed"]
     assert (tmp_path / "train_log.csv").read_text().splitlines() == ["step,loss", "3,0.5"]
+
+
+def test_train_state_round_trips_through_a_checkpoint(tmp_path: Path) -> None:
+    best = {"metric": "median_translation_m", "value": 0.25, "step": 6}
+    state = TrainState(step=7, epoch=2, batch=1, best=best)
+    rest = {"model": {}, "loss": {}, "optimizer": {}, "rng": [], "config": {}}
+    path = ck.save_checkpoint(tmp_path / "last.pt", {**state.to_checkpoint(), **rest})
+    back = TrainState.from_checkpoint(ck.load_checkpoint(path), path)
+    assert back == state and back.last_good == path
+    assert back != TrainState(step=7, epoch=2, batch=0, best=best)
+
+
+@pytest.mark.parametrize(
+    ("max_steps", "epochs", "steps_to_done"),
+    [(None, 2, 6), (4, 2, 4), (8, 1, 8), (1, 5, 1)],
+)
+def test_one_stop_condition(max_steps: int | None, epochs: int, steps_to_done: int) -> None:
+    t = TrainConfig(max_steps=max_steps, epochs=epochs)
+    state, taken = TrainState(), 0
+    while not state.done(t):
+        state.advance(steps_per_epoch=3)
+        taken += 1
+    assert taken == steps_to_done
+    assert (state.epoch, state.batch) == divmod(steps_to_done, 3)
+    assert state.at_epoch_start() == (steps_to_done % 3 == 0)
+
+
+def test_best_validation_is_the_lowest_and_never_nan() -> None:
+    state = TrainState(step=2)
+    assert state.record_validation("median_rotation_deg", 5.0)
+    state.step = 4
+    assert not state.record_validation("median_rotation_deg", 6.0)
+    assert not state.record_validation("median_rotation_deg", float("nan"))
+    state.step = 6
+    assert state.record_validation("median_rotation_deg", 3.0)
+    assert state.best == {"metric": "median_rotation_deg", "value": 3.0, "step": 6}
+
+
+class _ScaledMean(nn.Module):
+    """A stand-in for model and loss: the loss is ``w * scale * mean(images)``."""
+
+    def __init__(self, scale: float) -> None:
+        super().__init__()
+        self.w, self.scale = nn.Parameter(torch.ones(2)), scale
+
+    def forward(self, images: torch.Tensor, poses: torch.Tensor):
+        total = (self.w * self.scale * images.mean()).sum()
+        return total, {"L_g": total}
+
+
+def _toy_learner(scale: float) -> Learner:
+    net = _ScaledMean(scale)
+    optimizer = torch.optim.Adam(net.parameters(), lr=1.0)
+    return Learner(net, nn.Module(), optimizer, net, Dist(0, 1, 0, torch.device("cpu")), False)
+
+
+def test_train_step_updates_at_the_given_rate() -> None:
+    learner = _toy_learner(1.0)
+    sample = {"images": torch.ones(2, 3, 3, 4, 4), "poses": torch.zeros(2, 3, 7)}
+    out = train_step(learner, sample, 0.25, TrainState())
+    assert (out.loss, out.lr, out.frames) == (2.0, 0.25, 6)
+    assert not out.parts["L_g"].requires_grad
+    assert learner.optimizer.param_groups[0]["lr"] == 0.25
+    torch.testing.assert_close(learner.net.w.detach(), torch.full((2,), 0.75))  # Adam: lr * sign
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_train_step_with_a_non_finite_loss_changes_nothing(tmp_path: Path, bad: float) -> None:
+    learner = _toy_learner(bad)
+    sample = {"images": torch.ones(2, 3, 3, 4, 4), "poses": torch.zeros(2, 3, 7)}
+    state = TrainState(step=3, last_good=tmp_path / "last.pt")
+    with pytest.raises(
+        NonFiniteLossError,
+        match=rf"^step 4: the loss is {bad} \(L_g={bad}\);.*last good checkpoint: .*last\.pt$",
+    ):
+        train_step(learner, sample, 0.25, state)
+    assert torch.equal(learner.net.w.detach(), torch.ones(2)) and learner.net.w.grad is None
+    assert not learner.optimizer.state
+    with pytest.raises(NonFiniteLossError, match="no checkpoint was saved"):
+        train_step(learner, sample, 0.25, TrainState())
+
+
+def test_samples_continue_from_mid_epoch_into_the_next_epochs() -> None:
+    run = SimpleNamespace(
+        cfg=load_config(overrides={"train": {"batch_size": 3, "seed": 5}}),
+        dist=Dist(0, 1, 0, torch.device("cpu")),
+        data=SimpleNamespace(train=list(range(10))),
+    )
+    got = [b.tolist() for b, _ in zip(_samples(run, 2, 1), range(6), strict=False)]
+    expected = [
+        *EpochBatchSampler(10, 3, seed=5, epoch=2, start=1),
+        *EpochBatchSampler(10, 3, seed=5, epoch=3),
+        *EpochBatchSampler(10, 3, seed=5, epoch=4),
+    ][:6]
+    assert got == expected and len(got) == 6
+
+
+@pytest.mark.parametrize(
+    ("validate_every", "step", "batch", "done", "due"),
+    [
+        (None, 5, 0, False, True),  # an epoch ended
+        (None, 5, 2, False, False),
+        (None, 5, 2, True, True),  # the end of training
+        (3, 6, 2, False, True),
+        (3, 7, 0, False, False),  # with validate_every, epochs do not count
+        (3, 7, 1, True, True),
+    ],
+)
+def test_validation_is_due(
+    validate_every: int | None, step: int, batch: int, done: bool, due: bool
+) -> None:
+    t = TrainConfig(validate_every=validate_every)
+    assert _validation_due(t, TrainState(step=step, batch=batch), done) is due
+
+
+def test_run_info_keeps_the_start_and_appends_each_resume(tmp_path: Path) -> None:
+    path = tmp_path / "run.json"
+    write_run_info(path, {"scene": "a"}, {"device": "cpu"}, resumed_at=None)
+    write_run_info(path, {"scene": "b"}, {"device": "cuda:0"}, resumed_at=4)
+    write_run_info(path, {"scene": "c"}, {"device": "cuda:1"}, resumed_at=9)
+    assert json.loads(path.read_text()) == {
+        "scene": "a",
+        "device": "cpu",
+        "resumed": [{"step": 4, "device": "cuda:0"}, {"step": 9, "device": "cuda:1"}],
+    }
+    path.unlink()  # a resume without run.json writes it anew
+    write_run_info(path, {"scene": "d"}, {"device": "cpu"}, resumed_at=3)
+    assert json.loads(path.read_text()) == {"scene": "d", "device": "cpu"}
