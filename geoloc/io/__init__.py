@@ -1,0 +1,48 @@
+"""geoloc.io: files on disk, written atomically, in the formats geoloc shares with other tools.
+
+It sits just above :mod:`geoloc.geometry` (poses cross the file boundary through it) and below
+every other layer; it imports nothing else of geoloc.
+
+Conventions (the details are in each module's docstring):
+
+- Every file geoloc writes appears complete under its name or not at all: a hidden
+  temporary file in the same folder, fsynced, then renamed (:mod:`geoloc.io.atomic`).
+- Poses in files are camera-to-world, metres, quaternion ``x y z w``, as in memory; a format
+  that stores something else converts at its reader and writer.
+- A file that breaks its format raises :class:`FormatError`, ``"PATH: line N: problem"``.
+
+Which function to use:
+
+- text, bytes, JSON: :func:`write_text`, :func:`write_bytes`, :func:`write_json`
+- through another library's writer: :func:`atomic_open` (open file: ``torch.save``,
+  ``np.savez``) or :func:`atomic_path` (a file name: ``savefig``, ``cv2.imwrite``);
+  a whole folder: :func:`atomic_directory`
+- TUM trajectories ``timestamp tx ty tz qx qy qz qw``: :func:`read_tum`, :func:`write_tum`
+  (:mod:`geoloc.io.tum` states the rules); one stamp: :func:`parse_stamp`, :func:`format_stamp`
+"""
+
+from geoloc.io.atomic import (
+    atomic_directory,
+    atomic_open,
+    atomic_path,
+    write_bytes,
+    write_json,
+    write_text,
+)
+from geoloc.io.errors import FormatError
+from geoloc.io.tum import StampUnit, format_stamp, parse_stamp, read_tum, write_tum
+
+__all__ = [
+    "FormatError",
+    "StampUnit",
+    "atomic_directory",
+    "atomic_open",
+    "atomic_path",
+    "format_stamp",
+    "parse_stamp",
+    "read_tum",
+    "write_bytes",
+    "write_json",
+    "write_text",
+    "write_tum",
+]

@@ -1,0 +1,146 @@
+"""Atomic writes: a file appears under its name complete, or not at all.
+
+Every write goes to a hidden temporary file in the target's folder, named
+``.NAME.RANDOM.tmp.SUFFIX`` (the target's suffix kept, so that a writer which picks the format
+by the extension, such as matplotlib's ``savefig`` or ``cv2.imwrite``, still picks the right
+one). When the writing code returns, the file is fsynced, renamed over the target with
+``os.replace`` (atomic within a folder on POSIX) and the folder is fsynced, so that the rename
+outlives a power cut. On any exception, ``KeyboardInterrupt`` included, the temporary file is
+removed and a file already under the name is left as it was. Missing parent folders are
+created. Of two processes writing one name, the last rename wins; a reader never sees a
+partial file.
+
+Which function to use:
+
+- text, bytes or JSON in memory: :func:`write_text`, :func:`write_bytes`, :func:`write_json`
+- a library that writes into an open file (``torch.save``, ``np.savez``,
+  ``torch.export.save``, ``csv``): ``with atomic_open(path, "wb") as f``
+- a library that wants a file name (``Figure.savefig``, ``cv2.imwrite``):
+  ``with atomic_path(path) as tmp``
+- a whole folder filled file by file (a synthetic scene): ``with atomic_directory(path) as tmp``
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any, Literal
+
+__all__ = [
+    "atomic_directory",
+    "atomic_open",
+    "atomic_path",
+    "write_bytes",
+    "write_json",
+    "write_text",
+]
+
+
+def _hidden_sibling(path: Path, kind: str) -> Path:
+    return path.with_name(f".{path.name}.{secrets.token_hex(6)}.{kind}{path.suffix}")
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield the name of a new, empty temporary file to write; it replaces ``path`` on success.
+
+    The temporary name ends with ``path``'s suffix. See the module docstring for the rules.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _hidden_sibling(path, "tmp")
+    # O_EXCL: never another's file; mode 0o666 less the umask, as any new file gets.
+    os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
+    try:
+        yield tmp
+        _fsync(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync(path.parent)
+
+
+@contextmanager
+def atomic_open(
+    path: str | os.PathLike,
+    mode: Literal["w", "wb"] = "w",
+    *,
+    encoding: str = "utf-8",
+    newline: str | None = None,
+) -> Iterator[IO[Any]]:
+    """Yield an open file (text ``"w"`` or binary ``"wb"``) whose content replaces ``path``."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_open: mode must be 'w' or 'wb', got {mode!r}")
+    text = mode == "w"
+    with (
+        atomic_path(path) as tmp,
+        open(tmp, mode, encoding=encoding if text else None, newline=newline) as f,
+    ):
+        yield f
+
+
+def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; returns ``path``."""
+    with atomic_open(path, "wb") as f:
+        f.write(data)
+    return Path(path)
+
+
+def write_text(path: str | os.PathLike, text: str, *, encoding: str = "utf-8") -> Path:
+    """Write ``text`` to ``path`` atomically (no newline translation); returns ``path``."""
+    with atomic_open(path, "w", encoding=encoding, newline="") as f:
+        f.write(text)
+    return Path(path)
+
+
+def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2) -> Path:
+    """Write ``obj`` as JSON (indented, keys in their order, a final newline) atomically."""
+    return write_text(path, json.dumps(obj, indent=indent) + "\n")
+
+
+@contextmanager
+def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a new hidden folder beside ``path`` to fill; on success it takes ``path``'s place.
+
+    A folder already at ``path`` is moved aside, replaced and then deleted; on any exception
+    the new folder is deleted and ``path`` is left as it was. The swap is atomic against a
+    failing or interrupted process; the files inside are not fsynced one by one.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(f"{path}: exists and is not a folder")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _hidden_sibling(path, "tmp")
+    tmp.mkdir()
+    old = None
+    try:
+        yield tmp
+        if path.exists():
+            old = _hidden_sibling(path, "old")
+            path.rename(old)
+        try:
+            tmp.rename(path)
+        except BaseException:
+            if old is not None:
+                old.rename(path)
+            raise
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if old is not None:
+        shutil.rmtree(old)
+    _fsync(path.parent)

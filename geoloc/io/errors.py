@@ -1,0 +1,22 @@
+"""The error of a file that breaks its format: :class:`FormatError` names the file and line."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["FormatError"]
+
+
+class FormatError(ValueError):
+    """A file that breaks its format: ``str(err)`` is ``"PATH: line N: problem"``.
+
+    ``err.path`` is the file, ``err.line`` the 1-based line number (``None`` when the problem
+    is the file as a whole) and ``err.problem`` the message after ``"PATH: "``.
+    """
+
+    def __init__(self, path: str | os.PathLike, problem: str, line: int | None = None) -> None:
+        self.path = Path(path)
+        self.line = line
+        self.problem = problem if line is None else f"line {line}: {problem}"
+        super().__init__(f"{self.path}: {self.problem}")
