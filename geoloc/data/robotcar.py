@@ -37,7 +37,6 @@ from geoloc.data.errors import DatasetError
 from geoloc.data.scene import Scene, Split
 from geoloc.data.sequence import Sequence
 from geoloc.data.tum import read_tum_poses
-from geoloc.geometry import pose_from_translation_quaternion
 
 __all__ = [
     "INS_COLUMNS",
@@ -228,7 +227,7 @@ class RobotCar(Scene):
                 f"traverse not prepared at size {self.size}: run "
                 f"'geoloc prepare robotcar --root {self.root} --date {date} --size {self.size}'",
             )
-        stamps, values = read_tum_poses(pose_file)
+        stamps, poses = read_tum_poses(pose_file)
         stamps_us = stamps.tolist()
         images = {
             int(p.stem): p for p in image_dir.iterdir() if p.suffix == ".png" and p.stem.isdigit()
@@ -246,8 +245,4 @@ class RobotCar(Scene):
                 images[extra[0]],
                 f"image without a pose in {pose_file} ({len(extra)} such image(s))",
             )
-        try:
-            poses = pose_from_translation_quaternion(values[:, :3], values[:, 3:], name="pose")
-        except ValueError as err:
-            raise DatasetError(pose_file, str(err)) from None
         return Sequence(date, [images[s] for s in stamps_us], poses, stamps, pose_file, "us")

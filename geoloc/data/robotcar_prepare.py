@@ -12,8 +12,9 @@ For each traverse ``<root>/<date>/`` (see :mod:`geoloc.data.robotcar` for the fi
    and the command's output), never silently dropped, and left out of the prepared traverse.
 3. Each kept frame is demosaiced (GBRG, :mod:`geoloc.data.bayer`), resized so its shorter
    side is ``size`` (area interpolation) and written as ``geoloc/centre_<size>/<ts>.png``
-   through a temporary file and a rename.
-4. ``geoloc/poses.txt`` (TUM format) and ``geoloc/report.json`` are written last.
+   atomically (:mod:`geoloc.io.atomic`).
+4. ``geoloc/poses.txt`` (TUM format, :mod:`geoloc.io.tum`) and ``geoloc/report.json`` are
+   written last.
 
 It resumes: a cached frame that is complete and of the expected size is kept; one that is
 truncated, undecodable or of the wrong size is redone.
@@ -23,8 +24,6 @@ Which function to use: :func:`prepare_robotcar`.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -37,10 +36,9 @@ from geoloc.data.bayer import demosaic
 from geoloc.data.errors import DatasetError
 from geoloc.data.images import check_image, read_raw_image, short_side_size
 from geoloc.data.robotcar import prepared_dir, read_ins, read_stereo_timestamps
-from geoloc.data.scene import write_json_atomic
-from geoloc.geometry import pose_to_translation_quaternion
 from geoloc.geometry.euler import pose_from_xyz_rpy
 from geoloc.geometry.interpolation import interpolate_poses
+from geoloc.io import atomic_path, write_json, write_tum
 
 __all__ = ["prepare_robotcar"]
 
@@ -48,26 +46,9 @@ DEFAULT_MAX_GAP_US = 100_000
 
 
 def _write_png_atomic(path: Path, rgb) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
-        if not cv2.imwrite(tmp, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
             raise DatasetError(path, "could not write the cached image")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _cached_ok(path: Path, expected: tuple[int, int] | None) -> bool | None:
@@ -185,19 +166,14 @@ def _prepare_date(
     for p in stale:  # frames of an earlier run whose ground truth is now excluded
         p.unlink()
 
-    t, q = pose_to_translation_quaternion(pp.SE3(poses))
-    lines = [
-        "# timestamp(s) northing easting down qx qy qz qw  (INS interpolated, camera-to-world)"
-    ]
-    for s, ti, qi in zip(kept_stamps, t.tolist(), q.tolist(), strict=True):
-        lines.append(
-            f"{s // 1_000_000}.{s % 1_000_000:06d} "
-            + " ".join(f"{v:.6f}" for v in ti)
-            + " "
-            + " ".join(f"{v:.9f}" for v in qi)
-        )
     cache = prepared_dir(root, date)
-    _write_text_atomic(cache / "poses.txt", "\n".join(lines) + "\n")
+    write_tum(
+        cache / "poses.txt",
+        torch.tensor(kept_stamps),
+        pp.SE3(poses),
+        stamp_unit="us",
+        header="timestamp(s) northing easting down qx qy qz qw  (INS interpolated, camera-to-world)",
+    )
     summary = {
         "frames_listed": len(stamps),
         "frames_prepared": len(kept_stamps),
@@ -209,7 +185,7 @@ def _prepare_date(
         "ins_rows_not_good": dropped,
         "image_size": list(expected),
     }
-    write_json_atomic(cache / "report.json", {**summary, "excluded_frames": excluded})
+    write_json(cache / "report.json", {**summary, "excluded_frames": excluded})
     summary["report"] = str(cache / "report.json")
     if excluded:
         summary["first_excluded"] = excluded[0]

@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 import warnings
 from abc import ABC, abstractmethod
 from pathlib import Path
@@ -38,6 +36,7 @@ from geoloc.data.errors import DatasetError
 from geoloc.data.sequence import Sequence
 from geoloc.geometry import affine_translation
 from geoloc.geometry._validate import pose_data
+from geoloc.io import write_json
 
 __all__ = ["DATASETS", "Scene", "Split", "TranslationScale", "isotropic_std", "open_scene"]
 
@@ -63,19 +62,6 @@ def image_list_key(sequences: list[Sequence], extra: str = "") -> str:
                 raise DatasetError(path, f"cannot read the image ({err.strerror})") from None
             h.update(f"{path.resolve()}\0{st.st_size}\0{st.st_mtime_ns}\0".encode())
     return h.hexdigest()
-
-
-def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write JSON through a temporary file and a rename, so no half-written file is left."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class Scene(ABC):
@@ -199,7 +185,7 @@ class Scene(ABC):
                 "std": std.tolist(),
             }
             try:
-                write_json_atomic(path, record)
+                write_json(path, record)
             except OSError as err:  # a read-only dataset still opens; the numbers are in memory
                 warnings.warn(
                     f"{path}: could not cache translation statistics ({err}); pass cache_dir=",

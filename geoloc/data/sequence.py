@@ -11,16 +11,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import pypose as pp
 import torch
 
 from geoloc.data.errors import DatasetError
+from geoloc.io import StampUnit
 
-__all__ = ["Sequence", "StampUnit"]
-
-StampUnit = Literal["frame", "us"]
+__all__ = ["Sequence"]
 
 
 @dataclass(frozen=True, eq=False)

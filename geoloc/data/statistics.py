@@ -17,8 +17,6 @@ Which function to use: :func:`compute_statistics`.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -32,6 +30,7 @@ from geoloc.data.images import read_image
 from geoloc.data.scene import image_list_key
 from geoloc.data.sequence import Sequence
 from geoloc.data.transforms import resize_short_side
+from geoloc.io import atomic_open
 
 __all__ = ["ImageStatistics", "compute_statistics"]
 
@@ -72,23 +71,16 @@ def _load(path: Path, key: str) -> ImageStatistics | None:
 
 
 def _save(path: Path, stats: ImageStatistics) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(
-                f,
-                key=np.array(stats.key),
-                mean_image=stats.mean_image.numpy(),
-                channel_mean=stats.channel_mean.numpy(),
-                channel_std=stats.channel_std.numpy(),
-                size=np.array(-1 if stats.size is None else stats.size),
-                frames=np.array(stats.frames),
-            )
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as f:
+        np.savez(
+            f,
+            key=np.array(stats.key),
+            mean_image=stats.mean_image.numpy(),
+            channel_mean=stats.channel_mean.numpy(),
+            channel_std=stats.channel_std.numpy(),
+            size=np.array(-1 if stats.size is None else stats.size),
+            frames=np.array(stats.frames),
+        )
 
 
 def compute_statistics(

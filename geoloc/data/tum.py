@@ -5,71 +5,39 @@ line; each ``<root>/<scene>/<sequence>/`` holds ``poses.txt`` and the images, na
 their timestamp (``<timestamp>.png`` or ``.jpg``; ``image_dir="rgb"`` reads them from a
 subfolder instead). ``poses.txt`` lines are ``timestamp tx ty tz qx qy qz qw``: seconds,
 the camera-to-world translation and a unit quaternion in x-y-z-w order (TUM's and
-geoloc's); ``#`` starts a comment. Images and poses are matched by exact timestamp, read as
-decimal seconds with at most 6 decimals and kept as integer microseconds (``stamps``), so
-``"1305031102.175304"`` in a file name matches ``1305031102.175304`` in ``poses.txt``.
+geoloc's), read by :func:`geoloc.io.read_tum` under its rules (``#`` comments, duplicates
+rejected). Images and poses are matched by exact timestamp: both are read as decimal seconds
+and kept as integer microseconds (``stamps``) by the same rule
+(:func:`geoloc.io.parse_stamp`), so ``"1305031102.175304"`` in a file name matches
+``1305031102.175304`` in ``poses.txt``.
 """
 
 from __future__ import annotations
 
-from decimal import Decimal, InvalidOperation
 from pathlib import Path
 
+import pypose as pp
 import torch
 
 from geoloc.data.errors import DatasetError
 from geoloc.data.scene import Scene, Split
 from geoloc.data.sequence import Sequence
-from geoloc.geometry import pose_from_translation_quaternion
+from geoloc.io import FormatError, format_stamp, parse_stamp, read_tum
 
-__all__ = ["TumScene", "parse_seconds", "read_tum_poses"]
+__all__ = ["TumScene", "read_tum_poses"]
 
 _IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg"}
 
 
-def parse_seconds(text: str) -> int:
-    """Decimal seconds ``"12.345678"`` to integer microseconds; ``ValueError`` if not exact."""
-    try:
-        us = Decimal(text) * 1_000_000
-    except InvalidOperation:
-        raise ValueError(f"timestamp {text!r} is not a number") from None
-    if not us.is_finite() or us != us.to_integral_value():
-        raise ValueError(f"timestamp {text!r} is not a whole number of microseconds")
-    return int(us)
-
-
-def read_tum_poses(path: Path) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(stamps int64 microseconds (M,), [t, q xyzw] float64 (M, 7))`` from a TUM pose file."""
+def read_tum_poses(path: Path) -> tuple[torch.Tensor, pp.LieTensor]:
+    """``(stamps int64 microseconds (M,), poses SE3 float64 (M,))`` of a TUM pose file, in file
+    order; ``DatasetError`` naming the file (and line) if it is missing or breaks the rules."""
     if not path.is_file():
         raise DatasetError(path, "pose file is missing")
-    stamps: list[int] = []
-    rows: list[list[float]] = []
-    seen: dict[int, int] = {}
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
-        line = line.split("#", 1)[0].strip()
-        if not line:
-            continue
-        parts = line.split()
-        if len(parts) != 8:
-            raise DatasetError(
-                path,
-                f"line {lineno}: expected 'timestamp tx ty tz qx qy qz qw', got {len(parts)} fields",
-            )
-        try:
-            stamp = parse_seconds(parts[0])
-            values = [float(v) for v in parts[1:]]
-        except ValueError as err:
-            raise DatasetError(path, f"line {lineno}: {err}") from None
-        if stamp in seen:
-            raise DatasetError(
-                path, f"line {lineno}: duplicate timestamp {parts[0]} (also on line {seen[stamp]})"
-            )
-        seen[stamp] = lineno
-        stamps.append(stamp)
-        rows.append(values)
-    if not rows:
-        raise DatasetError(path, "pose file has no poses")
-    return torch.tensor(stamps, dtype=torch.int64), torch.tensor(rows, dtype=torch.float64)
+    try:
+        return read_tum(path, stamp_unit="us")
+    except FormatError as err:
+        raise DatasetError(err.path, err.problem) from None
 
 
 def read_sequence_list(path: Path) -> list[str]:
@@ -117,13 +85,13 @@ class TumScene(Scene):
         if not image_folder.is_dir():
             raise DatasetError(image_folder, "image folder does not exist")
         pose_file = folder / "poses.txt"
-        stamps, values = read_tum_poses(pose_file)
+        stamps, poses = read_tum_poses(pose_file)
         images: dict[int, Path] = {}
         for entry in image_folder.iterdir():
             if entry.suffix.lower() not in _IMAGE_SUFFIXES:
                 continue
             try:
-                stamp = parse_seconds(entry.stem)
+                stamp = parse_stamp(entry.stem, "us")
             except ValueError as err:
                 raise DatasetError(entry, f"image name is not a timestamp: {err}") from None
             if stamp in images:
@@ -140,13 +108,9 @@ class TumScene(Scene):
         if missing:
             raise DatasetError(
                 pose_file,
-                f"pose without an image: no image for timestamp {missing[0] / 1e6:.6f} "
+                f"pose without an image: no image for timestamp {format_stamp(missing[0], 'us')} "
                 f"({len(missing)} such pose(s))",
             )
         order = torch.argsort(stamps)
-        stamps, values = stamps[order], values[order]
-        try:
-            poses = pose_from_translation_quaternion(values[:, :3], values[:, 3:], name="pose")
-        except ValueError as err:
-            raise DatasetError(pose_file, str(err)) from None
+        stamps, poses = stamps[order], pp.SE3(poses.tensor()[order])
         return Sequence(name, [images[s] for s in stamps.tolist()], poses, stamps, pose_file, "us")

@@ -18,12 +18,12 @@ write) / :func:`load_exported`, and :func:`run_exported` to predict.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import torch
 from torch import nn
 
+from geoloc.io import atomic_open
 from geoloc.models.inputs import check_clip
 from geoloc.models.output import PoseOutput, make_output
 from geoloc.models.seqreloc import SeqRelocNet
@@ -62,18 +62,12 @@ def export_model(
 
 
 def save_exported(program: torch.export.ExportedProgram, path: str | os.PathLike) -> Path:
-    """Write ``program`` to ``path`` (``.pt2``) atomically: a temporary file, then a rename."""
+    """Write ``program`` to ``path`` (``.pt2``) atomically (:func:`geoloc.io.atomic_open`)."""
     path = Path(path)
     if not path.parent.is_dir():
         raise FileNotFoundError(f"save_exported: folder {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.export.save(program, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_open(path, "wb") as f:
+        torch.export.save(program, f)
     return path
 
 

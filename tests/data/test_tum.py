@@ -8,7 +8,6 @@ import pytest
 import torch
 
 from geoloc.data import DatasetError, open_scene
-from geoloc.data.tum import parse_seconds
 from geoloc.geometry import pose_errors, pose_from_translation_quaternion
 from tests.data.fixtures import write_tum
 
@@ -31,15 +30,6 @@ def test_reads_and_matches(office) -> None:
     )
     t_err, r_err = pose_errors(seq.poses, expected)
     assert float(t_err.max()) < 1e-8 and float(r_err.max()) < 1e-5
-
-
-def test_parse_seconds_is_exact() -> None:
-    assert parse_seconds("1305031102.175304") == 1305031102175304
-    assert parse_seconds("7") == 7_000_000
-    with pytest.raises(ValueError, match="microseconds"):
-        parse_seconds("1.0000001")
-    with pytest.raises(ValueError, match="not a number"):
-        parse_seconds("abc")
 
 
 def test_image_without_pose(office) -> None:
@@ -80,3 +70,18 @@ def test_bad_quaternion_and_missing_sequence(office) -> None:
     (root / "office" / "test.txt").write_text("c\nb\n")
     with pytest.raises(DatasetError, match=r"office/c: sequence folder"):
         open_scene("tum", root, "office").sequences("test")
+
+
+def test_pose_lines_follow_the_shared_tum_rules(office) -> None:
+    root, _ = office
+    path = root / "office" / "a" / "poses.txt"
+    lines = path.read_text().splitlines()
+    stamp, rest = lines[1].split(" ", 1)
+    lines[1] = f"{stamp}000 {rest}  # the same microsecond, nine decimals"
+    path.write_text("\n".join(lines) + "\n")
+    (seq,) = open_scene("tum", root, "office", normalize_translation=False).sequences("train")
+    assert len(seq) == 6
+    lines[3] = lines[3] + " 0"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=r"a/poses\.txt: line 4: expected 8 fields"):
+        open_scene("tum", root, "office").sequences("train")

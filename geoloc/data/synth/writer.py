@@ -17,8 +17,9 @@ Layout of ``DIR/NAME`` (what the 7-Scenes loader reads):
   ``walk``) and which frames of which sequences look into a look-alike alcove (at least
   ``LOOKALIKE_VIEW_FRACTION`` of the pixels).
 
-The scene is written into a temporary folder beside the target and renamed into place at
-the end, so a failed or interrupted run leaves nothing half-written behind.
+The scene is written into a temporary folder beside the target and swapped into place at
+the end (:func:`geoloc.io.atomic_directory`), so a failed or interrupted run leaves nothing
+half-written behind.
 
 Which function to use: :func:`synthesize_scene`; :func:`format_pose` for one pose file.
 """
@@ -27,8 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
-import tempfile
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -43,6 +42,7 @@ from geoloc.data.synth.paths import FILE_FROM_SCENE, camera_path
 from geoloc.data.synth.render import Frame, Renderer
 from geoloc.data.synth.scene import ALCOVE_CENTRES_X, alcove_point, build_scene
 from geoloc.geometry import compose, pose_to_matrix, transform_points
+from geoloc.io import atomic_directory
 
 __all__ = [
     "DEPTH_INVALID",
@@ -198,20 +198,8 @@ def synthesize_scene(
     target = out_dir / config.name
     if target.exists() and not overwrite:
         raise ValueError(f"{target}: already exists (pass overwrite=True / --overwrite)")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{config.name}.tmp-", dir=out_dir))
-    try:
+    with atomic_directory(target) as tmp:
         _write_scene(tmp, config)
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{config.name}.old-", dir=out_dir))
-            target.rename(old / config.name)
-            tmp.rename(target)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return target
 
 
