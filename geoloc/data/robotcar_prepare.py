@@ -38,7 +38,7 @@ from geoloc.data.images import check_image, read_raw_image, short_side_size
 from geoloc.data.robotcar import prepared_dir, read_ins, read_stereo_timestamps
 from geoloc.geometry.euler import pose_from_xyz_rpy
 from geoloc.geometry.interpolation import interpolate_poses
-from geoloc.io import atomic_path, write_json, write_tum
+from geoloc.io import write_bytes, write_json, write_tum
 
 __all__ = ["prepare_robotcar"]
 
@@ -46,9 +46,10 @@ DEFAULT_MAX_GAP_US = 100_000
 
 
 def _write_png_atomic(path: Path, rgb) -> None:
-    with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
-            raise DatasetError(path, "could not write the cached image")
+    ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise DatasetError(path, "could not encode the cached image")
+    write_bytes(path, png.tobytes())
 
 
 def _cached_ok(path: Path, expected: tuple[int, int] | None) -> bool | None:

@@ -14,9 +14,8 @@ Conventions (the details are in each module's docstring):
 Which function to use:
 
 - text, bytes, JSON: :func:`write_text`, :func:`write_bytes`, :func:`write_json`
-- through another library's writer: :func:`atomic_open` (open file: ``torch.save``,
-  ``np.savez``) or :func:`atomic_path` (a file name: ``savefig``, ``cv2.imwrite``);
-  a whole folder: :func:`atomic_directory`
+- through another library's writer (``torch.save``, ``np.savez``, ``savefig``):
+  :func:`atomic_open`; a whole folder: :func:`atomic_directory`
 - TUM trajectories ``timestamp tx ty tz qx qy qz qw``: :func:`read_tum`, :func:`write_tum`
   (:mod:`geoloc.io.tum` states the rules); one stamp: :func:`parse_stamp`, :func:`format_stamp`
 """
@@ -24,7 +23,6 @@ Which function to use:
 from geoloc.io.atomic import (
     atomic_directory,
     atomic_open,
-    atomic_path,
     write_bytes,
     write_json,
     write_text,
@@ -37,7 +35,6 @@ __all__ = [
     "StampUnit",
     "atomic_directory",
     "atomic_open",
-    "atomic_path",
     "format_stamp",
     "parse_stamp",
     "read_tum",

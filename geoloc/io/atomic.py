@@ -1,10 +1,9 @@
 """Atomic writes: a file appears under its name complete, or not at all.
 
-Every write goes to a hidden temporary file in the target's folder, named
-``.NAME.RANDOM.tmp.SUFFIX`` (the target's suffix kept, so that a writer which picks the format
-by the extension, such as matplotlib's ``savefig`` or ``cv2.imwrite``, still picks the right
-one). When the writing code returns, the file is fsynced, renamed over the target with
-``os.replace`` (atomic within a folder on POSIX) and the folder is fsynced, so that the rename
+Every write goes to a hidden temporary file in the target's folder, ``.NAME.RANDOM.tmp``,
+created exclusively (never another's file; mode ``0o666`` less the umask, as any new file).
+When the writing code returns, the file is flushed and fsynced, renamed over the target with
+``os.replace`` (atomic within a folder on POSIX), and the folder is fsynced so that the rename
 outlives a power cut. On any exception, ``KeyboardInterrupt`` included, the temporary file is
 removed and a file already under the name is left as it was. Missing parent folders are
 created. Of two processes writing one name, the last rename wins; a reader never sees a
@@ -13,11 +12,11 @@ partial file.
 Which function to use:
 
 - text, bytes or JSON in memory: :func:`write_text`, :func:`write_bytes`, :func:`write_json`
-- a library that writes into an open file (``torch.save``, ``np.savez``,
-  ``torch.export.save``, ``csv``): ``with atomic_open(path, "wb") as f``
-- a library that wants a file name (``Figure.savefig``, ``cv2.imwrite``):
-  ``with atomic_path(path) as tmp``
-- a whole folder filled file by file (a synthetic scene): ``with atomic_directory(path) as tmp``
+- a library that writes into an open file: ``with atomic_open(path, "wb") as f:`` then
+  ``torch.save(obj, f)``, ``np.savez(f, ...)``, ``torch.export.save(program, f)``,
+  ``fig.savefig(f, format="png")``; ``atomic_open(path, "w", newline="")`` for ``csv``
+- an OpenCV image: ``write_bytes(path, cv2.imencode(".png", image)[1].tobytes())``
+- a whole folder filled file by file (a synthetic scene): ``with atomic_directory(path) as tmp:``
 """
 
 from __future__ import annotations
@@ -34,7 +33,6 @@ from typing import IO, Any, Literal
 __all__ = [
     "atomic_directory",
     "atomic_open",
-    "atomic_path",
     "write_bytes",
     "write_json",
     "write_text",
@@ -42,7 +40,7 @@ __all__ = [
 
 
 def _hidden_sibling(path: Path, kind: str) -> Path:
-    return path.with_name(f".{path.name}.{secrets.token_hex(6)}.{kind}{path.suffix}")
+    return path.with_name(f".{path.name}.{secrets.token_hex(6)}.{kind}")
 
 
 def _fsync(path: Path) -> None:
@@ -51,27 +49,6 @@ def _fsync(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-@contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield the name of a new, empty temporary file to write; it replaces ``path`` on success.
-
-    The temporary name ends with ``path``'s suffix. See the module docstring for the rules.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _hidden_sibling(path, "tmp")
-    # O_EXCL: never another's file; mode 0o666 less the umask, as any new file gets.
-    os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
-    try:
-        yield tmp
-        _fsync(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync(path.parent)
 
 
 @contextmanager
@@ -85,12 +62,23 @@ def atomic_open(
     """Yield an open file (text ``"w"`` or binary ``"wb"``) whose content replaces ``path``."""
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open: mode must be 'w' or 'wb', got {mode!r}")
-    text = mode == "w"
-    with (
-        atomic_path(path) as tmp,
-        open(tmp, mode, encoding=encoding if text else None, newline=newline) as f,
-    ):
-        yield f
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _hidden_sibling(path, "tmp")
+    if mode == "w":
+        f = open(tmp, "x", encoding=encoding, newline=newline)
+    else:
+        f = open(tmp, "xb")
+    try:
+        with f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync(path.parent)
 
 
 def write_bytes(path: str | os.PathLike, data: bytes) -> Path:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import stat
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 import torch
@@ -16,7 +16,6 @@ from matplotlib.figure import Figure
 from geoloc.io import (
     atomic_directory,
     atomic_open,
-    atomic_path,
     write_bytes,
     write_json,
     write_text,
@@ -59,9 +58,16 @@ def test_failure_keeps_the_old_file_and_leaves_no_temporary(tmp_path: Path, erro
         raise error()
     assert path.read_text() == "old"
     assert _entries(tmp_path) == ["x.txt"]
-    with pytest.raises(error), atomic_path(tmp_path / "y.png"):
+    with pytest.raises(error), atomic_open(tmp_path / "y.png", "wb"):
         raise error()
     assert _entries(tmp_path) == ["x.txt"]
+
+
+def test_failed_rename_leaves_no_temporary(tmp_path: Path) -> None:
+    (tmp_path / "d").mkdir()
+    with pytest.raises(IsADirectoryError):
+        write_text(tmp_path / "d", "x")  # the rename over a folder fails
+    assert _entries(tmp_path) == ["d"] and _entries(tmp_path / "d") == []
 
 
 def test_unserializable_json_keeps_the_old_file(tmp_path: Path) -> None:
@@ -72,12 +78,12 @@ def test_unserializable_json_keeps_the_old_file(tmp_path: Path) -> None:
     assert _entries(tmp_path) == ["m.json"]
 
 
-def test_temporary_is_hidden_beside_the_target_with_its_suffix(tmp_path: Path) -> None:
-    with atomic_path(tmp_path / "fig.png") as tmp:
-        assert tmp.parent == tmp_path and tmp.name.startswith(".fig.png.")
-        assert tmp.suffix == ".png" and tmp.is_file()
-        assert not (tmp_path / "fig.png").exists()  # nothing under the name until the end
-    assert _entries(tmp_path) == ["fig.png"]
+def test_temporary_is_hidden_beside_the_target(tmp_path: Path) -> None:
+    with atomic_open(tmp_path / "x.txt") as f:
+        f.write("x")
+        (tmp,) = tmp_path.iterdir()  # nothing under the name until the end
+        assert tmp.name.startswith(".x.txt.") and tmp.name.endswith(".tmp")
+    assert _entries(tmp_path) == ["x.txt"]
 
 
 def test_other_libraries_write_through_it(tmp_path: Path) -> None:
@@ -88,17 +94,15 @@ def test_other_libraries_write_through_it(tmp_path: Path) -> None:
         np.savez(f, a=np.eye(2))
     with np.load(tmp_path / "a.npz") as z:
         np.testing.assert_array_equal(z["a"], np.eye(2))
-    image = np.zeros((4, 6, 3), np.uint8)
-    image[1, 2] = (10, 20, 30)
-    with atomic_path(tmp_path / "i.png") as tmp:
-        assert cv2.imwrite(str(tmp), image)  # picks PNG by the kept suffix
-    np.testing.assert_array_equal(cv2.imread(str(tmp_path / "i.png")), image)
     fig = Figure()
     fig.add_subplot().plot([0, 1])
-    with atomic_path(tmp_path / "f.png") as tmp:
-        fig.savefig(tmp)
+    with atomic_open(tmp_path / "f.png", "wb") as f:
+        fig.savefig(f, format="png")
     assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert _entries(tmp_path) == ["a.npz", "f.png", "i.png", "t.pt"]
+    with atomic_open(tmp_path / "c.csv", "w", newline="") as f:
+        csv.writer(f).writerows([["a", "b"], [1, 2]])
+    assert (tmp_path / "c.csv").read_bytes() == b"a,b\r\n1,2\r\n"
+    assert _entries(tmp_path) == ["a.npz", "c.csv", "f.png", "t.pt"]
 
 
 def test_atomic_open_refuses_other_modes(tmp_path: Path) -> None:
