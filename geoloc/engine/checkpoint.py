@@ -8,8 +8,9 @@ python generator states, one entry per process), ``config`` (the resolved run co
 ``best`` (``{"metric", "value", "step"}`` or ``None``) and ``stats`` (data statistics the model
 was trained with, or ``None``).
 
-Writes go to a temporary file in the same folder, are flushed to disk, then ``os.replace``d over
-the target, so a crash or a full disk never leaves a half-written file under the final name.
+Writes are atomic (:func:`geoloc.io.atomic_open`: a temporary file in the same folder, fsynced,
+then renamed over the target), so a crash or a full disk never leaves a half-written file under
+the final name.
 Loads use ``torch.load(weights_only=True)``: a checkpoint cannot execute code.
 
 Which function to use: :func:`save_checkpoint`, :func:`load_checkpoint`, then
@@ -22,13 +23,14 @@ from __future__ import annotations
 import os
 import pickle
 import random
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
+
+from geoloc.io import atomic_open
 
 __all__ = [
     "FORMAT",
@@ -53,17 +55,10 @@ def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> Path:
     """Write ``state`` (plus ``format``/``version``) to ``path`` atomically."""
     path = Path(path)
     payload = {"format": FORMAT, "version": VERSION, **state}
-    tmp = None
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
+        with atomic_open(path, "wb") as f:
             torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
     except OSError as err:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
         reason = err.strerror or str(err)
         raise CheckpointError(f"cannot write checkpoint {path}: {reason}") from err
     return path

@@ -24,6 +24,8 @@ from typing import Any, Literal
 
 import yaml
 
+from geoloc.io import write_text
+
 __all__ = [
     "Config",
     "ConfigError",
@@ -314,8 +316,4 @@ def load_config(
 
 def dump_config(cfg: Config, path: str | os.PathLike) -> Path:
     """Write the resolved config as YAML (atomically)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-    os.replace(tmp, path)
-    return path
+    return write_text(path, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
