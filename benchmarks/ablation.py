@@ -13,6 +13,8 @@ frames (the paper's ablation table reports means).
 
     .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
     .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
+
+Each seed's numbers are those its demo wrote (``results.json``, ``subsets.json``).
 """
 
 from __future__ import annotations
@@ -25,19 +27,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from geoloc.data.synth import read_lookalike_frames, read_sequence_plans
-from geoloc.demo import SUBSETS, DemoBudget, ablation_summary, run_demo, subset_results
+from geoloc.demo import SUBSETS, DemoBudget, ablation_summary, run_demo
 
 
 def _log(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
-
-
-def _seed_subsets(seed_dir: Path, results: dict) -> dict:
-    scene = seed_dir / "scene" / "synth"
-    return subset_results(
-        seed_dir, list(results), read_lookalike_frames(scene), read_sequence_plans(scene)
-    )
 
 
 def main() -> int:
@@ -64,7 +58,7 @@ def main() -> int:
             _log(f"[ablation] seed {seed}")
             seed_results = run_demo(seed_dir, seed=seed, budget=budget, progress=False, log=_log)
         results.append(seed_results)
-        subsets.append(_seed_subsets(seed_dir, seed_results))
+        subsets.append(json.loads((seed_dir / "subsets.json").read_text()))
     summary = ablation_summary(results, subsets)
     line = {
         "seeds": args.seeds,

@@ -235,7 +235,7 @@ def _run_eval(args: argparse.Namespace) -> int:
         pgo_alpha=args.pgo_alpha,
         attention=args.attention,
         split=args.split,
-    )
+    ).metrics
     print(
         json.dumps(
             {

@@ -4,6 +4,7 @@ Which function to use: :func:`run_demo` (one seed, writes a report);
 :func:`ablation_summary` (ratios between methods, as ``benchmarks/ablation.py`` prints).
 """
 
+from geoloc.demo.analysis import SUBSETS, ablation_summary, subset_summaries
 from geoloc.demo.pipeline import (
     DEMO_METHODS,
     DEMO_SCENE,
@@ -12,7 +13,6 @@ from geoloc.demo.pipeline import (
     demo_config,
     run_demo,
 )
-from geoloc.demo.report import SUBSETS, ablation_summary, subset_results, write_demo_report
 
 __all__ = [
     "DEMO_METHODS",
@@ -23,6 +23,5 @@ __all__ = [
     "ablation_summary",
     "demo_config",
     "run_demo",
-    "subset_results",
-    "write_demo_report",
+    "subset_summaries",
 ]

@@ -30,10 +30,17 @@ import torch
 
 from geoloc.data import isotropic_std, open_scene
 from geoloc.data.synth import read_lookalike_frames, read_sequence_plans, synthesize_scene
-from geoloc.demo.report import write_demo_report
+from geoloc.demo.analysis import (
+    RATIOS,
+    SUBSETS,
+    ablation_summary,
+    showcase_sequences,
+    subset_summaries,
+)
 from geoloc.engine import evaluate, train
 from geoloc.engine.config import Config, config_from_dict
-from geoloc.engine.rundir import write_json
+from geoloc.io import write_json
+from geoloc.reporting import write_demo_report
 
 __all__ = ["DEMO_METHODS", "DEMO_SCENE", "DemoBudget", "DemoMethod", "demo_config", "run_demo"]
 
@@ -203,6 +210,7 @@ def run_demo(
     timings: dict[str, dict[str, float]] = {"scene": {"render_s": time.perf_counter() - t0}}
 
     results: dict[str, Any] = {}
+    sequences = {}
     for k, method in enumerate(methods, 1):
         run_dir = out / "runs" / (method.weights_of or method.name)
         train_s = 0.0
@@ -220,7 +228,7 @@ def run_demo(
             train_s = time.perf_counter() - t0
         log(f"[demo] {k}/{len(methods)} evaluating {method.name}")
         t0 = time.perf_counter()
-        metrics = evaluate(
+        evaluation = evaluate(
             dataset="7scenes",
             root=root,
             scene=scene,
@@ -229,21 +237,29 @@ def run_demo(
             pgo=method.pgo,
         )
         timings[method.name] = {"train_s": train_s, "eval_s": time.perf_counter() - t0}
-        results[method.name] = metrics
+        metrics = results[method.name] = evaluation.metrics
+        sequences[method.name] = evaluation.sequence_errors()
         log(
             f"[demo] {method.name}: median {metrics['median_translation_m']:.3f} m, "
             f"{metrics['median_rotation_deg']:.2f} deg"
         )
 
     write_json(out / "results.json", results)
-    scene_meta = json.loads((scene_dir / "scene.json").read_text())
+    lookalike, plans = read_lookalike_frames(scene_dir), read_sequence_plans(scene_dir)
+    subsets = {m: subset_summaries(per, lookalike, plans) for m, per in sequences.items()}
+    write_json(out / "subsets.json", subsets)
     report = write_demo_report(
         out,
         results=results,
+        sequences=sequences,
+        subsets=subsets,
+        summary=ablation_summary([results], [subsets]),
+        subset_labels=SUBSETS,
+        ratio_methods=RATIOS,
+        showcase=showcase_sequences(list(next(iter(sequences.values()))), lookalike, plans),
         timings=timings,
-        scene_meta=scene_meta,
-        lookalike=read_lookalike_frames(scene_dir),
-        plans=read_sequence_plans(scene_dir),
+        scene_meta=json.loads((scene_dir / "scene.json").read_text()),
+        plans=plans,
         budget=budget.__dict__,
         seed=seed,
         total_s=time.perf_counter() - started,

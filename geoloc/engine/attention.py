@@ -7,22 +7,17 @@
   it, ``max_c |d s / d I_c|`` over colour channels ``c`` with ``s`` the norm of the predicted
   ``[t, log q]`` of the frame.
 
-Each map is scaled to ``[0, 1]`` per frame. Which function to use: :func:`attention_maps`, then
-:func:`plot_attention`.
+Each map is scaled to ``[0, 1]`` per frame. Which function to use: :func:`attention_maps`; the
+figures are drawn by :func:`geoloc.reporting.plot_attention`.
 """
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
-import numpy as np
 import torch
-from matplotlib.figure import Figure
 from torch import nn
 from torch.nn import functional as F
 
-__all__ = ["attention_maps", "plot_attention"]
+__all__ = ["attention_maps"]
 
 
 def _unit(m: torch.Tensor) -> torch.Tensor:
@@ -55,31 +50,3 @@ def attention_maps(model: nn.Module, clip: torch.Tensor) -> tuple[torch.Tensor, 
     out = model(x)
     torch.linalg.vector_norm(out.global_logq, dim=-1).sum().backward()
     return _unit(x.grad.abs().amax(dim=2)), "gradient saliency"
-
-
-def plot_attention(
-    path: str | os.PathLike, image: np.ndarray, amap: np.ndarray, title: str = ""
-) -> Path:
-    """The frame ``image`` (H, W, 3 in [0, 1]), its map, and the map over the image."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig = Figure(figsize=(10, 3.4), layout="tight")
-    axes = fig.subplots(1, 3)
-    axes[0].imshow(image)
-    axes[0].set_title("frame")
-    axes[1].imshow(amap, cmap="jet", vmin=0, vmax=1)
-    axes[1].set_title("map")
-    axes[2].imshow(image)
-    axes[2].imshow(amap, cmap="jet", alpha=0.5, vmin=0, vmax=1)
-    axes[2].set_title("overlay")
-    for ax in axes:
-        ax.set_axis_off()
-    if title:
-        fig.suptitle(title)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    try:
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path

@@ -1,4 +1,4 @@
-"""Evaluation: ``geoloc.engine.evaluate(...) -> dict`` (the metrics that ``metrics.json`` holds).
+"""Evaluation: ``geoloc.engine.evaluate(...) -> Evaluation`` (metrics, predictions, errors).
 
 Conventions: every test frame is predicted exactly once (``ClipDataset(mode="eval")`` and its
 ``eval_assignment``); with test-time PGO (eq. 4) each clip's global poses are refined with its
@@ -16,18 +16,22 @@ denormalized (``scene.denormalize``) before errors are measured and files writte
   ``pgo_sweep`` (one summary per ``--pgo-alpha`` value) when several alphas were given;
   ``run`` (what was evaluated).
 - ``predictions/SEQUENCE.txt`` and ``ground_truth/SEQUENCE.txt``: TUM lines
-  ``timestamp tx ty tz qx qy qz qw``, camera-to-world, one per frame (:mod:`geoloc.engine.tum`).
+  ``timestamp tx ty tz qx qy qz qw``, camera-to-world, one per frame (:mod:`geoloc.io.tum`).
 - ``plots/``: ``trajectory_SEQUENCE.png``, ``errors_SEQUENCE.png`` and ``cdf.png``;
   ``attention/`` maps of sample frames with ``attention=True``.
-- ``report.md``.
+- ``report.md``. The figures and the report are drawn by :mod:`geoloc.reporting`, from the
+  objects computed here; nothing written is read back.
 
-Which function to use: :func:`evaluate`; the command ``geoloc eval`` calls it.
+Which function to use: :func:`evaluate` (the command ``geoloc eval`` calls it); its
+:class:`Evaluation` carries the predictions and errors to callers that report further (the
+demo) as :meth:`Evaluation.sequence_errors`.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,19 +39,50 @@ import numpy as np
 import pypose as pp
 import torch
 
-from geoloc.engine.attention import attention_maps, plot_attention
+from geoloc.engine.attention import attention_maps
 from geoloc.engine.checkpoint import load_checkpoint, load_state
 from geoloc.engine.config import Config, config_from_dict
 from geoloc.engine.inputs import eval_dataset, open_run_scene, split_train_val, stats_from_state
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
-from geoloc.engine.plots import plot_cdf, plot_errors_over_time, plot_trajectory
-from geoloc.engine.predict import assemble, predict_clips, refine_with_pgo
-from geoloc.engine.report import write_report
-from geoloc.engine.rundir import write_json
-from geoloc.engine.tum import write_tum
+from geoloc.engine.predict import SequencePrediction, assemble, predict_clips, refine_with_pgo
+from geoloc.io import write_json, write_tum
+from geoloc.reporting import SequenceErrors, plot_attention, write_evaluation_report
 
-__all__ = ["evaluate", "find_checkpoint"]
+__all__ = ["Evaluation", "evaluate", "find_checkpoint"]
+
+
+def _sequence_errors(
+    preds: dict[str, SequencePrediction], errors: dict[str, tuple[torch.Tensor, torch.Tensor]]
+) -> dict[str, SequenceErrors]:
+    return {
+        name: SequenceErrors(
+            stamps=p.stamps.numpy(),
+            predicted=p.poses.tensor()[:, :3].numpy(),
+            truth=p.ground_truth.tensor()[:, :3].numpy(),
+            translation_m=errors[name][0].numpy(),
+            rotation_deg=errors[name][1].numpy(),
+        )
+        for name, p in preds.items()
+    }
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What :func:`evaluate` computed (and wrote to its ``out`` folder).
+
+    ``metrics`` is the content of ``metrics.json``; ``predictions`` the headline poses of each
+    test sequence (denormalized, after PGO when it ran) with their ground truth and stamps;
+    ``errors`` their per-frame ``(translation_m, rotation_deg)`` float64 tensors.
+    """
+
+    metrics: dict[str, Any]
+    predictions: dict[str, SequencePrediction]
+    errors: dict[str, tuple[torch.Tensor, torch.Tensor]]
+
+    def sequence_errors(self) -> dict[str, SequenceErrors]:
+        """Per sequence, positions and errors as numpy arrays (what the reports draw)."""
+        return _sequence_errors(self.predictions, self.errors)
 
 
 def find_checkpoint(run: str | os.PathLike | None, checkpoint: str | os.PathLike | None) -> Path:
@@ -81,7 +116,9 @@ def _pgo_weights(cfg: Config, loss_state: dict[str, Any]) -> tuple[tuple, tuple]
     return tuple(float(v) for v in prior), tuple(float(v) for v in edge)
 
 
-def _summaries(scene: Any, dataset: Any, clip_poses: pp.LieTensor) -> tuple[dict, dict]:
+def _summaries(
+    scene: Any, dataset: Any, clip_poses: pp.LieTensor
+) -> tuple[dict[str, SequencePrediction], dict[str, tuple[torch.Tensor, torch.Tensor]]]:
     preds = assemble(dataset, clip_poses)
     out = {}
     for name, p in preds.items():
@@ -137,7 +174,7 @@ def evaluate(
     device: str = "auto",
     plots: bool = True,
     split: str = "test",
-) -> dict[str, Any]:
+) -> Evaluation:
     """Evaluate a trained model on the scene's test split; writes ``out`` (see module doc).
 
     ``split="val"`` evaluates the validation sequences training used instead (the scene's
@@ -239,33 +276,22 @@ def evaluate(
     }
 
     for name, p in preds.items():
-        write_tum(out / "predictions" / f"{name}.txt", p.stamps, p.poses, p.stamp_unit)
-        write_tum(out / "ground_truth" / f"{name}.txt", p.stamps, p.ground_truth, p.stamp_unit)
-    files: list[str] = []
-    if plots:
-        for name, p in preds.items():
-            t_err, r_err = (v.numpy() for v in errors[name])
-            plot_trajectory(
-                out / "plots" / f"trajectory_{name}.png",
-                p.poses.tensor()[:, :3].numpy(),
-                p.ground_truth.tensor()[:, :3].numpy(),
-                t_err,
-                f"{name}: prediction vs ground truth",
-            )
-            plot_errors_over_time(out / "plots" / f"errors_{name}.png", t_err, r_err, name)
-            files += [f"plots/trajectory_{name}.png", f"plots/errors_{name}.png"]
-        curves = {}
-        if use_pgo:
-            curves["without PGO"] = tuple(
-                torch.cat([raw_errors[n][i] for n in raw_errors]).numpy() for i in (0, 1)
-            )
-        curves["with PGO" if use_pgo else m.name] = tuple(
-            torch.cat([errors[n][i] for n in errors]).numpy() for i in (0, 1)
+        write_tum(out / "predictions" / f"{name}.txt", p.stamps, p.poses, stamp_unit=p.stamp_unit)
+        write_tum(
+            out / "ground_truth" / f"{name}.txt",
+            p.stamps,
+            p.ground_truth,
+            stamp_unit=p.stamp_unit,
         )
-        plot_cdf(out / "plots" / "cdf.png", curves, f"{m.name} ({m.variant}) on {scene}")
-        files.append("plots/cdf.png")
-    if attention:
-        files += _save_attention(model, ds, cfg, out, dev)
+    result = Evaluation(metrics, preds, errors)
+    figures = _save_attention(model, ds, cfg, out, dev) if attention else []
     write_json(out / "metrics.json", metrics)
-    write_report(out, metrics, files)
-    return metrics
+    write_evaluation_report(
+        out,
+        metrics,
+        result.sequence_errors(),
+        without_pgo=_sequence_errors(raw_preds, raw_errors) if use_pgo else None,
+        figures=figures,
+        plots=plots,
+    )
+    return result

@@ -4,7 +4,8 @@
 git revision, command line, number of processes), ``last.pt`` and ``best.pt`` (checkpoints, see
 :mod:`geoloc.engine.checkpoint`), ``train_log.csv`` and ``val_log.csv`` (one row per logged
 step / validation) and, when the ``tensorboard`` package is importable, TensorBoard event files
-under ``tensorboard/``. Every file is written to a temporary name and renamed.
+under ``tensorboard/``. Every file is written atomically (:mod:`geoloc.io.atomic`); the CSV logs
+are appended to row by row between such rewrites.
 
 Which function to use: :func:`prepare_run_dir` (fails early and clearly on an unusable folder),
 :func:`git_revision`, :class:`ScalarLog`.
@@ -13,7 +14,6 @@ Which function to use: :func:`prepare_run_dir` (fails early and clearly on an un
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import subprocess
@@ -21,7 +21,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ScalarLog", "git_revision", "prepare_run_dir", "write_json"]
+from geoloc.io import atomic_open
+
+__all__ = ["ScalarLog", "git_revision", "prepare_run_dir"]
 
 
 class RunDirError(ValueError):
@@ -39,9 +41,8 @@ def prepare_run_dir(path: str | os.PathLike, *, resume: bool) -> Path:
             raise RunDirError(f"run folder {path}: {parent} exists and is not a folder")
     try:
         path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-test.")
-        os.close(fd)
-        os.unlink(probe)
+        with tempfile.TemporaryFile(dir=path):
+            pass
     except OSError as err:
         raise RunDirError(f"run folder {path}: not writable ({err.strerror or err})") from err
     last = path / "last.pt"
@@ -54,15 +55,6 @@ def prepare_run_dir(path: str | os.PathLike, *, resume: bool) -> Path:
             f"run folder {path} already holds a run ({last.name}); pass --resume to continue it "
             "or choose another --out"
         )
-    return path
-
-
-def write_json(path: str | os.PathLike, obj: Any) -> Path:
-    """Write JSON atomically (temporary file, then rename)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
-    os.replace(tmp, path)
     return path
 
 
@@ -128,12 +120,10 @@ class ScalarLog:
             self.path.unlink()
 
     def _rewrite(self, rows: list[dict[str, Any]]) -> None:
-        tmp = self.path.with_name(f".{self.path.name}.tmp")
-        with tmp.open("w", newline="") as f:
+        with atomic_open(self.path, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=self._fields)
             w.writeheader()
             w.writerows(rows)
-        os.replace(tmp, self.path)
 
     def log(self, row: dict[str, Any]) -> None:
         if self._fields is None and self.path.is_file():

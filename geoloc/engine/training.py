@@ -58,8 +58,9 @@ from geoloc.engine.losses import build_loss, loss_weights
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
 from geoloc.engine.predict import predict_sequences
-from geoloc.engine.rundir import ScalarLog, git_revision, prepare_run_dir, write_json
+from geoloc.engine.rundir import ScalarLog, git_revision, prepare_run_dir
 from geoloc.engine.schedule import learning_rate
+from geoloc.io import write_json
 
 __all__ = ["NonFiniteLossError", "RunResult", "resolve_config", "train"]
 

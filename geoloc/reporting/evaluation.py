@@ -1,20 +1,46 @@
-"""``report.md`` of an evaluation: what was evaluated, the headline numbers, per-sequence tables,
-the PGO comparison (and alpha sweep) when there is one, and links to the plots.
+"""The report of one evaluation: ``report.md`` and the plots it shows.
 
-Numbers come from ``metrics.json`` as :func:`geoloc.engine.evaluate` writes it; translation in
-metres (and centimetres in the tables), rotation in degrees. 7-Scenes and Cambridge usually quote
-medians, RobotCar means: the report shows both.
+``report.md`` says what was evaluated, the headline numbers, per-sequence tables, the PGO
+comparison (and alpha sweep) when there is one, and shows the plots. Numbers come from the
+metrics dict that ``metrics.json`` holds (:func:`geoloc.engine.evaluate` computes it);
+translation in metres, rotation in degrees. 7-Scenes and Cambridge usually quote medians,
+RobotCar means: the report shows both. ``plots/`` receives ``trajectory_SEQUENCE.png``,
+``errors_SEQUENCE.png`` and ``cdf.png`` (with and without PGO when PGO ran).
 
-Which function to use: :func:`write_report`.
+Which function to use: :func:`write_evaluation_report` (plots and ``report.md``);
+:func:`render_report` for the Markdown text alone. Per-sequence inputs are
+:class:`SequenceErrors` (numpy arrays, no model or dataset objects).
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["render_report", "write_report"]
+import numpy as np
+
+from geoloc.io import write_text
+from geoloc.reporting.plots import plot_cdf, plot_errors_over_time, plot_trajectory
+
+__all__ = ["SequenceErrors", "render_report", "write_evaluation_report"]
+
+
+@dataclass(frozen=True)
+class SequenceErrors:
+    """One sequence as the reports draw it, one row per frame (numpy).
+
+    ``stamps`` int ``(M,)`` (frame numbers or microseconds, as the sequence keys its frames),
+    ``predicted`` and ``truth`` camera positions ``(M, 3)`` in metres (camera-to-world
+    translations), ``translation_m`` and ``rotation_deg`` the frame errors ``(M,)``.
+    """
+
+    stamps: np.ndarray
+    predicted: np.ndarray
+    truth: np.ndarray
+    translation_m: np.ndarray
+    rotation_deg: np.ndarray
 
 
 def _row(name: str, m: dict[str, Any], recall_keys: list[str]) -> str:
@@ -79,10 +105,53 @@ def render_report(metrics: dict[str, Any], plots: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(out_dir: str | os.PathLike, metrics: dict[str, Any], plots: list[str]) -> Path:
-    """Write ``out_dir/report.md`` atomically and return its path."""
-    path = Path(out_dir) / "report.md"
-    tmp = path.with_name(".report.md.tmp")
-    tmp.write_text(render_report(metrics, plots))
-    os.replace(tmp, path)
-    return path
+def _all_frames(sequences: dict[str, SequenceErrors]) -> tuple[np.ndarray, np.ndarray]:
+    return (
+        np.concatenate([s.translation_m for s in sequences.values()]),
+        np.concatenate([s.rotation_deg for s in sequences.values()]),
+    )
+
+
+def write_evaluation_report(
+    out_dir: str | os.PathLike,
+    metrics: dict[str, Any],
+    sequences: dict[str, SequenceErrors],
+    *,
+    without_pgo: dict[str, SequenceErrors] | None = None,
+    figures: list[str] | None = None,
+    plots: bool = True,
+) -> Path:
+    """Write ``out_dir/plots/*.png`` (when ``plots``) and ``out_dir/report.md``; returns the latter.
+
+    ``sequences`` are the headline predictions, ``without_pgo`` the same frames before PGO
+    (when it ran: a second CDF curve); ``figures`` are further images (paths relative to
+    ``out_dir``, such as the attention maps) to show after the plots.
+    """
+    out = Path(out_dir)
+    files: list[str] = []
+    if plots:
+        for name, s in sequences.items():
+            plot_trajectory(
+                out / "plots" / f"trajectory_{name}.png",
+                s.predicted,
+                s.truth,
+                s.translation_m,
+                f"{name}: prediction vs ground truth",
+            )
+            plot_errors_over_time(
+                out / "plots" / f"errors_{name}.png", s.translation_m, s.rotation_deg, name
+            )
+            files += [f"plots/trajectory_{name}.png", f"plots/errors_{name}.png"]
+        run = metrics["run"]
+        curves = {}
+        if without_pgo is not None:
+            curves["without PGO"] = _all_frames(without_pgo)
+        curves["with PGO" if without_pgo is not None else run["model"]] = _all_frames(sequences)
+        plot_cdf(
+            out / "plots" / "cdf.png",
+            curves,
+            f"{run['model']} ({run['variant']}) on {run['scene']}",
+        )
+        files.append("plots/cdf.png")
+    files += figures or []
+    return write_text(out / "report.md", render_report(metrics, files))

@@ -7,7 +7,8 @@
   Fig. 5), one curve per label (e.g. without and with PGO).
 - :func:`plot_errors_over_time`: translation and rotation error per frame.
 
-Inputs are numpy arrays; each function writes one PNG (temporary file, then rename).
+Inputs are numpy arrays; each function writes one PNG atomically (:func:`save_figure`, which
+the other reports use too).
 """
 
 from __future__ import annotations
@@ -19,21 +20,18 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-__all__ = ["plot_cdf", "plot_errors_over_time", "plot_trajectory"]
+from geoloc.io import atomic_open
+
+__all__ = ["plot_cdf", "plot_errors_over_time", "plot_trajectory", "save_figure"]
 
 _AXES = "xyz"
 
 
-def _save(fig: Figure, path: str | os.PathLike) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    try:
-        fig.savefig(tmp, dpi=110)  # a bare Figure renders with Agg
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 110) -> Path:
+    """Render ``fig`` as a PNG at ``path`` atomically; returns ``path``."""
+    with atomic_open(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=dpi)  # a bare Figure renders with Agg
+    return Path(path)
 
 
 def plot_trajectory(
@@ -64,7 +62,7 @@ def plot_trajectory(
     fig.colorbar(sc, ax=[ax, ax3], shrink=0.8, label="translation error (m)")
     if title:
         fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _cdf(ax: Axes, values: np.ndarray, label: str) -> None:
@@ -89,7 +87,7 @@ def plot_cdf(
         ax.legend(loc="lower right", fontsize=8)
     if title:
         fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_errors_over_time(
@@ -107,4 +105,4 @@ def plot_errors_over_time(
         ax.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)

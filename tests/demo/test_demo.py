@@ -1,8 +1,11 @@
 import json
 
+import numpy as np
 import pytest
 
 from geoloc.demo import DEMO_METHODS, DemoBudget, ablation_summary, demo_config, run_demo
+from geoloc.demo.analysis import showcase_sequences, subset_summaries
+from geoloc.reporting import SequenceErrors
 
 TINY = DemoBudget(
     steps=2,
@@ -108,3 +111,30 @@ def test_ablation_summary_ratios():
     s = ablation_summary([a, b], subsets)
     assert s["subset_ratios"]["walks"]["full_over_posenet"]["per_seed"] == [0.5]
     assert s["subset_ratios"]["tours"] == {} and s["subset_ratios"]["lookalike_frames"] == {}
+
+
+def _frames(t_err: list[float]) -> SequenceErrors:
+    m = len(t_err)
+    return SequenceErrors(
+        stamps=np.arange(m),
+        predicted=np.zeros((m, 3)),
+        truth=np.zeros((m, 3)),
+        translation_m=np.asarray(t_err, dtype=float),
+        rotation_deg=np.zeros(m),
+    )
+
+
+def test_subset_summaries_and_showcase():
+    sequences = {"seq-01": _frames([1, 2, 3, 4]), "seq-02": _frames([10, 20, 30, 40])}
+    lookalike = {"seq-02": {"left": [0, 1], "right": [1, 3]}}
+    plans = {"seq-01": "tour", "seq-02": "walk"}
+    s = subset_summaries(sequences, lookalike, plans)
+    assert s["tours"]["median_translation_m"] == 2.5 and s["walks"]["frames"] == 4
+    assert s["lookalike_frames"]["frames"] == 3  # frame 1 counts once
+    assert s["lookalike_frames"]["median_translation_m"] == 20
+    assert subset_summaries({"seq-01": sequences["seq-01"]}, lookalike, plans)["walks"] is None
+    plans["seq-03"] = "walk"
+    assert showcase_sequences(["seq-03", "seq-02", "seq-01"], lookalike, plans) == [
+        "seq-01",
+        "seq-02",
+    ]

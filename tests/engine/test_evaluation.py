@@ -18,6 +18,7 @@ from geoloc.engine import checkpoint as ck
 from geoloc.engine.config import load_config
 from geoloc.engine.evaluation import _pgo_weights, evaluate
 from geoloc.engine.training import train
+from geoloc.io import read_tum
 from tests.engine.conftest import SCENE, write_config
 
 KEYS = ("median_translation_m", "median_rotation_deg", "mean_translation_m", "mean_rotation_deg")
@@ -168,7 +169,7 @@ def test_baseline_eval_refuses_pgo(scene_root: Path, tmp_path: Path) -> None:
             run=tmp_path / "run",
             pgo=True,
         )
-    m = evaluate(
+    ev = evaluate(
         dataset="7scenes",
         root=scene_root,
         scene=SCENE,
@@ -176,8 +177,18 @@ def test_baseline_eval_refuses_pgo(scene_root: Path, tmp_path: Path) -> None:
         run=tmp_path / "run",
         attention=True,
     )
+    m = ev.metrics
     assert m["pgo"]["enabled"] is False and m["frames"] == 14
     assert list((tmp_path / "e" / "attention").glob("*.png"))
+    assert "![seq-03_frame" in (tmp_path / "e" / "report.md").read_text()
+    # What evaluate hands back is what it wrote.
+    assert json.loads((tmp_path / "e" / "metrics.json").read_text()) == m
+    stamps, poses = read_tum(tmp_path / "e" / "predictions" / "seq-03.txt", stamp_unit="frame")
+    seq = ev.sequence_errors()["seq-03"]
+    assert np.array_equal(stamps.numpy(), seq.stamps)
+    assert np.array_equal(poses.tensor()[:, :3].numpy(), seq.predicted)
+    median = m["sequences"]["seq-03"]["median_translation_m"]
+    assert float(np.median(seq.translation_m)) == pytest.approx(median, rel=1e-12)
 
 
 def test_checkpoint_that_does_not_fit_its_config(

@@ -1,18 +1,17 @@
-"""TUM files round-trip, and metrics.json numbers equal evo's APE on the written files."""
+"""metrics.json numbers equal evo's APE on the TUM files geoloc writes."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-import pytest
 import torch
 from evo.core import metrics as evo_metrics
 from evo.tools import file_interface
 
 from geoloc.engine.metrics import frame_errors, summarize
-from geoloc.engine.tum import read_tum, write_tum
 from geoloc.geometry import compose, logq_to_pose
+from geoloc.io import read_tum, write_tum
 
 
 def _trajectory(m: int, seed: int, noise: float):
@@ -22,44 +21,18 @@ def _trajectory(m: int, seed: int, noise: float):
     return compose(gt, delta), gt
 
 
-def test_tum_round_trip_is_exact(tmp_path: Path) -> None:
-    pred, _ = _trajectory(20, 0, 0.1)
-    stamps = torch.arange(20)
-    path = write_tum(tmp_path / "seq-01.txt", stamps, pred)
-    first = path.read_text().splitlines()[0].split()
-    assert first[0] == "0" and len(first) == 8
-    s, back = read_tum(path)
-    assert torch.equal(s, stamps.double())
-    t_err, r_err = frame_errors(back, pred)
-    assert float(t_err.max()) == 0.0 and float(r_err.max()) < 1e-6
-    assert not list(tmp_path.glob(".*tmp"))
-
-
-def test_write_tum_rejects_mismatched_stamps(tmp_path: Path) -> None:
-    pred, _ = _trajectory(5, 0, 0.1)
-    with pytest.raises(ValueError, match="one stamp per pose"):
-        write_tum(tmp_path / "x.txt", torch.arange(4), pred)
-
-
-def test_read_tum_names_the_bad_line(tmp_path: Path) -> None:
-    p = tmp_path / "bad.txt"
-    p.write_text("# header\n0 0 0 0 0 0 0 1\n1 0 0 0 0 0 1\n")
-    with pytest.raises(ValueError, match=r"bad.txt:3: expected 8 fields"):
-        read_tum(p)
-
-
 def test_metrics_equal_evo_ape(tmp_path: Path) -> None:
     errors, paths = {}, {}
     for name, m, seed in (("seq-03", 31, 0), ("seq-07", 18, 1)):
         pred, gt = _trajectory(m, seed, 0.2)
         stamps = torch.arange(m) * 3  # frame indices need not be contiguous
         pp_, gp = (
-            write_tum(tmp_path / f"p_{name}.txt", stamps, pred),
-            write_tum(tmp_path / f"g_{name}.txt", stamps, gt),
+            write_tum(tmp_path / f"p_{name}.txt", stamps, pred, stamp_unit="frame"),
+            write_tum(tmp_path / f"g_{name}.txt", stamps, gt, stamp_unit="frame"),
         )
         paths[name] = (gp, pp_)
-        _, pred_back = read_tum(pp_)
-        _, gt_back = read_tum(gp)
+        _, pred_back = read_tum(pp_, stamp_unit="frame")
+        _, gt_back = read_tum(gp, stamp_unit="frame")
         errors[name] = frame_errors(pred_back, gt_back)
     result = summarize(errors)
     assert result["frames"] == 49
@@ -85,16 +58,3 @@ def test_metrics_equal_evo_ape(tmp_path: Path) -> None:
     assert abs(r_all.mean() - result["mean_rotation_deg"]) < 1e-6
     within = np.mean((t_all <= 0.05) & (r_all <= 5.0))
     assert abs(within - result["recall"]["5cm_5deg"]) < 1e-12
-
-
-def test_microsecond_stamps_are_written_as_seconds(tmp_path: Path) -> None:
-    pred, _ = _trajectory(3, 0, 0.1)
-    stamps = torch.tensor([1403636579763555, 1403636579813555, 1403636579863556])
-    path = write_tum(tmp_path / "t.txt", stamps, pred, stamp_unit="us")
-    assert [line.split()[0] for line in path.read_text().splitlines()] == [
-        "1403636579.763555",
-        "1403636579.813555",
-        "1403636579.863556",
-    ]
-    with pytest.raises(ValueError, match="stamp_unit"):
-        write_tum(tmp_path / "t.txt", stamps, pred, stamp_unit="ns")

@@ -1,0 +1,193 @@
+"""The demo's report: paper-style tables, side-by-side plots and the ratios between methods.
+
+It draws what :mod:`geoloc.demo` hands it, all in memory: each method's metrics, the frames of
+each test sequence (:class:`~geoloc.reporting.SequenceErrors`), the summaries on the subsets
+of the test frames (tours, look-alike walks, look-alike frames) and the ratios between methods
+(:func:`geoloc.demo.ablation_summary`). Which subsets and ratios there are, and what they are
+called, comes with them (``subset_labels``, ``ratio_methods``).
+
+``OUT/`` receives ``plots/trajectories_SEQUENCE.png`` (every method's predicted positions
+side by side, for each ``showcase`` sequence), ``plots/cdf.png`` (every method's error CDFs)
+and ``report.md``.
+
+Which function to use: :func:`write_demo_report`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from geoloc.io import write_text
+from geoloc.reporting.evaluation import SequenceErrors
+from geoloc.reporting.plots import plot_cdf, save_figure
+
+__all__ = ["write_demo_report"]
+
+_PAPER = (
+    "For context, the paper's 7-Scenes averages (median): PoseNet17 0.23 m, 8.12 deg; "
+    "MapNet 0.21 m, 7.77 deg; LSG 0.19 m, 7.47 deg (Tables 1-2). Its ablation (supplementary) "
+    "orders basic > content > full in error. Those are full-size networks trained for 200 "
+    "epochs on real images; this demo trains narrow networks for minutes on a CPU."
+)
+
+
+def _fmt(m: dict[str, Any] | None, kind: str) -> str:
+    if m is None:
+        return "n/a"
+    return f"{m[f'{kind}_translation_m']:.3f} m, {m[f'{kind}_rotation_deg']:.2f}°"
+
+
+def _plot_trajectories(
+    path: Path, sequences: dict[str, dict[str, SequenceErrors]], sequence: str
+) -> Path:
+    names = list(sequences)
+    cols = 3
+    rows = (len(names) + cols - 1) // cols
+    fig = Figure(figsize=(4.2 * cols, 3.8 * rows), layout="constrained")
+    first = sequences[names[0]][sequence]
+    a, b = np.sort(np.argsort(np.ptp(first.truth, axis=0))[-2:])
+    vmax = float(max(np.percentile(sequences[n][sequence].translation_m, 95) for n in names))
+    for k, name in enumerate(names):
+        e = sequences[name][sequence]
+        ax = fig.add_subplot(rows, cols, k + 1)
+        ax.plot(e.truth[:, a], e.truth[:, b], "k-", lw=1.0, label="ground truth")
+        sc = ax.scatter(
+            e.predicted[:, a],
+            e.predicted[:, b],
+            c=e.translation_m,
+            s=5,
+            cmap="viridis",
+            vmin=0,
+            vmax=vmax,
+        )
+        ax.set_title(f"{name}: median {np.median(e.translation_m):.2f} m", fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("xyz"[a] + " (m)")
+        ax.set_ylabel("xyz"[b] + " (m)")
+    fig.colorbar(sc, ax=fig.axes, shrink=0.7, label="translation error (m)")
+    fig.suptitle(f"{sequence}: predicted positions (top view) against ground truth")
+    return save_figure(fig, path, dpi=100)
+
+
+def write_demo_report(
+    out: str | os.PathLike,
+    *,
+    results: dict[str, dict[str, Any]],
+    sequences: dict[str, dict[str, SequenceErrors]],
+    subsets: dict[str, dict[str, dict[str, Any] | None]],
+    summary: dict[str, Any],
+    subset_labels: dict[str, str],
+    ratio_methods: dict[str, tuple[str, str]],
+    showcase: list[str],
+    timings: dict[str, dict[str, float]],
+    scene_meta: dict[str, Any],
+    plans: dict[str, str],
+    budget: dict[str, Any],
+    seed: int,
+    total_s: float,
+) -> Path:
+    """Write ``out/plots/*.png`` and ``out/report.md``; returns the report's path.
+
+    Per method (in table order): ``results`` its metrics, ``sequences`` its frames per test
+    sequence, ``subsets`` its summary per subset (``None`` for an empty one). ``summary`` is
+    :func:`geoloc.demo.ablation_summary` of this seed; ``subset_labels`` names each subset,
+    ``ratio_methods`` gives each ratio's ``(numerator, denominator)`` methods. ``showcase``
+    lists the sequences to draw side by side. ``timings`` (per method ``train_s``, ``eval_s``;
+    ``scene.render_s``), ``scene_meta`` (``scene.json``), ``plans`` (sequence -> ``tour`` or
+    ``walk``), ``budget`` (:class:`geoloc.demo.DemoBudget` fields), ``seed`` and ``total_s``
+    describe the run.
+    """
+    out = Path(out)
+    test_sequences = sorted(next(iter(sequences.values())))
+    plots = [
+        *(
+            _plot_trajectories(out / "plots" / f"trajectories_{seq}.png", sequences, seq)
+            for seq in showcase
+        ),
+        plot_cdf(
+            out / "plots" / "cdf.png",
+            {
+                method: (
+                    np.concatenate([s.translation_m for s in per.values()]),
+                    np.concatenate([s.rotation_deg for s in per.values()]),
+                )
+                for method, per in sequences.items()
+            },
+            title="cumulative error distributions, all test frames",
+        ),
+    ]
+    cfg = scene_meta["config"]
+    splits = scene_meta["splits"]
+    walks = {split: sum(plans.get(s) == "walk" for s in seqs) for split, seqs in splits.items()}
+    lines = [
+        "# geoloc demo: sequence enhancement on a synthetic scene",
+        "",
+        f"Scene: `geoloc synth` seed {seed}, {cfg['size'][0]}x{cfg['size'][1]}, "
+        + ", ".join(
+            f"{len(splits.get(split, []))} {split} ({walks.get(split, 0)} look-alike "
+            f"walk{'' if walks.get(split, 0) == 1 else 's'})"
+            for split in ("train", "val", "test")
+        )
+        + f" sequences of {cfg['frames']} frames, hard cases {scene_meta['hard_cases']}.",
+        f"Budget, the same for every method: {budget['steps']} Adam steps of "
+        f"{budget['clips_per_step']} clips x {budget['clip_frames']} frames "
+        f"(PoseNet: as many single frames), {budget['backbone']} at width {budget['width']}, "
+        f"shorter side {budget['shorter_side']} px, lr {budget['lr']}, initial beta "
+        f"{budget['beta']} / gamma {budget['gamma']} for every loss term but L_joint "
+        f"(SeqRelocNet full: {budget['joint_beta']} / {budget['joint_gamma']}). "
+        f"Total wall time {total_s / 60:.1f} min (scene rendering {timings['scene']['render_s']:.0f} s).",
+        "",
+        "## Comparison (median and mean over all test frames; median over each subset)",
+        "",
+        "| method | median | mean | "
+        + " | ".join(f"median, {label}" for label in subset_labels.values())
+        + " | 10cm_10deg | train | eval |",
+        "|---|---|---|" + "---|" * len(subset_labels) + "---|---|---|",
+    ]
+    for name, m in results.items():
+        t = timings.get(name, {})
+        cells = [_fmt(subsets[name][subset], "median") for subset in subset_labels]
+        lines.append(
+            f"| {name} | {_fmt(m, 'median')} | {_fmt(m, 'mean')} | " + " | ".join(cells) + " | "
+            f"{m['recall'].get('10cm_10deg', float('nan')):.2f} | {t.get('train_s', 0):.0f} s | "
+            f"{t.get('eval_s', 0):.0f} s |"
+        )
+    lines += ["", "## Per test sequence (median translation, rotation)", ""]
+    lines.append(
+        "| method | " + " | ".join(f"{s} ({plans.get(s, 'tour')})" for s in test_sequences) + " |"
+    )
+    lines.append("|---|" + "---|" * len(test_sequences))
+    for name, m in results.items():
+        cells = [_fmt(m["sequences"][s], "median") for s in test_sequences]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "## Ratios of median translation error (all test frames; each subset)",
+        "",
+    ]
+    for name, r in summary["ratios"].items():
+        num, den = ratio_methods[name]
+        parts = []
+        for subset, label in subset_labels.items():
+            ratio = summary["subset_ratios"][subset].get(name)
+            parts.append(f"{label} {ratio['mean']:.3f}" if ratio else f"{label} n/a")
+        mean_error = summary["mean_ratios"][name]["mean"]
+        lines.append(
+            f"- `{name}` ({num} / {den}): {r['mean']:.3f}; "
+            + "; ".join(parts)
+            + f" (ratio of mean errors, all frames: {mean_error:.3f})"
+        )
+    lines += ["", _PAPER, "", "## Plots", ""]
+    lines += [f"![{p.stem}](plots/{p.name})" for p in plots]
+    lines += [
+        "",
+        "Each method's own report, metrics.json, TUM predictions and per-sequence plots are in "
+        "`eval/METHOD/`; its checkpoints and training logs in `runs/METHOD/`.",
+        "",
+    ]
+    return write_text(out / "report.md", "\n".join(lines))
