@@ -1,7 +1,8 @@
 """geoloc: camera relocalization from image sequences.
 
 ``from geoloc import PoseGraph, SeqRelocNet``. The layers, bottom to top:
-``geometry`` (pose algebra, PoseGraph), ``models``, ``data``, ``engine``, ``cli``.
+``geometry`` (pose algebra, PoseGraph), ``io`` (atomic writes, TUM files), ``models``,
+``data`` and ``reporting`` (figures and reports), ``engine``, ``demo``, ``cli``.
 Heavy submodules are imported on first use so that ``import geoloc.geometry`` stays light.
 """
 

@@ -1,4 +1,4 @@
-"""geoloc.engine: losses, the training loop, evaluation (with test-time PGO), metrics, reports.
+"""geoloc.engine: losses, the training loop, evaluation (with test-time PGO), metrics.
 
 Conventions: poses are camera-to-world SE3 throughout; every loss is a sum of
 :class:`geoloc.geometry.PoseDistance` terms (paper eqs. (3), (5)-(8)); translations are
@@ -8,7 +8,8 @@ denormalized (``scene.denormalize``) before any error is measured; errors are tr
 Which function to use:
 
 - train a model: :func:`train` (``geoloc train``) -> :class:`RunResult`
-- evaluate a run or checkpoint: :func:`evaluate` (``geoloc eval``) -> the metrics dict
+- evaluate a run or checkpoint: :func:`evaluate` (``geoloc eval``) -> :class:`Evaluation`
+  (metrics, predictions, errors); its figures and report are :mod:`geoloc.reporting`'s
 - the losses alone: :func:`build_loss`; configs: :func:`load_config`
 """
 
@@ -22,6 +23,7 @@ _LAZY = {
     "RunResult": "geoloc.engine.training",
     "NonFiniteLossError": "geoloc.engine.training",
     "evaluate": "geoloc.engine.evaluation",
+    "Evaluation": "geoloc.engine.evaluation",
     "build_loss": "geoloc.engine.losses",
     "load_config": "geoloc.engine.config",
     "Config": "geoloc.engine.config",
