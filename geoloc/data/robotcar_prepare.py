@@ -38,7 +38,7 @@ from geoloc.data.images import check_image, read_raw_image, short_side_size
 from geoloc.data.robotcar import prepared_dir, read_ins, read_stereo_timestamps
 from geoloc.geometry.euler import pose_from_xyz_rpy
 from geoloc.geometry.interpolation import interpolate_poses
-from geoloc.io import write_bytes, write_json, write_tum
+from geoloc.io import remove_temporaries, write_bytes, write_json, write_tum
 
 __all__ = ["prepare_robotcar"]
 
@@ -135,8 +135,7 @@ def _prepare_date(
 
     out_dir = prepared_dir(root, date) / f"centre_{size}"
     out_dir.mkdir(parents=True, exist_ok=True)
-    for leftover in out_dir.glob(".*.png"):  # temporary files of an interrupted run
-        leftover.unlink()
+    remove_temporaries(out_dir)  # of an interrupted run
     # The raw size is the same for every frame of a traverse; take it from the first.
     raw_wh = check_image(raw_dir / f"{kept_stamps[0]}.png")
     expected = short_side_size(raw_wh[0], raw_wh[1], size)

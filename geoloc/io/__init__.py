@@ -15,7 +15,8 @@ Which function to use:
 
 - text, bytes, JSON: :func:`write_text`, :func:`write_bytes`, :func:`write_json`
 - through another library's writer (``torch.save``, ``np.savez``, ``savefig``):
-  :func:`atomic_open`; a whole folder: :func:`atomic_directory`
+  :func:`atomic_open`; a whole folder: :func:`atomic_directory`; what killed writers left:
+  :func:`remove_temporaries`
 - TUM trajectories ``timestamp tx ty tz qx qy qz qw``: :func:`read_tum`, :func:`write_tum`
   (:mod:`geoloc.io.tum` states the rules); one stamp: :func:`parse_stamp`, :func:`format_stamp`
 """
@@ -23,6 +24,7 @@ Which function to use:
 from geoloc.io.atomic import (
     atomic_directory,
     atomic_open,
+    remove_temporaries,
     write_bytes,
     write_json,
     write_text,
@@ -38,6 +40,7 @@ __all__ = [
     "format_stamp",
     "parse_stamp",
     "read_tum",
+    "remove_temporaries",
     "write_bytes",
     "write_json",
     "write_text",

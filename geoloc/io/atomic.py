@@ -17,6 +17,8 @@ Which function to use:
   ``fig.savefig(f, format="png")``; ``atomic_open(path, "w", newline="")`` for ``csv``
 - an OpenCV image: ``write_bytes(path, cv2.imencode(".png", image)[1].tobytes())``
 - a whole folder filled file by file (a synthetic scene): ``with atomic_directory(path) as tmp:``
+- the temporary files of writers that were killed before they could clean up (``SIGKILL``,
+  a power cut), in a folder nobody else writes to: :func:`remove_temporaries`
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from typing import IO, Any, Literal
 __all__ = [
     "atomic_directory",
     "atomic_open",
+    "remove_temporaries",
     "write_bytes",
     "write_json",
     "write_text",
@@ -79,6 +82,17 @@ def atomic_open(
         tmp.unlink(missing_ok=True)
         raise
     _fsync(path.parent)
+
+
+def remove_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """Delete the temporary files (``.NAME.RANDOM.tmp``) left in ``folder``; returns them.
+
+    Only for a folder no other process is writing to: it would delete their files in progress.
+    """
+    stale = sorted(p for p in Path(folder).glob(".*.tmp") if p.is_file())
+    for p in stale:
+        p.unlink()
+    return stale
 
 
 def write_bytes(path: str | os.PathLike, data: bytes) -> Path:

@@ -81,6 +81,7 @@ def test_prepare_resumes_and_redoes_corrupt_files(tmp_path: Path) -> None:
     broken = cache / f"{info['stamps'][2]}.png"
     broken.write_bytes(broken.read_bytes()[:50])
     (cache / f"{info['stamps'][4]}.png").unlink()
+    (cache / f".{info['stamps'][4]}.png.0123456789ab.tmp").write_bytes(b"killed mid-write")
     third = prepare_robotcar(tmp_path, [DATE], size=SIZE)["dates"][DATE]
     assert (third["reused"], third["written"], third["redone"]) == (3, 1, 1)
     assert read_image(broken).shape == (32, 42, 3)

@@ -16,6 +16,7 @@ from matplotlib.figure import Figure
 from geoloc.io import (
     atomic_directory,
     atomic_open,
+    remove_temporaries,
     write_bytes,
     write_json,
     write_text,
@@ -146,3 +147,12 @@ def test_directory_over_a_file_is_refused(tmp_path: Path) -> None:
     ):
         pass
     assert _entries(tmp_path) == ["scene"]
+
+
+def test_remove_temporaries_of_killed_writers(tmp_path: Path) -> None:
+    write_text(tmp_path / "keep.txt", "x")
+    (tmp_path / ".keep.txt.0123456789ab.tmp").write_text("left by a killed writer")
+    (tmp_path / ".hidden").write_text("not a temporary")
+    (tmp_path / ".scene.0123456789ab.tmp").mkdir()  # a folder is never deleted
+    assert remove_temporaries(tmp_path) == [tmp_path / ".keep.txt.0123456789ab.tmp"]
+    assert _entries(tmp_path) == [".hidden", ".scene.0123456789ab.tmp", "keep.txt"]
