@@ -24,9 +24,10 @@ from torch import nn
 
 from geoloc.engine.distributed import Dist
 from geoloc.engine.losses import loss_weights
-from geoloc.engine.rundir import ScalarLog, write_json
+from geoloc.engine.rundir import ScalarLog
 from geoloc.engine.trainstate import TrainState
 from geoloc.engine.trainstep import StepOutput
+from geoloc.io import write_json
 
 __all__ = ["LogFiles", "Progress", "TrainLog", "open_log_files", "write_run_info"]
 

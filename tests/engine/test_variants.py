@@ -42,7 +42,7 @@ def test_variant_switches_network_loss_and_pgo(
     assert (model_from_config(run.config.model, "random").attention is not None) is content
     loss_state = load_checkpoint(run.last_checkpoint)["loss"]
     assert ("joint_distance.beta" in loss_state) is joint
-    m = evaluate(**where, out=tmp_path / "eval", run=tmp_path / "run", plots=False)
+    m = evaluate(**where, out=tmp_path / "eval", run=tmp_path / "run", plots=False).metrics
     assert m["pgo"]["enabled"] is pgo
     assert m["run"]["variant"] == variant
 

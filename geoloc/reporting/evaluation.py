@@ -1,0 +1,157 @@
+"""The report of one evaluation: ``report.md`` and the plots it shows.
+
+``report.md`` says what was evaluated, the headline numbers, per-sequence tables, the PGO
+comparison (and alpha sweep) when there is one, and shows the plots. Numbers come from the
+metrics dict that ``metrics.json`` holds (:func:`geoloc.engine.evaluate` computes it);
+translation in metres, rotation in degrees. 7-Scenes and Cambridge usually quote medians,
+RobotCar means: the report shows both. ``plots/`` receives ``trajectory_SEQUENCE.png``,
+``errors_SEQUENCE.png`` and ``cdf.png`` (with and without PGO when PGO ran).
+
+Which function to use: :func:`write_evaluation_report` (plots and ``report.md``);
+:func:`render_report` for the Markdown text alone. Per-sequence inputs are
+:class:`SequenceErrors` (numpy arrays, no model or dataset objects).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from geoloc.io import write_text
+from geoloc.reporting.plots import plot_cdf, plot_errors_over_time, plot_trajectory
+
+__all__ = ["SequenceErrors", "render_report", "write_evaluation_report"]
+
+
+@dataclass(frozen=True)
+class SequenceErrors:
+    """One sequence as the reports draw it, one row per frame (numpy).
+
+    ``stamps`` int ``(M,)`` (frame numbers or microseconds, as the sequence keys its frames),
+    ``predicted`` and ``truth`` camera positions ``(M, 3)`` in metres (camera-to-world
+    translations), ``translation_m`` and ``rotation_deg`` the frame errors ``(M,)``.
+    """
+
+    stamps: np.ndarray
+    predicted: np.ndarray
+    truth: np.ndarray
+    translation_m: np.ndarray
+    rotation_deg: np.ndarray
+
+
+def _row(name: str, m: dict[str, Any], recall_keys: list[str]) -> str:
+    cells = [
+        name,
+        str(m["frames"]),
+        f"{m['median_translation_m']:.4f}",
+        f"{m['median_rotation_deg']:.3f}",
+        f"{m['mean_translation_m']:.4f}",
+        f"{m['mean_rotation_deg']:.3f}",
+        *(f"{100 * m['recall'][k]:.1f}%" for k in recall_keys),
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
+def _table(rows: list[tuple[str, dict[str, Any]]], first: str) -> list[str]:
+    recall_keys = list(rows[0][1]["recall"])
+    head = [
+        first,
+        "frames",
+        "median t (m)",
+        "median r (deg)",
+        "mean t (m)",
+        "mean r (deg)",
+        *recall_keys,
+    ]
+    return [
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+        *(_row(n, m, recall_keys) for n, m in rows),
+    ]
+
+
+def render_report(metrics: dict[str, Any], plots: list[str]) -> str:
+    """The Markdown text for ``metrics`` (as in metrics.json) and plot paths relative to it."""
+    run = metrics.get("run", {})
+    lines = ["# geoloc evaluation", ""]
+    for key in ("dataset", "scene", "model", "variant", "checkpoint", "step"):
+        if key in run:
+            lines.append(f"- {key}: `{run[key]}`")
+    pgo = metrics.get("pgo", {})
+    if pgo.get("enabled"):
+        lines.append(
+            f"- test-time PGO (eq. 4): on, alpha = {pgo['alpha']:g}, model `{pgo['model']}`, "
+            f"prior weights {pgo['prior_weights']}, edge weights {pgo['edge_weights']}"
+        )
+    else:
+        lines.append("- test-time PGO (eq. 4): off")
+    lines += ["", "## All test frames", ""]
+    rows = [("with PGO" if pgo.get("enabled") else "prediction", metrics)]
+    if "without_pgo" in metrics:
+        rows.append(("without PGO", metrics["without_pgo"]))
+    lines += _table(rows, "")
+    lines += ["", "## Per sequence", ""]
+    lines += _table(sorted(metrics["sequences"].items()), "sequence")
+    if metrics.get("pgo_sweep"):
+        lines += ["", "## PGO alpha sweep", ""]
+        lines += _table([(f"alpha = {s['alpha']:g}", s) for s in metrics["pgo_sweep"]], "")
+    if plots:
+        lines += ["", "## Plots", ""]
+        lines += [f"![{Path(p).stem}]({p})" for p in plots]
+    return "\n".join(lines) + "\n"
+
+
+def _all_frames(sequences: dict[str, SequenceErrors]) -> tuple[np.ndarray, np.ndarray]:
+    return (
+        np.concatenate([s.translation_m for s in sequences.values()]),
+        np.concatenate([s.rotation_deg for s in sequences.values()]),
+    )
+
+
+def write_evaluation_report(
+    out_dir: str | os.PathLike,
+    metrics: dict[str, Any],
+    sequences: dict[str, SequenceErrors],
+    *,
+    without_pgo: dict[str, SequenceErrors] | None = None,
+    figures: list[str] | None = None,
+    plots: bool = True,
+) -> Path:
+    """Write ``out_dir/plots/*.png`` (when ``plots``) and ``out_dir/report.md``; returns the latter.
+
+    ``sequences`` are the headline predictions, ``without_pgo`` the same frames before PGO
+    (when it ran: a second CDF curve); ``figures`` are further images (paths relative to
+    ``out_dir``, such as the attention maps) to show after the plots.
+    """
+    out = Path(out_dir)
+    files: list[str] = []
+    if plots:
+        for name, s in sequences.items():
+            plot_trajectory(
+                out / "plots" / f"trajectory_{name}.png",
+                s.predicted,
+                s.truth,
+                s.translation_m,
+                f"{name}: prediction vs ground truth",
+            )
+            plot_errors_over_time(
+                out / "plots" / f"errors_{name}.png", s.translation_m, s.rotation_deg, name
+            )
+            files += [f"plots/trajectory_{name}.png", f"plots/errors_{name}.png"]
+        run = metrics["run"]
+        curves = {}
+        if without_pgo is not None:
+            curves["without PGO"] = _all_frames(without_pgo)
+        curves["with PGO" if without_pgo is not None else run["model"]] = _all_frames(sequences)
+        plot_cdf(
+            out / "plots" / "cdf.png",
+            curves,
+            f"{run['model']} ({run['variant']}) on {run['scene']}",
+        )
+        files.append("plots/cdf.png")
+    files += figures or []
+    return write_text(out / "report.md", render_report(metrics, files))
