@@ -37,7 +37,7 @@ class PoseDistance(nn.Module):
         >>> D = PoseDistance(beta=0.0, gamma=0.0)
         >>> pred = logq_to_pose(torch.tensor([[0.1, 0.2, 0.0, 0.0, 0.0, 0.05]]))
         >>> gt = logq_to_pose(torch.zeros(1, 6))
-        >>> round(float(D(pred, gt)), 6)  # |dt|_1 e^0 + 0 + |dw|_1 e^0 + 0
+        >>> round(D(pred, gt).item(), 6)  # |dt|_1 e^0 + 0 + |dw|_1 e^0 + 0
         0.35
     """
 
