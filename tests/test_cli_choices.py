@@ -11,7 +11,7 @@ import pytest
 
 import geoloc
 from geoloc._version import __version__
-from geoloc.cli import _build_parser, main
+from geoloc.cli import build_parser, main
 from geoloc.data import DATASETS
 from geoloc.engine.config import MODEL_NAMES
 from geoloc.engine.variants import VARIANTS
@@ -19,7 +19,7 @@ from geoloc.models import MODELS
 
 
 def _choices(command: str) -> dict[str, list[str]]:
-    sub = next(a for a in _build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     return {
         a.option_strings[0]: list(a.choices)
         for a in sub.choices[command]._actions

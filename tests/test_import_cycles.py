@@ -120,9 +120,8 @@ def test_find_cycles_reports_each_cycle() -> None:
 def test_the_graph_sees_deferred_and_package_imports() -> None:
     graph = import_graph()
     assert "geoloc.data.seven_scenes" in graph["geoloc.data.registry"]
-    assert (
-        "geoloc.engine" in graph["geoloc.cli"]
-    )  # ``from geoloc.engine import train`` in a function
+    # ``from geoloc.engine import train`` inside ``run``
+    assert "geoloc.engine" in graph["geoloc.cli.train"]
     assert "geoloc.data.synth.textures" in graph["geoloc.data.synth.scene"]
 
 

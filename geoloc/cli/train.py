@@ -1,0 +1,61 @@
+"""``geoloc train``: train a model into a run folder (:func:`geoloc.engine.train`)."""
+
+from __future__ import annotations
+
+import argparse
+
+from geoloc.cli.common import Subparsers, UsageError
+from geoloc.data.registry import DATASETS
+from geoloc.engine.config import MODEL_NAMES
+from geoloc.engine.variants import VARIANTS
+
+
+def add(sub: Subparsers) -> None:
+    p = sub.add_parser("train", help="train a model; checkpoints and logs go to --out")
+    p.add_argument("--dataset", required=True, choices=list(DATASETS))
+    p.add_argument("--root", required=True, help="dataset root folder")
+    p.add_argument("--scene", required=True, help="scene name")
+    p.add_argument("--model", required=True, choices=MODEL_NAMES)
+    p.add_argument("--variant", choices=list(VARIANTS), help="ablation (lsg)")
+    p.add_argument("--config", help="YAML config (see configs/ and docs/training.md)")
+    p.add_argument("--out", required=True, help="run folder (RUN_DIR)")
+    length = p.add_mutually_exclusive_group()
+    length.add_argument("--max-steps", type=int, help="stop after this many optimizer steps")
+    length.add_argument("--epochs", type=int, help="number of epochs (overrides the config)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from geoloc.engine import NonFiniteLossError, train
+
+    try:
+        r = train(
+            args.config,
+            dataset=args.dataset,
+            root=args.root,
+            scene=args.scene,
+            out=args.out,
+            model=args.model,
+            variant=args.variant,
+            max_steps=args.max_steps,
+            epochs=args.epochs,
+            resume=args.resume,
+        )
+    except NonFiniteLossError as err:
+        raise UsageError(str(err)) from err
+    print(
+        json.dumps(
+            {
+                "run_dir": str(r.run_dir),
+                "step": r.step,
+                "epoch": r.epoch,
+                "last": str(r.last_checkpoint),
+                "best": r.best,
+                "loss": r.final_loss,
+            }
+        )
+    )
+    return 0
