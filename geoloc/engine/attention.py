@@ -49,4 +49,5 @@ def attention_maps(model: nn.Module, clip: torch.Tensor) -> tuple[torch.Tensor, 
     x = clip.detach().clone().requires_grad_(True)
     out = model(x)
     torch.linalg.vector_norm(out.global_logq, dim=-1).sum().backward()
+    assert x.grad is not None  # x is a leaf that requires grad
     return _unit(x.grad.abs().amax(dim=2)), "gradient saliency"

@@ -227,7 +227,7 @@ def _build(cls: type, data: Any, prefix: str, source: str) -> Any:
             continue
         dotted = f"{prefix}.{name}" if prefix else name
         tp, value = hints[name], data[name]
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             kwargs[name] = _build(tp, value, dotted, source)
             continue
         if not _type_ok(value, tp):

@@ -33,6 +33,7 @@ from geoloc.geometry import (
     consecutive_relative_poses,
     pose_to_logq,
 )
+from geoloc.models.output import PoseOutput
 
 __all__ = [
     "LossTerms",
@@ -92,7 +93,7 @@ class SeqRelocLoss(nn.Module):
             else None
         )
 
-    def forward(self, out: object, target: pp.LieTensor) -> LossTerms:
+    def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
         """``out``: a PoseOutput with relative poses; ``target``: ground truth SE3 ``(B, N)``."""
         if out.relative_poses is None:
             raise ValueError("SeqRelocLoss needs relative poses (a VO head); this model has none")
@@ -108,10 +109,12 @@ class SeqRelocLoss(nn.Module):
             )
         )
         parts = {"L_g": l_g, "L_vo": l_vo}
+        total = l_g + l_vo
         if self.joint_distance is not None:
             chained = compose(out.global_poses[:, :-1], out.relative_poses)
             parts["L_joint"] = _clip_sum(self.joint_distance(out.global_poses[:, 1:], chained))
-        return LossTerms(total=sum(parts.values()), parts=parts)
+            total = total + parts["L_joint"]
+        return LossTerms(total=total, parts=parts)
 
 
 class PoseNetLoss(nn.Module):
@@ -121,7 +124,7 @@ class PoseNetLoss(nn.Module):
         super().__init__()
         self.global_distance = _distance(beta, gamma, learnable)
 
-    def forward(self, out: object, target: pp.LieTensor) -> LossTerms:
+    def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
         d = self.global_distance.logq_distance(
             _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
         )
@@ -137,7 +140,7 @@ class MapNetLoss(nn.Module):
         self.global_distance = _distance(beta, gamma, learnable)
         self.relative_distance = _distance(beta, gamma, learnable)
 
-    def forward(self, out: object, target: pp.LieTensor) -> LossTerms:
+    def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
         l_abs = self.global_distance.logq_distance(
             _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
         ).mean()

@@ -99,13 +99,13 @@ class ScalarLog:
     def __init__(self, path: Path, tensorboard_dir: Path | None = None) -> None:
         self.path = path
         self._fields: list[str] | None = None
-        self._writer = None
+        self._writer: Any = None
         if tensorboard_dir is not None:
             try:
                 from torch.utils.tensorboard import SummaryWriter
             except ImportError:  # tensorboard is optional; the CSV has the same numbers
-                SummaryWriter = None
-            if SummaryWriter is not None:
+                pass
+            else:
                 self._writer = SummaryWriter(str(tensorboard_dir))
 
     def truncate_after(self, step: int) -> None:
@@ -121,7 +121,7 @@ class ScalarLog:
 
     def _rewrite(self, rows: list[dict[str, Any]]) -> None:
         with atomic_open(self.path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=self._fields)
+            w = csv.DictWriter(f, fieldnames=self._fields or [])
             w.writeheader()
             w.writerows(rows)
 

@@ -68,6 +68,7 @@ def atomic_open(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _hidden_sibling(path, "tmp")
+    f: IO[Any]
     if mode == "w":
         f = open(tmp, "x", encoding=encoding, newline=newline)
     else:

@@ -84,6 +84,12 @@ def resnet_stage(in_channels: int, channels: int, blocks: int, stride: int = 1) 
 class ResNetTrunk(nn.Module):
     """ResNet stem and four stages, without average pool and FC (stride 32)."""
 
+    # set by name in __init__, so that the state-dict keys are torchvision's
+    layer1: nn.Sequential
+    layer2: nn.Sequential
+    layer3: nn.Sequential
+    layer4: nn.Sequential
+
     def __init__(self, backbone: str = "resnet34", width: float = 1.0) -> None:
         super().__init__()
         if backbone not in BACKBONES:

@@ -26,6 +26,7 @@ from torch import nn
 from geoloc.io import atomic_open
 from geoloc.models.inputs import check_clip
 from geoloc.models.output import PoseOutput, make_output
+from geoloc.models.posenet import PoseNet
 from geoloc.models.seqreloc import SeqRelocNet
 
 __all__ = ["export_model", "load_exported", "run_exported", "save_exported"]
@@ -34,7 +35,7 @@ __all__ = ["export_model", "load_exported", "run_exported", "save_exported"]
 class _RawOutputs(nn.Module):
     """The model's tensor outputs only (LieTensors cannot be traced by ``torch.export``)."""
 
-    def __init__(self, model: nn.Module) -> None:
+    def __init__(self, model: PoseNet | SeqRelocNet) -> None:
         super().__init__()
         self.model = model
 
@@ -46,7 +47,7 @@ class _RawOutputs(nn.Module):
 
 
 def export_model(
-    model: nn.Module, example_clip: torch.Tensor, *, dynamic_batch: bool = True
+    model: PoseNet | SeqRelocNet, example_clip: torch.Tensor, *, dynamic_batch: bool = True
 ) -> torch.export.ExportedProgram:
     """Export ``model`` (eval mode) traced on ``example_clip`` ``(B, N, 3, H, W)``."""
     if model.training:

@@ -7,12 +7,16 @@ zero; BatchNorm weight one, bias zero. Use :func:`msra_init_` on a module tree.
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 from torch import nn
 
 __all__ = ["msra_init_"]
 
+M = TypeVar("M", bound=nn.Module)
 
-def msra_init_(module: nn.Module) -> nn.Module:
+
+def msra_init_(module: M) -> M:
     """Re-initialize every conv, linear and BatchNorm layer inside ``module`` in place."""
     for m in module.modules():
         if isinstance(m, nn.Conv2d):
