@@ -36,6 +36,12 @@ from geoloc.geometry.composition import _compose
 from geoloc.geometry.quaternion import quaternion_exp, quaternion_log, quaternion_to_matrix
 
 __all__ = [
+    "JR_INV_SERIES",
+    "ONE_MINUS_COS_SERIES",
+    "Q2_SERIES",
+    "Q3_SERIES",
+    "SERIES_ANGLE",
+    "THETA_MINUS_SIN_SERIES",
     "hat",
     "retract",
     "se3_adjoint",
@@ -49,8 +55,9 @@ __all__ = [
 ]
 
 # Below this angle (radians) the closed forms lose digits to cancellation; the series used
-# instead stop at theta^6 terms, whose remainder is below 1e-14 relative there.
-_SERIES_ANGLE = 0.1
+# instead stop at theta^6 terms, whose remainder is below 1e-14 relative there. The constants
+# are public because PoseGraph's compiled kernel evaluates the same series.
+SERIES_ANGLE = 0.1
 
 
 def hat(v: torch.Tensor) -> torch.Tensor:
@@ -67,21 +74,24 @@ def _angle(phi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]
     branch ``torch.where`` discards has finite values and finite gradients.
     """
     t2 = (phi * phi).sum(-1)
-    small = t2 < _SERIES_ANGLE**2
+    small = t2 < SERIES_ANGLE**2
     theta = torch.sqrt(torch.where(small, torch.ones_like(t2), t2))
     return t2, small, theta
 
 
-# Taylor coefficients, in powers of theta^2, of (1 - cos) / theta^2, (theta - sin) / theta^3,
-# (theta^2 / 2 + cos - 1) / theta^4 and (2 theta - 3 sin + theta cos) / (2 theta^5).
-_A = (1 / 2, -1 / 24, 1 / 720, -1 / 40320)
-_C1 = (1 / 6, -1 / 120, 1 / 5040, -1 / 362880)
-_C2 = (1 / 24, -1 / 720, 1 / 40320, -1 / 3628800)
-_CJ = (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600)
-_C3 = (1 / 120, -1 / 2520, 1 / 120960, -1 / 9979200)
+# Taylor coefficients, in powers of theta^2, of the angle functions that are 0/0 at theta = 0:
+# (1 - cos) / theta^2, (theta - sin) / theta^3, (theta^2 / 2 + cos - 1) / theta^4,
+# (2 theta - 3 sin + theta cos) / (2 theta^5) and 1 / theta^2 - cot(theta / 2) / (2 theta).
+ONE_MINUS_COS_SERIES = (1 / 2, -1 / 24, 1 / 720, -1 / 40320)
+THETA_MINUS_SIN_SERIES = (1 / 6, -1 / 120, 1 / 5040, -1 / 362880)
+Q2_SERIES = (1 / 24, -1 / 720, 1 / 40320, -1 / 3628800)
+Q3_SERIES = (1 / 120, -1 / 2520, 1 / 120960, -1 / 9979200)
+JR_INV_SERIES = (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600)
 
 
-def _series(small: torch.Tensor, t2: torch.Tensor, closed: torch.Tensor, c: tuple) -> torch.Tensor:
+def _series(
+    small: torch.Tensor, t2: torch.Tensor, closed: torch.Tensor, c: tuple[float, ...]
+) -> torch.Tensor:
     return torch.where(small, c[0] + t2 * (c[1] + t2 * (c[2] + t2 * c[3])), closed)
 
 
@@ -93,8 +103,8 @@ def so3_log(q: torch.Tensor) -> torch.Tensor:
 def _jl_coefficients(phi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``a, b`` with ``J_l(phi) = I + a phi^ + b phi^2``."""
     t2, small, theta = _angle(phi)
-    a = _series(small, t2, (1 - torch.cos(theta)) / (theta * theta), _A)
-    b = _series(small, t2, (theta - torch.sin(theta)) / theta**3, _C1)
+    a = _series(small, t2, (1 - torch.cos(theta)) / (theta * theta), ONE_MINUS_COS_SERIES)
+    b = _series(small, t2, (theta - torch.sin(theta)) / theta**3, THETA_MINUS_SIN_SERIES)
     return a, b
 
 
@@ -106,7 +116,7 @@ def _jinv_coefficient(phi: torch.Tensor) -> torch.Tensor:
     t2, small, theta = _angle(phi)
     half = 0.5 * theta
     closed = 1 / (theta * theta) - torch.cos(half) / (2 * theta * torch.sin(half))
-    return _series(small, t2, closed, _CJ)
+    return _series(small, t2, closed, JR_INV_SERIES)
 
 
 def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -151,9 +161,9 @@ def _q_matrix(rho: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
     sin, cos = torch.sin(theta), torch.cos(theta)
     s2 = theta * theta
     s4 = s2 * s2
-    c1 = _series(small, t2, (theta - sin) / (theta * s2), _C1)
-    c2 = _series(small, t2, (0.5 * s2 + cos - 1) / s4, _C2)
-    c3 = _series(small, t2, (2 * theta - 3 * sin + theta * cos) / (2 * s4 * theta), _C3)
+    c1 = _series(small, t2, (theta - sin) / (theta * s2), THETA_MINUS_SIN_SERIES)
+    c2 = _series(small, t2, (0.5 * s2 + cos - 1) / s4, Q2_SERIES)
+    c3 = _series(small, t2, (2 * theta - 3 * sin + theta * cos) / (2 * s4 * theta), Q3_SERIES)
     P, R = hat(phi), hat(rho)
     PR, RP = P @ R, R @ P
     PRP = PR @ P

@@ -23,7 +23,14 @@ from typing import NamedTuple
 
 import torch
 
-from geoloc.geometry.lie import _A, _C1, _C2, _C3, _CJ, _SERIES_ANGLE
+from geoloc.geometry.lie import (
+    JR_INV_SERIES,
+    ONE_MINUS_COS_SERIES,
+    Q2_SERIES,
+    Q3_SERIES,
+    SERIES_ANGLE,
+    THETA_MINUS_SIN_SERIES,
+)
 
 __all__ = [
     "So3Coefficients",
@@ -93,7 +100,7 @@ def invert(a: torch.Tensor) -> torch.Tensor:
 
 
 def _theta(t2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    small = t2 < _SERIES_ANGLE**2
+    small = t2 < SERIES_ANGLE**2
     return small, torch.sqrt(torch.where(small, torch.ones_like(t2), t2))
 
 
@@ -117,7 +124,7 @@ def _jinv_coefficient(t2: torch.Tensor) -> torch.Tensor:
     small, theta = _theta(t2)
     half = 0.5 * theta
     closed = 1 / (theta * theta) - torch.cos(half) / (2 * theta * torch.sin(half))
-    return _series(small, t2, closed, _CJ)
+    return _series(small, t2, closed, JR_INV_SERIES)
 
 
 def se3_log(T: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -138,8 +145,8 @@ def se3_exp(xi: torch.Tensor) -> torch.Tensor:
     rho, phi = xi[:3], xi[3:]
     t2 = (phi * phi).sum(0)
     small, theta = _theta(t2)
-    a = _series(small, t2, (1 - torch.cos(theta)) / (theta * theta), _A)
-    b = _series(small, t2, (theta - torch.sin(theta)) / theta**3, _C1)
+    a = _series(small, t2, (1 - torch.cos(theta)) / (theta * theta), ONE_MINUS_COS_SERIES)
+    b = _series(small, t2, (theta - torch.sin(theta)) / theta**3, THETA_MINUS_SIN_SERIES)
     pr = cross(phi, rho)
     t = rho + a * pr + b * cross(phi, pr)
     h2 = 0.25 * t2  # squared half angle
@@ -212,10 +219,10 @@ def so3_coefficients(phi: torch.Tensor) -> So3Coefficients:
     s2 = theta * theta
     s4 = s2 * s2
     half = 0.5 * theta
-    cj = _series(small, t2, 1 / s2 - torch.cos(half) / (2 * theta * torch.sin(half)), _CJ)
-    c1 = _series(small, t2, (theta - sin) / (theta * s2), _C1)
-    c2 = _series(small, t2, (0.5 * s2 + cos - 1) / s4, _C2)
-    c3 = _series(small, t2, (2 * theta - 3 * sin + theta * cos) / (2 * s4 * theta), _C3)
+    cj = _series(small, t2, 1 / s2 - torch.cos(half) / (2 * theta * torch.sin(half)), JR_INV_SERIES)
+    c1 = _series(small, t2, (theta - sin) / (theta * s2), THETA_MINUS_SIN_SERIES)
+    c2 = _series(small, t2, (0.5 * s2 + cos - 1) / s4, Q2_SERIES)
+    c3 = _series(small, t2, (2 * theta - 3 * sin + theta * cos) / (2 * s4 * theta), Q3_SERIES)
     return So3Coefficients(t2, cj, c1, c2, c3)
 
 
