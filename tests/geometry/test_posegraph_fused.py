@@ -10,7 +10,7 @@ import torch
 from geoloc.geometry import PoseGraph, consecutive_relative_poses, pose_to_matrix
 from geoloc.geometry.composition import _compose
 from geoloc.geometry.lie import se3_exp
-from geoloc.geometry.posegraph import ConvergenceWarning, fused, lanes
+from geoloc.geometry.posegraph import ConvergenceWarning, fused
 from tests.geometry.test_posegraph import (
     ALPHA,
     W_EDGE,
@@ -53,10 +53,9 @@ def test_se3_fused_matches_torch_and_gtsam(N):
 
 
 @pytest.mark.parametrize(("noise", "alpha"), [(0.05, ALPHA), (0.5, 10.0)])
-def test_se3_simd_chunks_match_torch_and_gtsam(noise, alpha):
-    # lanes.CH windows go through the SIMD kernel, the 3 left over through the scalar one;
-    # the noisy problem makes lanes reject steps and stop at different iterations.
-    B = lanes.CH + 3
+def test_se3_many_windows_match_torch_and_gtsam(noise, alpha):
+    # The noisy problem makes windows reject steps and stop at different iterations.
+    B = 131
     _, prior, rel, _ = random_problem(B, 5, noise=noise, seed=12)
     graph = PoseGraph(
         prior, rel, model="se3", alpha=alpha, prior_weights=W_PRIOR, edge_weights=W_EDGE
@@ -67,7 +66,7 @@ def test_se3_simd_chunks_match_torch_and_gtsam(noise, alpha):
     if noise > 0.1:
         assert len(set(rf.iterations.tolist())) > 1
     np.testing.assert_allclose(Xf.tensor().numpy(), Xt.tensor().numpy(), atol=1e-8, rtol=0)
-    some = [0, 1, B - 5, B - 1]  # both kernels
+    some = [0, 1, B - 5, B - 1]
     expected, errors = solve_with_gtsam(
         pp.SE3(prior.tensor()[some]),
         pp.SE3(rel.tensor()[some]),

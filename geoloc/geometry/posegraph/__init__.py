@@ -1,12 +1,12 @@
 """Differentiable, batched pose graph optimization (paper eq. (4); GTSAM-identical ``"se3"``).
 
 Modules, one job each: :mod:`.residuals` (the two residual models and their analytic
-Jacobians), :mod:`.blocksolve` (block tridiagonal normal equations; two-sided elimination,
-cyclic reduction), :mod:`.lm` (the batched Levenberg-Marquardt loop), :mod:`.graph`
-(:class:`PoseGraph`, input checks, the result record, backend choice), :mod:`.fused` (the
-compiled CPU kernel for plain chains; numba, imported on first use), :mod:`.lanes` (its
-``"se3"`` solve for 128 windows at once, SIMD across windows). docs/posegraph.md has
-the long form.
+Jacobians), :mod:`.soa` (component-first pose algebra for them), :mod:`.blocksolve` (block
+tridiagonal normal equations; two-sided elimination, cyclic reduction), :mod:`.lm` (the
+batched Levenberg-Marquardt loop), :mod:`.graph` (:class:`PoseGraph`, input checks, the result
+record, the choice of backend), :mod:`.fused` (the compiled CPU kernel for plain chains,
+one window at a time; numba, imported on first use) and :mod:`.kernels_se3` (its compiled
+SE(3) and block primitives). docs/posegraph.md has the long form.
 """
 
 from geoloc.geometry.posegraph.graph import ConvergenceWarning, PoseGraph, PoseGraphResult
