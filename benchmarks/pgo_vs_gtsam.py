@@ -33,9 +33,8 @@ import numpy as np
 import pypose as pp
 import torch
 
-from geoloc.geometry import PoseGraph, pose_to_matrix
-from geoloc.geometry.composition import _compose, _invert
-from geoloc.geometry.lie import se3_exp
+from geoloc.geometry import PoseGraph, consecutive_relative_poses, pose_to_matrix
+from geoloc.geometry.lie import retract, se3_exp
 from geoloc.geometry.posegraph import fused
 
 matplotlib.use("Agg")
@@ -52,8 +51,8 @@ def random_problem(B: int, N: int, seed: int):
         return torch.randn(*shape, generator=g, dtype=torch.float64)
 
     gt = se3_exp(torch.cumsum(rand(B, N, 6) * 0.3, dim=1))
-    prior = _compose(gt, se3_exp(rand(B, N, 6) * 0.05))
-    rel = _compose(_compose(_invert(gt[:, :-1]), gt[:, 1:]), se3_exp(rand(B, N - 1, 6) * 0.02))
+    prior = retract(gt, rand(B, N, 6) * 0.05)
+    rel = retract(consecutive_relative_poses(pp.SE3(gt)).tensor(), rand(B, N - 1, 6) * 0.02)
     return pp.SE3(prior), pp.SE3(rel)
 
 

@@ -19,9 +19,8 @@ from geoloc.geometry import (
     pose_to_matrix,
     relative_pose,
 )
-from geoloc.geometry.composition import _compose, _invert
 from geoloc.geometry.lie import retract, se3_exp
-from geoloc.geometry.posegraph import ConvergenceWarning
+from geoloc.geometry.posegraph import ConvergenceWarning, lm
 from tests.geometry.strategies import poses
 
 
@@ -42,13 +41,13 @@ def random_problem(
         return torch.randn(*shape, generator=g, dtype=torch.float64)
 
     gt = se3_exp(torch.cumsum(rand(B, N, 6) * step, dim=1))
-    prior = _compose(gt, se3_exp(rand(B, N, 6) * noise))
-    rel = _compose(_compose(_invert(gt[:, :-1]), gt[:, 1:]), se3_exp(rand(B, N - 1, 6) * noise))
+    prior = retract(gt, rand(B, N, 6) * noise)
+    rel = retract(consecutive_relative_poses(pp.SE3(gt)).tensor(), rand(B, N - 1, 6) * noise)
     extra = None
     if extra_edges is not None:
         i, j = extra_edges[:, 0], extra_edges[:, 1]
-        extra = _compose(_compose(_invert(gt[:, i]), gt[:, j]), se3_exp(rand(B, len(i), 6) * noise))
-        extra = pp.SE3(extra.to(dtype))
+        exact = relative_pose(pp.SE3(gt[:, i]), pp.SE3(gt[:, j])).tensor()
+        extra = pp.SE3(retract(exact, rand(B, len(i), 6) * noise).to(dtype))
     return pp.SE3(gt.to(dtype)), pp.SE3(prior.to(dtype)), pp.SE3(rel.to(dtype)), extra
 
 

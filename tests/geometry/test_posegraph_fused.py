@@ -8,8 +8,7 @@ import pytest
 import torch
 
 from geoloc.geometry import PoseGraph, consecutive_relative_poses, pose_to_matrix
-from geoloc.geometry.composition import _compose
-from geoloc.geometry.lie import se3_exp
+from geoloc.geometry.lie import retract
 from geoloc.geometry.posegraph import ConvergenceWarning, fused
 from tests.geometry.test_posegraph import (
     ALPHA,
@@ -105,8 +104,8 @@ def test_float32_fused_matches_torch(model):
 def test_long_chain_and_initial_estimate():
     _, prior, rel, _ = random_problem(1, 300, seed=4)
     graph = se3_graph(prior, rel)
-    kick = se3_exp(0.2 * torch.randn(1, 300, 6, generator=torch.Generator().manual_seed(0)))
-    start = pp.SE3(_compose(prior.tensor(), kick.double()))
+    kick = 0.2 * torch.randn(1, 300, 6, generator=torch.Generator().manual_seed(0))
+    start = pp.SE3(retract(prior.tensor(), kick.double()))
     (Xt, rt), (Xf, rf) = both(graph, initial=start)
     assert rf.converged.all()
     assert_same_record(rt, rf, cost_rtol=1e-10)

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pypose as pp
 import pytest
 import torch
 
-from geoloc.geometry import lie
-from geoloc.geometry.composition import _compose, _invert
+from geoloc.geometry import compose, invert, lie
 from geoloc.geometry.posegraph import soa
 from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal
-from geoloc.geometry.posegraph.lm import _normal_equations
-from geoloc.geometry.posegraph.residuals import _paper_residual, _se3_residual, linearize
+from geoloc.geometry.posegraph.lm import normal_equations
+from geoloc.geometry.posegraph.residuals import linearize, paper_residual, se3_residual
 from geoloc.geometry.quaternion import quaternion_to_matrix
 
 F64 = torch.float64
@@ -41,10 +41,12 @@ def test_kernels_match_the_batch_first_reference(scale):
         batch_of(torch.cat([rho, phi])).numpy(), lie.se3_log(T).numpy(), atol=1e-12
     )
     np.testing.assert_allclose(
-        batch_of(soa.compose(soa_of(T), soa_of(U))).numpy(), _compose(T, U).numpy(), atol=1e-14
+        batch_of(soa.compose(soa_of(T), soa_of(U))).numpy(),
+        compose(pp.SE3(T), pp.SE3(U)).tensor().numpy(),
+        atol=1e-14,
     )
     np.testing.assert_allclose(
-        batch_of(soa.invert(soa_of(T))).numpy(), _invert(T).numpy(), atol=1e-14
+        batch_of(soa.invert(soa_of(T))).numpy(), invert(pp.SE3(T)).tensor().numpy(), atol=1e-14
     )
     R = soa.rotation_matrix(soa_of(T[:, 3:])).permute(2, 0, 1)
     np.testing.assert_allclose(R.numpy(), quaternion_to_matrix(T[:, 3:]).numpy(), atol=1e-15)
@@ -124,9 +126,9 @@ def residual_of_perturbation(model, X, Z, a, c, N):
         Xp = soa.compose(X, soa.se3_exp(delta))
         A, C = Xp[:, a], torch.cat([Xp, Xp[:, c]], dim=1)
         if model == "se3":
-            rho, phi, _ = _se3_residual(soa.invert(Z), A, C, N)
+            rho, phi, _ = se3_residual(soa.invert(Z), A, C, N)
             return torch.cat([rho, phi])
-        return _paper_residual(Z, A, C, N)[0]
+        return paper_residual(Z, A, C, N)[0]
 
     return r
 
@@ -180,7 +182,7 @@ def test_assembled_normal_equations_give_the_dense_gauss_newton_step(model, N, e
     X, Z, w, a, c = problem(B, N, edges, seed=N + 1)
     lin = linearize(model, X, Z, w, a, c, 0.01, F64)
     layout = BlockLayout(N, a, c)
-    D, A, g, _ = _normal_equations(lin, layout)
+    D, A, g, _ = normal_equations(lin, layout)
     step = layout.ungroup(solve_block_tridiagonal(D, A, -g))
     J = dense_jacobian_from_blocks(lin, a, c, N, B)
     curv = lin.curv.expand(6, N + len(a), B)

@@ -34,7 +34,13 @@ from geoloc.geometry.posegraph import soa
 from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal
 from geoloc.geometry.posegraph.residuals import Evaluation, Jacobian, Linearization
 
-__all__ = ["LAMBDA_MAX", "LMState", "cost_resolution", "levenberg_marquardt"]
+__all__ = [
+    "LAMBDA_MAX",
+    "LMState",
+    "cost_resolution",
+    "levenberg_marquardt",
+    "normal_equations",
+]
 
 LAMBDA_INIT = 1e-4
 LAMBDA_MIN = 1e-12
@@ -104,7 +110,7 @@ def _diag_jtwj(J: Jacobian, w: torch.Tensor) -> torch.Tensor:
     return torch.cat([top, bottom])
 
 
-def _normal_equations(lin: Linearization, layout: BlockLayout):
+def normal_equations(lin: Linearization, layout: BlockLayout):
     """``D, A`` ``(s, s, n, B)``, gradient and damping diagonal ``(s, n, B)``."""
     N = layout.num_nodes
     jc, ja = lin.jac_c, lin.jac_a
@@ -147,7 +153,7 @@ def levenberg_marquardt(
     terms = lin.grad_c.shape[0] * (lin.grad_c.shape[1] + lin.grad_a.shape[1])
     resolution = cost_resolution(dtype, terms)
     cost = lin.cost
-    D, A, g, damp = _normal_equations(lin, layout)
+    D, A, g, damp = normal_equations(lin, layout)
     lam = torch.full((B,), LAMBDA_INIT, dtype=dtype, device=device)
     nu = torch.full((B,), 2.0, dtype=dtype, device=device)
     status = torch.where(cost == 0, CONVERGED, RUNNING).to(torch.int64)
@@ -191,7 +197,7 @@ def levenberg_marquardt(
         if not bool(accept.any()):
             D_new = None  # every window keeps its current linearization
         else:
-            D_new, A_new, g_new, damp_new = _normal_equations(linearize(ev_new), layout)
+            D_new, A_new, g_new, damp_new = normal_equations(linearize(ev_new), layout)
         if D_new is None:
             pass
         elif bool(accept.all()):

@@ -41,6 +41,8 @@ __all__ = [
     "evaluate",
     "linearize",
     "linearize_at",
+    "paper_residual",
+    "se3_residual",
 ]
 
 
@@ -71,7 +73,7 @@ def _endpoints(X: torch.Tensor, a_index: torch.Tensor, c_index: torch.Tensor):
     return X[:, a_index], X[:, c_all]
 
 
-def _se3_residual(Z_inv, A_edges, C, N):
+def se3_residual(Z_inv, A_edges, C, N):
     """``r = Log(Z^-1 A^-1 C)`` of every factor (``A = I`` for the priors) and ``t_C - t_A``.
 
     ``Z^-1 A^-1 C = ((R_A R_Z)^T R_C, (R_A R_Z)^T (t_C - t_A) + t_{Z^-1})``: one rotation of
@@ -85,7 +87,7 @@ def _se3_residual(Z_inv, A_edges, C, N):
     return rho, phi, d
 
 
-def _paper_residual(Z, A_edges, C, N):
+def paper_residual(Z, A_edges, C, N):
     AZ = torch.cat([Z[:, :N], soa.compose(A_edges, Z[:, N:])], dim=1)
     phi_c = soa.rotation_vector(C[3:])
     phi_az = soa.rotation_vector(AZ[3:])
@@ -110,12 +112,12 @@ def evaluate(model, X, Z, w, a_index, c_index, smoothing, Z_inv=None) -> Evaluat
     N = X.shape[1]
     A_edges, C = _endpoints(X, a_index, c_index)
     if model == "se3":
-        rho, phi, d = _se3_residual(soa.invert(Z) if Z_inv is None else Z_inv, A_edges, C, N)
+        rho, phi, d = se3_residual(soa.invert(Z) if Z_inv is None else Z_inv, A_edges, C, N)
         r = torch.cat([rho, phi])
         wr = w * r
         cost = 0.5 * (wr * r).sum((0, 1))
         return Evaluation(cost, (N, rho, phi, A_edges, C, d, wr))
-    r, phi_c, phi_az = _paper_residual(Z, A_edges, C, N)
+    r, phi_c, phi_az = paper_residual(Z, A_edges, C, N)
     kernel, root = _charbonnier(r, smoothing)
     cost = (w * kernel).sum((0, 1))
     return Evaluation(cost, (N, r, root, phi_c, phi_az, A_edges, C))
