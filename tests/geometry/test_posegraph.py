@@ -125,10 +125,24 @@ def se3_graph(prior, rel, **kw) -> PoseGraph:
     )
 
 
+def record_step_dtypes(monkeypatch: pytest.MonkeyPatch) -> list[torch.dtype]:
+    """The dtype of every block system the torch backend's LM loop will solve."""
+    seen: list[torch.dtype] = []
+    solve = lm.solve_block_tridiagonal
+
+    def spy(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+        seen.append(D.dtype)
+        return solve(D, A, rhs)
+
+    monkeypatch.setattr(lm, "solve_block_tridiagonal", spy)
+    return seen
+
+
 @pytest.mark.parametrize("N", [2, 7, 40])
 @pytest.mark.parametrize("step_dtype", [None, torch.float32])
-def test_se3_chain_matches_gtsam(N, step_dtype):
+def test_se3_chain_matches_gtsam(N, step_dtype, monkeypatch):
     _, prior, rel, _ = random_problem(4, N, seed=N)
+    solved = record_step_dtypes(monkeypatch)
     X, result = se3_graph(prior, rel).optimize(step_dtype=step_dtype)
     expected, errors = solve_with_gtsam(
         prior, rel, alpha=ALPHA, prior_weights=W_PRIOR, edge_weights=W_EDGE
@@ -136,6 +150,12 @@ def test_se3_chain_matches_gtsam(N, step_dtype):
     assert result.converged.all()
     assert_same_poses(X, expected)
     np.testing.assert_allclose(result.cost.numpy(), errors, rtol=1e-6)
+    if step_dtype is None:
+        assert result.backend == "fused" and not solved
+    else:
+        # Float32 steps run on the torch backend; cost, gradient and poses stay float64.
+        assert result.backend == "torch" and set(solved) == {torch.float32}
+        assert X.dtype == torch.float64 and result.cost.dtype == torch.float64
 
 
 @pytest.mark.parametrize(

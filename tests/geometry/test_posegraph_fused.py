@@ -188,6 +188,17 @@ def test_backend_argument_is_checked():
         needs_grad.optimize(backend="fused")
 
 
+def test_float32_steps_run_on_torch_and_fused_refuses_them():
+    _, prior, rel, _ = random_problem(2, 7, seed=10)
+    graph = se3_graph(prior, rel)
+    assert "float32 steps" in graph.fused_unavailable(step_dtype=torch.float32)
+    assert graph.fused_unavailable(step_dtype=torch.float64) is None
+    assert graph.optimize(step_dtype=torch.float64)[1].backend == "fused"
+    assert graph.optimize(step_dtype=torch.float32)[1].backend == "torch"
+    with pytest.raises(ValueError, match=r"'fused' does not apply here: step_dtype=torch.float32"):
+        graph.optimize(step_dtype=torch.float32, backend="fused")
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_cuda_inputs_stay_on_torch():
     _, prior, rel, _ = random_problem(2, 7, seed=11)

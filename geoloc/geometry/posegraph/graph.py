@@ -274,13 +274,15 @@ class PoseGraph:
                 radians) to be at most this; default: no step requirement. Set it (e.g.
                 ``1e-12``) when the poses themselves must be accurate to near machine
                 precision, not just the cost (finite differences, gradient checks).
-            step_dtype: dtype of the Jacobians and of the linear solve for each step (default:
-                the problem's). ``torch.float32`` on a float64 problem is about twice as fast
-                and reaches the same optimum: cost, gradient and poses stay in float64, and
-                only the step direction is rounded. Leave the default when differentiating
-                the result (the unrolled derivatives would be float32-accurate) or when
-                weights span more than about 1e6 (float32 Cholesky may fail). Torch
-                backend only: the fused kernel always computes in float64.
+            step_dtype: dtype of the Jacobians and of the linear solve for each step
+                (default: the problem's on the torch backend, float64 on the fused one).
+                ``torch.float32`` on a float64 problem makes the torch backend 1.2 to 1.5
+                times faster and reaches the same optimum: cost, gradient and poses stay in
+                float64, and only the step direction is rounded. Leave the default when
+                differentiating the result (the unrolled derivatives would be
+                float32-accurate) or when weights span more than about 1e6 (float32 Cholesky
+                may fail). The fused kernel computes every step in float64, so
+                ``torch.float32`` runs the torch backend (see :meth:`fused_unavailable`).
             warn: emit a :class:`ConvergenceWarning` when some window did not converge.
             backend: ``"torch"``, ``"fused"`` or ``"auto"`` (default): ``"fused"`` when it
                 applies (see :meth:`fused_unavailable`), else ``"torch"``. Asking for
@@ -311,23 +313,20 @@ class PoseGraph:
         step_tol = float("inf") if step_tol is None else float(step_tol)
         if not step_tol >= 0:
             raise ValueError(f"step_tol: must be >= 0, got {step_tol}")
-        if step_dtype is None:
-            step_dtype = X0.dtype
-        if step_dtype not in (torch.float32, torch.float64):
+        if step_dtype not in (None, torch.float32, torch.float64):
             raise ValueError(
                 f"step_dtype: expected torch.float32, torch.float64 or None, got {step_dtype!r}"
             )
-        why_not = self.fused_unavailable(initial)
+        why_not = self.fused_unavailable(initial, step_dtype)
         if backend == "fused" and why_not is not None:
             raise ValueError(f"backend: 'fused' does not apply here: {why_not}")
         if backend != "torch" and why_not is None:
             poses, result = self._optimize_fused(X0, max_iterations, tol, step_tol)
         else:
+            steps = X0.dtype if step_dtype is None else step_dtype
             state = levenberg_marquardt(
                 self._evaluate,
-                lambda ev: linearize_at(
-                    self.model, ev, self._Z, self._w, self.smoothing, step_dtype
-                ),
+                lambda ev: linearize_at(self.model, ev, self._Z, self._w, self.smoothing, steps),
                 X0,
                 self._layout,
                 max_iterations,
@@ -349,16 +348,24 @@ class PoseGraph:
             )
         return poses, result
 
-    def fused_unavailable(self, initial: pp.LieTensor | None = None) -> str | None:
+    def fused_unavailable(
+        self, initial: pp.LieTensor | None = None, step_dtype: torch.dtype | None = None
+    ) -> str | None:
         """Why the ``"fused"`` backend cannot run this graph, or ``None`` if it can.
 
         It needs: CPU tensors, no gradient (grad mode off, or neither the inputs nor
-        ``initial`` require grad), and no extra edges (a plain chain per window).
+        ``initial`` require grad), no extra edges (a plain chain per window), and float64
+        steps (``step_dtype`` ``None`` or ``torch.float64``).
         """
         if self._prior.device.type != "cpu":
             return f"the inputs are on {self._prior.device}; the fused kernel runs on CPU"
         if not self._plain_chain:
             return "the graph has extra edges; the fused kernel solves plain chains"
+        if step_dtype == torch.float32:
+            return (
+                "step_dtype=torch.float32 asks for float32 steps; the fused kernel takes "
+                "float64 steps"
+            )
         if torch.is_grad_enabled():
             needs = list(self._grad_inputs)
             if initial is not None and initial.requires_grad:
