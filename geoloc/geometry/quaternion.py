@@ -9,6 +9,11 @@ hemisphere is ``w >= 0`` (ties at ``w == 0`` broken by making the first non-zero
 vector component positive). The log of a unit quaternion ``q = (v, w)`` is
 ``log q = (v / |v|) * atan2(|v|, w)``, which equals ``(v/|v|) arccos(w)`` and is half
 the rotation vector; it is computed with ``atan2`` so it stays exact near the identity.
+
+Layout: the components are on the last axis, ``(..., 4)`` (default, ``dim=-1``); the algebra
+functions also take ``dim=0`` for component-first batches ``(4, ...)``, the layout in which
+PoseGraph's torch solver keeps each component as one contiguous batch. Both layouts run the
+same code.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from __future__ import annotations
 import torch
 
 __all__ = [
+    "cross",
     "quaternion_canonical",
     "quaternion_conjugate",
     "quaternion_exp",
@@ -51,42 +57,57 @@ def quaternion_normalize(q: torch.Tensor) -> torch.Tensor:
     return q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
 
 
-def quaternion_canonical(q: torch.Tensor) -> torch.Tensor:
+def cross(a: torch.Tensor, b: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """``a x b`` for 3-vectors on axis ``dim`` (written out: ``linalg.cross`` over a leading
+    axis is slow, and fused multiply-adds keep the operation count low)."""
+    ax, ay, az = a.unbind(dim)
+    bx, by, bz = b.unbind(dim)
+    return torch.stack(
+        [
+            torch.addcmul(ay * bz, az, by, value=-1),
+            torch.addcmul(az * bx, ax, bz, value=-1),
+            torch.addcmul(ax * by, ay, bx, value=-1),
+        ],
+        dim,
+    )
+
+
+def quaternion_canonical(q: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """The representative of ``{q, -q}`` with ``w >= 0``; at ``w == 0`` the first non-zero of x, y, z is > 0."""
-    w = q[..., 3]
-    v = q[..., :3]
-    first_nonzero = torch.argmax((v != 0).to(torch.int8), dim=-1, keepdim=True)
-    lead = torch.gather(v, -1, first_nonzero).squeeze(-1)
+    w = q.select(dim, 3)
+    v = q.narrow(dim, 0, 3)
+    first_nonzero = torch.argmax((v != 0).to(torch.int8), dim=dim, keepdim=True)
+    lead = torch.gather(v, dim, first_nonzero).squeeze(dim)
     flip = (w < 0) | ((w == 0) & (lead < 0))
-    return torch.where(flip.unsqueeze(-1), -q, q)
+    return torch.where(flip.unsqueeze(dim), -q, q)
 
 
-def quaternion_conjugate(q: torch.Tensor) -> torch.Tensor:
+def quaternion_conjugate(q: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """The inverse of a unit quaternion."""
-    return torch.cat([-q[..., :3], q[..., 3:]], dim=-1)
+    return torch.cat([-q.narrow(dim, 0, 3), q.narrow(dim, 3, 1)], dim)
 
 
-def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+def quaternion_multiply(a: torch.Tensor, b: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """Hamilton product ``a b`` (rotate by ``b`` first, then by ``a``)."""
     a, b = torch.broadcast_tensors(a, b)
-    av, aw = a[..., :3], a[..., 3:]
-    bv, bw = b[..., :3], b[..., 3:]
-    v = aw * bv + bw * av + torch.linalg.cross(av, bv, dim=-1)
-    w = aw * bw - (av * bv).sum(-1, keepdim=True)
-    return torch.cat([v, w], dim=-1)
+    av, aw = a.narrow(dim, 0, 3), a.narrow(dim, 3, 1)
+    bv, bw = b.narrow(dim, 0, 3), b.narrow(dim, 3, 1)
+    v = aw * bv + bw * av + cross(av, bv, dim)
+    w = aw * bw - (av * bv).sum(dim, keepdim=True)
+    return torch.cat([v, w], dim)
 
 
-def quaternion_rotate(q: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+def quaternion_rotate(q: torch.Tensor, x: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """Rotate 3-vectors ``x`` by unit quaternions ``q`` (``q x q^*``)."""
-    v, w = q[..., :3], q[..., 3:]
+    v, w = q.narrow(dim, 0, 3), q.narrow(dim, 3, 1)
     v, x = torch.broadcast_tensors(v, x)
-    t = 2.0 * torch.linalg.cross(v, x, dim=-1)
-    return x + w * t + torch.linalg.cross(v, t, dim=-1)
+    t = 2.0 * cross(v, x, dim)
+    return x + w * t + cross(v, t, dim)
 
 
-def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
-    """Unit quaternion to a ``(..., 3, 3)`` rotation matrix."""
-    x, y, z, w = q.unbind(-1)
+def quaternion_to_matrix(q: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """Unit quaternion to a rotation matrix, ``(..., 3, 3)`` (``dim=0``: ``(3, 3, ...)``)."""
+    x, y, z, w = q.unbind(dim)
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y, x * z, y * z
     wx, wy, wz = w * x, w * y, w * z
@@ -101,7 +122,7 @@ def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
         2 * (yz + wx),
         1 - 2 * (xx + yy),
     ]
-    return torch.stack(rows, dim=-1).reshape(*q.shape[:-1], 3, 3)
+    return torch.stack(rows, dim).unflatten(dim, (3, 3))
 
 
 def quaternion_from_matrix(R: torch.Tensor) -> torch.Tensor:
@@ -133,14 +154,14 @@ def quaternion_from_matrix(R: torch.Tensor) -> torch.Tensor:
     return quaternion_canonical(quaternion_normalize(q))
 
 
-def quaternion_log(q: torch.Tensor) -> torch.Tensor:
+def quaternion_log(q: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """Log of a unit quaternion, hemisphere ``w >= 0`` first: ``(..., 4) -> (..., 3)``.
 
     ``|log q|`` is half the rotation angle, in ``[0, pi/2]``.
     """
-    q = quaternion_canonical(q)
-    v, w = q[..., :3], q[..., 3:]
-    s2 = (v * v).sum(-1, keepdim=True)
+    q = quaternion_canonical(q, dim)
+    v, w = q.narrow(dim, 0, 3), q.narrow(dim, 3, 1)
+    s2 = (v * v).sum(dim, keepdim=True)
     small = _small(s2)
     s = torch.sqrt(torch.where(small, torch.ones_like(s2), s2))
     # atan2(s, w) / s, with its Taylor series (1/w)(1 - s^2 / (3 w^2)) where s is tiny.
@@ -150,14 +171,14 @@ def quaternion_log(q: torch.Tensor) -> torch.Tensor:
     return v * ratio
 
 
-def quaternion_exp(u: torch.Tensor) -> torch.Tensor:
+def quaternion_exp(u: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """Inverse of :func:`quaternion_log`: ``(..., 3) -> (..., 4)`` unit quaternion."""
-    t2 = (u * u).sum(-1, keepdim=True)
+    t2 = (u * u).sum(dim, keepdim=True)
     small = _small(t2)
     t = torch.sqrt(torch.where(small, torch.ones_like(t2), t2))
     sinc = torch.where(small, 1 - t2 / 6, torch.sin(t) / t)
     cos = torch.where(small, 1 - t2 / 2, torch.cos(t))
-    return torch.cat([u * sinc, cos], dim=-1)
+    return torch.cat([u * sinc, cos], dim)
 
 
 def quaternion_slerp(q0: torch.Tensor, q1: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:

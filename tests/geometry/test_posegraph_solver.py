@@ -1,4 +1,4 @@
-"""PoseGraph internals: component-first kernels, analytic Jacobians, normal equations, solvers."""
+"""PoseGraph internals: component-first algebra, analytic Jacobians, normal equations, solvers."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import pytest
 import torch
 
 from geoloc.geometry import compose, invert, lie
-from geoloc.geometry.posegraph import soa
-from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal
+from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal, spd_solve
 from geoloc.geometry.posegraph.lm import normal_equations
 from geoloc.geometry.posegraph.residuals import linearize, paper_residual, se3_residual
 from geoloc.geometry.quaternion import quaternion_to_matrix
@@ -23,48 +22,54 @@ def tangents(n: int, scale: float, seed: int) -> torch.Tensor:
     return lie.se3_log(lie.se3_exp(xi))  # rotation part within pi
 
 
-def soa_of(x: torch.Tensor) -> torch.Tensor:
+def first(x: torch.Tensor) -> torch.Tensor:
     return x.movedim(-1, 0)
 
 
-def batch_of(x: torch.Tensor) -> torch.Tensor:
+def last(x: torch.Tensor) -> torch.Tensor:
     return x.movedim(0, -1)
 
 
+def close(a: torch.Tensor, b: torch.Tensor, atol: float) -> None:
+    np.testing.assert_allclose(a.numpy(), b.numpy(), atol=atol, rtol=0)
+
+
 @pytest.mark.parametrize("scale", [0.0, 1e-5, 0.05, 1.0, 3.0])
-def test_kernels_match_the_batch_first_reference(scale):
+def test_component_first_layout_gives_the_public_functions_numbers(scale):
+    # The solver calls the algebra with dim=0; test_lie.py and test_quaternion.py check the
+    # default layout against GTSAM, scipy and autograd.
     xi = tangents(64, scale, 0)
     T, U = lie.se3_exp(xi), lie.se3_exp(tangents(64, 1.0, 1))
-    np.testing.assert_allclose(batch_of(soa.se3_exp(soa_of(xi))).numpy(), T.numpy(), atol=1e-14)
-    rho, phi = soa.se3_log(soa_of(T))
-    np.testing.assert_allclose(
-        batch_of(torch.cat([rho, phi])).numpy(), lie.se3_log(T).numpy(), atol=1e-12
+    close(last(lie.se3_exp(first(xi), 0)), T, 1e-15)
+    close(last(lie.se3_log(first(T), 0)), lie.se3_log(T), 1e-15)
+    close(
+        last(lie.se3_compose(first(T), first(U), 0)), compose(pp.SE3(T), pp.SE3(U)).tensor(), 1e-15
     )
-    np.testing.assert_allclose(
-        batch_of(soa.compose(soa_of(T), soa_of(U))).numpy(),
-        compose(pp.SE3(T), pp.SE3(U)).tensor().numpy(),
-        atol=1e-14,
-    )
-    np.testing.assert_allclose(
-        batch_of(soa.invert(soa_of(T))).numpy(), invert(pp.SE3(T)).tensor().numpy(), atol=1e-14
-    )
-    R = soa.rotation_matrix(soa_of(T[:, 3:])).permute(2, 0, 1)
-    np.testing.assert_allclose(R.numpy(), quaternion_to_matrix(T[:, 3:]).numpy(), atol=1e-15)
-    K, L = soa.jr_inv_se3_blocks(soa_of(xi[:, :3]), soa_of(xi[:, 3:]))
+    close(last(lie.se3_inverse(first(T), 0)), invert(pp.SE3(T)).tensor(), 1e-15)
+    R = quaternion_to_matrix(first(T[:, 3:]), 0).permute(2, 0, 1)
+    close(R, quaternion_to_matrix(T[:, 3:]), 1e-15)
+    K, L = lie.se3_right_jacobian_inverse_blocks(first(xi[:, :3]), first(xi[:, 3:]), dim=0)
     J = lie.se3_right_jacobian_inverse(xi)
-    np.testing.assert_allclose(K.permute(2, 0, 1).numpy(), J[:, :3, :3].numpy(), atol=1e-12)
-    np.testing.assert_allclose(L.permute(2, 0, 1).numpy(), J[:, :3, 3:].numpy(), atol=1e-12)
-    u = torch.randn(64, 6, dtype=F64)
-    top, bottom = soa.jr_inv_se3_t_apply(soa_of(xi[:, :3]), soa_of(xi[:, 3:]), soa_of(u))
-    expected = (J.mT @ u[..., None]).squeeze(-1)
-    np.testing.assert_allclose(
-        batch_of(torch.cat([top, bottom])).numpy(), expected.numpy(), atol=1e-12
+    close(K.permute(2, 0, 1), J[:, :3, :3], 1e-15)
+    close(L.permute(2, 0, 1), J[:, :3, 3:], 1e-15)
+    close(J[:, 3:, :3], torch.zeros(64, 3, 3, dtype=F64), 0)
+    close(J[:, 3:, 3:], J[:, :3, :3], 0)
+
+
+@pytest.mark.parametrize("scale", [0.0, 1e-5, 0.05, 1.0, 3.0])
+def test_transposed_jacobian_applied_to_vectors_is_the_matrix_product(scale):
+    xi = tangents(64, scale, 2)
+    u = torch.randn(64, 6, dtype=F64, generator=torch.Generator().manual_seed(3))
+    top, bottom = lie.se3_right_jacobian_inverse_t(
+        first(xi[:, :3]), first(xi[:, 3:]), first(u), dim=0
     )
+    expected = (lie.se3_right_jacobian_inverse(xi).mT @ u[..., None]).squeeze(-1)
+    close(last(torch.cat([top, bottom])), expected, 1e-12)
 
 
 def test_rotation_vector_uses_the_w_positive_hemisphere():
     q = torch.tensor([[0.0, 0.0, 0.6, -0.8], [0.0, 0.0, -0.6, 0.8]], dtype=F64)
-    phi = batch_of(soa.rotation_vector(soa_of(q)))
+    phi = last(lie.so3_log(first(q), 0))
     np.testing.assert_allclose(phi.numpy(), [[0, 0, -2 * np.arctan2(0.6, 0.8)]] * 2, atol=1e-15)
 
 
@@ -78,7 +83,7 @@ def random_spd(batch: tuple[int, ...], s: int, seed: int) -> torch.Tensor:
 def test_spd_solve_both_paths(s):
     A = random_spd((5,), s, 0)
     b = torch.randn(5, s, 3, dtype=F64)
-    x = soa.spd_solve(A.permute(1, 2, 0), b.permute(1, 2, 0)).permute(2, 0, 1)
+    x = spd_solve(A.permute(1, 2, 0), b.permute(1, 2, 0)).permute(2, 0, 1)
     np.testing.assert_allclose(x.numpy(), torch.linalg.solve(A, b).numpy(), atol=1e-12)
 
 
@@ -115,7 +120,7 @@ def problem(B: int, N: int, edges: list[tuple[int, int]], seed: int):
     F = N + len(a)
     Z = lie.se3_exp(torch.randn(B, F, 6, generator=g, dtype=F64) * 0.8)
     w = torch.rand(6, F, 1, generator=g, dtype=F64) + 0.5
-    return soa_of(X).transpose(1, 2).contiguous(), soa_of(Z).transpose(1, 2).contiguous(), w, a, c
+    return first(X).transpose(1, 2).contiguous(), first(Z).transpose(1, 2).contiguous(), w, a, c
 
 
 GRAPHS = [(6, []), (7, [(0, 3), (2, 6), (1, 5)]), (9, [(0, 2), (3, 5)])]
@@ -123,10 +128,10 @@ GRAPHS = [(6, []), (7, [(0, 3), (2, 6), (1, 5)]), (9, [(0, 2), (3, 5)])]
 
 def residual_of_perturbation(model, X, Z, a, c, N):
     def r(delta: torch.Tensor) -> torch.Tensor:
-        Xp = soa.compose(X, soa.se3_exp(delta))
+        Xp = lie.retract(X, delta, 0)
         A, C = Xp[:, a], torch.cat([Xp, Xp[:, c]], dim=1)
         if model == "se3":
-            rho, phi, _ = se3_residual(soa.invert(Z), A, C, N)
+            rho, phi, _ = se3_residual(lie.se3_inverse(Z, 0), A, C, N)
             return torch.cat([rho, phi])
         return paper_residual(Z, A, C, N)[0]
 

@@ -1,7 +1,7 @@
 """Differentiable, batched pose graph optimization (paper eq. (4); GTSAM-identical ``"se3"``).
 
 Modules, one job each: :mod:`.residuals` (the two residual models and their analytic
-Jacobians), :mod:`.soa` (component-first pose algebra for them), :mod:`.blocksolve` (block
+Jacobians, on the algebra of :mod:`geoloc.geometry.lie`), :mod:`.blocksolve` (block
 tridiagonal normal equations; two-sided elimination, cyclic reduction), :mod:`.lm` (the
 batched Levenberg-Marquardt loop), :mod:`.graph` (:class:`PoseGraph`, input checks, the result
 record, the choice of backend), :mod:`.fused` (the compiled CPU kernel for plain chains,

@@ -1,6 +1,6 @@
 """Block-banded normal equations of a pose graph, solved by batched block elimination.
 
-Layout (component-first, see :mod:`.soa`): the ``N`` nodes are grouped into
+Layout (component-first, see :mod:`.residuals`): the ``N`` nodes are grouped into
 ``n = ceil(N / b)`` super-nodes of ``b`` consecutive nodes, ``b`` the graph's bandwidth (the
 largest ``|i - j|`` over its edges: 1 for a chain). Every edge then joins nodes of the same or
 of neighbouring super-nodes, so the ``6N x 6N`` Gauss-Newton matrix of each window is block
@@ -24,15 +24,64 @@ from __future__ import annotations
 
 import torch
 
-from geoloc.geometry.posegraph import soa
+from geoloc.geometry.lie import mm, mt
 
-__all__ = ["BlockLayout", "solve_block_tridiagonal"]
+__all__ = ["BlockLayout", "solve_block_tridiagonal", "spd_solve"]
 
 
 def _shift_down(x: torch.Tensor, dim: int) -> torch.Tensor:
     """``y[k] = x[k-1]``, ``y[0] = 0`` along ``dim``."""
     zero = torch.zeros_like(x.narrow(dim, 0, 1))
     return torch.cat([zero, x.narrow(dim, 0, x.shape[dim] - 1)], dim=dim)
+
+
+# Above this size, spd_solve hands the systems to LAPACK (batch-first) instead.
+_UNROLL_MAX = 12
+
+
+def _cholesky_columns(A: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Cholesky factor of ``(s, s, *)`` SPD matrices: its columns ``L[j:, j]`` and ``1 / L[j, j]``.
+
+    Products are fused into ``addcmul`` (one op instead of two: these kernels are bound by
+    the per-op overhead, not by arithmetic).
+    """
+    s = A.shape[0]
+    cols: list[torch.Tensor] = []
+    inv_diag: list[torch.Tensor] = []
+    for j in range(s):
+        acc = A[j:, j]
+        for k in range(j):
+            acc = torch.addcmul(acc, cols[k][j - k :], cols[k][j - k], value=-1)
+        inv = torch.rsqrt(acc[0])
+        inv_diag.append(inv)
+        cols.append(acc * inv)
+    return cols, inv_diag
+
+
+def spd_solve(A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """Solve ``A x = rhs`` for SPD ``A`` ``(s, s, *)`` and ``rhs`` ``(s, r, *)``."""
+    s = A.shape[0]
+    if s > _UNROLL_MAX:
+        batch = A.shape[2:]
+        Ab = A.reshape(s, s, -1).permute(2, 0, 1)
+        bb = rhs.reshape(s, rhs.shape[1], -1).permute(2, 0, 1)
+        x = torch.cholesky_solve(bb, torch.linalg.cholesky(Ab))
+        return x.permute(1, 2, 0).reshape(s, rhs.shape[1], *batch)
+    cols, inv_diag = _cholesky_columns(A)
+    ys: list[torch.Tensor] = []
+    b = rhs
+    for k in range(s):
+        yk = b[0] * inv_diag[k]
+        ys.append(yk)
+        if k + 1 < s:
+            b = torch.addcmul(b[1:], cols[k][1:, None], yk[None], value=-1)
+    xs: list[torch.Tensor] = [ys[-1]] * s
+    for i in range(s - 1, -1, -1):
+        acc = ys[i]
+        for k in range(i + 1, s):
+            acc = torch.addcmul(acc, cols[i][k - i], xs[k], value=-1)
+        xs[i] = acc * inv_diag[i]
+    return torch.stack(xs)
 
 
 # Systems of at most this many super-nodes are solved by two-sided block elimination, which
@@ -63,26 +112,26 @@ def _solve_twisted(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch
     s, _, n_odd, B = D.shape
     m = n_odd // 2
     if m == 0:
-        return soa.spd_solve(D[:, :, 0], rhs[:, :1])
+        return spd_solve(D[:, :, 0], rhs[:, :1])
     # Side 0 walks down: block i couples to i-1 through H[i, i-1] = A[i]. Side 1 walks up:
     # block n-1-i couples to n-i through H[n-1-i, n-i] = A[n-i]^T.
     diag = torch.stack([D[:, :, :m], D[:, :, m + 1 :].flip(2)], dim=3)  # (s, s, m, 2, B)
-    couple = torch.stack([A[:, :, 1 : m + 1], soa.mt(A[:, :, m + 1 :].flip(2))], dim=3)
+    couple = torch.stack([A[:, :, 1 : m + 1], mt(A[:, :, m + 1 :].flip(2))], dim=3)
     b = torch.stack([rhs[:, :m], rhs[:, m + 1 :].flip(1)], dim=2)  # (s, m, 2, B)
     S, y = diag[:, :, 0], b[:, 0]
     X: list[torch.Tensor] = []
     z: list[torch.Tensor] = []
     for i in range(m):
         G = couple[:, :, i]
-        sol = soa.spd_solve(S, torch.cat([soa.mt(G), y[:, None]], dim=1))
+        sol = spd_solve(S, torch.cat([mt(G), y[:, None]], dim=1))
         X.append(sol[:, :s])
         z.append(sol[:, s])
-        update = soa.mm(G, sol)
+        update = mm(G, sol)
         if i + 1 < m:
             S = diag[:, :, i + 1] - update[:, :s]
             y = b[:, i + 1] - update[:, s]
     update = update.sum(2)  # the middle block gets both sides' Schur updates
-    x_mid = soa.spd_solve(D[:, :, m] - update[:, :s], (rhs[:, m] - update[:, s])[:, None])[:, 0]
+    x_mid = spd_solve(D[:, :, m] - update[:, :s], (rhs[:, m] - update[:, s])[:, None])[:, 0]
     x = x_mid[:, None].expand(s, 2, B)
     sides: list[torch.Tensor] = [x] * m
     for i in range(m - 1, -1, -1):
@@ -112,9 +161,9 @@ def solve_block_tridiagonal(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor)
     # An[k] = H[2k+2, 2k+1] (zero past the end).
     Ao = A[:, :, 1::2]
     An = torch.cat([A[:, :, 2::2], torch.zeros_like(A[:, :, :1])], dim=2)
-    sol = soa.spd_solve(D[:, :, 1::2], torch.cat([Ao, soa.mt(An), rhs[:, None, 1::2]], dim=1))
-    left = soa.mm(soa.mt(Ao), sol)  # what each even node gets from the odd node after it
-    right = _shift_down(soa.mm(An, sol), 2)  # ... and from the odd node before it
+    sol = spd_solve(D[:, :, 1::2], torch.cat([Ao, mt(An), rhs[:, None, 1::2]], dim=1))
+    left = mm(mt(Ao), sol)  # what each even node gets from the odd node after it
+    right = _shift_down(mm(An, sol), 2)  # ... and from the odd node before it
     D_even = D[:, :, 0::2] - left[:, :s] - right[:, s : 2 * s]
     A_even = -right[:, :s]
     b_even = rhs[:, 0::2] - left[:, 2 * s] - right[:, 2 * s]
@@ -219,15 +268,15 @@ class BlockLayout:
             )
             # Written block by block into one buffer: no intermediate concatenations.
             D = tl.new_empty(6, 6, *tl.shape[2:])
-            D[:3, :3], D[:3, 3:], D[3:, :3], D[3:, 3:] = tl, tr, soa.mt(tr), br
+            D[:3, :3], D[:3, 3:], D[3:, :3], D[3:, 3:] = tl, tr, mt(tr), br
             # A[i] = H[i, i-1] = H_ca of edge i-1 = H_ac^T; A[0] is zero.
-            tl, tr, bl, br = (soa.mt(m) for m in H_ac)
+            tl, tr, bl, br = (mt(m) for m in H_ac)
             A = tl.new_empty(6, 6, N, *tl.shape[3:])
             A[:, :, 0] = 0
             A[:3, :3, 1:], A[:3, 3:, 1:], A[3:, :3, 1:], A[3:, 3:, 1:] = tl, bl, tr, br
             return D, A
         full = [_six(*blocks) for blocks in (H_cc, H_aa, H_ac)]
-        blocks = torch.cat([*full, soa.mt(full[2])], dim=2)
+        blocks = torch.cat([*full, mt(full[2])], dim=2)
         B = blocks.shape[-1]
         blocks = blocks.reshape(36, -1, B)
         size = self.num_groups * self.group * self.group
@@ -249,5 +298,5 @@ def _six(
     tl: torch.Tensor, tr: torch.Tensor, bl: torch.Tensor | None, br: torch.Tensor
 ) -> torch.Tensor:
     """A ``(6, 6, ...)`` matrix from its 3x3 blocks (``bl = None``: symmetric, ``tr^T``)."""
-    bl = soa.mt(tr) if bl is None else bl
+    bl = mt(tr) if bl is None else bl
     return torch.cat([torch.cat([tl, tr], dim=1), torch.cat([bl, br], dim=1)])

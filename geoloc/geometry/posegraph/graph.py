@@ -37,7 +37,7 @@ import pypose as pp
 import torch
 
 from geoloc.geometry._validate import check_finite, pose_data
-from geoloc.geometry.posegraph import soa
+from geoloc.geometry.lie import se3_inverse
 from geoloc.geometry.posegraph.blocksolve import BlockLayout
 from geoloc.geometry.posegraph.lm import (
     CONVERGED,
@@ -122,7 +122,7 @@ def _poses(P: pp.LieTensor, name: str, batch_shape: tuple[int, ...] | None) -> t
     return torch.cat([x[..., :3], x[..., 3:] / norm[..., None]], dim=-1)
 
 
-def _soa(x: torch.Tensor) -> torch.Tensor:
+def _components_first(x: torch.Tensor) -> torch.Tensor:
     """Batch-first ``(B, K, 7)`` to the solver's component-first ``(7, K, B)``."""
     return x.permute(2, 1, 0).contiguous()
 
@@ -209,11 +209,11 @@ class PoseGraph:
     # The torch backend's layouts, built on its first use (the fused backend needs none).
     @functools.cached_property
     def _Z(self) -> torch.Tensor:
-        return _soa(self._Z_batch)
+        return _components_first(self._Z_batch)
 
     @functools.cached_property
     def _Z_inv(self) -> torch.Tensor | None:
-        return soa.invert(self._Z) if self.model == "se3" else None
+        return se3_inverse(self._Z, 0) if self.model == "se3" else None
 
     @functools.cached_property
     def _layout(self) -> BlockLayout:
@@ -249,7 +249,7 @@ class PoseGraph:
 
     def cost(self, poses: pp.LieTensor) -> torch.Tensor:
         """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``)."""
-        X = _soa(_poses(poses, "poses", (self.num_windows, self.num_nodes)))
+        X = _components_first(_poses(poses, "poses", (self.num_windows, self.num_nodes)))
         return self._evaluate(X).cost
 
     def optimize(
@@ -307,9 +307,9 @@ class PoseGraph:
         if not (tol >= 0 and tol < float("inf")):
             raise ValueError(f"tol: must be finite and >= 0, got {tol}")
         if initial is None:
-            X0 = _soa(self._prior)
+            X0 = _components_first(self._prior)
         else:
-            X0 = _soa(_poses(initial, "initial", (self.num_windows, self.num_nodes)))
+            X0 = _components_first(_poses(initial, "initial", (self.num_windows, self.num_nodes)))
         step_tol = float("inf") if step_tol is None else float(step_tol)
         if not step_tol >= 0:
             raise ValueError(f"step_tol: must be >= 0, got {step_tol}")

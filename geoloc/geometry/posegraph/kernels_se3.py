@@ -1,7 +1,7 @@
 """Compiled primitives of the fused kernel: scalar SE(3) algebra and the block solve (numba).
 
-Everything here is scalar compiled code for :mod:`.fused`; the torch backend's counterparts
-are :mod:`geoloc.geometry.lie` and :mod:`.soa`. Conventions are those of
+Everything here is scalar compiled code for :mod:`.fused`; the torch backend's counterpart
+is :mod:`geoloc.geometry.lie` (with :mod:`geoloc.geometry.quaternion`). Conventions are those of
 :mod:`geoloc.geometry.lie`: quaternions ``(x, y, z, w)``, tangent ``[rho, phi]``, right
 perturbations ``T Exp(delta)``, the full SE(3) ``Exp``/``Log``, and the same series
 thresholds and coefficients (imported from it). 3x3 matrices are row-major 9-tuples, which
@@ -203,7 +203,7 @@ def jr_inv_se3(
     """``(K, L)`` of ``J_r^-1([rho, phi]) = [[K, L], [0, K]]`` (angle functions of :func:`so3_log`).
 
     ``K = J_r^-1(phi)``, ``L = -K Q(-rho, -phi) K`` with Barfoot's ``Q`` in the closed form of
-    :func:`.soa.jr_inv_se3_blocks`.
+    :func:`geoloc.geometry.lie.se3_right_jacobian_inverse_blocks`.
     """
     K = jr_inv_so3(px, py, pz, t2, cj)
     if t2 < SMALL_ANGLE2:

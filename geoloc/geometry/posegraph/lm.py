@@ -1,7 +1,7 @@
 """Batched Levenberg-Marquardt on SE(3)^N with the retraction ``X <- X Exp(delta)``.
 
-All ``B`` windows advance in the same tensor operations (layout ``(7, N, B)``, see
-:mod:`.soa`); each keeps its own damping ``lambda``, accepts a step only when its cost
+All ``B`` windows advance in the same tensor operations (component-first layout
+``(7, N, B)``, see :mod:`.residuals`); each keeps its own damping ``lambda``, accepts a step only when its cost
 decreases, and stops on its own. Damping is Marquardt's, ``(H + lambda diag(M)) delta = -g``
 with ``M = J^T diag(damp) J`` (``= H`` for the ``"se3"`` model); ``lambda`` follows
 Nielsen's rule: after an accepted step it is multiplied by ``max(1/3, 1 - (2 rho - 1)^3)``,
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import torch
 
-from geoloc.geometry.posegraph import soa
+from geoloc.geometry.lie import mm, mt, retract
 from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal
 from geoloc.geometry.posegraph.residuals import Evaluation, Jacobian, Linearization
 
@@ -81,20 +81,20 @@ def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: bool) -> tuple
     """
     w1, w2 = w[:3, None], w[3:, None]
     wk1 = w1 * Jb.K1
-    k1t = soa.mt(Ja.K1)
-    top_left = soa.mm(k1t, wk1)
-    bottom_right = soa.mm(soa.mt(Ja.K2), w2 * Jb.K2)
+    k1t = mt(Ja.K1)
+    top_left = mm(k1t, wk1)
+    bottom_right = mm(mt(Ja.K2), w2 * Jb.K2)
     if Jb.L is not None:
         wl = w1 * Jb.L
-        top_right = soa.mm(k1t, wl)
+        top_right = mm(k1t, wl)
         if Ja.L is not None:
-            bottom_right = bottom_right + soa.mm(soa.mt(Ja.L), wl)
+            bottom_right = bottom_right + mm(mt(Ja.L), wl)
     else:
         top_right = torch.zeros_like(top_left)
     if symmetric:
         bottom_left = None
     elif Ja.L is not None:
-        bottom_left = soa.mm(soa.mt(Ja.L), wk1)
+        bottom_left = mm(mt(Ja.L), wk1)
     else:
         bottom_left = torch.zeros_like(top_left)
     return top_left, top_right, bottom_left, bottom_right
@@ -174,7 +174,7 @@ def levenberg_marquardt(
         dmd = (damp * step * step).sum((0, 1)).to(dtype)
         predicted = 0.5 * (lam * dmd - gd)
         delta = layout.ungroup(step).to(dtype)
-        X_new = soa.compose(X, soa.se3_exp(delta))
+        X_new = retract(X, delta, 0)
         ev_new = evaluate(X_new)
         cost_new = ev_new.cost
         change = cost - cost_new

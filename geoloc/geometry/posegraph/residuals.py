@@ -1,6 +1,7 @@
 """The two residual models of :class:`~geoloc.geometry.PoseGraph`, with analytic Jacobians.
 
-Layout (see :mod:`.soa`): node poses ``X`` are ``(7, N, B)``, factor measurements ``Z``
+Layout: component-first (``dim=0`` of :mod:`geoloc.geometry.lie` and
+:mod:`geoloc.geometry.quaternion`, whose algebra every function here calls): node poses ``X`` are ``(7, N, B)``, factor measurements ``Z``
 ``(7, F, B)``, weights ``(6, F, 1)``; factors are the ``N`` priors (prior ``k`` on node
 ``k``) followed by the ``E`` edges ``(a_e, c_e)``. A prior is an edge whose first pose ``A`` is
 the identity. Jacobians are with respect to right perturbations ``X Exp(delta)``,
@@ -32,7 +33,27 @@ from typing import NamedTuple
 
 import torch
 
-from geoloc.geometry.posegraph import soa
+from geoloc.geometry.lie import (
+    hat,
+    mm,
+    mt,
+    se3_compose,
+    se3_inverse,
+    se3_log_tq,
+    se3_right_jacobian_inverse_blocks,
+    se3_right_jacobian_inverse_t,
+    so3_coefficients,
+    so3_log,
+    so3_right_jacobian_inverse,
+    so3_right_jacobian_inverse_t,
+)
+from geoloc.geometry.quaternion import (
+    cross,
+    quaternion_conjugate,
+    quaternion_multiply,
+    quaternion_rotate,
+    quaternion_to_matrix,
+)
 
 __all__ = [
     "Evaluation",
@@ -80,17 +101,19 @@ def se3_residual(Z_inv, A_edges, C, N):
     the translation difference and one quaternion product per factor, the edges' extra
     ``q_Z^-1 q_A^-1`` computed only for the edges.
     """
-    q_edges = soa.qmul(Z_inv[3:, N:], soa.conjugate(A_edges[3:]))
+    q_edges = quaternion_multiply(Z_inv[3:, N:], quaternion_conjugate(A_edges[3:], 0), 0)
     q = torch.cat([Z_inv[3:, :N], q_edges], dim=1)  # (q_A q_Z)^-1
     d = torch.cat([C[:3, :N], C[:3, N:] - A_edges[:3]], dim=1)
-    rho, phi = soa.se3_log_tq(soa.qrot(q, d) + Z_inv[:3], soa.qmul(q, C[3:]))
+    rho, phi = se3_log_tq(
+        quaternion_rotate(q, d, 0) + Z_inv[:3], quaternion_multiply(q, C[3:], 0), 0
+    )
     return rho, phi, d
 
 
 def paper_residual(Z, A_edges, C, N):
-    AZ = torch.cat([Z[:, :N], soa.compose(A_edges, Z[:, N:])], dim=1)
-    phi_c = soa.rotation_vector(C[3:])
-    phi_az = soa.rotation_vector(AZ[3:])
+    AZ = torch.cat([Z[:, :N], se3_compose(A_edges, Z[:, N:], 0)], dim=1)
+    phi_c = so3_log(C[3:], 0)
+    phi_az = so3_log(AZ[3:], 0)
     r = torch.cat([C[:3] - AZ[:3], 0.5 * (phi_c - phi_az)])
     return r, phi_c, phi_az
 
@@ -112,7 +135,7 @@ def evaluate(model, X, Z, w, a_index, c_index, smoothing, Z_inv=None) -> Evaluat
     N = X.shape[1]
     A_edges, C = _endpoints(X, a_index, c_index)
     if model == "se3":
-        rho, phi, d = se3_residual(soa.invert(Z) if Z_inv is None else Z_inv, A_edges, C, N)
+        rho, phi, d = se3_residual(se3_inverse(Z, 0) if Z_inv is None else Z_inv, A_edges, C, N)
         r = torch.cat([rho, phi])
         wr = w * r
         cost = 0.5 * (wr * r).sum((0, 1))
@@ -139,41 +162,55 @@ def linearize_at(model, ev: Evaluation, Z, w, smoothing, step_dtype) -> Lineariz
     sd = step_dtype
     if model == "se3":
         N, rho, phi, A_edges, C, d, wr = ev.parts
-        coef = soa.so3_coefficients(phi)
-        p, q = soa.jr_inv_se3_t_apply(rho, phi, wr, coef)
+        coef = so3_coefficients(phi, 0)
+        p, q = se3_right_jacobian_inverse_t(rho, phi, wr, coef, 0)
         # S = C^-1 A: Ad(S) moves a perturbation of A onto C.
-        qc_inv = soa.conjugate(C[3:, N:])
-        S = torch.cat([-soa.qrot(qc_inv, d[:, N:]), soa.qmul(qc_inv, A_edges[3:])])
-        qs_inv = soa.conjugate(S[3:])
+        qc_inv = quaternion_conjugate(C[3:, N:], 0)
+        S = torch.cat(
+            [-quaternion_rotate(qc_inv, d[:, N:], 0), quaternion_multiply(qc_inv, A_edges[3:], 0)]
+        )
+        qs_inv = quaternion_conjugate(S[3:], 0)
         pe, qe = p[:, N:], q[:, N:]
-        grad_a = -torch.cat([soa.qrot(qs_inv, pe), soa.qrot(qs_inv, qe - soa.cross(S[:3], pe))])
-        K, L = soa.jr_inv_se3_blocks(rho.to(sd), phi.to(sd), coef.to(sd))
+        grad_a = -torch.cat(
+            [
+                quaternion_rotate(qs_inv, pe, 0),
+                quaternion_rotate(qs_inv, qe - cross(S[:3], pe, 0), 0),
+            ]
+        )
+        K, L = se3_right_jacobian_inverse_blocks(rho.to(sd), phi.to(sd), coef.to(sd), 0)
         S = S.to(sd)
-        R_S = soa.rotation_matrix(S[3:])
+        R_S = quaternion_to_matrix(S[3:], 0)
         Ke, Le = K[:, :, N:], L[:, :, N:]
-        KR = soa.mm(Ke, R_S)
-        La = -soa.mm(soa.mm(Ke, soa.hat(S[:3])) + Le, R_S)
+        KR = mm(Ke, R_S)
+        La = -mm(mm(Ke, hat(S[:3], 0)) + Le, R_S)
         jc, ja = Jacobian(K, L, K), Jacobian(-KR, La, -KR)
         return Linearization(ev.cost, torch.cat([p, q]), grad_a, w.to(sd), None, jc, ja)
     N, r, root, phi_c, phi_az, A_edges, C = ev.parts
     u = w * r / root
     ut, ur = u[:3], u[3:]
-    coef_c = soa.so3_coefficients(phi_c)
-    coef_az = soa.so3_coefficients(phi_az[:, N:])
+    coef_c = so3_coefficients(phi_c, 0)
+    coef_az = so3_coefficients(phi_az[:, N:], 0)
     grad_c = torch.cat(
-        [soa.qrot(soa.conjugate(C[3:]), ut), 0.5 * soa.jr_inv_so3_t_apply(phi_c, ur, coef_c)]
+        [
+            quaternion_rotate(quaternion_conjugate(C[3:], 0), ut, 0),
+            0.5 * so3_right_jacobian_inverse_t(phi_c, ur, coef_c, 0),
+        ]
     )
-    rat = soa.qrot(soa.conjugate(A_edges[3:]), ut[:, N:])
-    back = soa.qrot(Z[3:, N:], soa.jr_inv_so3_t_apply(phi_az[:, N:], ur[:, N:], coef_az))
-    grad_a = -torch.cat([rat, soa.cross(Z[:3, N:], rat) + 0.5 * back])
+    rat = quaternion_rotate(quaternion_conjugate(A_edges[3:], 0), ut[:, N:], 0)
+    back = quaternion_rotate(
+        Z[3:, N:], so3_right_jacobian_inverse_t(phi_az[:, N:], ur[:, N:], coef_az, 0), 0
+    )
+    grad_a = -torch.cat([rat, cross(Z[:3, N:], rat, 0) + 0.5 * back])
     C32, A32, Z32 = C.to(sd), A_edges.to(sd), Z[:, N:].to(sd)
     jc = Jacobian(
-        soa.rotation_matrix(C32[3:]), None, 0.5 * soa.jr_inv_so3(phi_c.to(sd), coef_c.to(sd))
+        quaternion_to_matrix(C32[3:], 0),
+        None,
+        0.5 * so3_right_jacobian_inverse(phi_c.to(sd), coef_c.to(sd), 0),
     )
-    R_A = soa.rotation_matrix(A32[3:])
-    R_Z = soa.rotation_matrix(Z32[3:])
-    half_az = 0.5 * soa.jr_inv_so3(phi_az[:, N:].to(sd), coef_az.to(sd))
-    ja = Jacobian(-R_A, soa.mm(R_A, soa.hat(Z32[:3])), -soa.mm(half_az, soa.mt(R_Z)))
+    R_A = quaternion_to_matrix(A32[3:], 0)
+    R_Z = quaternion_to_matrix(Z32[3:], 0)
+    half_az = 0.5 * so3_right_jacobian_inverse(phi_az[:, N:].to(sd), coef_az.to(sd), 0)
+    ja = Jacobian(-R_A, mm(R_A, hat(Z32[:3], 0)), -mm(half_az, mt(R_Z)))
     root32 = root.to(sd)
     w32 = w.to(sd)
     curv = w32 * (smoothing * smoothing) / (root32 * root32 * root32)
