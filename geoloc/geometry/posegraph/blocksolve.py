@@ -26,7 +26,12 @@ import torch
 
 from geoloc.geometry.lie import mm, mt
 
-__all__ = ["BlockLayout", "solve_block_tridiagonal", "spd_solve"]
+__all__ = ["BlockLayout", "Blocks", "FullBlocks", "solve_block_tridiagonal", "spd_solve"]
+
+# The 3x3 blocks (top-left, top-right, bottom-left, bottom-right) of 6x6 matrices, each
+# (3, 3, K, B); bottom-left is None in a symmetric matrix (it is then top-right^T).
+FullBlocks = tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]
+Blocks = tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, torch.Tensor]
 
 
 def _shift_down(x: torch.Tensor, dim: int) -> torch.Tensor:
@@ -89,7 +94,9 @@ def spd_solve(A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
 SEQUENTIAL_MAX = 8
 
 
-def _pad_odd(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor):
+def _pad_odd(
+    D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Append an identity super-node, uncoupled and with zero right-hand side."""
     s, B = D.shape[0], D.shape[-1]
     eye = torch.eye(s, dtype=D.dtype, device=D.device)[:, :, None, None].expand(s, s, 1, B)
@@ -250,7 +257,9 @@ class BlockLayout:
         out = out.index_add(-2, self.c_all, torch.cat([prior_part, c_part], dim=-2))
         return out.index_add(-2, self.a_edges, a_part)
 
-    def assemble(self, H_cc: tuple, H_aa: tuple, H_ac: tuple):
+    def assemble(
+        self, H_cc: Blocks, H_aa: Blocks, H_ac: FullBlocks
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """``D, A`` ``(s, s, n, B)`` from the factor blocks.
 
         Each argument holds the 3x3 blocks ``(TL, TR, BL, BR)`` ``(3, 3, K, B)`` of the

@@ -29,6 +29,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+import numpy.typing as npt
 import torch
 
 from geoloc.geometry.posegraph.kernels_se3 import (
@@ -61,6 +62,7 @@ from geoloc.geometry.posegraph.lm import (
 __all__ = ["MODEL_CODES", "compile_kernel", "optimize_chains", "solve_windows"]
 
 MODEL_CODES = {"se3": 0, "paper": 1}
+IntArray = npt.NDArray[np.int64]
 PAR = 26  # per-factor values an evaluation keeps for the linearization
 
 
@@ -418,7 +420,8 @@ def _window(
 @jit
 def _solve_windows(
     model: int, Z: Array, w: Array, c: float, X: Array, max_iterations: int, tol: float,
-    step_tol: float, resolution: float, cost: Array, iters: Array, status: Array, hist: Array,
+    step_tol: float, resolution: float, cost: Array, iters: IntArray, status: IntArray,
+    hist: Array,
 ) -> None:  # fmt: skip
     N, F = X.shape[1], Z.shape[1]
     # par, par_new, Zi, X_new, D, A, Lc, V, g, dm, v, x, S, 6x6 scratch, 6-vector scratch
@@ -456,7 +459,7 @@ def solve_windows(
     step_tol: float,
     resolution: float,
     threads: int = 1,
-) -> tuple[Array, np.ndarray, np.ndarray, Array]:
+) -> tuple[Array, IntArray, IntArray, Array]:
     """Solve ``B`` chain windows in place (``threads > 1``: slices of the batch in parallel).
 
     Args:

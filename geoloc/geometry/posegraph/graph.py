@@ -85,7 +85,7 @@ class PoseGraphResult:
         return bool(self.converged.all())
 
 
-def _weight_pair(value, name: str, strict: bool) -> tuple[float, float]:
+def _weight_pair(value: tuple[float, float], name: str, strict: bool) -> tuple[float, float]:
     try:
         wt, wr = (float(v) for v in value)
     except (TypeError, ValueError):
@@ -143,6 +143,25 @@ class PoseGraph:
             residual (metres for translation, log-quaternion radians for rotation).
 
     Device and dtype follow ``prior``; ``relative`` must match them.
+
+    Examples:
+        >>> import pypose as pp
+        >>> import torch
+        >>> from geoloc.geometry import PoseGraph, consecutive_relative_poses, pose_errors
+        >>> from geoloc.geometry.lie import retract, se3_exp
+        >>> g = torch.Generator().manual_seed(0)
+        >>> steps = 0.3 * torch.randn(2, 7, 6, generator=g, dtype=torch.float64)
+        >>> truth = pp.SE3(se3_exp(steps.cumsum(dim=1)))  # 2 windows of 7 poses
+        >>> noise = 0.05 * torch.randn(2, 7, 6, generator=g, dtype=torch.float64)
+        >>> prior = pp.SE3(retract(truth.tensor(), noise))  # noisy global poses
+        >>> relative = consecutive_relative_poses(truth)  # exact VO edges
+        >>> graph = PoseGraph(prior, relative, alpha=4.0, model="se3")
+        >>> poses, result = graph.optimize()
+        >>> poses.lshape, result.status
+        (torch.Size([2, 7]), ['converged', 'converged'])
+        >>> before, after = pose_errors(prior, truth)[0], pose_errors(poses, truth)[0]
+        >>> round(float(before.mean()), 3), round(float(after.mean()), 3)  # metres
+        (0.091, 0.042)
     """
 
     def __init__(
@@ -248,7 +267,21 @@ class PoseGraph:
         )
 
     def cost(self, poses: pp.LieTensor) -> torch.Tensor:
-        """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``)."""
+        """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``).
+
+        Examples:
+            >>> import pypose as pp
+            >>> import torch
+            >>> from geoloc.geometry import PoseGraph
+            >>> prior = pp.identity_SE3(3, 5, dtype=torch.float64)  # 3 windows of 5 poses
+            >>> relative = pp.identity_SE3(3, 4, dtype=torch.float64)
+            >>> graph = PoseGraph(prior, relative, model="se3", prior_weights=(4.0, 1.0))
+            >>> graph.cost(prior).tolist()  # every factor is satisfied
+            [0.0, 0.0, 0.0]
+            >>> shifted = pp.SE3(prior.tensor() + torch.tensor([0.1, 0, 0, 0, 0, 0, 0]))
+            >>> [round(c, 6) for c in graph.cost(shifted).tolist()]  # 0.5 * 4 * 0.1^2 * 5 priors
+            [0.1, 0.1, 0.1]
+        """
         X = _components_first(_poses(poses, "poses", (self.num_windows, self.num_nodes)))
         return self._evaluate(X).cost
 
@@ -292,6 +325,30 @@ class PoseGraph:
             The optimized poses SE3 ``(B, N)`` and a :class:`PoseGraphResult`. Gradients flow
             to ``prior``, ``relative`` and ``extra_relative`` through the unrolled iterations
             (torch backend; the fused one runs only when no gradient is needed).
+
+        Examples:
+            >>> import pypose as pp
+            >>> import torch
+            >>> from geoloc.geometry import PoseGraph
+            >>> from geoloc.geometry.lie import se3_exp
+            >>> g = torch.Generator().manual_seed(1)
+            >>> prior = pp.SE3(se3_exp(0.1 * torch.randn(4, 7, 6, generator=g).double()))
+            >>> relative = pp.SE3(se3_exp(0.1 * torch.randn(4, 6, 6, generator=g).double()))
+            >>> graph = PoseGraph(prior, relative, model="se3")
+            >>> poses, result = graph.optimize()  # CPU, no gradient: the compiled kernel
+            >>> result.backend, result.all_converged, tuple(result.cost.shape)
+            ('fused', True, (4,))
+            >>> bool((result.cost_history[-1] < result.cost_history[0]).all())
+            True
+            >>> graph.optimize(step_dtype=torch.float32)[1].backend  # float32 steps
+            'torch'
+            >>> leaf = prior.tensor().clone().requires_grad_()  # a gradient is needed
+            >>> poses, result = PoseGraph(pp.SE3(leaf), relative, model="se3").optimize()
+            >>> result.backend
+            'torch'
+            >>> poses.tensor()[..., :3].sum().backward()  # d(optimized positions) / d(prior)
+            >>> tuple(leaf.grad.shape), bool(torch.isfinite(leaf.grad).all())
+            ((4, 7, 7), True)
         """
         if backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
@@ -326,7 +383,7 @@ class PoseGraph:
             steps = X0.dtype if step_dtype is None else step_dtype
             state = levenberg_marquardt(
                 self._evaluate,
-                lambda ev: linearize_at(self.model, ev, self._Z, self._w, self.smoothing, steps),
+                lambda ev: linearize_at(ev, self._Z, self._w, self.smoothing, steps),
                 X0,
                 self._layout,
                 max_iterations,
@@ -377,7 +434,9 @@ class PoseGraph:
                 )
         return None
 
-    def _optimize_fused(self, X0, max_iterations, tol, step_tol):
+    def _optimize_fused(
+        self, X0: torch.Tensor, max_iterations: int, tol: float, step_tol: float
+    ) -> tuple[pp.LieTensor, PoseGraphResult]:
         from geoloc.geometry.posegraph import fused  # numba: loaded on first use
 
         N = self.num_nodes
@@ -397,6 +456,12 @@ class PoseGraph:
         return pp.SE3(poses), self._result(iterations, cost, status, history, "fused")
 
     @staticmethod
-    def _result(iterations, cost, status, history, backend: str) -> PoseGraphResult:
+    def _result(
+        iterations: torch.Tensor,
+        cost: torch.Tensor,
+        status: torch.Tensor,
+        history: torch.Tensor,
+        backend: str,
+    ) -> PoseGraphResult:
         names = [STATUS_NAMES[int(s)] for s in status.tolist()]
         return PoseGraphResult(iterations, cost, status == CONVERGED, names, history, backend)

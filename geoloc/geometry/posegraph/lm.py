@@ -25,13 +25,20 @@ converges to the implicit-function derivative of the optimum.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import torch
 
 from geoloc.geometry.lie import mm, mt, retract
-from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal
+from geoloc.geometry.posegraph.blocksolve import (
+    BlockLayout,
+    Blocks,
+    FullBlocks,
+    solve_block_tridiagonal,
+)
 from geoloc.geometry.posegraph.residuals import Evaluation, Jacobian, Linearization
 
 __all__ = [
@@ -67,14 +74,19 @@ class LMState:
 
 def cost_resolution(dtype: torch.dtype, terms: int) -> float:
     """Relative resolution of a cost summed from ``terms`` terms: about ``sqrt(terms)`` roundings."""
-    return 64 * torch.finfo(dtype).eps * max(1.0, terms**0.5)
+    return 64 * torch.finfo(dtype).eps * max(1.0, math.sqrt(terms))
 
 
 def _slice(J: Jacobian, start: int) -> Jacobian:
-    return Jacobian(*(None if m is None else m[:, :, start:] for m in J))
+    L = None if J.L is None else J.L[:, :, start:]
+    return Jacobian(J.K1[:, :, start:], L, J.K2[:, :, start:])
 
 
-def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: bool) -> tuple:
+@overload
+def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: Literal[True]) -> Blocks: ...
+@overload
+def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: Literal[False]) -> FullBlocks: ...
+def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: bool) -> Blocks:
     """The 3x3 blocks ``(TL, TR, BL, BR)`` of ``Ja^T diag(w) Jb``, each ``(3, 3, F, B)``.
 
     ``BL`` is ``None`` when ``symmetric`` (``Ja is Jb``): it is then ``TR^T``.
@@ -110,7 +122,9 @@ def _diag_jtwj(J: Jacobian, w: torch.Tensor) -> torch.Tensor:
     return torch.cat([top, bottom])
 
 
-def normal_equations(lin: Linearization, layout: BlockLayout):
+def normal_equations(
+    lin: Linearization, layout: BlockLayout
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """``D, A`` ``(s, s, n, B)``, gradient and damping diagonal ``(s, n, B)``."""
     N = layout.num_nodes
     jc, ja = lin.jac_c, lin.jac_a

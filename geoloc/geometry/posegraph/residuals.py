@@ -59,6 +59,8 @@ __all__ = [
     "Evaluation",
     "Jacobian",
     "Linearization",
+    "PaperParts",
+    "Se3Parts",
     "evaluate",
     "linearize",
     "linearize_at",
@@ -87,14 +89,18 @@ class Linearization(NamedTuple):
     jac_a: Jacobian  # E edges
 
 
-def _endpoints(X: torch.Tensor, a_index: torch.Tensor, c_index: torch.Tensor):
+def _endpoints(
+    X: torch.Tensor, a_index: torch.Tensor, c_index: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``A`` ``(7, E, B)`` of the edges and ``C`` ``(7, F, B)`` of every factor."""
     N = X.shape[1]
     c_all = torch.cat([torch.arange(N, device=X.device), c_index])
     return X[:, a_index], X[:, c_all]
 
 
-def se3_residual(Z_inv, A_edges, C, N):
+def se3_residual(
+    Z_inv: torch.Tensor, A_edges: torch.Tensor, C: torch.Tensor, N: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``r = Log(Z^-1 A^-1 C)`` of every factor (``A = I`` for the priors) and ``t_C - t_A``.
 
     ``Z^-1 A^-1 C = ((R_A R_Z)^T R_C, (R_A R_Z)^T (t_C - t_A) + t_{Z^-1})``: one rotation of
@@ -110,7 +116,10 @@ def se3_residual(Z_inv, A_edges, C, N):
     return rho, phi, d
 
 
-def paper_residual(Z, A_edges, C, N):
+def paper_residual(
+    Z: torch.Tensor, A_edges: torch.Tensor, C: torch.Tensor, N: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``r = v(C) - v(A Z)`` of every factor (``A = I`` for the priors), ``phi_C``, ``phi_AZ``."""
     AZ = torch.cat([Z[:, :N], se3_compose(A_edges, Z[:, N:], 0)], dim=1)
     phi_c = so3_log(C[3:], 0)
     phi_az = so3_log(AZ[3:], 0)
@@ -123,14 +132,47 @@ def _charbonnier(r: torch.Tensor, c: float) -> tuple[torch.Tensor, torch.Tensor]
     return root - c, root
 
 
+class Se3Parts(NamedTuple):
+    """What the ``"se3"`` linearization reuses from the evaluation."""
+
+    N: int
+    rho: torch.Tensor
+    phi: torch.Tensor
+    A_edges: torch.Tensor
+    C: torch.Tensor
+    d: torch.Tensor  # t_C - t_A
+    wr: torch.Tensor  # w r
+
+
+class PaperParts(NamedTuple):
+    """What the ``"paper"`` linearization reuses from the evaluation."""
+
+    N: int
+    r: torch.Tensor
+    root: torch.Tensor  # sqrt(r^2 + c^2)
+    phi_c: torch.Tensor
+    phi_az: torch.Tensor
+    A_edges: torch.Tensor
+    C: torch.Tensor
+
+
 class Evaluation(NamedTuple):
     """The cost at one estimate and what :func:`linearize_at` reuses from computing it."""
 
     cost: torch.Tensor  # (B,)
-    parts: tuple
+    parts: Se3Parts | PaperParts
 
 
-def evaluate(model, X, Z, w, a_index, c_index, smoothing, Z_inv=None) -> Evaluation:
+def evaluate(
+    model: str,
+    X: torch.Tensor,
+    Z: torch.Tensor,
+    w: torch.Tensor,
+    a_index: torch.Tensor,
+    c_index: torch.Tensor,
+    smoothing: float,
+    Z_inv: torch.Tensor | None = None,
+) -> Evaluation:
     """The objective ``(B,)`` at node poses ``X`` ``(7, N, B)`` (``Z_inv``: ``Z^-1`` if known)."""
     N = X.shape[1]
     A_edges, C = _endpoints(X, a_index, c_index)
@@ -139,20 +181,31 @@ def evaluate(model, X, Z, w, a_index, c_index, smoothing, Z_inv=None) -> Evaluat
         r = torch.cat([rho, phi])
         wr = w * r
         cost = 0.5 * (wr * r).sum((0, 1))
-        return Evaluation(cost, (N, rho, phi, A_edges, C, d, wr))
+        return Evaluation(cost, Se3Parts(N, rho, phi, A_edges, C, d, wr))
     r, phi_c, phi_az = paper_residual(Z, A_edges, C, N)
     kernel, root = _charbonnier(r, smoothing)
     cost = (w * kernel).sum((0, 1))
-    return Evaluation(cost, (N, r, root, phi_c, phi_az, A_edges, C))
+    return Evaluation(cost, PaperParts(N, r, root, phi_c, phi_az, A_edges, C))
 
 
-def linearize(model, X, Z, w, a_index, c_index, smoothing, step_dtype) -> Linearization:
+def linearize(
+    model: str,
+    X: torch.Tensor,
+    Z: torch.Tensor,
+    w: torch.Tensor,
+    a_index: torch.Tensor,
+    c_index: torch.Tensor,
+    smoothing: float,
+    step_dtype: torch.dtype,
+) -> Linearization:
     """Cost, gradient, weights and Jacobians at node poses ``X`` ``(7, N, B)``."""
     ev = evaluate(model, X, Z, w, a_index, c_index, smoothing)
-    return linearize_at(model, ev, Z, w, smoothing, step_dtype)
+    return linearize_at(ev, Z, w, smoothing, step_dtype)
 
 
-def linearize_at(model, ev: Evaluation, Z, w, smoothing, step_dtype) -> Linearization:
+def linearize_at(
+    ev: Evaluation, Z: torch.Tensor, w: torch.Tensor, smoothing: float, step_dtype: torch.dtype
+) -> Linearization:
     """Gradient, weights and Jacobians at an evaluated estimate.
 
     Cost and gradient are in the problem's dtype, the gradient computed without forming any
@@ -160,7 +213,7 @@ def linearize_at(model, ev: Evaluation, Z, w, smoothing, step_dtype) -> Lineariz
     Jacobian blocks, which only shape the step, are built in ``step_dtype``.
     """
     sd = step_dtype
-    if model == "se3":
+    if isinstance(ev.parts, Se3Parts):
         N, rho, phi, A_edges, C, d, wr = ev.parts
         coef = so3_coefficients(phi, 0)
         p, q = se3_right_jacobian_inverse_t(rho, phi, wr, coef, 0)
