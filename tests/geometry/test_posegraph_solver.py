@@ -10,7 +10,13 @@ import torch
 from geoloc.geometry import compose, invert, lie
 from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal, spd_solve
 from geoloc.geometry.posegraph.lm import normal_equations
-from geoloc.geometry.posegraph.residuals import linearize, paper_residual, se3_residual
+from geoloc.geometry.posegraph.residuals import (
+    Linearization,
+    evaluate,
+    linearize_at,
+    paper_residual,
+    se3_residual,
+)
 from geoloc.geometry.quaternion import quaternion_to_matrix
 
 F64 = torch.float64
@@ -123,6 +129,11 @@ def problem(B: int, N: int, edges: list[tuple[int, int]], seed: int):
     return first(X).transpose(1, 2).contiguous(), first(Z).transpose(1, 2).contiguous(), w, a, c
 
 
+def linearize(model: str, X, Z, w, a, c) -> Linearization:
+    """Cost, gradient and Jacobians at ``X`` (smoothing 0.01, float64 steps)."""
+    return linearize_at(evaluate(model, X, Z, w, a, c, 0.01), Z, w, 0.01, F64)
+
+
 GRAPHS = [(6, []), (7, [(0, 3), (2, 6), (1, 5)]), (9, [(0, 2), (3, 5)])]
 
 
@@ -162,7 +173,7 @@ def dense_jacobian_from_blocks(lin, a, c, N, B):
 def test_analytic_jacobians_and_gradient_match_autograd(model, N, edges):
     B = 2
     X, Z, w, a, c = problem(B, N, edges, seed=N)
-    lin = linearize(model, X, Z, w, a, c, 0.01, F64)
+    lin = linearize(model, X, Z, w, a, c)
     r = residual_of_perturbation(model, X, Z, a, c, N)
     J_auto = torch.autograd.functional.jacobian(r, torch.zeros(6, N, B, dtype=F64))
     J = dense_jacobian_from_blocks(lin, a, c, N, B)
@@ -185,7 +196,7 @@ def test_analytic_jacobians_and_gradient_match_autograd(model, N, edges):
 def test_assembled_normal_equations_give_the_dense_gauss_newton_step(model, N, edges):
     B = 2
     X, Z, w, a, c = problem(B, N, edges, seed=N + 1)
-    lin = linearize(model, X, Z, w, a, c, 0.01, F64)
+    lin = linearize(model, X, Z, w, a, c)
     layout = BlockLayout(N, a, c)
     D, A, g, _ = normal_equations(lin, layout)
     step = layout.ungroup(solve_block_tridiagonal(D, A, -g))

@@ -55,6 +55,7 @@ __all__ = [
     "series",
     "so3_log",
     "solve_damped_block_tridiagonal",
+    "transpose",
 ]
 
 Array = npt.NDArray[np.float64]
@@ -258,19 +259,15 @@ def mul(a: Mat3, b: Mat3) -> Mat3:
 
 
 @jit
+def transpose(a: Mat3) -> Mat3:
+    """``a^T``."""
+    return (a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8])
+
+
+@jit
 def atb(a: Mat3, b: Mat3) -> Mat3:
     """``a^T b``."""
-    return (
-        a[0] * b[0] + a[3] * b[3] + a[6] * b[6],
-        a[0] * b[1] + a[3] * b[4] + a[6] * b[7],
-        a[0] * b[2] + a[3] * b[5] + a[6] * b[8],
-        a[1] * b[0] + a[4] * b[3] + a[7] * b[6],
-        a[1] * b[1] + a[4] * b[4] + a[7] * b[7],
-        a[1] * b[2] + a[4] * b[5] + a[7] * b[8],
-        a[2] * b[0] + a[5] * b[3] + a[8] * b[6],
-        a[2] * b[1] + a[5] * b[4] + a[8] * b[7],
-        a[2] * b[2] + a[5] * b[5] + a[8] * b[8],
-    )
+    return mul(transpose(a), b)
 
 
 @jit

@@ -24,7 +24,7 @@ and two per-residual weight vectors: ``curv`` (``H = J^T diag(curv) J``) and ``d
 becomes a safe IRLS-like step where the kernel is flat).
 
 Which function to use: :func:`evaluate` (cost) then :func:`linearize_at` (gradient and
-Jacobians at that estimate), or :func:`linearize` for both.
+Jacobians at that estimate).
 """
 
 from __future__ import annotations
@@ -62,7 +62,6 @@ __all__ = [
     "PaperParts",
     "Se3Parts",
     "evaluate",
-    "linearize",
     "linearize_at",
     "paper_residual",
     "se3_residual",
@@ -186,21 +185,6 @@ def evaluate(
     kernel, root = _charbonnier(r, smoothing)
     cost = (w * kernel).sum((0, 1))
     return Evaluation(cost, PaperParts(N, r, root, phi_c, phi_az, A_edges, C))
-
-
-def linearize(
-    model: str,
-    X: torch.Tensor,
-    Z: torch.Tensor,
-    w: torch.Tensor,
-    a_index: torch.Tensor,
-    c_index: torch.Tensor,
-    smoothing: float,
-    step_dtype: torch.dtype,
-) -> Linearization:
-    """Cost, gradient, weights and Jacobians at node poses ``X`` ``(7, N, B)``."""
-    ev = evaluate(model, X, Z, w, a_index, c_index, smoothing)
-    return linearize_at(ev, Z, w, smoothing, step_dtype)
 
 
 def linearize_at(
