@@ -19,9 +19,8 @@ from geoloc.geometry import (
     pose_to_matrix,
     relative_pose,
 )
-from geoloc.geometry.composition import _compose, _invert
 from geoloc.geometry.lie import retract, se3_exp
-from geoloc.geometry.posegraph import ConvergenceWarning
+from geoloc.geometry.posegraph import ConvergenceWarning, lm
 from tests.geometry.strategies import poses
 
 
@@ -42,13 +41,13 @@ def random_problem(
         return torch.randn(*shape, generator=g, dtype=torch.float64)
 
     gt = se3_exp(torch.cumsum(rand(B, N, 6) * step, dim=1))
-    prior = _compose(gt, se3_exp(rand(B, N, 6) * noise))
-    rel = _compose(_compose(_invert(gt[:, :-1]), gt[:, 1:]), se3_exp(rand(B, N - 1, 6) * noise))
+    prior = retract(gt, rand(B, N, 6) * noise)
+    rel = retract(consecutive_relative_poses(pp.SE3(gt)).tensor(), rand(B, N - 1, 6) * noise)
     extra = None
     if extra_edges is not None:
         i, j = extra_edges[:, 0], extra_edges[:, 1]
-        extra = _compose(_compose(_invert(gt[:, i]), gt[:, j]), se3_exp(rand(B, len(i), 6) * noise))
-        extra = pp.SE3(extra.to(dtype))
+        exact = relative_pose(pp.SE3(gt[:, i]), pp.SE3(gt[:, j])).tensor()
+        extra = pp.SE3(retract(exact, rand(B, len(i), 6) * noise).to(dtype))
     return pp.SE3(gt.to(dtype)), pp.SE3(prior.to(dtype)), pp.SE3(rel.to(dtype)), extra
 
 
@@ -126,10 +125,24 @@ def se3_graph(prior, rel, **kw) -> PoseGraph:
     )
 
 
+def record_step_dtypes(monkeypatch: pytest.MonkeyPatch) -> list[torch.dtype]:
+    """The dtype of every block system the torch backend's LM loop will solve."""
+    seen: list[torch.dtype] = []
+    solve = lm.solve_block_tridiagonal
+
+    def spy(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+        seen.append(D.dtype)
+        return solve(D, A, rhs)
+
+    monkeypatch.setattr(lm, "solve_block_tridiagonal", spy)
+    return seen
+
+
 @pytest.mark.parametrize("N", [2, 7, 40])
 @pytest.mark.parametrize("step_dtype", [None, torch.float32])
-def test_se3_chain_matches_gtsam(N, step_dtype):
+def test_se3_chain_matches_gtsam(N, step_dtype, monkeypatch):
     _, prior, rel, _ = random_problem(4, N, seed=N)
+    solved = record_step_dtypes(monkeypatch)
     X, result = se3_graph(prior, rel).optimize(step_dtype=step_dtype)
     expected, errors = solve_with_gtsam(
         prior, rel, alpha=ALPHA, prior_weights=W_PRIOR, edge_weights=W_EDGE
@@ -137,6 +150,12 @@ def test_se3_chain_matches_gtsam(N, step_dtype):
     assert result.converged.all()
     assert_same_poses(X, expected)
     np.testing.assert_allclose(result.cost.numpy(), errors, rtol=1e-6)
+    if step_dtype is None:
+        assert result.backend == "fused" and not solved
+    else:
+        # Float32 steps run on the torch backend; cost, gradient and poses stay float64.
+        assert result.backend == "torch" and set(solved) == {torch.float32}
+        assert X.dtype == torch.float64 and result.cost.dtype == torch.float64
 
 
 @pytest.mark.parametrize(

@@ -8,9 +8,8 @@ import pytest
 import torch
 
 from geoloc.geometry import PoseGraph, consecutive_relative_poses, pose_to_matrix
-from geoloc.geometry.composition import _compose
-from geoloc.geometry.lie import se3_exp
-from geoloc.geometry.posegraph import ConvergenceWarning, fused, lanes
+from geoloc.geometry.lie import retract
+from geoloc.geometry.posegraph import ConvergenceWarning, fused
 from tests.geometry.test_posegraph import (
     ALPHA,
     W_EDGE,
@@ -53,10 +52,9 @@ def test_se3_fused_matches_torch_and_gtsam(N):
 
 
 @pytest.mark.parametrize(("noise", "alpha"), [(0.05, ALPHA), (0.5, 10.0)])
-def test_se3_simd_chunks_match_torch_and_gtsam(noise, alpha):
-    # lanes.CH windows go through the SIMD kernel, the 3 left over through the scalar one;
-    # the noisy problem makes lanes reject steps and stop at different iterations.
-    B = lanes.CH + 3
+def test_se3_many_windows_match_torch_and_gtsam(noise, alpha):
+    # The noisy problem makes windows reject steps and stop at different iterations.
+    B = 131
     _, prior, rel, _ = random_problem(B, 5, noise=noise, seed=12)
     graph = PoseGraph(
         prior, rel, model="se3", alpha=alpha, prior_weights=W_PRIOR, edge_weights=W_EDGE
@@ -67,7 +65,7 @@ def test_se3_simd_chunks_match_torch_and_gtsam(noise, alpha):
     if noise > 0.1:
         assert len(set(rf.iterations.tolist())) > 1
     np.testing.assert_allclose(Xf.tensor().numpy(), Xt.tensor().numpy(), atol=1e-8, rtol=0)
-    some = [0, 1, B - 5, B - 1]  # both kernels
+    some = [0, 1, B - 5, B - 1]
     expected, errors = solve_with_gtsam(
         pp.SE3(prior.tensor()[some]),
         pp.SE3(rel.tensor()[some]),
@@ -106,8 +104,8 @@ def test_float32_fused_matches_torch(model):
 def test_long_chain_and_initial_estimate():
     _, prior, rel, _ = random_problem(1, 300, seed=4)
     graph = se3_graph(prior, rel)
-    kick = se3_exp(0.2 * torch.randn(1, 300, 6, generator=torch.Generator().manual_seed(0)))
-    start = pp.SE3(_compose(prior.tensor(), kick.double()))
+    kick = 0.2 * torch.randn(1, 300, 6, generator=torch.Generator().manual_seed(0))
+    start = pp.SE3(retract(prior.tensor(), kick.double()))
     (Xt, rt), (Xf, rf) = both(graph, initial=start)
     assert rf.converged.all()
     assert_same_record(rt, rf, cost_rtol=1e-10)
@@ -188,6 +186,17 @@ def test_backend_argument_is_checked():
     needs_grad = se3_graph(pp.SE3(prior.tensor().clone().requires_grad_()), rel)
     with pytest.raises(ValueError, match=r"gradient is needed \(prior requires grad\)"):
         needs_grad.optimize(backend="fused")
+
+
+def test_float32_steps_run_on_torch_and_fused_refuses_them():
+    _, prior, rel, _ = random_problem(2, 7, seed=10)
+    graph = se3_graph(prior, rel)
+    assert "float32 steps" in graph.fused_unavailable(step_dtype=torch.float32)
+    assert graph.fused_unavailable(step_dtype=torch.float64) is None
+    assert graph.optimize(step_dtype=torch.float64)[1].backend == "fused"
+    assert graph.optimize(step_dtype=torch.float32)[1].backend == "torch"
+    with pytest.raises(ValueError, match=r"'fused' does not apply here: step_dtype=torch.float32"):
+        graph.optimize(step_dtype=torch.float32, backend="fused")
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")

@@ -37,7 +37,7 @@ import pypose as pp
 import torch
 
 from geoloc.geometry._validate import check_finite, pose_data
-from geoloc.geometry.posegraph import soa
+from geoloc.geometry.lie import se3_inverse
 from geoloc.geometry.posegraph.blocksolve import BlockLayout
 from geoloc.geometry.posegraph.lm import (
     CONVERGED,
@@ -85,7 +85,7 @@ class PoseGraphResult:
         return bool(self.converged.all())
 
 
-def _weight_pair(value, name: str, strict: bool) -> tuple[float, float]:
+def _weight_pair(value: tuple[float, float], name: str, strict: bool) -> tuple[float, float]:
     try:
         wt, wr = (float(v) for v in value)
     except (TypeError, ValueError):
@@ -122,7 +122,7 @@ def _poses(P: pp.LieTensor, name: str, batch_shape: tuple[int, ...] | None) -> t
     return torch.cat([x[..., :3], x[..., 3:] / norm[..., None]], dim=-1)
 
 
-def _soa(x: torch.Tensor) -> torch.Tensor:
+def _components_first(x: torch.Tensor) -> torch.Tensor:
     """Batch-first ``(B, K, 7)`` to the solver's component-first ``(7, K, B)``."""
     return x.permute(2, 1, 0).contiguous()
 
@@ -143,6 +143,25 @@ class PoseGraph:
             residual (metres for translation, log-quaternion radians for rotation).
 
     Device and dtype follow ``prior``; ``relative`` must match them.
+
+    Examples:
+        >>> import pypose as pp
+        >>> import torch
+        >>> from geoloc.geometry import PoseGraph, consecutive_relative_poses, pose_errors
+        >>> from geoloc.geometry.lie import retract, se3_exp
+        >>> g = torch.Generator().manual_seed(0)
+        >>> steps = 0.3 * torch.randn(2, 7, 6, generator=g, dtype=torch.float64)
+        >>> truth = pp.SE3(se3_exp(steps.cumsum(dim=1)))  # 2 windows of 7 poses
+        >>> noise = 0.05 * torch.randn(2, 7, 6, generator=g, dtype=torch.float64)
+        >>> prior = pp.SE3(retract(truth.tensor(), noise))  # noisy global poses
+        >>> relative = consecutive_relative_poses(truth)  # exact VO edges
+        >>> graph = PoseGraph(prior, relative, alpha=4.0, model="se3")
+        >>> poses, result = graph.optimize()
+        >>> poses.lshape, result.status
+        (torch.Size([2, 7]), ['converged', 'converged'])
+        >>> before, after = pose_errors(prior, truth)[0], pose_errors(poses, truth)[0]
+        >>> round(float(before.mean()), 3), round(float(after.mean()), 3)  # metres
+        (0.091, 0.042)
     """
 
     def __init__(
@@ -209,11 +228,11 @@ class PoseGraph:
     # The torch backend's layouts, built on its first use (the fused backend needs none).
     @functools.cached_property
     def _Z(self) -> torch.Tensor:
-        return _soa(self._Z_batch)
+        return _components_first(self._Z_batch)
 
     @functools.cached_property
     def _Z_inv(self) -> torch.Tensor | None:
-        return soa.invert(self._Z) if self.model == "se3" else None
+        return se3_inverse(self._Z, 0) if self.model == "se3" else None
 
     @functools.cached_property
     def _layout(self) -> BlockLayout:
@@ -248,8 +267,22 @@ class PoseGraph:
         )
 
     def cost(self, poses: pp.LieTensor) -> torch.Tensor:
-        """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``)."""
-        X = _soa(_poses(poses, "poses", (self.num_windows, self.num_nodes)))
+        """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``).
+
+        Examples:
+            >>> import pypose as pp
+            >>> import torch
+            >>> from geoloc.geometry import PoseGraph
+            >>> prior = pp.identity_SE3(3, 5, dtype=torch.float64)  # 3 windows of 5 poses
+            >>> relative = pp.identity_SE3(3, 4, dtype=torch.float64)
+            >>> graph = PoseGraph(prior, relative, model="se3", prior_weights=(4.0, 1.0))
+            >>> graph.cost(prior).tolist()  # every factor is satisfied
+            [0.0, 0.0, 0.0]
+            >>> shifted = pp.SE3(prior.tensor() + torch.tensor([0.1, 0, 0, 0, 0, 0, 0]))
+            >>> [round(c, 6) for c in graph.cost(shifted).tolist()]  # 0.5 * 4 * 0.1^2 * 5 priors
+            [0.1, 0.1, 0.1]
+        """
+        X = _components_first(_poses(poses, "poses", (self.num_windows, self.num_nodes)))
         return self._evaluate(X).cost
 
     def optimize(
@@ -274,13 +307,15 @@ class PoseGraph:
                 radians) to be at most this; default: no step requirement. Set it (e.g.
                 ``1e-12``) when the poses themselves must be accurate to near machine
                 precision, not just the cost (finite differences, gradient checks).
-            step_dtype: dtype of the Jacobians and of the linear solve for each step (default:
-                the problem's). ``torch.float32`` on a float64 problem is about twice as fast
-                and reaches the same optimum: cost, gradient and poses stay in float64, and
-                only the step direction is rounded. Leave the default when differentiating
-                the result (the unrolled derivatives would be float32-accurate) or when
-                weights span more than about 1e6 (float32 Cholesky may fail). Torch
-                backend only: the fused kernel always computes in float64.
+            step_dtype: dtype of the Jacobians and of the linear solve for each step
+                (default: the problem's on the torch backend, float64 on the fused one).
+                ``torch.float32`` on a float64 problem makes the torch backend 1.2 to 1.5
+                times faster and reaches the same optimum: cost, gradient and poses stay in
+                float64, and only the step direction is rounded. Leave the default when
+                differentiating the result (the unrolled derivatives would be
+                float32-accurate) or when weights span more than about 1e6 (float32 Cholesky
+                may fail). The fused kernel computes every step in float64, so
+                ``torch.float32`` runs the torch backend (see :meth:`fused_unavailable`).
             warn: emit a :class:`ConvergenceWarning` when some window did not converge.
             backend: ``"torch"``, ``"fused"`` or ``"auto"`` (default): ``"fused"`` when it
                 applies (see :meth:`fused_unavailable`), else ``"torch"``. Asking for
@@ -290,6 +325,30 @@ class PoseGraph:
             The optimized poses SE3 ``(B, N)`` and a :class:`PoseGraphResult`. Gradients flow
             to ``prior``, ``relative`` and ``extra_relative`` through the unrolled iterations
             (torch backend; the fused one runs only when no gradient is needed).
+
+        Examples:
+            >>> import pypose as pp
+            >>> import torch
+            >>> from geoloc.geometry import PoseGraph
+            >>> from geoloc.geometry.lie import se3_exp
+            >>> g = torch.Generator().manual_seed(1)
+            >>> prior = pp.SE3(se3_exp(0.1 * torch.randn(4, 7, 6, generator=g).double()))
+            >>> relative = pp.SE3(se3_exp(0.1 * torch.randn(4, 6, 6, generator=g).double()))
+            >>> graph = PoseGraph(prior, relative, model="se3")
+            >>> poses, result = graph.optimize()  # CPU, no gradient: the compiled kernel
+            >>> result.backend, result.all_converged, tuple(result.cost.shape)
+            ('fused', True, (4,))
+            >>> bool((result.cost_history[-1] < result.cost_history[0]).all())
+            True
+            >>> graph.optimize(step_dtype=torch.float32)[1].backend  # float32 steps
+            'torch'
+            >>> leaf = prior.tensor().clone().requires_grad_()  # a gradient is needed
+            >>> poses, result = PoseGraph(pp.SE3(leaf), relative, model="se3").optimize()
+            >>> result.backend
+            'torch'
+            >>> poses.tensor()[..., :3].sum().backward()  # d(optimized positions) / d(prior)
+            >>> tuple(leaf.grad.shape), bool(torch.isfinite(leaf.grad).all())
+            ((4, 7, 7), True)
         """
         if backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
@@ -305,29 +364,26 @@ class PoseGraph:
         if not (tol >= 0 and tol < float("inf")):
             raise ValueError(f"tol: must be finite and >= 0, got {tol}")
         if initial is None:
-            X0 = _soa(self._prior)
+            X0 = _components_first(self._prior)
         else:
-            X0 = _soa(_poses(initial, "initial", (self.num_windows, self.num_nodes)))
+            X0 = _components_first(_poses(initial, "initial", (self.num_windows, self.num_nodes)))
         step_tol = float("inf") if step_tol is None else float(step_tol)
         if not step_tol >= 0:
             raise ValueError(f"step_tol: must be >= 0, got {step_tol}")
-        if step_dtype is None:
-            step_dtype = X0.dtype
-        if step_dtype not in (torch.float32, torch.float64):
+        if step_dtype not in (None, torch.float32, torch.float64):
             raise ValueError(
                 f"step_dtype: expected torch.float32, torch.float64 or None, got {step_dtype!r}"
             )
-        why_not = self.fused_unavailable(initial)
+        why_not = self.fused_unavailable(initial, step_dtype)
         if backend == "fused" and why_not is not None:
             raise ValueError(f"backend: 'fused' does not apply here: {why_not}")
         if backend != "torch" and why_not is None:
             poses, result = self._optimize_fused(X0, max_iterations, tol, step_tol)
         else:
+            steps = X0.dtype if step_dtype is None else step_dtype
             state = levenberg_marquardt(
                 self._evaluate,
-                lambda ev: linearize_at(
-                    self.model, ev, self._Z, self._w, self.smoothing, step_dtype
-                ),
+                lambda ev: linearize_at(ev, self._Z, self._w, self.smoothing, steps),
                 X0,
                 self._layout,
                 max_iterations,
@@ -349,16 +405,24 @@ class PoseGraph:
             )
         return poses, result
 
-    def fused_unavailable(self, initial: pp.LieTensor | None = None) -> str | None:
+    def fused_unavailable(
+        self, initial: pp.LieTensor | None = None, step_dtype: torch.dtype | None = None
+    ) -> str | None:
         """Why the ``"fused"`` backend cannot run this graph, or ``None`` if it can.
 
         It needs: CPU tensors, no gradient (grad mode off, or neither the inputs nor
-        ``initial`` require grad), and no extra edges (a plain chain per window).
+        ``initial`` require grad), no extra edges (a plain chain per window), and float64
+        steps (``step_dtype`` ``None`` or ``torch.float64``).
         """
         if self._prior.device.type != "cpu":
             return f"the inputs are on {self._prior.device}; the fused kernel runs on CPU"
         if not self._plain_chain:
             return "the graph has extra edges; the fused kernel solves plain chains"
+        if step_dtype == torch.float32:
+            return (
+                "step_dtype=torch.float32 asks for float32 steps; the fused kernel takes "
+                "float64 steps"
+            )
         if torch.is_grad_enabled():
             needs = list(self._grad_inputs)
             if initial is not None and initial.requires_grad:
@@ -370,7 +434,9 @@ class PoseGraph:
                 )
         return None
 
-    def _optimize_fused(self, X0, max_iterations, tol, step_tol):
+    def _optimize_fused(
+        self, X0: torch.Tensor, max_iterations: int, tol: float, step_tol: float
+    ) -> tuple[pp.LieTensor, PoseGraphResult]:
         from geoloc.geometry.posegraph import fused  # numba: loaded on first use
 
         N = self.num_nodes
@@ -390,6 +456,12 @@ class PoseGraph:
         return pp.SE3(poses), self._result(iterations, cost, status, history, "fused")
 
     @staticmethod
-    def _result(iterations, cost, status, history, backend: str) -> PoseGraphResult:
+    def _result(
+        iterations: torch.Tensor,
+        cost: torch.Tensor,
+        status: torch.Tensor,
+        history: torch.Tensor,
+        backend: str,
+    ) -> PoseGraphResult:
         names = [STATUS_NAMES[int(s)] for s in status.tolist()]
         return PoseGraphResult(iterations, cost, status == CONVERGED, names, history, backend)

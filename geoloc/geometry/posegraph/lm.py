@@ -1,7 +1,7 @@
 """Batched Levenberg-Marquardt on SE(3)^N with the retraction ``X <- X Exp(delta)``.
 
-All ``B`` windows advance in the same tensor operations (layout ``(7, N, B)``, see
-:mod:`.soa`); each keeps its own damping ``lambda``, accepts a step only when its cost
+All ``B`` windows advance in the same tensor operations (component-first layout
+``(7, N, B)``, see :mod:`.residuals`); each keeps its own damping ``lambda``, accepts a step only when its cost
 decreases, and stops on its own. Damping is Marquardt's, ``(H + lambda diag(M)) delta = -g``
 with ``M = J^T diag(damp) J`` (``= H`` for the ``"se3"`` model); ``lambda`` follows
 Nielsen's rule: after an accepted step it is multiplied by ``max(1/3, 1 - (2 rho - 1)^3)``,
@@ -25,16 +25,29 @@ converges to the implicit-function derivative of the optimum.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import torch
 
-from geoloc.geometry.posegraph import soa
-from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal
+from geoloc.geometry.lie import mm, mt, retract
+from geoloc.geometry.posegraph.blocksolve import (
+    BlockLayout,
+    Blocks,
+    FullBlocks,
+    solve_block_tridiagonal,
+)
 from geoloc.geometry.posegraph.residuals import Evaluation, Jacobian, Linearization
 
-__all__ = ["LAMBDA_MAX", "LMState", "cost_resolution", "levenberg_marquardt"]
+__all__ = [
+    "LAMBDA_MAX",
+    "LMState",
+    "cost_resolution",
+    "levenberg_marquardt",
+    "normal_equations",
+]
 
 LAMBDA_INIT = 1e-4
 LAMBDA_MIN = 1e-12
@@ -61,34 +74,39 @@ class LMState:
 
 def cost_resolution(dtype: torch.dtype, terms: int) -> float:
     """Relative resolution of a cost summed from ``terms`` terms: about ``sqrt(terms)`` roundings."""
-    return 64 * torch.finfo(dtype).eps * max(1.0, terms**0.5)
+    return 64 * torch.finfo(dtype).eps * max(1.0, math.sqrt(terms))
 
 
 def _slice(J: Jacobian, start: int) -> Jacobian:
-    return Jacobian(*(None if m is None else m[:, :, start:] for m in J))
+    L = None if J.L is None else J.L[:, :, start:]
+    return Jacobian(J.K1[:, :, start:], L, J.K2[:, :, start:])
 
 
-def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: bool) -> tuple:
+@overload
+def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: Literal[True]) -> Blocks: ...
+@overload
+def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: Literal[False]) -> FullBlocks: ...
+def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: bool) -> Blocks:
     """The 3x3 blocks ``(TL, TR, BL, BR)`` of ``Ja^T diag(w) Jb``, each ``(3, 3, F, B)``.
 
     ``BL`` is ``None`` when ``symmetric`` (``Ja is Jb``): it is then ``TR^T``.
     """
     w1, w2 = w[:3, None], w[3:, None]
     wk1 = w1 * Jb.K1
-    k1t = soa.mt(Ja.K1)
-    top_left = soa.mm(k1t, wk1)
-    bottom_right = soa.mm(soa.mt(Ja.K2), w2 * Jb.K2)
+    k1t = mt(Ja.K1)
+    top_left = mm(k1t, wk1)
+    bottom_right = mm(mt(Ja.K2), w2 * Jb.K2)
     if Jb.L is not None:
         wl = w1 * Jb.L
-        top_right = soa.mm(k1t, wl)
+        top_right = mm(k1t, wl)
         if Ja.L is not None:
-            bottom_right = bottom_right + soa.mm(soa.mt(Ja.L), wl)
+            bottom_right = bottom_right + mm(mt(Ja.L), wl)
     else:
         top_right = torch.zeros_like(top_left)
     if symmetric:
         bottom_left = None
     elif Ja.L is not None:
-        bottom_left = soa.mm(soa.mt(Ja.L), wk1)
+        bottom_left = mm(mt(Ja.L), wk1)
     else:
         bottom_left = torch.zeros_like(top_left)
     return top_left, top_right, bottom_left, bottom_right
@@ -104,7 +122,9 @@ def _diag_jtwj(J: Jacobian, w: torch.Tensor) -> torch.Tensor:
     return torch.cat([top, bottom])
 
 
-def _normal_equations(lin: Linearization, layout: BlockLayout):
+def normal_equations(
+    lin: Linearization, layout: BlockLayout
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """``D, A`` ``(s, s, n, B)``, gradient and damping diagonal ``(s, n, B)``."""
     N = layout.num_nodes
     jc, ja = lin.jac_c, lin.jac_a
@@ -147,7 +167,7 @@ def levenberg_marquardt(
     terms = lin.grad_c.shape[0] * (lin.grad_c.shape[1] + lin.grad_a.shape[1])
     resolution = cost_resolution(dtype, terms)
     cost = lin.cost
-    D, A, g, damp = _normal_equations(lin, layout)
+    D, A, g, damp = normal_equations(lin, layout)
     lam = torch.full((B,), LAMBDA_INIT, dtype=dtype, device=device)
     nu = torch.full((B,), 2.0, dtype=dtype, device=device)
     status = torch.where(cost == 0, CONVERGED, RUNNING).to(torch.int64)
@@ -168,7 +188,7 @@ def levenberg_marquardt(
         dmd = (damp * step * step).sum((0, 1)).to(dtype)
         predicted = 0.5 * (lam * dmd - gd)
         delta = layout.ungroup(step).to(dtype)
-        X_new = soa.compose(X, soa.se3_exp(delta))
+        X_new = retract(X, delta, 0)
         ev_new = evaluate(X_new)
         cost_new = ev_new.cost
         change = cost - cost_new
@@ -191,7 +211,7 @@ def levenberg_marquardt(
         if not bool(accept.any()):
             D_new = None  # every window keeps its current linearization
         else:
-            D_new, A_new, g_new, damp_new = _normal_equations(linearize(ev_new), layout)
+            D_new, A_new, g_new, damp_new = normal_equations(linearize(ev_new), layout)
         if D_new is None:
             pass
         elif bool(accept.all()):
