@@ -13,7 +13,8 @@ import pypose as pp
 import torch
 
 from geoloc.geometry._validate import check_last_dims, pose_data
-from geoloc.geometry.quaternion import quaternion_conjugate, quaternion_multiply, quaternion_rotate
+from geoloc.geometry.lie import se3_compose, se3_inverse
+from geoloc.geometry.quaternion import quaternion_rotate
 
 __all__ = [
     "affine_translation",
@@ -23,16 +24,6 @@ __all__ = [
     "relative_pose",
     "transform_points",
 ]
-
-
-def _compose(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    t = a[..., :3] + quaternion_rotate(a[..., 3:], b[..., :3])
-    return torch.cat([t, quaternion_multiply(a[..., 3:], b[..., 3:])], dim=-1)
-
-
-def _invert(a: torch.Tensor) -> torch.Tensor:
-    qi = quaternion_conjugate(a[..., 3:])
-    return torch.cat([-quaternion_rotate(qi, a[..., :3]), qi], dim=-1)
 
 
 def compose(Pa: pp.LieTensor, Pb: pp.LieTensor) -> pp.LieTensor:
@@ -46,7 +37,7 @@ def compose(Pa: pp.LieTensor, Pb: pp.LieTensor) -> pp.LieTensor:
         >>> compose(turn, step).translation().round(decimals=6)  # the step, turned
         tensor([0., 1., 0.])
     """
-    return pp.SE3(_compose(pose_data(Pa, "Pa"), pose_data(Pb, "Pb")))
+    return pp.SE3(se3_compose(pose_data(Pa, "Pa"), pose_data(Pb, "Pb")))
 
 
 def invert(P: pp.LieTensor) -> pp.LieTensor:
@@ -60,7 +51,7 @@ def invert(P: pp.LieTensor) -> pp.LieTensor:
         >>> bool(t_err < 1e-6 and r_err < 1e-3)
         True
     """
-    return pp.SE3(_invert(pose_data(P, "P")))
+    return pp.SE3(se3_inverse(pose_data(P, "P")))
 
 
 def relative_pose(Pa: pp.LieTensor, Pb: pp.LieTensor) -> pp.LieTensor:
@@ -74,7 +65,7 @@ def relative_pose(Pa: pp.LieTensor, Pb: pp.LieTensor) -> pp.LieTensor:
         >>> relative_pose(Pa, Pb).translation().round(decimals=6)  # 2 m along camera a's x
         tensor([2., 0., 0.])
     """
-    return pp.SE3(_compose(_invert(pose_data(Pa, "Pa")), pose_data(Pb, "Pb")))
+    return pp.SE3(se3_compose(se3_inverse(pose_data(Pa, "Pa")), pose_data(Pb, "Pb")))
 
 
 def consecutive_relative_poses(P: pp.LieTensor) -> pp.LieTensor:
@@ -91,7 +82,7 @@ def consecutive_relative_poses(P: pp.LieTensor) -> pp.LieTensor:
         raise ValueError(
             f"P: need a sequence of at least 2 poses, got batch shape {tuple(x.shape[:-1])}"
         )
-    return pp.SE3(_compose(_invert(x[..., :-1, :]), x[..., 1:, :]))
+    return pp.SE3(se3_compose(se3_inverse(x[..., :-1, :]), x[..., 1:, :]))
 
 
 def transform_points(P: pp.LieTensor, points: torch.Tensor) -> torch.Tensor:

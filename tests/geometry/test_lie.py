@@ -11,12 +11,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from geoloc.geometry import pose_to_matrix
-from geoloc.geometry.composition import _compose, _invert
 from geoloc.geometry.lie import (
     hat,
     retract,
     se3_adjoint,
+    se3_compose,
     se3_exp,
+    se3_inverse,
     se3_log,
     se3_right_jacobian_inverse,
     so3_right_jacobian_inverse,
@@ -74,7 +75,7 @@ def test_right_jacobian_inverse_matches_autograd(angle):
     T = se3_exp(xi)
 
     def log_of_perturbed(d):
-        return se3_log(_compose(T, se3_exp(d)))
+        return se3_log(se3_compose(T, se3_exp(d)))
 
     J = torch.autograd.functional.jacobian(log_of_perturbed, torch.zeros(6, dtype=F64))
     np.testing.assert_allclose(se3_right_jacobian_inverse(xi).numpy(), J.numpy(), atol=1e-10)
@@ -95,7 +96,7 @@ def test_so3_right_jacobian_inverse_is_the_rotation_block(angle):
 def test_adjoint_moves_perturbations_across(T, seed):
     Tt = T.tensor()
     d = tangent(0.3, seed) * 0.2
-    lhs = _compose(_compose(Tt, se3_exp(d)), _invert(Tt))
+    lhs = se3_compose(se3_compose(Tt, se3_exp(d)), se3_inverse(Tt))
     rhs = se3_exp(se3_adjoint(Tt) @ d)
     np.testing.assert_allclose(
         pose_to_matrix(pp.SE3(lhs)).numpy(), pose_to_matrix(pp.SE3(rhs)).numpy(), atol=1e-9
@@ -121,7 +122,9 @@ def test_gradcheck_exp_log():
 def test_retract_is_right_multiplication():
     T = se3_exp(tangent(1.0, 6))
     d = tangent(0.2, 7) * 0.1
-    np.testing.assert_allclose(retract(T, d).numpy(), _compose(T, se3_exp(d)).numpy(), atol=1e-15)
+    np.testing.assert_allclose(
+        retract(T, d).numpy(), se3_compose(T, se3_exp(d)).numpy(), atol=1e-15
+    )
 
 
 def test_hat_and_tangent_reordering():
