@@ -3,7 +3,7 @@
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test lint format venv
+.PHONY: demo test lint typecheck format venv
 
 venv:
 	@bash scripts/ensure-venv.sh
@@ -15,7 +15,10 @@ lint: venv
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
-test: lint
+typecheck: venv
+	$(VENV)/bin/mypy
+
+test: lint typecheck
 	$(PY) -m pytest -n 2 -q
 
 format: venv

@@ -91,6 +91,7 @@ def find_checkpoint(run: str | os.PathLike | None, checkpoint: str | os.PathLike
         raise ValueError("give a run folder (--run) or a checkpoint file (--checkpoint), not both")
     if checkpoint is not None:
         return Path(checkpoint)
+    assert run is not None  # exactly one of the two is given
     run = Path(run)
     if not run.is_dir():
         raise FileNotFoundError(f"--run {run}: no such run folder")
@@ -105,15 +106,14 @@ def _learnt_weights(loss_state: dict[str, torch.Tensor], name: str) -> tuple[flo
     return (math.exp(-float(beta)), math.exp(-float(gamma)))
 
 
-def _pgo_weights(cfg: Config, loss_state: dict[str, Any]) -> tuple[tuple, tuple]:
-    prior = cfg.pgo.prior_weights
-    edge = cfg.pgo.edge_weights
-    if prior is None:
-        prior = _learnt_weights(loss_state, "global_distance")
-    if edge is None:
-        name = "joint_distance" if "joint_distance.beta" in loss_state else "vo_distance"
-        edge = _learnt_weights(loss_state, name)
-    return tuple(float(v) for v in prior), tuple(float(v) for v in edge)
+def _pgo_weights(
+    cfg: Config, loss_state: dict[str, Any]
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The configured prior and edge weights, else the ones the loss learnt."""
+    name = "joint_distance" if "joint_distance.beta" in loss_state else "vo_distance"
+    prior = cfg.pgo.prior_weights or _learnt_weights(loss_state, "global_distance")
+    edge = cfg.pgo.edge_weights or _learnt_weights(loss_state, name)
+    return (float(prior[0]), float(prior[1])), (float(edge[0]), float(edge[1]))
 
 
 def _summaries(
@@ -275,23 +275,25 @@ def evaluate(
         "test_sequences": [s.name for s in test],
     }
 
-    for name, p in preds.items():
-        write_tum(out / "predictions" / f"{name}.txt", p.stamps, p.poses, stamp_unit=p.stamp_unit)
+    for name, seq in preds.items():
+        write_tum(
+            out / "predictions" / f"{name}.txt", seq.stamps, seq.poses, stamp_unit=seq.stamp_unit
+        )
         write_tum(
             out / "ground_truth" / f"{name}.txt",
-            p.stamps,
-            p.ground_truth,
-            stamp_unit=p.stamp_unit,
+            seq.stamps,
+            seq.ground_truth,
+            stamp_unit=seq.stamp_unit,
         )
-    result = Evaluation(metrics, preds, errors)
+    evaluation = Evaluation(metrics, preds, errors)
     figures = _save_attention(model, ds, cfg, out, dev) if attention else []
     write_json(out / "metrics.json", metrics)
     write_evaluation_report(
         out,
         metrics,
-        result.sequence_errors(),
+        evaluation.sequence_errors(),
         without_pgo=_sequence_errors(raw_preds, raw_errors) if use_pgo else None,
         figures=figures,
         plots=plots,
     )
-    return result
+    return evaluation

@@ -16,6 +16,7 @@ sequence), :func:`split_train_val`, :func:`build_datasets` (train / val), :func:
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,7 +56,7 @@ class RunData:
     stats: ImageStatistics | None
 
 
-def open_run_scene(dataset: str, root: str | Path, scene: str, cfg: Config) -> Scene:
+def open_run_scene(dataset: str, root: str | os.PathLike[str], scene: str, cfg: Config) -> Scene:
     """``open_scene`` and read every split now, so that bad data fails before any training."""
     root = Path(root)
     if not root.exists():

@@ -22,6 +22,7 @@ from torch.utils.data import DataLoader
 
 from geoloc.data import ClipDataset
 from geoloc.geometry import PoseGraph, PoseGraphResult
+from geoloc.io import StampUnit
 
 __all__ = [
     "ClipPredictions",
@@ -49,7 +50,7 @@ class SequencePrediction:
     poses: pp.LieTensor
     ground_truth: pp.LieTensor
     stamps: torch.Tensor
-    stamp_unit: str
+    stamp_unit: StampUnit
 
 
 @torch.no_grad()
