@@ -205,7 +205,15 @@ def so3_coefficients(phi: torch.Tensor, dim: int = -1) -> So3Coefficients:
 
 
 def se3_exp(xi: torch.Tensor, dim: int = -1) -> torch.Tensor:
-    """Tangent ``[rho, phi]`` ``(..., 6)`` to pose storage ``(..., 7)``."""
+    """Tangent ``[rho, phi]`` ``(..., 6)`` to pose storage ``(..., 7)``.
+
+    Examples:
+        >>> import math, torch
+        >>> from geoloc.geometry.lie import se3_exp
+        >>> xi = torch.tensor([1.0, 0, 0, 0, 0, math.pi / 2], dtype=torch.float64)
+        >>> [round(v, 4) for v in se3_exp(xi).tolist()]  # a quarter turn about z along an arc
+        [0.6366, 0.6366, 0.0, 0.0, 0.0, 0.7071, 0.7071]
+    """
     if dim != 0:
         return _back(se3_exp(_first(xi, dim), 0), dim)
     rho, phi = xi[:3], xi[3:]
@@ -232,7 +240,15 @@ def se3_log_tq(
 
 
 def se3_log(T: torch.Tensor, dim: int = -1) -> torch.Tensor:
-    """Pose storage ``(..., 7)`` to tangent ``[rho, phi]`` ``(..., 6)``, ``|phi| <= pi``."""
+    """Pose storage ``(..., 7)`` to tangent ``[rho, phi]`` ``(..., 6)``, ``|phi| <= pi``.
+
+    Examples:
+        >>> import torch
+        >>> from geoloc.geometry.lie import se3_exp, se3_log
+        >>> xi = torch.tensor([0.3, -0.2, 0.1, 0.4, 0.5, -0.6], dtype=torch.float64)
+        >>> bool(torch.allclose(se3_log(se3_exp(xi)), xi, atol=1e-12))
+        True
+    """
     rho, phi = se3_log_tq(T.narrow(dim, 0, 3), T.narrow(dim, 3, 4), dim)
     return torch.cat([rho, phi], dim)
 
@@ -251,7 +267,15 @@ def se3_inverse(a: torch.Tensor, dim: int = -1) -> torch.Tensor:
 
 
 def retract(T: torch.Tensor, delta: torch.Tensor, dim: int = -1) -> torch.Tensor:
-    """``T Exp(delta)``: the right retraction used by PoseGraph (and GTSAM's ``Pose3::retract``)."""
+    """``T Exp(delta)``: the right retraction used by PoseGraph (and GTSAM's ``Pose3::retract``).
+
+    Examples:
+        >>> import torch
+        >>> from geoloc.geometry.lie import retract
+        >>> T = torch.tensor([1.0, 2, 3, 0, 0, 0, 1], dtype=torch.float64)
+        >>> retract(T, torch.tensor([0.5, 0, 0, 0, 0, 0], dtype=torch.float64)).tolist()
+        [1.5, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0]
+    """
     return se3_compose(T, se3_exp(delta, dim), dim)
 
 
