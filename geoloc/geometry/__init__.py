@@ -21,6 +21,9 @@ Which function to use:
 - read a 4x4 pose file, write one: :func:`matrix_to_pose`, :func:`pose_to_matrix`
 - TUM / Cambridge lines: :func:`pose_from_translation_quaternion`, :func:`pose_to_translation_quaternion`
 - a rotation matrix and a translation (INS, NVM): :func:`pose_from_rotation_translation`
+- world-to-camera ``(q_wxyz, t)`` (COLMAP, hloc): :func:`pose_from_world_to_camera`,
+  :func:`pose_to_world_to_camera`; an OpenGL camera (nerfstudio, ARKit): :func:`opengl_to_opencv`;
+  a gravity-aligned world: :func:`gravity_alignment`, :func:`mean_camera_up`
 - RobotCar roll/pitch/yaw (``Rz Ry Rx``): :func:`pose_from_xyz_rpy`, :func:`euler_to_matrix`
 - poses at query times (linear translation, slerp rotation): :func:`interpolate_poses`
 - network output to pose and back: :func:`logq_to_pose`, :func:`pose_to_logq`
@@ -55,6 +58,14 @@ from geoloc.geometry.conversions import (
 from geoloc.geometry.distance import PoseDistance
 from geoloc.geometry.errors import error_summary, pose_errors, rotation_angle_deg
 from geoloc.geometry.euler import euler_to_matrix, pose_from_xyz_rpy
+from geoloc.geometry.frames import (
+    UNIT_QUATERNION_ATOL,
+    gravity_alignment,
+    mean_camera_up,
+    opengl_to_opencv,
+    pose_from_world_to_camera,
+    pose_to_world_to_camera,
+)
 from geoloc.geometry.interpolation import interpolate_poses
 from geoloc.geometry.logq import logq_to_pose, pose_to_logq
 from geoloc.geometry.posegraph import ConvergenceWarning, PoseGraph, PoseGraphResult
@@ -62,6 +73,7 @@ from geoloc.geometry.posegraph import ConvergenceWarning, PoseGraph, PoseGraphRe
 __all__ = [
     "ORTHONORMALIZE_MAX",
     "ORTHONORMAL_ATOL",
+    "UNIT_QUATERNION_ATOL",
     "ConvergenceWarning",
     "PoseDistance",
     "PoseGraph",
@@ -71,18 +83,23 @@ __all__ = [
     "consecutive_relative_poses",
     "error_summary",
     "euler_to_matrix",
+    "gravity_alignment",
     "identity_pose",
     "interpolate_poses",
     "invert",
     "logq_to_pose",
     "matrix_to_pose",
+    "mean_camera_up",
+    "opengl_to_opencv",
     "pose_errors",
     "pose_from_rotation_translation",
     "pose_from_translation_quaternion",
+    "pose_from_world_to_camera",
     "pose_from_xyz_rpy",
     "pose_to_logq",
     "pose_to_matrix",
     "pose_to_translation_quaternion",
+    "pose_to_world_to_camera",
     "relative_pose",
     "rotation_angle_deg",
     "transform_points",

@@ -72,7 +72,12 @@ def error_summary(
 ) -> dict[str, object]:
     """Median and mean of both errors plus recall at ``(metres, degrees)`` thresholds.
 
-    Recall names are like ``"5cm_5deg"`` or ``"5m_10deg"``.
+    Recall names are like ``"5cm_5deg"`` or ``"5m_10deg"``. ``median_max_cm_deg`` and
+    ``mean_max_cm_deg`` summarize the per-frame ``max(100 t, r)``, the larger of the
+    translation error in centimetres and the rotation error in degrees (recent 7-Scenes
+    evaluations; the fraction of frames with it at most 5 is the 5 cm / 5 deg recall).
+    A frame that has no estimate counts with infinite errors: it fails every threshold and
+    makes the means infinite, and the medians when it is among the middle values.
 
     Examples:
         >>> import torch
@@ -92,14 +97,20 @@ def error_summary(
 
     def median(x: torch.Tensor) -> float:
         # The true median (mean of the two middle values for even counts), as numpy and evo report.
-        return float(torch.quantile(x, 0.5))
+        if bool(torch.isfinite(x).all()):
+            return float(torch.quantile(x, 0.5))
+        middle = x.sort().values[(x.numel() - 1) // 2 : x.numel() // 2 + 1]
+        return float(middle.mean())  # quantile's interpolation would give inf - inf = nan
 
+    max_cm_deg = torch.maximum(100 * t, r)
     return {
         "frames": int(t.numel()),
         "median_translation_m": median(t),
         "median_rotation_deg": median(r),
         "mean_translation_m": float(t.mean()),
         "mean_rotation_deg": float(r.mean()),
+        "median_max_cm_deg": median(max_cm_deg),
+        "mean_max_cm_deg": float(max_cm_deg.mean()),
         "recall": {
             label(m, d): float(((t <= m) & (r <= d)).double().mean()) for m, d in thresholds
         },

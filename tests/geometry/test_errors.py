@@ -80,3 +80,25 @@ def test_summary_medians_means_and_recall():
     assert s["recall"]["25cm_2deg"] == pytest.approx(0.5)
     with pytest.raises(ValueError, match="no frames"):
         error_summary(torch.zeros(0), torch.zeros(0))
+
+
+def test_summary_max_of_cm_and_deg() -> None:
+    t = torch.tensor([0.01, 0.08, 0.02], dtype=torch.float64)  # 1, 8, 2 cm
+    r = torch.tensor([3.0, 1.0, 0.5], dtype=torch.float64)
+    s = error_summary(t, r)
+    assert s["median_max_cm_deg"] == pytest.approx(3.0)  # max per frame: 3, 8, 2
+    assert s["mean_max_cm_deg"] == pytest.approx(13 / 3)
+
+
+def test_summary_counts_infinite_errors_as_failures() -> None:
+    inf = math.inf
+    t = torch.tensor([0.01, 0.02, inf, inf], dtype=torch.float64)
+    r = torch.tensor([1.0, 1.0, inf, inf], dtype=torch.float64)
+    s = error_summary(t, r)
+    assert s["frames"] == 4 and s["recall"]["5cm_5deg"] == 0.5
+    assert s["median_translation_m"] == inf and s["mean_rotation_deg"] == inf  # never nan
+    s = error_summary(t[1:], r[1:])  # 0.02, inf, inf
+    assert s["median_translation_m"] == inf
+    s = error_summary(torch.tensor([0.01, 0.03, 0.04, inf]), torch.tensor([1.0, 1, 1, inf]))
+    assert s["median_translation_m"] == pytest.approx(0.035)
+    assert s["recall"]["5cm_5deg"] == 0.75
