@@ -19,6 +19,10 @@ Which function to use:
   :func:`remove_temporaries`
 - TUM trajectories ``timestamp tx ty tz qx qy qz qw``: :func:`read_tum`, :func:`write_tum`
   (:mod:`geoloc.io.tum` states the rules); one stamp: :func:`parse_stamp`, :func:`format_stamp`
+- COLMAP sparse models (text or binary): :func:`read_colmap_model` (:mod:`geoloc.io.colmap`)
+- nerfstudio / instant-ngp ``transforms.json``: :func:`read_transforms` (:mod:`geoloc.io.transforms`)
+- hloc-style pose lists ``name qw qx qy qz tx ty tz``: :func:`read_pose_list`
+  (:mod:`geoloc.io.pose_list`)
 """
 
 from geoloc.io.atomic import (
@@ -29,16 +33,25 @@ from geoloc.io.atomic import (
     write_json,
     write_text,
 )
+from geoloc.io.colmap import ColmapModel, read_colmap_model
 from geoloc.io.errors import FormatError
+from geoloc.io.pose_list import looks_like_pose_list, read_pose_list
+from geoloc.io.transforms import TransformsFile, read_transforms
 from geoloc.io.tum import StampUnit, format_stamp, parse_stamp, read_tum, write_tum
 
 __all__ = [
+    "ColmapModel",
     "FormatError",
     "StampUnit",
+    "TransformsFile",
     "atomic_directory",
     "atomic_open",
     "format_stamp",
+    "looks_like_pose_list",
     "parse_stamp",
+    "read_colmap_model",
+    "read_pose_list",
+    "read_transforms",
     "read_tum",
     "remove_temporaries",
     "write_bytes",
