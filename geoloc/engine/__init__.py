@@ -10,6 +10,8 @@ Which function to use:
 - train a model: :func:`train` (``geoloc train``) -> :class:`RunResult`
 - evaluate a run or checkpoint: :func:`evaluate` (``geoloc eval``) -> :class:`Evaluation`
   (metrics, predictions, errors); its figures and report are :mod:`geoloc.reporting`'s
+- score any method's poses (TUM files, hloc pose lists) against ground truth with the same
+  metrics: :func:`score` (``geoloc score``) -> :class:`Scoring`
 - the losses alone: :func:`build_loss`; configs: :func:`load_config`
 """
 
@@ -24,6 +26,8 @@ _LAZY = {
     "NonFiniteLossError": "geoloc.engine.training",
     "evaluate": "geoloc.engine.evaluation",
     "Evaluation": "geoloc.engine.evaluation",
+    "score": "geoloc.engine.scoring",
+    "Scoring": "geoloc.engine.scoring",
     "build_loss": "geoloc.engine.losses",
     "load_config": "geoloc.engine.config",
     "Config": "geoloc.engine.config",

@@ -14,7 +14,9 @@ denormalized (``scene.denormalize``) before errors are measured and files writte
   sequence) for the headline predictions (with PGO when it is on); ``without_pgo`` (the same
   numbers before PGO) when PGO ran; ``pgo`` (settings, iterations, convergence);
   ``pgo_sweep`` (one summary per ``--pgo-alpha`` value) when several alphas were given;
-  ``run`` (what was evaluated).
+  ``run`` (what was evaluated); ``translation_unit`` (``"m"``, or ``"model units"`` for an
+  imported scene without a metric scale: translations and the recall thresholds' centimetres
+  are then in the scene's own unit).
 - ``predictions/SEQUENCE.txt`` and ``ground_truth/SEQUENCE.txt``: TUM lines
   ``timestamp tx ty tz qx qy qz qw``, camera-to-world, one per frame (:mod:`geoloc.io.tum`).
 - ``plots/``: ``trajectory_SEQUENCE.png``, ``errors_SEQUENCE.png`` and ``cdf.png``;
@@ -39,6 +41,7 @@ import numpy as np
 import pypose as pp
 import torch
 
+from geoloc.data.importing import translation_unit
 from geoloc.engine.attention import attention_maps
 from geoloc.engine.checkpoint import load_checkpoint, load_state
 from geoloc.engine.config import Config, config_from_dict
@@ -264,6 +267,7 @@ def evaluate(
     else:
         metrics = summarize(errors)
     metrics["pgo"] = pgo_info
+    metrics["translation_unit"] = translation_unit(Path(root), scene)  # "model units" if unscaled
     metrics["run"] = {
         "dataset": dataset,
         "scene": scene,

@@ -2,8 +2,10 @@
 
 ``report.md`` says what was evaluated, the headline numbers, per-sequence tables, the PGO
 comparison (and alpha sweep) when there is one, and shows the plots. Numbers come from the
-metrics dict that ``metrics.json`` holds (:func:`geoloc.engine.evaluate` computes it);
-translation in metres, rotation in degrees. 7-Scenes and Cambridge usually quote medians,
+metrics dict that ``metrics.json`` holds (:func:`geoloc.engine.evaluate` or
+:func:`geoloc.engine.scoring.score` computes it); translation in metres (or in the unit
+``metrics["translation_unit"]`` names, "model units" for a scene without a metric scale),
+rotation in degrees. 7-Scenes and Cambridge usually quote medians,
 RobotCar means: the report shows both. ``plots/`` receives ``trajectory_SEQUENCE.png``,
 ``errors_SEQUENCE.png`` and ``cdf.png`` (with and without PGO when PGO ran).
 
@@ -33,7 +35,9 @@ class SequenceErrors:
 
     ``stamps`` int ``(M,)`` (frame numbers or microseconds, as the sequence keys its frames),
     ``predicted`` and ``truth`` camera positions ``(M, 3)`` in metres (camera-to-world
-    translations), ``translation_m`` and ``rotation_deg`` the frame errors ``(M,)``.
+    translations), ``translation_m`` and ``rotation_deg`` the frame errors ``(M,)``. NaN marks
+    a frame that has no prediction (``geoloc score``): it is left out of the drawings, and the
+    error CDF never reaches 1.
     """
 
     stamps: np.ndarray
@@ -43,7 +47,7 @@ class SequenceErrors:
     rotation_deg: np.ndarray
 
 
-def _row(name: str, m: dict[str, Any], recall_keys: list[str]) -> str:
+def _row(name: str, m: dict[str, Any], recall_keys: list[str], max_cm_deg: bool) -> str:
     cells = [
         name,
         str(m["frames"]),
@@ -52,53 +56,76 @@ def _row(name: str, m: dict[str, Any], recall_keys: list[str]) -> str:
         f"{m['mean_translation_m']:.4f}",
         f"{m['mean_rotation_deg']:.3f}",
         *(f"{100 * m['recall'][k]:.1f}%" for k in recall_keys),
+        *([f"{m['median_max_cm_deg']:.2f}"] if max_cm_deg else []),
     ]
     return "| " + " | ".join(cells) + " |"
 
 
-def _table(rows: list[tuple[str, dict[str, Any]]], first: str) -> list[str]:
+def _table(rows: list[tuple[str, dict[str, Any]]], first: str, unit: str = "m") -> list[str]:
     recall_keys = list(rows[0][1]["recall"])
+    max_cm_deg = "median_max_cm_deg" in rows[0][1]
     head = [
         first,
         "frames",
-        "median t (m)",
+        f"median t ({unit})",
         "median r (deg)",
-        "mean t (m)",
+        f"mean t ({unit})",
         "mean r (deg)",
         *recall_keys,
+        *(["median max(cm, deg)"] if max_cm_deg else []),
     ]
     return [
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
-        *(_row(n, m, recall_keys) for n, m in rows),
+        *(_row(n, m, recall_keys, max_cm_deg) for n, m in rows),
     ]
 
 
 def render_report(metrics: dict[str, Any], plots: list[str]) -> str:
     """The Markdown text for ``metrics`` (as in metrics.json) and plot paths relative to it."""
     run = metrics.get("run", {})
+    unit = metrics.get("translation_unit", "m")
     lines = ["# geoloc evaluation", ""]
-    for key in ("dataset", "scene", "model", "variant", "checkpoint", "step"):
+    for key in (
+        "dataset",
+        "scene",
+        "model",
+        "variant",
+        "checkpoint",
+        "step",
+        "estimates",
+        "ground_truth",
+    ):
         if key in run:
             lines.append(f"- {key}: `{run[key]}`")
+    if unit != "m":
+        lines.append(
+            f"- translations in {unit}: the scene has no metric scale, so the recall "
+            f"thresholds' centimetres are hundredths of {unit}"
+        )
+    if metrics.get("missing"):
+        lines.append(
+            f"- {metrics['missing']} of {metrics['frames']} frames have no estimate: each counts "
+            "as a failure (infinite error)"
+        )
     pgo = metrics.get("pgo", {})
     if pgo.get("enabled"):
         lines.append(
             f"- test-time PGO (eq. 4): on, alpha = {pgo['alpha']:g}, model `{pgo['model']}`, "
             f"prior weights {pgo['prior_weights']}, edge weights {pgo['edge_weights']}"
         )
-    else:
+    elif "pgo" in metrics:
         lines.append("- test-time PGO (eq. 4): off")
     lines += ["", "## All test frames", ""]
     rows = [("with PGO" if pgo.get("enabled") else "prediction", metrics)]
     if "without_pgo" in metrics:
         rows.append(("without PGO", metrics["without_pgo"]))
-    lines += _table(rows, "")
+    lines += _table(rows, "", unit)
     lines += ["", "## Per sequence", ""]
-    lines += _table(sorted(metrics["sequences"].items()), "sequence")
+    lines += _table(sorted(metrics["sequences"].items()), "sequence", unit)
     if metrics.get("pgo_sweep"):
         lines += ["", "## PGO alpha sweep", ""]
-        lines += _table([(f"alpha = {s['alpha']:g}", s) for s in metrics["pgo_sweep"]], "")
+        lines += _table([(f"alpha = {s['alpha']:g}", s) for s in metrics["pgo_sweep"]], "", unit)
     if plots:
         lines += ["", "## Plots", ""]
         lines += [f"![{Path(p).stem}]({p})" for p in plots]
@@ -128,6 +155,7 @@ def write_evaluation_report(
     ``out_dir``, such as the attention maps) to show after the plots.
     """
     out = Path(out_dir)
+    unit = metrics.get("translation_unit", "m")
     files: list[str] = []
     if plots:
         for name, s in sequences.items():
@@ -137,9 +165,14 @@ def write_evaluation_report(
                 s.truth,
                 s.translation_m,
                 f"{name}: prediction vs ground truth",
+                unit=unit,
             )
             plot_errors_over_time(
-                out / "plots" / f"errors_{name}.png", s.translation_m, s.rotation_deg, name
+                out / "plots" / f"errors_{name}.png",
+                s.translation_m,
+                s.rotation_deg,
+                name,
+                unit=unit,
             )
             files += [f"plots/trajectory_{name}.png", f"plots/errors_{name}.png"]
         run = metrics["run"]
@@ -147,10 +180,12 @@ def write_evaluation_report(
         if without_pgo is not None:
             curves["without PGO"] = _all_frames(without_pgo)
         curves["with PGO" if without_pgo is not None else run["model"]] = _all_frames(sequences)
+        variant = f" ({run['variant']})" if "variant" in run else ""
         plot_cdf(
             out / "plots" / "cdf.png",
             curves,
-            f"{run['model']} ({run['variant']}) on {run['scene']}",
+            f"{run['model']}{variant} on {run['scene']}",
+            unit=unit,
         )
         files.append("plots/cdf.png")
     files += figures or []

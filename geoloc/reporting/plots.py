@@ -40,26 +40,28 @@ def plot_trajectory(
     gt_t: np.ndarray,
     err_t: np.ndarray,
     title: str = "",
+    *,
+    unit: str = "m",
 ) -> Path:
-    """Top view and 3D view of positions ``(M, 3)``, predictions coloured by ``err_t`` (m)."""
+    """Top view and 3D view of positions ``(M, 3)``, predictions coloured by ``err_t`` (``unit``)."""
     a, b = np.sort(np.argsort(np.ptp(gt_t, axis=0))[-2:])
     fig = Figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1)
     ax.plot(gt_t[:, a], gt_t[:, b], "k-", lw=1.2, label="ground truth")
     sc = ax.scatter(pred_t[:, a], pred_t[:, b], c=err_t, s=8, cmap="viridis", label="prediction")
-    ax.set_xlabel(f"{_AXES[a]} (m)")
-    ax.set_ylabel(f"{_AXES[b]} (m)")
+    ax.set_xlabel(f"{_AXES[a]} ({unit})")
+    ax.set_ylabel(f"{_AXES[b]} ({unit})")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title("top view")
     ax.legend(loc="best", fontsize=8)
     ax3 = fig.add_subplot(1, 2, 2, projection="3d")
     ax3.plot(gt_t[:, 0], gt_t[:, 1], gt_t[:, 2], "k-", lw=1.0)
     ax3.scatter(pred_t[:, 0], pred_t[:, 1], pred_t[:, 2], c=err_t, s=6, cmap="viridis")
-    ax3.set_xlabel("x (m)")
-    ax3.set_ylabel("y (m)")
-    ax3.set_zlabel("z (m)")
+    ax3.set_xlabel(f"x ({unit})")
+    ax3.set_ylabel(f"y ({unit})")
+    ax3.set_zlabel(f"z ({unit})")
     ax3.set_title("3D")
-    fig.colorbar(sc, ax=[ax, ax3], shrink=0.8, label="translation error (m)")
+    fig.colorbar(sc, ax=[ax, ax3], shrink=0.8, label=f"translation error ({unit})")
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
@@ -71,16 +73,20 @@ def _cdf(ax: Axes, values: np.ndarray, label: str) -> None:
 
 
 def plot_cdf(
-    path: str | os.PathLike, errors: dict[str, tuple[np.ndarray, np.ndarray]], title: str = ""
+    path: str | os.PathLike,
+    errors: dict[str, tuple[np.ndarray, np.ndarray]],
+    title: str = "",
+    *,
+    unit: str = "m",
 ) -> Path:
-    """CDFs of translation (m) and rotation (deg) errors, one curve per entry of ``errors``."""
+    """CDFs of translation (``unit``) and rotation (deg) errors, one curve per entry of ``errors``."""
     fig = Figure(figsize=(10, 4), layout="tight")
     at, ar = fig.subplots(1, 2)
     for label, (t, r) in errors.items():
         _cdf(at, t, label)
         _cdf(ar, r, label)
-    for ax, unit in ((at, "translation error (m)"), (ar, "rotation error (deg)")):
-        ax.set_xlabel(unit)
+    for ax, label in ((at, f"translation error ({unit})"), (ar, "rotation error (deg)")):
+        ax.set_xlabel(label)
         ax.set_ylabel("fraction of frames")
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
@@ -91,13 +97,18 @@ def plot_cdf(
 
 
 def plot_errors_over_time(
-    path: str | os.PathLike, err_t: np.ndarray, err_r: np.ndarray, title: str = ""
+    path: str | os.PathLike,
+    err_t: np.ndarray,
+    err_r: np.ndarray,
+    title: str = "",
+    *,
+    unit: str = "m",
 ) -> Path:
     """Translation and rotation error against frame number."""
     fig = Figure(figsize=(10, 5), layout="tight")
     at, ar = fig.subplots(2, 1, sharex=True)
     at.plot(err_t, lw=0.8)
-    at.set_ylabel("translation error (m)")
+    at.set_ylabel(f"translation error ({unit})")
     ar.plot(err_r, lw=0.8, color="tab:orange")
     ar.set_ylabel("rotation error (deg)")
     ar.set_xlabel("frame")

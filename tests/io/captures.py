@@ -158,3 +158,40 @@ def write_transforms(
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=2))
     return path
+
+
+@dataclass
+class Export:
+    """A synthetic scene's frames as a capture: ``images/seqK/IIIIII.png`` plus the truth."""
+
+    images: Path
+    names: list[str]  # source names, "seq1/000000.png", in sequence order
+    poses: np.ndarray  # (M, 7) camera-to-world [t, qx qy qz qw] float64, as the names
+    size: tuple[int, int]
+
+
+def export_synth(scene_root: Path, scene: str, out: Path, suffix: str = ".png") -> Export:
+    """Copy a synthetic 7-Scenes-format scene's frames to ``out/images/seqK/IIIIII<suffix>``
+    (re-encoded when ``suffix`` is ``.jpg``) and return the names and float64 poses."""
+    import cv2
+
+    from geoloc.data import open_scene
+
+    s = open_scene("7scenes", scene_root, scene)
+    names, rows = [], []
+    size = (0, 0)
+    for split in ("train", "test"):
+        for seq in s.sequences(split):
+            k = int(seq.name.split("-")[1])
+            for i, (path, row) in enumerate(
+                zip(seq.image_paths, seq.poses.tensor().numpy(), strict=True)
+            ):
+                name = f"seq{k}/{i:06d}{suffix}"
+                dst = out / "images" / name
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                image = cv2.imread(str(path))
+                size = (image.shape[1], image.shape[0])
+                assert cv2.imwrite(str(dst), image)
+                names.append(name)
+                rows.append(row)
+    return Export(out / "images", names, np.array(rows, dtype=np.float64), size)

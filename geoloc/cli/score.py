@@ -1,0 +1,75 @@
+"""``geoloc score``: score any method's poses against ground truth (:func:`geoloc.engine.score`)."""
+
+from __future__ import annotations
+
+import argparse
+
+from geoloc.cli.common import Subparsers
+from geoloc.data.registry import DATASETS
+
+
+def add(sub: Subparsers) -> None:
+    p = sub.add_parser(
+        "score",
+        help="score estimated poses (TUM files, hloc pose lists) with geoloc eval's metrics",
+        description="Every ground-truth frame counts: one without an estimate is a failure. "
+        "Writes metrics.json, report.md and plots/ as geoloc eval does.",
+    )
+    p.add_argument(
+        "--estimates",
+        required=True,
+        help="a TUM file, a folder of TUM files (one per sequence, e.g. eval's predictions/), "
+        "or a pose list 'name qw qx qy qz tx ty tz' (world-to-camera, as hloc writes)",
+    )
+    truth = p.add_argument_group("ground truth: a file or a scene")
+    truth.add_argument(
+        "--ground-truth", metavar="FILE_OR_DIR", help="a TUM file or folder, or a pose list"
+    )
+    truth.add_argument("--dataset", choices=list(DATASETS), help="ground truth from a scene")
+    truth.add_argument("--root", help="dataset root folder")
+    truth.add_argument("--scene", help="scene name")
+    truth.add_argument(
+        "--split",
+        choices=["test", "val", "train"],
+        default="test",
+        help="the scene's split to score (default test)",
+    )
+    p.add_argument(
+        "--format",
+        choices=["auto", "tum", "list"],
+        default="auto",
+        help="format of --estimates (default: from its first line)",
+    )
+    p.add_argument(
+        "--source-frame",
+        action="store_true",
+        help="the estimates are in the frame of an imported scene's source (COLMAP model, "
+        "transforms.json): apply the import's scale and gravity rotation first",
+    )
+    p.add_argument("--label", help="the method's name in the report (default: the file's stem)")
+    p.add_argument("--no-plots", action="store_true", help="write metrics and report only")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from geoloc.engine.scoring import score
+
+    m = score(
+        estimates=args.estimates,
+        out=args.out,
+        ground_truth=args.ground_truth,
+        dataset=args.dataset,
+        root=args.root,
+        scene=args.scene,
+        split=args.split,
+        format=args.format,
+        source_frame=args.source_frame,
+        label=args.label,
+        plots=not args.no_plots,
+    ).metrics
+    keys = ("frames", "missing", "median_translation_m", "median_rotation_deg", "recall")
+    print(json.dumps({k: m[k] for k in keys} | {"translation_unit": m["translation_unit"]}))
+    return 0

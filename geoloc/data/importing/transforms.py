@@ -1,0 +1,132 @@
+"""A ``transforms.json`` capture as a :class:`~geoloc.data.importing.build.Capture`.
+
+Every frame is posed by its ``transform_matrix`` (camera-to-world, OpenGL camera) turned into
+geoloc's OpenCV camera (:meth:`geoloc.io.TransformsFile.poses`) and named by its image's path
+relative to the JSON file's folder (``images/frame_00001.png``). Intrinsics are kept as the
+file states them, shared (``"shared"``) or a frame's own (``"frame<index>"``), with the pinhole
+``fx, fy, cx, cy`` where they can be derived: ``fl_x`` (or ``camera_angle_x`` and ``w``),
+``fl_y`` (``fl_x`` when absent), ``cx``, ``cy`` (``w / 2``, ``h / 2`` when absent) with
+nerfstudio's and instant-ngp's pixel centres at ``+0.5``, i.e. OpenCV's ``cx - 0.5``. A frame
+whose intrinsics give ``w`` and ``h`` must have an image of that size.
+
+Which function to use: :func:`import_transforms` (``geoloc import transforms``);
+:func:`read_capture` for the :class:`Capture` alone.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from geoloc.data.importing.build import Capture, ImportOptions, ImportResult, build_scene
+from geoloc.data.importing.grouping import CaptureFrame
+from geoloc.io import FormatError, read_transforms
+
+__all__ = ["import_transforms", "pinhole_from_transforms", "read_capture"]
+
+
+def pinhole_from_transforms(intrinsics: dict[str, Any]) -> dict[str, float] | None:
+    """``fx, fy, cx, cy`` (OpenCV pixel centres) of a transforms.json camera, or None."""
+    try:
+        w = float(intrinsics["w"]) if "w" in intrinsics else None
+        h = float(intrinsics["h"]) if "h" in intrinsics else None
+        if "fl_x" in intrinsics:
+            fx = float(intrinsics["fl_x"])
+        elif "camera_angle_x" in intrinsics and w is not None:
+            fx = 0.5 * w / math.tan(0.5 * float(intrinsics["camera_angle_x"]))
+        else:
+            return None
+        fy = float(intrinsics.get("fl_y", fx))
+        cx = float(intrinsics["cx"]) if "cx" in intrinsics else None if w is None else w / 2
+        cy = float(intrinsics["cy"]) if "cy" in intrinsics else None if h is None else h / 2
+    except (TypeError, ValueError):
+        return None
+    if cx is None or cy is None:
+        return None
+    return {"fx": fx, "fy": fy, "cx": cx - 0.5, "cy": cy - 0.5}
+
+
+def _size(intrinsics: dict[str, Any], path: Path, where: str) -> tuple[int, int] | None:
+    if "w" not in intrinsics or "h" not in intrinsics:
+        return None
+    try:
+        return int(intrinsics["w"]), int(intrinsics["h"])
+    except (TypeError, ValueError):
+        raise FormatError(
+            path, f"{where}: w and h must be integers, got {intrinsics['w']!r}, {intrinsics['h']!r}"
+        ) from None
+
+
+def _name(image: Path, folder: Path) -> str:
+    normal = Path(os.path.normpath(image))
+    try:
+        return normal.relative_to(Path(os.path.normpath(folder))).as_posix()
+    except ValueError:
+        return normal.as_posix()
+
+
+def read_capture(file: str | Path, *, orthonormalize: bool = False) -> Capture:
+    """The frames of ``file`` with their poses (OpenCV camera) and intrinsics."""
+    capture = read_transforms(file)
+    poses = capture.poses(orthonormalize=orthonormalize)
+    frames = []
+    cameras: dict[str, dict[str, Any]] = {}
+    if capture.camera:
+        cameras["shared"] = {
+            "source": capture.camera,
+            "pinhole": pinhole_from_transforms(capture.camera),
+        }
+    seen: dict[str, str] = {}
+    for f in capture.frames:
+        own = set(f.intrinsics) - set(capture.camera) or any(
+            f.intrinsics[k] != capture.camera[k] for k in capture.camera
+        )
+        key = f"frame{f.index}" if own else "shared"
+        if key not in cameras:
+            cameras[key] = {
+                "source": f.intrinsics,
+                "pinhole": pinhole_from_transforms(f.intrinsics),
+            }
+        name = _name(f.image, capture.path.parent)
+        if name in seen:
+            raise FormatError(capture.path, f"{f.where}: image {name} is also {seen[name]}")
+        seen[name] = f.where
+        frames.append(
+            CaptureFrame(
+                name=name,
+                image=f.image,
+                index=f.index,
+                camera=key,
+                size=_size(f.intrinsics, capture.path, f.where),
+                source=capture.path,
+                where=f.where,
+            )
+        )
+    source = {
+        "kind": "transforms",
+        "file": str(capture.path.resolve()),
+        "frames": len(capture.frames),
+        "camera_model": capture.camera.get("camera_model"),
+        "other_keys": capture.extra,
+    }
+    conversion = {
+        "poses": "transform_matrix is camera-to-world with the OpenGL camera (x right, y up, z "
+        "backwards); turned half a turn about the camera's x axis: P diag(1, -1, -1)",
+        "intrinsics": "pinhole cx, cy with OpenCV pixel centres: the file's cx, cy less 0.5",
+        "orthonormalize": orthonormalize,
+    }
+    return Capture(frames, poses, cameras, source, conversion)
+
+
+def import_transforms(
+    file: str | Path,
+    out: str | Path,
+    name: str,
+    options: ImportOptions | None = None,
+    *,
+    orthonormalize: bool = False,
+) -> ImportResult:
+    """Import the capture described by ``file`` (a transforms.json) as the scene ``out/name``."""
+    return build_scene(read_capture(file, orthonormalize=orthonormalize), out, name, options)
