@@ -85,7 +85,9 @@ def test_world_to_camera_projects_the_centre_to_the_camera_origin() -> None:
 def test_world_to_camera_batches_and_rejects_bad_quaternions() -> None:
     q = torch.tensor([[1.0, 0, 0, 0], [0, 1, 0, 0]], dtype=torch.float64)
     assert pose_from_world_to_camera(q, _f64(0, 0, 1)).shape == (2, 7)
-    with pytest.raises(ValueError, match=r"not a unit quaternion: .* \(first at batch index \(1,\)\)"):
+    with pytest.raises(
+        ValueError, match=r"not a unit quaternion: .* \(first at batch index \(1,\)\)"
+    ):
         pose_from_world_to_camera(torch.tensor([[1.0, 0, 0, 0], [0.9, 0, 0, 0]]), _f64(0, 0, 0))
     with pytest.raises(ValueError, match="NaN or infinite"):
         pose_from_world_to_camera(_f64(math.nan, 0, 0, 0), _f64(0, 0, 0))
