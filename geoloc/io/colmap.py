@@ -50,6 +50,7 @@ import torch
 
 from geoloc.geometry import UNIT_QUATERNION_ATOL, pose_from_world_to_camera
 from geoloc.io.errors import FormatError
+from geoloc.io.text import finite_number, numbered_lines
 
 __all__ = [
     "CAMERA_MODELS",
@@ -161,17 +162,6 @@ class ColmapModel:
 # --------------------------------------------------------------------------- text files
 
 
-def _data_lines(path: Path) -> list[tuple[int, str]]:
-    """``(line number, text)`` of every line of a text file, comments included."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as err:
-        raise FormatError(path, f"not UTF-8 text (byte {err.start})") from None
-    except OSError as err:
-        raise FormatError(path, f"cannot read: {err.strerror or err}") from None
-    return list(enumerate(text.splitlines(), start=1))
-
-
 def _is_data(line: str) -> bool:
     stripped = line.strip()
     return bool(stripped) and not stripped.startswith("#")
@@ -182,16 +172,6 @@ def _int(text: str, what: str) -> int:
         return int(text)
     except ValueError:
         raise ValueError(f"{what} {text!r} is not an integer") from None
-
-
-def _float(text: str, what: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"{what} {text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{what} {text!r} is not finite")
-    return value
 
 
 def _camera(
@@ -232,7 +212,7 @@ def _check_quaternion(qvec: tuple[float, ...], image_id: int) -> None:
 
 def _read_cameras_text(path: Path) -> list[ColmapCamera]:
     cameras = []
-    for n, line in _data_lines(path):
+    for n, line in numbered_lines(path):
         if not _is_data(line):
             continue
         fields = line.split()
@@ -242,7 +222,7 @@ def _read_cameras_text(path: Path) -> list[ColmapCamera]:
                     f"expected 'CAMERA_ID MODEL WIDTH HEIGHT PARAMS...', got {len(fields)} fields"
                 )
             camera_id = _int(fields[0], "CAMERA_ID")
-            params = tuple(_float(v, "parameter") for v in fields[4:])
+            params = tuple(finite_number(v, "parameter") for v in fields[4:])
             cameras.append(
                 _camera(
                     camera_id,
@@ -284,7 +264,7 @@ def _image(
 
 
 def _read_images_text(path: Path) -> list[ColmapImage]:
-    lines = _data_lines(path)
+    lines = numbered_lines(path)
     images = []
     i = 0
     while i < len(lines):
@@ -314,8 +294,8 @@ def _read_images_text(path: Path) -> list[ColmapImage]:
             images.append(
                 _image(
                     _int(fields[0], "IMAGE_ID"),
-                    tuple(_float(v, "quaternion value") for v in fields[1:5]),
-                    tuple(_float(v, "translation value") for v in fields[5:8]),
+                    tuple(finite_number(v, "quaternion value") for v in fields[1:5]),
+                    tuple(finite_number(v, "translation value") for v in fields[5:8]),
                     _int(fields[8], "CAMERA_ID"),
                     fields[9],
                     len(points) // 3,
@@ -331,7 +311,7 @@ def _read_images_text(path: Path) -> list[ColmapImage]:
 
 def _read_points3d_text(path: Path) -> np.ndarray:
     xyz = []
-    for n, line in _data_lines(path):
+    for n, line in numbered_lines(path):
         if not _is_data(line):
             continue
         fields = line.split()
@@ -344,11 +324,11 @@ def _read_points3d_text(path: Path) -> np.ndarray:
             )
         try:
             _int(fields[0], "POINT3D_ID")
-            xyz.append([_float(v, "coordinate") for v in fields[1:4]])
+            xyz.append([finite_number(v, "coordinate") for v in fields[1:4]])
             for v in fields[4:7]:
                 if not 0 <= _int(v, "colour") <= 255:
                     raise ValueError(f"colour {v} is not in 0-255")
-            _float(fields[7], "ERROR")
+            finite_number(fields[7], "ERROR")
             for v in fields[8:]:
                 _int(v, "track value")
         except ValueError as err:

@@ -28,6 +28,7 @@ import torch
 
 from geoloc.geometry import UNIT_QUATERNION_ATOL, pose_from_world_to_camera
 from geoloc.io.errors import FormatError
+from geoloc.io.text import finite_number, numbered_lines
 
 __all__ = ["looks_like_pose_list", "read_pose_list"]
 
@@ -35,14 +36,8 @@ _FIELDS = "name qw qx qy qz tx ty tz"
 
 
 def _lines(path: Path) -> list[tuple[int, list[str]]]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as err:
-        raise FormatError(path, f"not UTF-8 text (byte {err.start})") from None
-    except OSError as err:
-        raise FormatError(path, f"cannot read: {err.strerror or err}") from None
     out = []
-    for n, line in enumerate(text.splitlines(), start=1):
+    for n, line in numbered_lines(path):
         stripped = line.strip()
         if stripped and not stripped.startswith("#"):
             out.append((n, stripped.split()))
@@ -74,11 +69,9 @@ def read_pose_list(path: str | os.PathLike) -> tuple[list[str], pp.LieTensor]:
             )
         name = fields[0]
         try:
-            values = [float(v) for v in fields[1:8]]
+            values = [finite_number(v, "value") for v in fields[1:8]]
         except ValueError as err:
             raise FormatError(path, f"image {name}: {err}", n) from None
-        if not all(math.isfinite(v) for v in values):
-            raise FormatError(path, f"image {name}: a value is not finite: {fields[1:8]}", n)
         norm = math.sqrt(sum(v * v for v in values[:4]))
         if abs(norm - 1) > UNIT_QUATERNION_ATOL:
             raise FormatError(

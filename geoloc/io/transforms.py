@@ -39,6 +39,7 @@ import torch
 
 from geoloc.geometry import ORTHONORMAL_ATOL, matrix_to_pose, opengl_to_opencv
 from geoloc.io.errors import FormatError
+from geoloc.io.text import read_text
 
 __all__ = [
     "CAMERA_MODELS",
@@ -166,12 +167,7 @@ def _check_camera_model(intrinsics: dict[str, Any], where: str, path: Path) -> N
 def read_transforms(path: str | os.PathLike) -> TransformsFile:
     """Parse ``transforms.json`` (see the module rules); images are resolved, not opened."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FormatError(path, "no such file") from None
-    except UnicodeDecodeError as err:
-        raise FormatError(path, f"not UTF-8 text (byte {err.start})") from None
+    text = read_text(path)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as err:

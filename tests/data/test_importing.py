@@ -95,7 +95,13 @@ def _colmap(export: Export, folder: Path, kind: str, names: list[str] | None = N
     return write(folder, [camera(export.size)], images_from_poses(names, rows))
 
 
-def _run(argv: list[str]) -> int:
+def _colmap_cli(model: Path, images: Path, out: Path, name: str, *extra: str) -> int:
+    argv = ["import", "colmap", "--model", model, "--images", images, "--out", out, "--name", name]
+    return main([str(a) for a in (*argv, *extra)])
+
+
+def _transforms_cli(file: Path, out: Path, name: str, *extra: str) -> int:
+    argv = ["import", "transforms", "--file", file, "--out", out, "--name", name, *extra]
     return main([str(a) for a in argv])
 
 
@@ -108,22 +114,7 @@ def test_colmap_model_imports_back_with_the_same_poses(
     extra.parent.mkdir(exist_ok=True)
     shutil.copyfile(export.images / export.names[0], extra)
     try:
-        rc = _run(
-            [
-                "import",
-                "colmap",
-                "--model",
-                model,
-                "--images",
-                export.images,
-                "--out",
-                tmp_path / "out",
-                "--name",
-                "mine",
-                "--test-seqs",
-                "seq3",
-            ]
-        )
+        rc = _colmap_cli(model, export.images, tmp_path / "out", "mine", "--test-seqs", "seq3")
     finally:
         shutil.rmtree(extra.parent)
     assert rc == 0
@@ -162,21 +153,8 @@ def test_transforms_json_opengl_poses_import_back(export: Export, tmp_path: Path
     shutil.copytree(export.images, capture / "images")
     paths = [f"images/{n}" for n in export.names]
     file = write_transforms(capture / "transforms.json", paths, export.poses, export.size)
-    rc = _run(
-        [
-            "import",
-            "transforms",
-            "--file",
-            file,
-            "--out",
-            tmp_path / "out",
-            "--name",
-            "phone",
-            "--test-seqs",
-            "images/seq3",
-            "--val-seqs",
-            "images/seq2",
-        ]
+    rc = _transforms_cli(
+        file, tmp_path / "out", "phone", "--test-seqs", "images/seq3", "--val-seqs", "images/seq2"
     )
     assert rc == 0
     got = _imported(tmp_path / "out", "phone")
@@ -373,21 +351,8 @@ def test_gravity_alignment_rotates_the_world(export: Export, tmp_path: Path) -> 
         capture / "transforms.json", [f"images/{n}" for n in export.names], rows, export.size
     )
     for gravity in ("+y", "cameras"):
-        rc = _run(
-            [
-                "import",
-                "transforms",
-                "--file",
-                file,
-                "--out",
-                tmp_path / "out",
-                "--name",
-                gravity,
-                "--test-seqs",
-                "images/seq3",
-                "--gravity",
-                gravity,
-            ]
+        rc = _transforms_cli(
+            file, tmp_path / "out", gravity, "--test-seqs", "images/seq3", "--gravity", gravity
         )
         assert rc == 0
         record = read_import_record(tmp_path / "out" / gravity)
@@ -494,21 +459,7 @@ def test_colmap_bad_input_is_a_clear_error(
         _colmap(export, model, "text")
         extra = ["--test-seqs", "seq7"]
         want = "--test-seqs: no sequence 'seq7'; the capture's sequences are: seq1, seq2, seq3"
-    rc = _run(
-        [
-            "import",
-            "colmap",
-            "--model",
-            model,
-            "--images",
-            images,
-            "--out",
-            tmp_path / "out",
-            "--name",
-            "x",
-            *extra,
-        ]
-    )
+    rc = _colmap_cli(model, images, tmp_path / "out", "x", *extra)
     err = capsys.readouterr().err
     assert rc == 1 and err.startswith("geoloc import: error: ") and want in err, err
     assert not (tmp_path / "out" / "x").exists()
@@ -539,20 +490,7 @@ def test_transforms_bad_input_is_a_clear_error(
     cases.append((missing, "frames[2] (line"))
     for content, want in cases:
         file.write_text(json.dumps(content, indent=2))
-        rc = _run(
-            [
-                "import",
-                "transforms",
-                "--file",
-                file,
-                "--out",
-                tmp_path / "out",
-                "--name",
-                "x",
-                "--test-seqs",
-                "images/seq3",
-            ]
-        )
+        rc = _transforms_cli(file, tmp_path / "out", "x", "--test-seqs", "images/seq3")
         err = capsys.readouterr().err
         assert rc == 1 and f"{file}: " in err and want in err, err
         if content is sheared:

@@ -47,8 +47,8 @@ def test_pose_list_is_world_to_camera_and_ignores_extra_columns(tmp_path: Path) 
             "a.png 1 0 0 0 0 0\n",
             "line 1: expected 'name qw qx qy qz tx ty tz [extra columns]', got 7 fields",
         ),
-        ("# c\na.png 1 0 0 0 0 0 x\n", "line 2: image a.png: could not convert"),
-        ("a.png 1 0 0 0 0 0 inf\n", "line 1: image a.png: a value is not finite"),
+        ("# c\na.png 1 0 0 0 0 0 x\n", "line 2: image a.png: value 'x' is not a number"),
+        ("a.png 1 0 0 0 0 0 inf\n", "line 1: image a.png: value 'inf' is not finite"),
         (
             "a.png 2 0 0 0 0 0 0\n",
             "line 1: image a.png: qw qx qy qz ['2', '0', '0', '0'] is not a unit quaternion",

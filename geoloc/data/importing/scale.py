@@ -18,13 +18,13 @@ Which function to use: :func:`scale_from_known_distances`.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from geoloc.io import FormatError
+from geoloc.io.text import finite_number, numbered_lines
 
 __all__ = ["scale_from_known_distances"]
 
@@ -33,12 +33,8 @@ def scale_from_known_distances(
     path: Path, centres: dict[str, torch.Tensor]
 ) -> tuple[float, dict[str, Any]]:
     """``(metres per model unit, record)`` from ``path``; ``centres`` maps names to ``(3,)``."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise FormatError(path, f"cannot read --scale-from file: {err.strerror or err}") from None
     pairs: list[dict[str, Any]] = []
-    for n, line in enumerate(text.splitlines(), start=1):
+    for n, line in numbered_lines(path):
         fields = line.split()
         if not fields or fields[0].startswith("#"):
             continue
@@ -49,10 +45,10 @@ def scale_from_known_distances(
             if name not in centres:
                 raise FormatError(path, f"{name} is not a posed frame of the capture", n)
         try:
-            metres = float(metres_text)
-        except ValueError:
-            raise FormatError(path, f"distance {metres_text!r} is not a number", n) from None
-        if not math.isfinite(metres) or metres <= 0:
+            metres = finite_number(metres_text, "distance")
+        except ValueError as err:
+            raise FormatError(path, str(err), n) from None
+        if metres <= 0:
             raise FormatError(path, f"distance {metres_text} must be positive and finite", n)
         units = float(torch.linalg.vector_norm(centres[a] - centres[b]))
         if units <= 1e-12:
