@@ -42,6 +42,7 @@ import torch
 from geoloc.data import open_scene
 from geoloc.data.importing import read_import_record, source_names, to_scene_frame, translation_unit
 from geoloc.data.importing.record import world_change
+from geoloc.data.scene import Split
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.io import (
     FormatError,
@@ -140,14 +141,12 @@ def _truth_from_files(path: Path) -> list[_TruthSequence]:
     return out
 
 
-def _truth_from_scene(dataset: str, root: Path, scene: str, split: str) -> list[_TruthSequence]:
+def _truth_from_scene(dataset: str, root: Path, scene: str, split: Split) -> list[_TruthSequence]:
     s = open_scene(dataset, root, scene)
-    if split not in ("train", "val", "test"):
-        raise ValueError(f"--split: expected 'train', 'val' or 'test', got {split!r}")
     scene_dir = root / scene
     alias = {image: source for source, image in source_names(scene_dir).items()}
     out = []
-    for seq in s.raw_sequences(split):  # type: ignore[arg-type]
+    for seq in s.raw_sequences(split):
         names = []
         for path in seq.image_paths:
             base = scene_dir if path.is_relative_to(scene_dir) else root
@@ -236,7 +235,7 @@ def score(
     dataset: str | None = None,
     root: str | os.PathLike | None = None,
     scene: str | None = None,
-    split: str = "test",
+    split: Split = "test",
     format: EstimateFormat = "auto",
     source_frame: bool = False,
     label: str | None = None,
@@ -249,6 +248,8 @@ def score(
         raise ValueError(
             "give the ground truth as --ground-truth FILE or as --dataset/--root/--scene"
         )
+    if split not in ("train", "val", "test"):
+        raise ValueError(f"--split: expected 'train', 'val' or 'test', got {split!r}")
     est_path = Path(estimates)
     est = _read_estimates(est_path, format)
     unit = "m"
@@ -298,12 +299,12 @@ def score(
             rotation_deg=torch.where(found, r, math.nan).numpy(),
         )
 
-    metrics = summarize(errors)
+    metrics: dict[str, Any] = summarize(errors)
     missing = {name: int((~found).sum()) for name, (_, found) in matched.items()}
     metrics["missing"] = total_missing = sum(missing.values())
     metrics["estimated"] = sum(len(seq.stamps) for seq in truth) - total_missing
     for name, n in missing.items():
-        metrics["sequences"][name]["missing"] = n  # type: ignore[index]
+        metrics["sequences"][name]["missing"] = n
     metrics["unmatched_estimates"] = unmatched
     if examples:
         metrics["unmatched_examples"] = examples

@@ -73,7 +73,14 @@ def _same_summary(a: dict, b: dict) -> None:
     assert a["recall"] == pytest.approx(b["recall"], abs=1e-12)
 
 
-def test_imported_scene_trains_and_evaluates_in_model_units(evaluated: Path) -> None:
+def test_imported_scene_trains_and_evaluates_in_model_units(
+    evaluated: Path, imported: tuple[Path, Export], capsys: pytest.CaptureFixture[str]
+) -> None:
+    root, _ = imported
+    capsys.readouterr()
+    assert main(["inspect", "--dataset", "7scenes", "--root", str(root), "--scene", "own"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["frames"] == {"train": 28, "test": 14}
     m = json.loads((evaluated / "metrics.json").read_text())
     assert m["frames"] == 14 and m["translation_unit"] == "model units"
     assert {"5cm_5deg", "10cm_10deg"} <= set(m["recall"]) and "median_max_cm_deg" in m
