@@ -227,6 +227,32 @@ def _finite_or_null(obj: Any) -> Any:
     return obj
 
 
+def _frame_errors(
+    truth: list[_TruthSequence], matched: dict[str, tuple[torch.Tensor, torch.Tensor]]
+) -> tuple[dict[str, tuple[torch.Tensor, torch.Tensor]], dict[str, SequenceErrors]]:
+    """Per sequence ``(translation, rotation_deg)`` with ``inf`` where a frame has no estimate,
+    and the same as the reports draw them (NaN there)."""
+    errors: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+    sequences: dict[str, SequenceErrors] = {}
+    for seq in truth:
+        rows, found = matched[seq.name]
+        t = torch.full((len(found),), math.inf, dtype=torch.float64)
+        r = t.clone()
+        if bool(found.any()):
+            t[found], r[found] = frame_errors(
+                pp.SE3(rows[found]), pp.SE3(seq.poses.tensor()[found])
+            )
+        errors[seq.name] = (t, r)
+        sequences[seq.name] = SequenceErrors(
+            stamps=seq.stamps.numpy(),
+            predicted=rows[:, :3].numpy(),
+            truth=seq.poses.tensor()[:, :3].numpy(),
+            translation_m=torch.where(found, t, math.nan).numpy(),
+            rotation_deg=torch.where(found, r, math.nan).numpy(),
+        )
+    return errors, sequences
+
+
 def score(
     *,
     estimates: str | os.PathLike,
@@ -280,24 +306,7 @@ def score(
             if bool(found.any()):
                 rows[found] = to_scene_frame(pp.SE3(rows[found]), s, G).tensor()
 
-    errors: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
-    sequences: dict[str, SequenceErrors] = {}
-    for seq in truth:
-        rows, found = matched[seq.name]
-        t = torch.full((len(found),), math.inf, dtype=torch.float64)
-        r = t.clone()
-        if bool(found.any()):
-            et, er = frame_errors(pp.SE3(rows[found]), pp.SE3(seq.poses.tensor()[found]))
-            t[found], r[found] = et, er
-        errors[seq.name] = (t, r)
-        nan_t = torch.where(found, t, math.nan)
-        sequences[seq.name] = SequenceErrors(
-            stamps=seq.stamps.numpy(),
-            predicted=rows[:, :3].numpy(),
-            truth=seq.poses.tensor()[:, :3].numpy(),
-            translation_m=nan_t.numpy(),
-            rotation_deg=torch.where(found, r, math.nan).numpy(),
-        )
+    errors, sequences = _frame_errors(truth, matched)
 
     metrics: dict[str, Any] = summarize(errors)
     missing = {name: int((~found).sum()) for name, (_, found) in matched.items()}

@@ -200,7 +200,7 @@ def _frame_error(f: CaptureFrame, problem: str) -> FormatError:
     return FormatError(f.source, f"{f.where}: image {f.name}: {problem}")
 
 
-def _check_images(sequences: list[OutputSequence], o: ImportOptions) -> tuple[int, int]:
+def _check_images(sequences: list[OutputSequence]) -> tuple[int, int]:
     """The common ``(width, height)`` of every image, after checking each (see module doc)."""
     first: tuple[CaptureFrame, tuple[int, int]] | None = None
     for seq in sequences:
@@ -266,6 +266,68 @@ def _names(frames: list[CaptureFrame]) -> list[str]:
     return [f.name for f in frames]
 
 
+def _write_frames(
+    tmp: Path,
+    numbered: list[tuple[str, int, OutputSequence]],
+    matrices: list[list[list[float]]],
+    resize: tuple[int, int] | None,
+    workers: int,
+) -> None:
+    """Every frame's ``.pose.txt`` and ``.color.png`` (images in ``workers`` threads)."""
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        jobs = []
+        for folder, _, seq in numbered:
+            (tmp / folder).mkdir()
+            for i, f in enumerate(seq.frames):
+                stem = tmp / folder / f"frame-{i:06d}"
+                stem.with_name(f"{stem.name}.pose.txt").write_text(_pose_text(matrices[f.index]))
+                color = stem.with_name(f"{stem.name}.color.png")
+                jobs.append(pool.submit(_write_image, f.image, color, resize))
+        for job in jobs:
+            job.result()
+
+
+def _write_split_files(tmp: Path, numbered: list[tuple[str, int, OutputSequence]]) -> None:
+    for split, file in (
+        ("train", "TrainSplit.txt"),
+        ("test", "TestSplit.txt"),
+        ("val", "ValSplit.txt"),
+    ):
+        lines = [f"sequence{k}\n" for _, k, s in numbered if s.split == split]
+        if lines:
+            write_text(tmp / file, "".join(lines))
+
+
+def _left_out(capture: Capture, splits: Splits, min_frames: int) -> dict[str, Any]:
+    left_out: dict[str, Any] = {
+        reason: {"count": len(names), "names": names} for reason, names in capture.left_out.items()
+    }
+    if splits.short:
+        left_out["short_sequences"] = {
+            "count": sum(len(s.frames) for s in splits.short),
+            "min_frames": min_frames,
+            "sequences": [
+                {"source": s.source, "split": s.split, "names": _names(s.frames)}
+                for s in splits.short
+            ],
+        }
+    return left_out
+
+
+def _sequence_records(numbered: list[tuple[str, int, OutputSequence]]) -> dict[str, Any]:
+    out = {}
+    for folder, _, s in numbered:
+        cams = [f.camera for f in s.frames]
+        out[folder] = {
+            "split": s.split,
+            "source": s.source,
+            "frames": len(s.frames),
+            "camera": cams[0] if len(set(cams)) == 1 else cams,
+            "source_names": _names(s.frames),
+        }
+    return out
+
+
 def build_scene(
     capture: Capture, out: str | Path, name: str, options: ImportOptions | None = None
 ) -> ImportResult:
@@ -282,106 +344,57 @@ def build_scene(
     poses = to_scene_frame(capture.poses, 1.0 if scale is None else scale, rotation)
     splits = _splits(capture, o)
     kept = splits.sequences
-    source_size = _check_images(kept, o)
+    source_size = _check_images(kept)
     size = source_size if o.shorter_side is None else short_side_size(*source_size, o.shorter_side)
     resize = None if size == source_size else size
-    matrices = pose_to_matrix(poses).tolist()
-
     numbered = [(f"seq-{k:02d}", k, s) for k, s in enumerate(kept, start=1)]
-    with atomic_directory(target) as tmp:
-        jobs = []
-        with ThreadPoolExecutor(max_workers=o.workers) as pool:
-            for folder, _, seq in numbered:
-                (tmp / folder).mkdir()
-                for i, f in enumerate(seq.frames):
-                    stem = tmp / folder / f"frame-{i:06d}"
-                    (stem.parent / f"{stem.name}.pose.txt").write_text(
-                        _pose_text(matrices[f.index])
-                    )
-                    jobs.append(
-                        pool.submit(
-                            _write_image, f.image, stem.parent / f"{stem.name}.color.png", resize
-                        )
-                    )
-            for job in jobs:
-                job.result()
-        split_names = {
+    left_out = _left_out(capture, splits, o.min_frames)
+    unit = "m" if scale is not None else MODEL_UNITS
+    used_cameras = sorted({f.camera for s in kept for f in s.frames})
+    record = {
+        "generator": GENERATOR,
+        "geoloc_version": __version__,
+        "layout": "7-Scenes: open_scene('7scenes', ROOT, NAME)",
+        "source": capture.source,
+        "conversion": {
+            **capture.conversion,
+            "camera": "OpenCV: x right, y down, z forward; poses camera-to-world",
+            "world": {
+                "scale_m_per_unit": scale,
+                "rotation": pose_to_matrix(rotation)[:3, :3].tolist(),
+                "gravity": o.gravity,
+                "up_in_source": up,
+                "order": "translation scaled first, then the world rotated about the origin",
+            },
+            "images": (
+                "PNG copied byte for byte, other formats decoded and written as PNG"
+                if resize is None
+                else f"decoded, resized from {source_size[0]}x{source_size[1]} to "
+                f"{size[0]}x{size[1]} (area interpolation), written as PNG"
+            ),
+            "pose_files": "4x4 camera-to-world matrices, 17 significant digits",
+        },
+        "options": o.record(),
+        "translation_unit": unit,
+        "scale": scale_record,
+        "image_size": {"width": size[0], "height": size[1]},
+        "cameras": {
+            key: {
+                **capture.cameras[key],
+                "pinhole": _scaled_pinhole(capture.cameras[key].get("pinhole"), source_size, size),
+            }
+            for key in used_cameras
+        },
+        "splits": {
             split: [folder for folder, _, s in numbered if s.split == split]
             for split in ("train", "test", "val")
-        }
-        for split, file in (
-            ("train", "TrainSplit.txt"),
-            ("test", "TestSplit.txt"),
-            ("val", "ValSplit.txt"),
-        ):
-            lines = [f"sequence{k}\n" for _, k, s in numbered if s.split == split]
-            if lines:
-                write_text(tmp / file, "".join(lines))
-        used_cameras = sorted({f.camera for s in kept for f in s.frames})
-        sequences = {}
-        for folder, _, s in numbered:
-            cams = [f.camera for f in s.frames]
-            sequences[folder] = {
-                "split": s.split,
-                "source": s.source,
-                "frames": len(s.frames),
-                "camera": cams[0] if len(set(cams)) == 1 else cams,
-                "source_names": _names(s.frames),
-            }
-        left_out: dict[str, Any] = {
-            reason: {"count": len(names), "names": names}
-            for reason, names in capture.left_out.items()
-        }
-        if splits.short:
-            left_out["short_sequences"] = {
-                "count": sum(len(s.frames) for s in splits.short),
-                "min_frames": o.min_frames,
-                "sequences": [
-                    {"source": s.source, "split": s.split, "names": _names(s.frames)}
-                    for s in splits.short
-                ],
-            }
-        unit = "m" if scale is not None else MODEL_UNITS
-        record = {
-            "generator": GENERATOR,
-            "geoloc_version": __version__,
-            "layout": "7-Scenes: open_scene('7scenes', ROOT, NAME)",
-            "source": capture.source,
-            "conversion": {
-                **capture.conversion,
-                "camera": "OpenCV: x right, y down, z forward; poses camera-to-world",
-                "world": {
-                    "scale_m_per_unit": scale,
-                    "rotation": pose_to_matrix(rotation)[:3, :3].tolist(),
-                    "gravity": o.gravity,
-                    "up_in_source": up,
-                    "order": "translation scaled first, then the world rotated about the origin",
-                },
-                "images": (
-                    "PNG copied byte for byte, other formats decoded and written as PNG"
-                    if resize is None
-                    else f"decoded, resized from {source_size[0]}x{source_size[1]} to "
-                    f"{size[0]}x{size[1]} (area interpolation), written as PNG"
-                ),
-                "pose_files": "4x4 camera-to-world matrices, 17 significant digits",
-            },
-            "options": o.record(),
-            "translation_unit": unit,
-            "scale": scale_record,
-            "image_size": {"width": size[0], "height": size[1]},
-            "cameras": {
-                key: {
-                    **capture.cameras[key],
-                    "pinhole": _scaled_pinhole(
-                        capture.cameras[key].get("pinhole"), source_size, size
-                    ),
-                }
-                for key in used_cameras
-            },
-            "splits": split_names,
-            "sequences": sequences,
-            "left_out": left_out,
-        }
+        },
+        "sequences": _sequence_records(numbered),
+        "left_out": left_out,
+    }
+    with atomic_directory(target) as tmp:
+        _write_frames(tmp, numbered, pose_to_matrix(poses).tolist(), resize, o.workers)
+        _write_split_files(tmp, numbered)
         write_json(tmp / "scene.json", record)
 
     frames = {
