@@ -19,26 +19,39 @@ Which function to use:
   :func:`remove_temporaries`
 - TUM trajectories ``timestamp tx ty tz qx qy qz qw``: :func:`read_tum`, :func:`write_tum`
   (:mod:`geoloc.io.tum` states the rules); one stamp: :func:`parse_stamp`, :func:`format_stamp`
+- any text file a user gives (split lists, pose files, configs): :func:`read_text_utf8`
+- a name read from a data file that becomes a file or folder name: :func:`plain_name`; an
+  output file inside its results folder: :func:`output_path`; the folder itself, checked
+  before the work: :func:`ensure_writable_folder`
 """
 
 from geoloc.io.atomic import (
     atomic_directory,
     atomic_open,
+    ensure_writable_folder,
     remove_temporaries,
     write_bytes,
     write_json,
     write_text,
 )
-from geoloc.io.errors import FormatError
-from geoloc.io.tum import StampUnit, format_stamp, parse_stamp, read_tum, write_tum
+from geoloc.io.errors import FormatError, OutputError
+from geoloc.io.paths import output_path, plain_name
+from geoloc.io.text import read_text_utf8
+from geoloc.io.tum import NORM_TOLERANCE, StampUnit, format_stamp, parse_stamp, read_tum, write_tum
 
 __all__ = [
+    "NORM_TOLERANCE",
     "FormatError",
+    "OutputError",
     "StampUnit",
     "atomic_directory",
     "atomic_open",
+    "ensure_writable_folder",
     "format_stamp",
+    "output_path",
     "parse_stamp",
+    "plain_name",
+    "read_text_utf8",
     "read_tum",
     "remove_temporaries",
     "write_bytes",

@@ -19,6 +19,8 @@ Which function to use:
 - a whole folder filled file by file (a synthetic scene): ``with atomic_directory(path) as tmp:``
 - the temporary files of writers that were killed before they could clean up (``SIGKILL``,
   a power cut), in a folder nobody else writes to: :func:`remove_temporaries`
+- an output folder, created and proven writable before the work that fills it starts:
+  :func:`ensure_writable_folder`
 """
 
 from __future__ import annotations
@@ -27,14 +29,18 @@ import json
 import os
 import secrets
 import shutil
+import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any, Literal
 
+from geoloc.io.errors import OutputError
+
 __all__ = [
     "atomic_directory",
     "atomic_open",
+    "ensure_writable_folder",
     "remove_temporaries",
     "write_bytes",
     "write_json",
@@ -82,6 +88,25 @@ def atomic_open(
         tmp.unlink(missing_ok=True)
         raise
     _fsync(path.parent)
+
+
+def ensure_writable_folder(path: str | os.PathLike, what: str) -> Path:
+    """Create the folder ``path`` if needed and prove that a file can be created in it.
+
+    :class:`OutputError` ``"WHAT PATH: problem"`` for a path under a regular file, a folder
+    that cannot be created, or one that cannot be written; the probe file leaves no trace.
+    """
+    path = Path(path)
+    for parent in [path, *path.parents]:
+        if parent.exists() and not parent.is_dir():
+            raise OutputError(f"{what} {path}: {parent} exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as err:
+        raise OutputError(f"{what} {path}: not writable ({err.strerror or err})") from err
+    return path
 
 
 def remove_temporaries(folder: str | os.PathLike) -> list[Path]:

@@ -1,11 +1,12 @@
-"""The error of a file that breaks its format: :class:`FormatError` names the file and line."""
+"""The errors of the I/O layer: :class:`FormatError` (a file that breaks its format, naming the
+file and line) and :class:`OutputError` (an output path that cannot or may not be written)."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
-__all__ = ["FormatError"]
+__all__ = ["FormatError", "OutputError"]
 
 
 class FormatError(ValueError):
@@ -20,3 +21,8 @@ class FormatError(ValueError):
         self.line = line
         self.problem = problem if line is None else f"line {line}: {problem}"
         super().__init__(f"{self.path}: {self.problem}")
+
+
+class OutputError(ValueError):
+    """An output folder or file that cannot be written, or a path outside its output folder;
+    ``str(err)`` names the path and the problem."""

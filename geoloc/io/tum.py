@@ -6,8 +6,11 @@ prepared ``poses.txt``, eval's ``predictions/`` and ``ground_truth/``):
 - A pose line has exactly 8 whitespace-separated fields. ``#`` starts a comment, on a line of
   its own or after the fields; blank lines are skipped.
 - Poses are camera-to-world: translation in metres, then the quaternion ``x y z w``. Every
-  value must be finite. A quaternion of (near) zero norm is an error; one whose norm is off 1
-  by more than ``1e-12`` is normalized; a unit one is kept bit for bit.
+  value must be finite. A quaternion must have unit norm within :data:`NORM_TOLERANCE`
+  (``1e-3``: what a file written with four decimals, as TUM RGB-D's ground truth, is off by);
+  one within it but off 1 by more than ``1e-12`` is normalized, a unit one is kept bit for
+  bit, and any other (a norm of 2, a zero quaternion) is an error naming the line: it is not a
+  rotation written with rounding but some other number.
 - The timestamp is a decimal number, read exactly (never through a float) into an int64 key
   whose unit the caller names (``stamp_unit``, as :class:`geoloc.data.Sequence` keys frames):
 
@@ -23,8 +26,8 @@ prepared ``poses.txt``, eval's ``predictions/`` and ``ground_truth/``):
 - Values are written with 17 significant digits and a unit quaternion with ``w >= 0``, so
   :func:`read_tum` returns exactly the stamps and numbers :func:`write_tum` wrote, and a file
   geoloc wrote, read and written again, is the same file. evo reads these files.
-- Every problem in a file raises :class:`~geoloc.io.FormatError` ``"PATH: line N: problem"``;
-  so does a file without any pose.
+- The file is UTF-8 (:func:`~geoloc.io.read_text_utf8`). Every problem in a file raises
+  :class:`~geoloc.io.FormatError` ``"PATH: line N: problem"``; so does a file without any pose.
 
 Integer microseconds rather than float seconds: a data set's images are matched to its pose
 lines by exact equality of the two keys, which float seconds (about 0.2 microseconds apart at
@@ -49,13 +52,26 @@ from geoloc.geometry._validate import pose_data
 from geoloc.geometry.quaternion import quaternion_canonical, quaternion_normalize
 from geoloc.io.atomic import write_text
 from geoloc.io.errors import FormatError
+from geoloc.io.text import read_text_utf8
 
-__all__ = ["UNIT_TOLERANCE", "StampUnit", "format_stamp", "parse_stamp", "read_tum", "write_tum"]
+__all__ = [
+    "NORM_TOLERANCE",
+    "UNIT_TOLERANCE",
+    "StampUnit",
+    "check_quaternion_norm",
+    "format_stamp",
+    "parse_stamp",
+    "read_tum",
+    "write_tum",
+]
 
 StampUnit = Literal["frame", "us"]
 
 UNIT_TOLERANCE = 1e-12
 """A quaternion whose norm is within this of 1 is kept as it is, on reading and on writing."""
+
+NORM_TOLERANCE = 1e-3
+"""A quaternion read from a file must have a norm within this of 1 (it is then normalized)."""
 
 _FIELDS = "timestamp tx ty tz qx qy qz qw"
 _INTEGER_DTYPES = (torch.int64, torch.int32, torch.int16, torch.int8, torch.uint8)
@@ -100,6 +116,16 @@ def _unit(q: torch.Tensor) -> torch.Tensor:
     return torch.where((norm - 1).abs() <= UNIT_TOLERANCE, q, quaternion_normalize(q))
 
 
+def check_quaternion_norm(q: list[float] | tuple[float, ...]) -> None:
+    """``ValueError`` unless the quaternion ``q`` (any order) has norm ``1 +- NORM_TOLERANCE``."""
+    norm = math.hypot(*q)
+    if not abs(norm - 1) <= NORM_TOLERANCE:
+        raise ValueError(
+            f"the quaternion's norm is {norm:g}, not 1 (tolerance {NORM_TOLERANCE:g}); "
+            "it is not a rotation"
+        )
+
+
 def _number(text: str) -> float:
     try:
         value = float(text)
@@ -116,10 +142,7 @@ def read_tum(
     """``(stamps int64 (M,), poses SE3 float64 (M,))`` in file order; ``FormatError`` if bad."""
     _check_unit(stamp_unit)
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as err:
-        raise FormatError(path, f"not UTF-8 text (byte {err.start})") from None
+    text = read_text_utf8(path)
     stamps: list[int] = []
     rows: list[list[float]] = []
     seen: dict[int, int] = {}
@@ -140,6 +163,10 @@ def read_tum(
             )
         if math.hypot(*values[3:]) < 1e-8:
             raise FormatError(path, "the quaternion has (near) zero norm", n)
+        try:
+            check_quaternion_norm(values[3:])
+        except ValueError as err:
+            raise FormatError(path, str(err), n) from None
         seen[stamp] = n
         stamps.append(stamp)
         rows.append(values)

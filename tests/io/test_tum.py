@@ -12,7 +12,7 @@ from evo.core.trajectory import PoseTrajectory3D
 from evo.tools import file_interface
 
 from geoloc.io import FormatError, format_stamp, parse_stamp, read_tum, write_tum
-from geoloc.io.tum import UNIT_TOLERANCE
+from geoloc.io.tum import NORM_TOLERANCE
 
 STAMPS_US = torch.tensor([1403636579763555, 1403636579813555, 1403636580000000, -1])
 
@@ -123,14 +123,26 @@ def test_comments_blank_lines_and_line_endings(tmp_path: Path) -> None:
     assert poses.tensor()[:, :3].tolist() == [[1, 2, 3], [4, 5, 6]]
 
 
-def test_non_unit_quaternions_are_normalized(tmp_path: Path) -> None:
-    path = _write(tmp_path, f"0 0 0 0 0 0 0 2\n1 0 0 0 0.6 0 0 {0.8 + 10 * UNIT_TOLERANCE!r}\n")
+def test_nearly_unit_quaternions_are_normalized(tmp_path: Path) -> None:
+    off = 0.5 * NORM_TOLERANCE  # as a file written with four decimals is off
+    path = _write(tmp_path, f"0 0 0 0 0 0 0 {1 + off!r}\n1 0 0 0 0.6 0 0 {0.8 - off!r}\n")
     _, poses = read_tum(path, stamp_unit="frame")
     q = poses.tensor()[:, 3:]
     assert q[0].tolist() == [0, 0, 0, 1]
     torch.testing.assert_close(
         q.norm(dim=-1), torch.ones(2, dtype=torch.float64), rtol=0, atol=1e-15
     )
+
+
+@pytest.mark.parametrize("w", ["2", "0.5", "1.01"])
+def test_quaternions_off_unit_norm_are_refused(tmp_path: Path, w: str) -> None:
+    path = _write(tmp_path, f"# header\n0 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 {w}\n")
+    with pytest.raises(
+        FormatError,
+        match=rf"^{path}: line 3: the quaternion's norm is {float(w):g}, not 1 "
+        rf"\(tolerance {NORM_TOLERANCE:g}\)",
+    ):
+        read_tum(path, stamp_unit="frame")
 
 
 @pytest.mark.parametrize(
@@ -170,7 +182,9 @@ def test_errors_name_the_file_and_line(tmp_path: Path, text, unit, line, message
 def test_not_text_and_missing_file(tmp_path: Path) -> None:
     path = tmp_path / "poses.txt"
     path.write_bytes(b"0 0 0 0 0 0 0 1\n\xff\xfe\n")
-    with pytest.raises(FormatError, match=r"poses.txt: not UTF-8 text \(byte 16\)"):
+    with pytest.raises(
+        FormatError, match=r"poses.txt: line 2: not UTF-8 text: byte 0xff at byte offset 16"
+    ):
         read_tum(path, stamp_unit="frame")
     with pytest.raises(FileNotFoundError):
         read_tum(tmp_path / "missing.txt", stamp_unit="frame")
