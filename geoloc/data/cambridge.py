@@ -9,6 +9,11 @@ The camera-to-world pose is therefore rotation ``R^T`` and translation ``C``
 (``quaternion="world_to_camera"``, the default). ``quaternion="camera_to_world"`` reads the
 quaternion as the camera's orientation itself, for data that proves to be written that way.
 Sequences are the ``seqN`` folders; ``stamps`` are the frame numbers ``XXXXX``.
+
+Each line's image path is exactly ``FOLDER/IMAGE``, two plain names (no ``..``, no absolute
+path), so every image lies inside the scene; its quaternion must have unit norm within
+:data:`geoloc.io.NORM_TOLERANCE` (it is then normalized), as in every pose file geoloc reads.
+A sequence whose images appear in both lists is refused (:mod:`geoloc.data.scene`).
 """
 
 from __future__ import annotations
@@ -19,11 +24,13 @@ from typing import Literal
 
 import torch
 
-from geoloc.data.errors import DatasetError
+from geoloc.data.errors import DatasetError, read_text
 from geoloc.data.scene import Scene, Split
 from geoloc.data.sequence import Sequence
 from geoloc.geometry import pose_from_translation_quaternion
 from geoloc.geometry.quaternion import quaternion_conjugate, quaternion_wxyz_to_xyzw
+from geoloc.io import plain_name
+from geoloc.io.tum import check_quaternion_norm
 
 __all__ = ["Cambridge", "read_cambridge_list"]
 
@@ -37,7 +44,7 @@ def read_cambridge_list(path: Path) -> list[tuple[str, torch.Tensor]]:
     """``(relative image path, [X, Y, Z, W, P, Q, R] float64)`` per line of a dataset list."""
     if not path.is_file():
         raise DatasetError(path, "split file is missing")
-    lines = path.read_text().splitlines()
+    lines = read_text(path, "split file").splitlines()
     if len(lines) < _HEADER_LINES:
         raise DatasetError(
             path, f"expected {_HEADER_LINES} header lines, the file has {len(lines)}"
@@ -59,6 +66,11 @@ def read_cambridge_list(path: Path) -> list[tuple[str, torch.Tensor]]:
             raise DatasetError(path, f"line {lineno} ({parts[0]}): pose has NaN or infinite values")
         if float(torch.linalg.vector_norm(values[3:])) < 1e-8:
             raise DatasetError(path, f"line {lineno} ({parts[0]}): quaternion has zero norm")
+        try:
+            check_quaternion_norm(values[3:].tolist())
+        except ValueError as err:
+            raise DatasetError(path, f"line {lineno} ({parts[0]}): {err}") from None
+        _check_image_path(path, lineno, parts[0])
         rows.append((parts[0], values))
     if not rows:
         raise DatasetError(path, "split file lists no images")
@@ -88,27 +100,35 @@ class Cambridge(Scene):
         if not self.scene_dir.is_dir():
             raise DatasetError(self.scene_dir, "scene folder does not exist")
         self.quaternion = quaternion
+        self._lists: dict[str, list[tuple[str, torch.Tensor]]] = {}
 
     def default_cache_dir(self) -> Path:
         return self.scene_dir / ".geoloc_cache"
 
+    def _list(self, split: str) -> list[tuple[str, torch.Tensor]]:
+        """The parsed ``dataset_<split>.txt``, read once."""
+        if split not in self._lists:
+            self._lists[split] = read_cambridge_list(self.scene_dir / f"dataset_{split}.txt")
+        return self._lists[split]
+
+    def _split_listing(self, split: Split) -> tuple[list[str], Path] | None:
+        list_file = self.scene_dir / f"dataset_{split}.txt"
+        if split == "val" or not list_file.is_file():
+            return None
+        return list(dict.fromkeys(Path(rel).parts[0] for rel, _ in self._list(split))), list_file
+
     def _read_split(self, split: Split) -> list[Sequence]:
         list_file = self.scene_dir / f"dataset_{split}.txt"
         groups: dict[str, list[tuple[int, Path, torch.Tensor]]] = {}
-        for rel, values in read_cambridge_list(list_file):
+        for rel, values in self._list(split):
             image = self.scene_dir / rel
             parts = Path(rel).parts
-            if len(parts) != 2:
-                raise DatasetError(list_file, f"image path {rel!r} is not 'seqN/frameXXXXX.png'")
             numbers = _FRAME_NUMBER.findall(Path(rel).stem)
             if not numbers:
                 raise DatasetError(list_file, f"image name {rel!r} carries no frame number")
             groups.setdefault(parts[0], []).append((int(numbers[-1]), image, values))
         other = "test" if split == "train" else "train"
-        listed = {
-            self.scene_dir / rel
-            for rel, _ in read_cambridge_list(self.scene_dir / f"dataset_{other}.txt")
-        }
+        listed = {self.scene_dir / rel for rel, _ in self._list(other)}
         sequences = []
         for name in sorted(groups, key=_natural_key):
             frames = sorted(groups[name], key=lambda f: f[0])
@@ -144,6 +164,23 @@ class Cambridge(Scene):
                 Sequence(name, [f[1] for f in frames], poses, stamps, list_file, "frame")
             )
         return sequences
+
+
+def _check_image_path(path: Path, lineno: int, rel: str) -> None:
+    """``DatasetError`` unless ``rel`` is ``FOLDER/IMAGE``, two plain names inside the scene."""
+    parts = rel.split("/")
+    problem = None
+    if len(parts) != 2:
+        problem = "is not 'seqN/frameXXXXX.png'"
+    else:
+        for part in parts:
+            try:
+                plain_name(part)
+            except ValueError as err:
+                problem = f"is not 'seqN/frameXXXXX.png' inside the scene ({err})"
+                break
+    if problem is not None:
+        raise DatasetError(path, f"line {lineno}: image path {rel!r} {problem}")
 
 
 def _natural_key(name: str) -> tuple:

@@ -23,20 +23,23 @@ mean and spread (:mod:`geoloc.data.scene`); ``stamps`` are microseconds.
 
 Scenes (MapNet's splits, and the paper's extra FULL tests): ``loop`` (test LOOP1 and LOOP2),
 ``loop1``, ``loop2``, ``full`` (test FULL1 and FULL2), ``full1`` ... ``full8``; sequence names
-are the dates. ``train_dates`` / ``test_dates`` options define any other split.
+are the dates. ``train_dates`` / ``test_dates`` options define any other split (plain folder
+names, no date in both).
 """
 
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 
 import torch
 
-from geoloc.data.errors import DatasetError
+from geoloc.data.errors import DatasetError, read_text
 from geoloc.data.scene import Scene, Split
 from geoloc.data.sequence import Sequence
 from geoloc.data.tum import read_tum_poses
+from geoloc.io import plain_name
 
 __all__ = [
     "INS_COLUMNS",
@@ -100,7 +103,7 @@ def read_stereo_timestamps(path: Path) -> tuple[torch.Tensor, torch.Tensor]:
     stamps: list[int] = []
     chunks: list[int] = []
     seen: dict[int, int] = {}
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path, "timestamp file").splitlines(), 1):
         parts = line.split()
         if not parts:
             continue
@@ -130,7 +133,7 @@ def read_ins(path: Path) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, int]
     """
     if not path.is_file():
         raise DatasetError(path, "INS file is missing")
-    with path.open(newline="") as f:
+    with io.StringIO(read_text(path, "INS file"), newline="") as f:
         reader = csv.reader(f)
         header = [h.strip() for h in next(reader, [])]
         missing = [c for c in INS_COLUMNS if c not in header]
@@ -177,6 +180,22 @@ def read_ins(path: Path) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, int]
     return torch.tensor(stamps, dtype=torch.int64), values_t[:, :3], values_t[:, 3:], dropped
 
 
+def _check_dates(dates: dict[str, list[str]]) -> None:
+    """``ValueError`` for a date that is not a plain folder name, or one in both splits."""
+    for split, names in dates.items():
+        for name in names:
+            try:
+                plain_name(name)
+            except ValueError as err:
+                raise ValueError(f"{split}_dates: {err}") from None
+    for date in dates["test"]:
+        if date in dates["train"]:
+            raise ValueError(
+                f"{date} is in both train_dates and test_dates: a test traverse must never be "
+                "trained on"
+            )
+
+
 class RobotCar(Scene):
     """``open_scene("robotcar", root, "loop")`` over frames prepared by ``geoloc prepare robotcar``."""
 
@@ -198,6 +217,7 @@ class RobotCar(Scene):
             raise ValueError("train_dates and test_dates: give both or neither")
         if train_dates is not None and test_dates is not None:
             self.dates = {"train": list(train_dates), "test": list(test_dates)}
+            _check_dates(self.dates)
         elif name.lower() in ROBOTCAR_SPLITS:
             train, test = ROBOTCAR_SPLITS[name.lower()]
             self.dates = {"train": train, "test": test}

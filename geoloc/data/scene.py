@@ -15,6 +15,11 @@ training image list) so that a run can record exactly what it trained with; pass
 ``translation_stats=(mean, std)`` to :func:`~geoloc.data.registry.open_scene` uses given
 numbers instead.
 
+Splits never share a sequence: a sequence listed in two of a scene's split files (train and
+test, validation and test, train and validation) is a :class:`DatasetError` naming the sequence
+and both files, raised whichever split is read first. Test data is never trained or validated
+on, and validation data is never trained on.
+
 Which function to use:
 
 - open any supported dataset: :func:`geoloc.data.registry.open_scene` (this module knows none
@@ -94,6 +99,7 @@ class Scene(ABC):
         self._cache_dir = Path(cache_dir) if cache_dir is not None else None
         self._raw: dict[str, list[Sequence]] = {}
         self._stats: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._splits_checked = False
 
     @property
     def cache_dir(self) -> Path:
@@ -107,12 +113,41 @@ class Scene(ABC):
     def _read_split(self, split: Split) -> list[Sequence]:
         """The split's sequences with metric poses; raises :class:`DatasetError` on bad data."""
 
+    def _split_listing(self, split: Split) -> tuple[list[str], Path] | None:
+        """The sequence names ``split``'s file lists and that file, read without the frames;
+        ``None`` when the file is missing (reading the split names it) or the dataset's splits
+        are not files."""
+        return None
+
+    def _check_disjoint_splits(self) -> None:
+        """:class:`DatasetError` if a sequence is listed in two splits (see the module doc)."""
+        listings = {s: self._split_listing(s) for s in ("train", "val", "test")}
+        for a, b in (("train", "test"), ("val", "test"), ("train", "val")):
+            first, second = listings[a], listings[b]
+            if first is None or second is None:
+                continue
+            shared = [n for n in first[0] if n in set(second[0])]
+            if shared:
+                why = (
+                    "a test sequence must never be trained or validated on"
+                    if b == "test"
+                    else "a validation sequence must not be trained on"
+                )
+                raise DatasetError(
+                    second[1],
+                    f"sequence {shared[0]!r} is listed in both {first[1]} and {second[1]} "
+                    f"({len(shared)} such sequence(s)); {why}",
+                )
+
     def raw_sequences(self, split: Split) -> list[Sequence]:
         """The split's sequences with their poses as on disk (metres, not normalized)."""
         _check_split(split)
         if split not in self._raw:
             if not self.has_split(split):
                 raise DatasetError(self.root, f"scene {self.name!r} has no {split} split")
+            if not self._splits_checked:
+                self._check_disjoint_splits()
+                self._splits_checked = True
             seqs = self._read_split(split)
             if not seqs:
                 raise DatasetError(self.root, f"scene {self.name!r} has no {split} sequences")

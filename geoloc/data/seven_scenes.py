@@ -8,6 +8,12 @@ Layout: ``<root>/<scene>/TrainSplit.txt`` and ``TestSplit.txt`` (and optionally
 scientific notation (each line ends with a tab). Camera frame x right, y down, z forward, so
 the matrix is a geoloc pose as is. Translations are not normalized. ``stamps`` are the
 frame numbers ``XXXXXX``.
+
+Frame names: the number is read as an integer, so two files of one kind whose names give the
+same number with other zero padding (``frame-000010.color.png`` and
+``frame-0000010.color.png``) are an error naming both, and so is an image whose pose file
+writes its number with other padding (``frame-000010.color.png`` with ``frame-10.pose.txt``):
+which image belongs to which pose would otherwise be a guess.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-from geoloc.data.errors import DatasetError
+from geoloc.data.errors import DatasetError, read_text
 from geoloc.data.scene import Scene, Split
 from geoloc.data.sequence import Sequence
 from geoloc.geometry import ORTHONORMAL_ATOL, matrix_to_pose
@@ -34,7 +40,7 @@ def read_split_file(path: Path) -> list[int]:
     if not path.is_file():
         raise DatasetError(path, "split file is missing")
     numbers = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path, "split file").splitlines(), 1):
         line = line.strip()
         if not line:
             continue
@@ -49,10 +55,7 @@ def read_split_file(path: Path) -> list[int]:
 
 def read_pose_matrix(path: Path) -> torch.Tensor:
     """The 4x4 float64 matrix of a 7-Scenes ``pose.txt`` (any whitespace, trailing tabs)."""
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise DatasetError(path, f"cannot read pose file: {err.strerror or err}") from None
+    text = read_text(path, "pose file")
     rows = [line.split() for line in text.splitlines() if line.strip()]
     if len(rows) != 4 or any(len(r) != 4 for r in rows):
         shape = [len(r) for r in rows]
@@ -95,16 +98,17 @@ class SevenScenes(Scene):
         split_file = self.scene_dir / _SPLIT_FILES[split]
         return [self._read_sequence(f"seq-{n:02d}") for n in read_split_file(split_file)]
 
+    def _split_listing(self, split: Split) -> tuple[list[str], Path] | None:
+        split_file = self.scene_dir / _SPLIT_FILES[split]
+        if not split_file.is_file():
+            return None
+        return [f"seq-{n:02d}" for n in read_split_file(split_file)], split_file
+
     def _read_sequence(self, name: str) -> Sequence:
         folder = self.scene_dir / name
         if not folder.is_dir():
             raise DatasetError(folder, "sequence folder (named in the split file) does not exist")
-        images: dict[int, Path] = {}
-        poses: dict[int, Path] = {}
-        for entry in folder.iterdir():
-            m = _FRAME.match(entry.name)
-            if m is not None:
-                (images if m.group(2) == "color.png" else poses)[int(m.group(1))] = entry
+        images, poses = _frame_files(folder)
         for have, lack, what in ((images, poses, "pose.txt"), (poses, images, "color.png")):
             missing = sorted(set(have) - set(lack))
             if missing:
@@ -139,3 +143,32 @@ class SevenScenes(Scene):
             source=folder,
             stamp_unit="frame",
         )
+
+
+def _frame_files(folder: Path) -> tuple[dict[int, Path], dict[int, Path]]:
+    """``(images, poses)`` of a sequence folder by frame number; two names for one number, or an
+    image and pose whose numbers are padded differently, are an error naming both files."""
+    images: dict[int, Path] = {}
+    poses: dict[int, Path] = {}
+    for entry in sorted(folder.iterdir()):
+        m = _FRAME.match(entry.name)
+        if m is None:
+            continue
+        found = images if m.group(2) == "color.png" else poses
+        number = int(m.group(1))
+        if number in found:
+            raise DatasetError(
+                folder,
+                f"two files for frame {number}: {found[number].name} and {entry.name} (the "
+                "same number with other zero padding); remove or rename one",
+            )
+        found[number] = entry
+    for number in sorted(set(images) & set(poses)):
+        image, pose = images[number], poses[number]
+        if image.name.split(".")[0] != pose.name.split(".")[0]:
+            raise DatasetError(
+                image,
+                f"its pose file is named {pose.name}: frame {number} with other zero padding; "
+                "an image and its pose must carry the same frame name",
+            )
+    return images, poses

@@ -1,7 +1,8 @@
 """TUM-format posed sequences (a user's own video) on disk.
 
 Layout: ``<root>/<scene>/train.txt`` and ``test.txt`` list sequence folder names, one per
-line; each ``<root>/<scene>/<sequence>/`` holds ``poses.txt`` and the images, named by
+line (plain names: no ``..``, no absolute path, no ``/``; a name in both lists is refused);
+each ``<root>/<scene>/<sequence>/`` holds ``poses.txt`` and the images, named by
 their timestamp (``<timestamp>.png`` or ``.jpg``; ``image_dir="rgb"`` reads them from a
 subfolder instead). ``poses.txt`` lines are ``timestamp tx ty tz qx qy qz qw``: seconds,
 the camera-to-world translation and a unit quaternion in x-y-z-w order (TUM's and
@@ -19,10 +20,10 @@ from pathlib import Path
 import pypose as pp
 import torch
 
-from geoloc.data.errors import DatasetError
+from geoloc.data.errors import DatasetError, read_text
 from geoloc.data.scene import Scene, Split
 from geoloc.data.sequence import Sequence
-from geoloc.io import FormatError, format_stamp, parse_stamp, read_tum
+from geoloc.io import FormatError, format_stamp, parse_stamp, plain_name, read_tum
 
 __all__ = ["TumScene", "read_tum_poses"]
 
@@ -41,10 +42,19 @@ def read_tum_poses(path: Path) -> tuple[torch.Tensor, pp.LieTensor]:
 
 
 def read_sequence_list(path: Path) -> list[str]:
-    """Sequence folder names, one per line, from ``train.txt`` / ``test.txt``."""
+    """Sequence folder names, one per line, from ``train.txt`` / ``test.txt``; each must be a
+    plain name (:func:`geoloc.io.plain_name`)."""
     if not path.is_file():
         raise DatasetError(path, "split file is missing")
-    names = [line.strip() for line in path.read_text().splitlines() if line.strip()]
+    names = []
+    for lineno, line in enumerate(read_text(path, "split file").splitlines(), 1):
+        name = line.strip()
+        if not name:
+            continue
+        try:
+            names.append(plain_name(name))
+        except ValueError as err:
+            raise DatasetError(path, f"line {lineno}: sequence name {err}") from None
     if not names:
         raise DatasetError(path, "split file lists no sequences")
     return names
@@ -76,6 +86,10 @@ class TumScene(Scene):
     def _read_split(self, split: Split) -> list[Sequence]:
         names = read_sequence_list(self.scene_dir / f"{split}.txt")
         return [self._read_sequence(n) for n in names]
+
+    def _split_listing(self, split: Split) -> tuple[list[str], Path] | None:
+        path = self.scene_dir / f"{split}.txt"
+        return (read_sequence_list(path), path) if split != "val" and path.is_file() else None
 
     def _read_sequence(self, name: str) -> Sequence:
         folder = self.scene_dir / name

@@ -108,7 +108,9 @@ def test_bad_arguments() -> None:
 
 
 def test_items_and_default_collation(tmp_path: Path) -> None:
-    truth = write_7scenes(tmp_path, "chess", {"seq-01": 9, "seq-02": 8}, train=[1], test=[1, 2])
+    truth = write_7scenes(
+        tmp_path, "chess", {"seq-01": 9, "seq-02": 8, "seq-03": 3}, train=[3], test=[1, 2]
+    )
     scene = open_scene("7scenes", tmp_path, "chess")
     ds = ClipDataset(scene.sequences("test"), steps=3, mode="eval")
     item = ds[len(ds) - 1]
@@ -135,7 +137,7 @@ def test_items_and_default_collation(tmp_path: Path) -> None:
 
 
 def test_unreadable_image_is_named(tmp_path: Path) -> None:
-    write_7scenes(tmp_path, "chess", {"seq-01": 5}, train=[1], test=[1])
+    write_7scenes(tmp_path, "chess", {"seq-01": 5, "seq-02": 5}, train=[1], test=[2])
     bad = tmp_path / "chess" / "seq-01" / "frame-000002.color.png"
     bad.write_bytes(bad.read_bytes()[:40])
     ds = ClipDataset(open_scene("7scenes", tmp_path, "chess").sequences("train"), steps=5)

@@ -34,9 +34,12 @@ def test_registry_lists_exactly_the_loaders() -> None:
 @pytest.mark.parametrize(
     ("name", "write"),
     [
-        ("7scenes", lambda root: write_7scenes(root, "s", {"seq-01": 3}, train=[1], test=[1])),
+        (
+            "7scenes",
+            lambda root: write_7scenes(root, "s", {"seq-01": 3, "seq-02": 3}, train=[1], test=[2]),
+        ),
         ("cambridge", lambda root: write_cambridge(root, "s", {"seq1": 3}, {"seq2": 3})),
-        ("tum", lambda root: write_tum(root, "s", {"a": 3}, train=["a"], test=["a"])),
+        ("tum", lambda root: write_tum(root, "s", {"a": 3, "b": 3}, train=["a"], test=["b"])),
     ],
 )
 def test_open_scene_builds_the_registered_class(tmp_path: Path, name: str, write) -> None:

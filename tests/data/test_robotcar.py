@@ -19,6 +19,7 @@ from geoloc.geometry.euler import pose_from_xyz_rpy
 from tests.data.fixtures import write_robotcar
 
 DATE = "2014-06-26-08-53-56"
+TEST = "2014-06-23-15-41-25"  # a test traverse these tests never read
 SIZE = 32
 
 
@@ -37,7 +38,7 @@ def test_prepare_drops_bad_ins_rows_and_interpolates(tmp_path: Path) -> None:
     assert report["ins_rows_not_good"] == 1
     assert report["frames_prepared"] == 8 and report["excluded"] == 0
     assert report["image_size"] == [42, 32]
-    scene = open_scene("robotcar", tmp_path, "x", size=SIZE, train_dates=[DATE], test_dates=[DATE])
+    scene = open_scene("robotcar", tmp_path, "x", size=SIZE, train_dates=[DATE], test_dates=[TEST])
     (seq,) = scene.raw_sequences("train")
     assert seq.stamps.tolist() == info["stamps"] and seq.stamp_unit == "us"
     t_err, r_err = pose_errors(seq.poses, _expected_pose(info, info["stamps"]))
@@ -68,7 +69,7 @@ def test_frames_outside_good_ins_are_reported(tmp_path: Path) -> None:
     s = info["stamps"]
     assert set(reasons) == {s[0], s[1], s[5], s[6]}
     assert "outside" in reasons[s[0]] and "gap" in reasons[s[5]]
-    scene = open_scene("robotcar", tmp_path, "x", size=SIZE, train_dates=[DATE], test_dates=[DATE])
+    scene = open_scene("robotcar", tmp_path, "x", size=SIZE, train_dates=[DATE], test_dates=[TEST])
     assert len(scene.raw_sequences("train")[0]) == 6
 
 

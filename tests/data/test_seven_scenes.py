@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -119,8 +120,9 @@ def test_optional_validation_split(chess) -> None:
     assert not scene.has_split("val")
     with pytest.raises(DatasetError, match="has no val split"):
         scene.sequences("val")
-    (root / "chess" / "ValSplit.txt").write_text("sequence2\n")
+    shutil.copytree(root / "chess" / "seq-02", root / "chess" / "seq-03")
+    (root / "chess" / "ValSplit.txt").write_text("sequence3\n")
     scene = open_scene("7scenes", root, "chess")
-    assert scene.has_split("val") and [s.name for s in scene.sequences("val")] == ["seq-02"]
+    assert scene.has_split("val") and [s.name for s in scene.sequences("val")] == ["seq-03"]
     with pytest.raises(ValueError, match="split: expected"):
         scene.sequences("validation")
