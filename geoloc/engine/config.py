@@ -4,19 +4,23 @@ A config file is a YAML mapping of sections (``model``, ``data``, ``loss``, ``op
 ``train``, ``pgo``, ``eval``) whose keys override the defaults below, which are the paper's
 (Adam, lr 1e-4, weight decay 5e-4, batch 16 clips of 7 frames, 200 epochs, shorter side 256,
 beta/gamma initialised to -3 and 0). A key that is not known, a value of the wrong type or out of
-range raises :class:`ConfigError` naming the file and the dotted key. docs/training.md lists every
-key. The resolved config (defaults plus file plus command line) is saved in each run folder as
-``config.yaml`` and inside every checkpoint. ``model.variant`` names an ablation variant;
+range raises :class:`ConfigError` naming the file and the dotted key; so does a key given twice
+in one mapping, at any depth (naming both lines: PyYAML alone would keep the last silently), and
+a file that is not UTF-8 (naming the byte). docs/training.md lists every key. The resolved config (defaults plus file plus command line) is saved in each run folder as
+``config.yaml`` (its first line, a comment, names the run: ``# geoloc run_id: ID``, see
+:mod:`geoloc.engine.rundir`) and inside every checkpoint. ``model.variant`` names an ablation variant;
 :attr:`ModelConfig.switches` expands it into what it switches (:mod:`geoloc.engine.variants`).
 
 Which function to use: :func:`load_config` (file or ``None`` for defaults, plus overrides as a
-nested dict), :meth:`Config.to_dict` / :func:`config_from_dict`, :func:`dump_config`.
+nested dict), :meth:`Config.to_dict` / :func:`config_from_dict`, :func:`dump_config`;
+:func:`config_run_id` reads the run id back.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -26,7 +30,7 @@ from typing import Any, Literal
 import yaml
 
 from geoloc.engine.variants import BASELINE, VARIANTS, Variant
-from geoloc.io import write_text
+from geoloc.io import FormatError, read_text_utf8, write_text
 
 __all__ = [
     "MODEL_NAMES",
@@ -40,6 +44,7 @@ __all__ = [
     "PGOConfig",
     "TrainConfig",
     "config_from_dict",
+    "config_run_id",
     "dump_config",
     "load_config",
 ]
@@ -313,6 +318,59 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+class _DuplicateKey(Exception):
+    def __init__(self, key: str, first: int, second: int) -> None:
+        super().__init__(key)
+        self.key, self.first, self.second = key, first, second
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a key that appears twice in one mapping at any depth."""
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        _check_unique_keys(node, "", set())
+        return super().construct_document(node)
+
+
+def _check_unique_keys(node: yaml.Node, prefix: str, seen_nodes: set[int]) -> None:
+    if id(node) in seen_nodes:  # an alias to a node already checked (or a recursive one)
+        return
+    seen_nodes.add(id(node))
+    if isinstance(node, yaml.MappingNode):
+        lines: dict[tuple[str, str], int] = {}
+        for key, value in node.value:
+            if key.tag == "tag:yaml.org,2002:merge":  # "<<: *base" may override on purpose
+                _check_unique_keys(value, prefix, seen_nodes)
+                continue
+            name = str(key.value) if isinstance(key, yaml.ScalarNode) else "<complex key>"
+            dotted = f"{prefix}.{name}" if prefix else name
+            line = key.start_mark.line + 1
+            if (key.tag, name) in lines:
+                raise _DuplicateKey(dotted, lines[(key.tag, name)], line)
+            lines[(key.tag, name)] = line
+            _check_unique_keys(value, dotted, seen_nodes)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _check_unique_keys(item, f"{prefix}[{i}]", seen_nodes)
+
+
+def _read_yaml(path: Path) -> Any:
+    """The YAML document in ``path``; :class:`ConfigError` naming the file for anything wrong."""
+    try:
+        text = read_text_utf8(path)
+    except FormatError as err:
+        raise ConfigError(str(err)) from None
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+    except _DuplicateKey as err:
+        raise ConfigError(
+            f"{path}: duplicate key {err.key!r} (lines {err.first} and {err.second}); each "
+            "setting may be given once"
+        ) from None
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {err}") from None
+
+
 def config_from_dict(data: dict[str, Any], source: str = "config") -> Config:
     """A validated :class:`Config` from a (partial) nested dict; ``source`` names it in errors."""
     cfg = _build(Config, data, "", source)
@@ -331,10 +389,7 @@ def load_config(
         source = str(path)
         if not path.is_file():
             raise FileNotFoundError(f"config file {path}: no such file")
-        try:
-            loaded = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as err:
-            raise ConfigError(f"{path}: not valid YAML: {err}") from None
+        loaded = _read_yaml(path)
         data = {} if loaded is None else loaded
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: expected a mapping of sections, got {type(data).__name__}")
@@ -345,6 +400,18 @@ def load_config(
     return config_from_dict(data, source)
 
 
-def dump_config(cfg: Config, path: str | os.PathLike) -> Path:
-    """Write the resolved config as YAML (atomically)."""
-    return write_text(path, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+_RUN_ID_LINE = re.compile(r"^# geoloc run_id: (\S+)$")
+
+
+def dump_config(cfg: Config, path: str | os.PathLike, *, run_id: str | None = None) -> Path:
+    """Write the resolved config as YAML (atomically), headed by ``# geoloc run_id: ID`` when a
+    run id is given."""
+    header = f"# geoloc run_id: {run_id}\n" if run_id else ""
+    return write_text(path, header + yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+
+
+def config_run_id(path: str | os.PathLike) -> str | None:
+    """The run id :func:`dump_config` wrote at the top of ``path``, or ``None``."""
+    with Path(path).open(encoding="utf-8", errors="replace") as f:
+        m = _RUN_ID_LINE.match(f.readline().rstrip("\n"))
+    return m.group(1) if m else None
