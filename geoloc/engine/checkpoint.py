@@ -6,16 +6,23 @@ A checkpoint is a ``dict`` of tensors and plain Python values (``torch.save``):
 learnable ``beta``/``gamma`` of each ``D``), ``optimizer`` state dicts, ``rng`` (torch, numpy and
 python generator states, one entry per process), ``config`` (the resolved run config as a dict),
 ``best`` (``{"metric", "value", "step"}`` or ``None``) and ``stats`` (data statistics the model
-was trained with, or ``None``).
+was trained with, or ``None``). Training adds what the run was (:mod:`geoloc.engine.training`):
+``run_id``, ``dataset``, ``scene``, ``train_sequences``, ``train_clips``, ``translation_stats``
+and ``world_size``; checkpoints of older versions may lack them.
 
 Writes are atomic (:func:`geoloc.io.atomic_open`: a temporary file in the same folder, fsynced,
 then renamed over the target), so a crash or a full disk never leaves a half-written file under
-the final name.
-Loads use ``torch.load(weights_only=True)``: a checkpoint cannot execute code.
+the final name: a failed write (a full disk: ``OSError``, which torch's writer reports as a
+``RuntimeError``) is a :class:`CheckpointError` naming the file and the cause, the temporary
+file is removed and the previous checkpoint stays.
+Loads use ``torch.load(weights_only=True)``: a checkpoint cannot execute code. Anything that is
+not a readable geoloc checkpoint (an empty file, a text file, a truncated one) is a
+:class:`CheckpointError` naming the file.
 
 Which function to use: :func:`save_checkpoint`, :func:`load_checkpoint`, then
 :func:`load_state` to put its weights into a model (clear errors when they do not fit);
-:func:`rng_state` / :func:`set_rng_state` for the generator states.
+:func:`rng_state` / :func:`set_rng_state` for the generator states; :func:`read_run_id` for
+the run a checkpoint belongs to (without reading its tensors).
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ __all__ = [
     "CheckpointError",
     "load_checkpoint",
     "load_state",
+    "read_run_id",
     "rng_state",
     "save_checkpoint",
     "set_rng_state",
@@ -58,23 +66,54 @@ def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> Path:
     try:
         with atomic_open(path, "wb") as f:
             torch.save(payload, f)
-    except OSError as err:
-        reason = err.strerror or str(err)
+    except (OSError, RuntimeError) as err:
+        # torch's zip writer turns the OSError of a failed write into a RuntimeError of its own
+        # ("unexpected pos"); the OSError it chains says what happened.
+        cause = _os_error(err)
+        reason = (cause.strerror or str(cause)) if cause is not None else _first_line(err)
         raise CheckpointError(f"cannot write checkpoint {path}: {reason}") from err
     return path
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a checkpoint with ``weights_only=True``; ``CheckpointError`` if it is not one."""
+def _os_error(err: BaseException | None) -> OSError | None:
+    """The first ``OSError`` in the chain of ``err`` (itself, its cause or its context)."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, OSError):
+            return err
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return None
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return f"{type(err).__name__}: {text.splitlines()[0]}" if text else type(err).__name__
+
+
+def load_checkpoint(path: str | os.PathLike, *, mmap: bool = False) -> dict[str, Any]:
+    """Read a checkpoint with ``weights_only=True``; ``CheckpointError`` if it is not one.
+
+    ``mmap=True`` maps the tensors instead of reading them (for a look at the plain entries).
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {path}: no such file")
+    if path.stat().st_size == 0:
+        raise CheckpointError(
+            f"checkpoint {path}: the file is empty (not a geoloc checkpoint, or a write that "
+            "never finished)"
+        )
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        ckpt = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
     except (pickle.UnpicklingError, RuntimeError, EOFError, OSError) as err:
         raise CheckpointError(
             f"checkpoint {path}: cannot be read safely (corrupt, truncated, or not a geoloc "
             f"checkpoint): {str(err).splitlines()[0]}"
+        ) from err
+    except Exception as err:  # torch.load fails on other files with IndexError, KeyError, ...
+        raise CheckpointError(
+            f"checkpoint {path}: cannot be read (not a geoloc checkpoint): {_first_line(err)}"
         ) from err
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint {path}: not a geoloc checkpoint")
@@ -86,6 +125,12 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     if missing:
         raise CheckpointError(f"checkpoint {path}: missing entries {missing}")
     return ckpt
+
+
+def read_run_id(path: str | os.PathLike) -> str | None:
+    """The ``run_id`` of the checkpoint at ``path`` (``None`` for one of an older version)."""
+    run_id = load_checkpoint(path, mmap=True).get("run_id")
+    return None if run_id is None else str(run_id)
 
 
 def load_state(
