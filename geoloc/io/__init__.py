@@ -22,13 +22,15 @@ Which function to use:
 - any text file a user gives (split lists, pose files, configs): :func:`read_text_utf8`
 - a name read from a data file that becomes a file or folder name: :func:`plain_name`; an
   output file inside its results folder: :func:`output_path`; the folder itself, checked
-  before the work: :func:`ensure_writable_folder`
+  before the work: :func:`ensure_writable_folder` (:func:`output_folder` also removes it again
+  when the work fails before writing into it)
 """
 
 from geoloc.io.atomic import (
     atomic_directory,
     atomic_open,
     ensure_writable_folder,
+    output_folder,
     remove_temporaries,
     write_bytes,
     write_json,
@@ -48,6 +50,7 @@ __all__ = [
     "atomic_open",
     "ensure_writable_folder",
     "format_stamp",
+    "output_folder",
     "output_path",
     "parse_stamp",
     "plain_name",

@@ -20,7 +20,8 @@ Which function to use:
 - the temporary files of writers that were killed before they could clean up (``SIGKILL``,
   a power cut), in a folder nobody else writes to: :func:`remove_temporaries`
 - an output folder, created and proven writable before the work that fills it starts:
-  :func:`ensure_writable_folder`
+  :func:`ensure_writable_folder`; ``with output_folder(path, what):`` also removes the folders
+  it created again when the work fails before writing anything into them
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import os
 import secrets
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any, Literal
@@ -41,6 +42,7 @@ __all__ = [
     "atomic_directory",
     "atomic_open",
     "ensure_writable_folder",
+    "output_folder",
     "remove_temporaries",
     "write_bytes",
     "write_json",
@@ -90,23 +92,46 @@ def atomic_open(
     _fsync(path.parent)
 
 
-def ensure_writable_folder(path: str | os.PathLike, what: str) -> Path:
+def ensure_writable_folder(
+    path: str | os.PathLike, what: str, *, error: Callable[[str], Exception] = OutputError
+) -> Path:
     """Create the folder ``path`` if needed and prove that a file can be created in it.
 
-    :class:`OutputError` ``"WHAT PATH: problem"`` for a path under a regular file, a folder
-    that cannot be created, or one that cannot be written; the probe file leaves no trace.
+    ``error`` (:class:`OutputError` by default) ``"WHAT PATH: problem"`` for a path under a
+    regular file, a folder that cannot be created, or one that cannot be written; the probe
+    file leaves no trace.
     """
     path = Path(path)
     for parent in [path, *path.parents]:
         if parent.exists() and not parent.is_dir():
-            raise OutputError(f"{what} {path}: {parent} exists and is not a folder")
+            raise error(f"{what} {path}: {parent} exists and is not a folder")
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):
             pass
     except OSError as err:
-        raise OutputError(f"{what} {path}: not writable ({err.strerror or err})") from err
+        raise error(f"{what} {path}: not writable ({err.strerror or err})") from err
     return path
+
+
+@contextmanager
+def output_folder(
+    path: str | os.PathLike, what: str, *, error: Callable[[str], Exception] = OutputError
+) -> Iterator[Path]:
+    """:func:`ensure_writable_folder`, then the block; if the block raises, the folders this
+    call created are removed again as long as they are empty, so a failure leaves no trace."""
+    path = Path(path)
+    created = [p for p in [path, *path.parents] if not p.exists()]  # deepest first
+    ensure_writable_folder(path, what, error=error)
+    try:
+        yield path
+    except BaseException:
+        for folder in created:
+            try:
+                folder.rmdir()
+            except OSError:  # not empty: something was written, which is kept
+                break
+        raise
 
 
 def remove_temporaries(folder: str | os.PathLike) -> list[Path]:

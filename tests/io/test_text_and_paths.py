@@ -11,6 +11,7 @@ from geoloc.io import (
     FormatError,
     OutputError,
     ensure_writable_folder,
+    output_folder,
     output_path,
     plain_name,
     read_text_utf8,
@@ -83,3 +84,22 @@ def test_ensure_writable_folder(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setattr(atomic.tempfile, "TemporaryFile", denied)
     with pytest.raises(OutputError, match=r"--out .*: not writable \(Permission denied\)"):
         ensure_writable_folder(tmp_path / "a", "--out")
+
+
+def test_output_folder_leaves_no_trace_when_the_work_fails(tmp_path: Path) -> None:
+    target = tmp_path / "a" / "b"
+
+    class Boom(Exception):
+        pass
+
+    with pytest.raises(Boom), output_folder(target, "--out"):
+        raise Boom
+    assert not (tmp_path / "a").exists()
+    with pytest.raises(Boom), output_folder(target, "--out") as folder:
+        (folder / "kept.txt").write_text("x")
+        raise Boom
+    assert (target / "kept.txt").is_file()
+    (tmp_path / "mine").mkdir()
+    with pytest.raises(Boom), output_folder(tmp_path / "mine", "--out"):
+        raise Boom
+    assert (tmp_path / "mine").is_dir()  # it was there before: never removed
