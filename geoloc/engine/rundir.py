@@ -5,57 +5,108 @@ git revision, command line, number of processes), ``last.pt`` and ``best.pt`` (c
 :mod:`geoloc.engine.checkpoint`), ``train_log.csv`` and ``val_log.csv`` (one row per logged
 step / validation) and, when the ``tensorboard`` package is importable, TensorBoard event files
 under ``tensorboard/``. Every file is written atomically (:mod:`geoloc.io.atomic`); the CSV logs
-are appended to row by row between such rewrites.
+are appended to row by row between such rewrites. While a run writes there, ``.lock`` names it
+(:mod:`geoloc.engine.runlock`): a second run into the same folder fails at once.
 
-Which function to use: :func:`prepare_run_dir` (fails early and clearly on an unusable folder),
+One run, one id: a run gets a random ``run_id`` when it starts, written into ``run.json``, at the
+top of ``config.yaml`` and into every checkpoint, and kept by each ``--resume``. Resuming and
+evaluating refuse a folder whose files carry different ids (files of two runs mixed, by hand or
+by two runs that wrote at once); files without an id (older versions) are not compared.
+
+Which function to use: ``with open_run_dir(path, resume=...):`` (creates, proves writable,
+locks, checks; fails early and clearly on an unusable folder), :func:`check_run_identity`,
 :func:`git_revision`, :class:`ScalarLog`.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
+import shutil
 import subprocess
-import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from geoloc.io import atomic_open
+from geoloc.engine.config import config_run_id
+from geoloc.engine.runlock import RunLock
+from geoloc.io import atomic_open, output_folder
 
-__all__ = ["ScalarLog", "git_revision", "prepare_run_dir"]
+__all__ = ["RunDirError", "ScalarLog", "check_run_identity", "git_revision", "open_run_dir"]
 
 
 class RunDirError(ValueError):
-    """The run folder cannot be used (not a folder, not writable, already holds a run)."""
+    """The run folder cannot be used (not a folder, not writable, already holds a run, holds
+    another run's files, or does not fit the command that resumes it)."""
 
 
-def prepare_run_dir(path: str | os.PathLike, *, resume: bool) -> Path:
-    """Create ``path`` if needed and prove it writable; refuse to mix runs.
+@contextmanager
+def open_run_dir(path: str | os.PathLike, *, resume: bool) -> Iterator[Path]:
+    """The run folder for the block: created if needed, proven writable, locked, and checked.
 
-    Without ``resume`` the folder must not hold a checkpoint already; with it, it must.
+    Without ``resume`` the folder must not hold a checkpoint already; with it, it must, and its
+    disk must have room for one more. The lock is released when the block ends; a folder
+    created here is removed again if the block fails before writing into it.
     """
-    path = Path(path)
-    for parent in [path, *path.parents]:
-        if parent.exists() and not parent.is_dir():
-            raise RunDirError(f"run folder {path}: {parent} exists and is not a folder")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=path):
-            pass
-    except OSError as err:
-        raise RunDirError(f"run folder {path}: not writable ({err.strerror or err})") from err
-    last = path / "last.pt"
-    if resume and not last.is_file():
+    with (
+        output_folder(path, "run folder", error=RunDirError) as folder,
+        RunLock.acquire(folder),
+    ):
+        last = folder / "last.pt"
+        if resume and not last.is_file():
+            raise RunDirError(
+                f"run folder {folder}: --resume given but there is no {last.name} to resume"
+            )
+        if not resume and last.exists():
+            raise RunDirError(
+                f"run folder {folder} already holds a run ({last.name}); pass --resume to "
+                "continue it or choose another --out"
+            )
+        if resume:
+            _check_room_for(last)
+        yield folder
+
+
+def _check_room_for(checkpoint: Path) -> None:
+    """``RunDirError`` unless the disk has room for another file the size of ``checkpoint``
+    (a new checkpoint is written in full beside the old one before it replaces it), counting
+    the temporary files a killed run left, which the resumed run removes."""
+    need = checkpoint.stat().st_size
+    left = sum(p.stat().st_size for p in checkpoint.parent.glob(".*.tmp") if p.is_file())
+    free = shutil.disk_usage(checkpoint.parent).free + left
+    if free < need:
         raise RunDirError(
-            f"run folder {path}: --resume given but there is no {last.name} to resume"
+            f"run folder {checkpoint.parent}: its disk has {free} bytes free, but writing a "
+            f"checkpoint needs about {need} (the size of {checkpoint.name}); free some space "
+            "first"
         )
-    if not resume and last.exists():
+
+
+def check_run_identity(folder: Path, checkpoints: dict[str, str | None]) -> None:
+    """``RunDirError`` unless ``run.json``, ``config.yaml`` and the ``checkpoints`` (file name
+    to run id) in ``folder`` belong to one run; files without an id are not compared."""
+    ids: dict[str, str] = {}
+    info = folder / "run.json"
+    if info.is_file():
+        try:
+            run_id = json.loads(info.read_text(encoding="utf-8")).get("run_id")
+        except (ValueError, AttributeError) as err:
+            raise RunDirError(f"{info}: not a run.json ({err})") from None
+        if run_id is not None:
+            ids["run.json"] = str(run_id)
+    config = folder / "config.yaml"
+    if config.is_file() and (run_id := config_run_id(config)) is not None:
+        ids["config.yaml"] = run_id
+    ids.update({name: rid for name, rid in checkpoints.items() if rid is not None})
+    if len(set(ids.values())) > 1:
+        detail = ", ".join(f"{name} belongs to run {rid}" for name, rid in ids.items())
         raise RunDirError(
-            f"run folder {path} already holds a run ({last.name}); pass --resume to continue it "
-            "or choose another --out"
+            f"run folder {folder} mixes the files of different runs: {detail}; resume or "
+            "evaluate a folder that holds one run (two runs may have written into it at once)"
         )
-    return path
 
 
 def git_revision() -> str:
@@ -126,6 +177,14 @@ class ScalarLog:
             w.writerows(rows)
 
     def log(self, row: dict[str, Any]) -> None:
+        """Append ``row`` (rewriting the file when it brings new columns); ``RunDirError`` if the
+        file cannot be written (a full disk)."""
+        try:
+            self._log(row)
+        except OSError as err:
+            raise RunDirError(f"{self.path}: cannot write the log ({err.strerror or err})") from err
+
+    def _log(self, row: dict[str, Any]) -> None:
         if self._fields is None and self.path.is_file():
             with self.path.open(newline="") as f:
                 self._fields = next(csv.reader(f), None)

@@ -22,13 +22,17 @@ Conventions:
   DistributedDataParallel; BatchNorm becomes SyncBatchNorm on GPUs (``train.sync_bn``); on CPUs
   each process normalizes with its own statistics unless ``model.freeze_bn`` is set.
 
-The parts, in the order :func:`train` runs them: ``prepare_run_dir`` checks the run folder;
-``_read_resume`` reads and checks ``last.pt`` (it writes nothing); the data, the
-:class:`~geoloc.engine.trainstep.Learner` and the :class:`~geoloc.engine.trainstate.TrainState`
-are built and restored; ``_open_run_folder`` makes the run's first writes (``config.yaml``,
-``run.json``, the logs); ``_loop`` calls :func:`~geoloc.engine.trainstep.train_step` until
-``TrainState.done``, and after each step ``_after_step`` runs the hooks in a fixed order, each
-when due: log row, validation, checkpoint.
+The parts, in the order :func:`train` runs them: ``open_run_dir`` creates, locks and checks the
+run folder (the lock is held until the run ends); ``_read_resume`` reads and checks ``last.pt``
+against the folder and the command (same run, dataset, scene and config, steps left to train;
+it writes nothing); the data are opened and, on a resume, checked to give the clips the
+checkpoint's sampler position counts; the :class:`~geoloc.engine.trainstep.Learner` and the
+:class:`~geoloc.engine.trainstate.TrainState` are built and restored; ``_open_run_folder``
+makes the run's first writes (``config.yaml``, ``run.json``, the logs); ``_loop`` calls
+:func:`~geoloc.engine.trainstep.train_step` until ``TrainState.done``, and after each step
+``_after_step`` runs the hooks in a fixed order, each when due: log row, validation,
+checkpoint. So a run that fails before its first step leaves its folder as it was (a new folder
+is removed again).
 
 Which function to use: :func:`train`; the command ``geoloc train`` calls it.
 """
@@ -39,8 +43,10 @@ import itertools
 import math
 import os
 import sys
+import uuid
 import warnings
 from collections.abc import Iterator
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -53,6 +59,7 @@ from geoloc._version import __version__
 from geoloc.engine.checkpoint import (
     CheckpointError,
     load_checkpoint,
+    read_run_id,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -70,7 +77,7 @@ from geoloc.engine.losses import build_loss
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
 from geoloc.engine.predict import predict_sequences
-from geoloc.engine.rundir import git_revision, prepare_run_dir
+from geoloc.engine.rundir import RunDirError, check_run_identity, git_revision, open_run_dir
 from geoloc.engine.schedule import learning_rate
 from geoloc.engine.trainlog import Progress, TrainLog, open_log_files, write_run_info
 from geoloc.engine.trainstate import TrainState
@@ -81,6 +88,7 @@ from geoloc.engine.trainstep import (
     StepOutput,
     train_step,
 )
+from geoloc.io import remove_temporaries
 
 __all__ = ["NonFiniteLossError", "RunResult", "resolve_config", "train"]
 
@@ -253,6 +261,7 @@ class _Run:
     data: RunData
     steps_per_epoch: int
     learner: Learner
+    run_id: str
 
     @property
     def total_steps(self) -> int:
@@ -282,19 +291,25 @@ def _train(
     """Check, build, restore, then open the run folder and loop.
 
     The run folder's files are written only once the checkpoint to resume, the data and the
-    model have been read and checked.
+    model have been read and checked; the folder is locked (rank 0) until the run ends.
     """
-    if dist.is_main:
-        prepare_run_dir(out, resume=resume)
-    dist.barrier()
-    saved = _read_resume(out / "last.pt", cfg, dist) if resume else None
-    data = _run_data(dataset, root, scene, cfg, saved)
-    steps_per_epoch = _steps_per_epoch(data, cfg.train, dist)
-    run = _Run(cfg, dist, dataset, root, scene, out, data, steps_per_epoch, _learner(cfg, dist))
-    state = _start(run, saved)
-    log = _open_run_folder(run, state, resumed=saved is not None, progress=progress)
-    final_loss = _loop(run, state, log)
-    log.close()
+    folder: AbstractContextManager[Path] = (
+        open_run_dir(out, resume=resume) if dist.is_main else nullcontext(out)
+    )
+    with folder:
+        dist.barrier()
+        saved = _read_resume(out, cfg, dist, dataset, scene) if resume else None
+        data = _run_data(dataset, root, scene, cfg, saved)
+        steps_per_epoch = _steps_per_epoch(data, cfg.train, dist)
+        if saved is not None:
+            _check_position(saved, data, steps_per_epoch, out / "last.pt")
+        run_id = str((saved or {}).get("run_id") or uuid.uuid4().hex)  # a resume keeps its id
+        learner = _learner(cfg, dist)
+        run = _Run(cfg, dist, dataset, root, scene, out, data, steps_per_epoch, learner, run_id)
+        state = _start(run, saved)
+        log = _open_run_folder(run, state, resumed=saved is not None, progress=progress)
+        final_loss = _loop(run, state, log)
+        log.close()
     return RunResult(
         run_dir=out,
         step=state.step,
@@ -307,10 +322,24 @@ def _train(
     )
 
 
-def _read_resume(path: Path, cfg: Config, dist: Dist) -> dict[str, Any]:
-    """The checkpoint at ``path``, checked to continue a run of ``cfg``; writes nothing."""
+def _read_resume(out: Path, cfg: Config, dist: Dist, dataset: str, scene: str) -> dict[str, Any]:
+    """``out/last.pt``, checked to continue a run of ``cfg`` on ``dataset``/``scene``: the folder
+    holds one run, of that data and config, with steps left to train. Writes nothing."""
+    path = out / "last.pt"
     ckpt = load_checkpoint(path)
+    ids = {path.name: ckpt.get("run_id")}
+    if (out / "best.pt").is_file():
+        ids["best.pt"] = read_run_id(out / "best.pt")
+    check_run_identity(out, ids)
+    trained = (ckpt.get("dataset", dataset), ckpt.get("scene", scene))
+    if trained != (dataset, scene):
+        raise RunDirError(
+            f"run folder {out} was trained on --dataset {trained[0]} --scene {trained[1]}; this "
+            f"command gives --dataset {dataset} --scene {scene}: resume with the run's own data, "
+            "or train into another --out"
+        )
     _check_resume_config(ckpt["config"], cfg, path)
+    _check_steps_left(ckpt, cfg.train, path)
     saved_world = ckpt.get("world_size", 1)
     if saved_world != dist.world_size:
         warnings.warn(
@@ -319,6 +348,42 @@ def _read_resume(path: Path, cfg: Config, dist: Dist) -> dict[str, Any]:
             stacklevel=3,
         )
     return ckpt
+
+
+def _check_steps_left(ckpt: dict[str, Any], t: TrainConfig, path: Path) -> None:
+    """``RunDirError`` when the checkpoint already reached where ``t`` says training ends."""
+    step, epoch = ckpt["step"], ckpt["epoch"]
+    if t.max_steps is not None and step >= t.max_steps:
+        raise RunDirError(
+            f"{path}: the run is at step {step}; --max-steps {t.max_steps} (train.max_steps) "
+            f"leaves nothing to train: give more than {step} steps"
+        )
+    if t.max_steps is None and epoch >= t.epochs:
+        raise RunDirError(
+            f"{path}: the run is at epoch {epoch}; --epochs {t.epochs} (train.epochs) leaves "
+            f"nothing to train: give more than {epoch} epochs"
+        )
+
+
+def _check_position(saved: dict[str, Any], data: RunData, steps_per_epoch: int, path: Path) -> None:
+    """``RunDirError`` unless the data give the clips the checkpoint's sampler position counts
+    (the same training clips and sequences, its batch inside an epoch)."""
+    clips, names = saved.get("train_clips"), saved.get("train_sequences")
+    if (clips is not None and clips != len(data.train)) or (
+        names is not None and list(names) != data.train_names
+    ):
+        raise RunDirError(
+            f"{path} was trained on {clips} training clips of {names}; the data now give "
+            f"{len(data.train)} of {data.train_names}: its batch order cannot be continued; "
+            "resume with the data it was trained on, or train into another --out"
+        )
+    batch, epoch = saved["batch"], saved["epoch"]
+    if not 0 <= batch < steps_per_epoch:
+        raise RunDirError(
+            f"{path} stopped at batch {batch} of epoch {epoch}, but an epoch of the data now has "
+            f"only {steps_per_epoch} batches: resume with the data it was trained on, or train "
+            "into another --out"
+        )
 
 
 def _run_data(
@@ -378,20 +443,28 @@ def _open_run_folder(run: _Run, state: TrainState, *, resumed: bool, progress: b
     """Write ``config.yaml`` and ``run.json`` and open the logs at ``state.step`` (rank 0)."""
     files = None
     if run.dist.is_main:
-        dump_config(run.cfg, run.out / "config.yaml")
-        write_run_info(
-            run.out / "run.json",
-            _run_start(run),
-            _session(run.dist),
-            resumed_at=state.step if resumed else None,
-        )
-        files = open_log_files(run.out, state.step)
+        try:
+            if resumed:  # what a killed run left; the lock says no other process writes here
+                remove_temporaries(run.out)
+            dump_config(run.cfg, run.out / "config.yaml", run_id=run.run_id)
+            write_run_info(
+                run.out / "run.json",
+                _run_start(run),
+                _session(run.dist),
+                resumed_at=state.step if resumed else None,
+            )
+            files = open_log_files(run.out, state.step)
+        except OSError as err:
+            raise RunDirError(
+                f"run folder {run.out}: cannot write its files ({err.strerror or err})"
+            ) from err
     return TrainLog(files, Progress(run.total_steps, progress and run.dist.is_main), run.dist)
 
 
 def _run_start(run: _Run) -> dict[str, Any]:
     """What ``run.json`` records of the run as it starts."""
     return {
+        "run_id": run.run_id,
         "dataset": run.dataset,
         "root": str(Path(run.root).resolve()),
         "scene": run.scene,
@@ -515,6 +588,16 @@ def _checkpoint_dict(run: _Run, state: TrainState, rngs: list[Any]) -> dict[str,
         "config": run.cfg.to_dict(),
         "stats": stats_to_state(run.data.stats),
         "world_size": run.dist.world_size,
+        "run_id": run.run_id,
         "dataset": run.dataset,
         "scene": run.scene,
+        "train_sequences": run.data.train_names,
+        "train_clips": len(run.data.train),
+        "translation_stats": _translation_stats(run.data),
     }
+
+
+def _translation_stats(data: RunData) -> dict[str, list[float]] | None:
+    """The translation normalization the run trained with (``mean``, ``std``), or ``None``."""
+    stats = data.scene.translation_stats
+    return None if stats is None else {"mean": stats[0].tolist(), "std": stats[1].tolist()}

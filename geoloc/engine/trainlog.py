@@ -117,6 +117,8 @@ def write_run_info(
     appends ``session`` under ``resumed`` (a missing file is written anew)."""
     if resumed_at is not None and path.is_file():
         info = json.loads(path.read_text())
+        if "run_id" in start:  # a run started by an older version has none yet
+            info.setdefault("run_id", start["run_id"])
         info.setdefault("resumed", []).append({"step": resumed_at, **session})
     else:
         info = {**start, **session}
