@@ -6,12 +6,15 @@ BGR; the swap happens here and nowhere else). Sizes are ``(width, height)``.
 Which function to use:
 
 - decode one image for training or statistics: :func:`read_image`
-- validate a file fast (header size plus end-of-file marker, no decoding): :func:`check_image`
+- validate a file fast (header size plus end-of-file marker, no decoding): :func:`check_image`;
+  every image of a dataset, and that they share one size: :func:`check_same_size` (a PNG costs
+  two small reads, so a whole scene is checked when it is opened for training or evaluation)
 """
 
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterable
 from pathlib import Path
 
 import cv2
@@ -19,7 +22,7 @@ import numpy as np
 
 from geoloc.data.errors import DatasetError
 
-__all__ = ["check_image", "read_image", "read_raw_image", "short_side_size"]
+__all__ = ["check_image", "check_same_size", "read_image", "read_raw_image", "short_side_size"]
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
@@ -112,9 +115,7 @@ def _jpeg_size(path: Path, data: bytes) -> tuple[int, int]:
     raise DatasetError(path, "corrupt JPEG header (no frame size found)")
 
 
-def _head_and_tail(
-    path: Path, head_bytes: int = 65536, tail_bytes: int = 64
-) -> tuple[bytes, bytes]:
+def _head_and_tail(path: Path, head_bytes: int, tail_bytes: int = 64) -> tuple[bytes, bytes]:
     try:
         with path.open("rb") as f:
             head = f.read(head_bytes)
@@ -132,14 +133,15 @@ def _head_and_tail(
 def check_image(path: Path) -> tuple[int, int]:
     """``(width, height)`` of a PNG or JPEG from its header, after checking the file is complete.
 
-    Reads only the first 64 KiB and the last 64 bytes; other formats are decoded in full.
+    Reads the first 32 bytes (a JPEG: up to 64 KiB, to find its frame header) and the last 64;
+    other formats are decoded in full.
     Raises :class:`DatasetError` naming the file for a missing, empty, truncated or
     undecodable image. (A PNG whose middle is damaged passes; :func:`read_image` catches it.)
     """
     if path.suffix.lower() not in {".png", ".jpg", ".jpeg"}:
         image = _decode(path, cv2.IMREAD_UNCHANGED)
         return int(image.shape[1]), int(image.shape[0])
-    head, tail = _head_and_tail(path)
+    head, tail = _head_and_tail(path, 32)
     if not head:
         raise DatasetError(path, "image file is empty")
     if head.startswith(_PNG_SIGNATURE):
@@ -147,9 +149,26 @@ def check_image(path: Path) -> tuple[int, int]:
         return _png_size(path, head[:24])
     if head.startswith(_JPEG_START):
         _check_complete(path, head[:2] + tail)
+        head, _ = _head_and_tail(path, 65536)
         try:
             return _jpeg_size(path, head)
         except DatasetError:
             # The frame header can sit behind more than 64 KiB of metadata: read it all.
             return _jpeg_size(path, _read_bytes(path))
     raise DatasetError(path, "not a PNG or JPEG file (bad signature)")
+
+
+def check_same_size(paths: Iterable[Path]) -> tuple[int, int] | None:
+    """:func:`check_image` on every path, and their common ``(width, height)`` (``None`` for none).
+
+    :class:`DatasetError` naming the first image of another size and one of the common size.
+    """
+    size: tuple[int, int] | None = None
+    first: Path | None = None
+    for path in paths:
+        wh = check_image(path)
+        if size is None:
+            size, first = wh, path
+        elif wh != size:
+            raise DatasetError(path, f"image is {wh[0]}x{wh[1]} but {first} is {size[0]}x{size[1]}")
+    return size

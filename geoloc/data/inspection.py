@@ -18,7 +18,7 @@ from typing import Any
 import torch
 
 from geoloc.data.errors import DatasetError
-from geoloc.data.images import check_image, read_image
+from geoloc.data.images import check_same_size, read_image
 from geoloc.data.registry import open_scene
 from geoloc.geometry import pose_errors
 
@@ -44,8 +44,6 @@ def inspect_scene(
         "frames": {},
         "sequences": {},
     }
-    size: tuple[int, int] | None = None
-    size_of: Path | None = None
     translations: list[torch.Tensor] = []
     step_t: list[torch.Tensor] = []
     step_r: list[torch.Tensor] = []
@@ -62,20 +60,19 @@ def inspect_scene(
                     f"sequence {seq.name!r} has {len(seq)} frames, fewer than a clip of {steps}",
                 )
             read_image(seq.image_paths[0])
-            for path in seq.image_paths:
-                wh = check_image(path)
-                if size is None:
-                    size, size_of = wh, path
-                elif wh != size:
-                    raise DatasetError(
-                        path, f"image is {wh[0]}x{wh[1]} but {size_of} is {size[0]}x{size[1]}"
-                    )
             poses = seq.poses
             translations.append(poses.tensor()[:, :3].to(torch.float64))
             if len(seq) > 1:
                 t_err, r_err = pose_errors(poses[:-1], poses[1:])
                 step_t.append(t_err)
                 step_r.append(r_err)
+    size = check_same_size(
+        path
+        for split in ("train", "val", "test")
+        if scene.has_split(split)
+        for seq in scene.raw_sequences(split)
+        for path in seq.image_paths
+    )
     t = torch.cat(translations)
     summary["image_size"] = {"width": size[0], "height": size[1]} if size else None
     summary["pose_extent_m"] = {

@@ -9,8 +9,8 @@ per-scene mean image the paper subtracts) are computed from the remaining traini
 cached in the scene's cache folder (``.geoloc_cache`` for 7-Scenes) for the next run, and
 stored in every checkpoint, so evaluation normalizes its images exactly as training did.
 
-Which function to use: :func:`open_run_scene` (fails early, naming a bad root, scene or
-sequence), :func:`split_train_val`, :func:`build_datasets` (train / val), :func:`eval_dataset`.
+Which function to use: :func:`open_run_scene` (fails early, naming a bad root, scene,
+sequence, or an image that is broken or of another size than the rest), :func:`split_train_val`, :func:`build_datasets` (train / val), :func:`eval_dataset`.
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ from geoloc.data import (
     make_transform,
     open_scene,
 )
+from geoloc.data.images import check_same_size
+from geoloc.data.scene import Split
 from geoloc.engine.config import Config, ConfigError
 
 __all__ = [
@@ -56,14 +58,18 @@ class RunData:
 
 
 def open_run_scene(dataset: str, root: str | Path, scene: str, cfg: Config) -> Scene:
-    """``open_scene`` and read every split now, so that bad data fails before any training."""
+    """``open_scene`` and read every split now, and check every image's header (complete, one
+    size for all), so that bad data fails before any training, not at the step that reads it."""
     root = Path(root)
     if not root.exists():
         raise FileNotFoundError(f"--root {root}: no such folder")
     s = open_scene(dataset, root, scene, **cfg.data.scene_options)
-    for split in ("train", "val", "test"):
-        if s.has_split(split):
-            s.sequences(split)
+    splits: list[Split] = [split for split in ("train", "val", "test") if s.has_split(split)]
+    for split in splits:
+        s.sequences(split)
+    check_same_size(
+        p for split in splits for seq in s.raw_sequences(split) for p in seq.image_paths
+    )
     return s
 
 
