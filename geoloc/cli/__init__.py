@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 
 from geoloc._version import __version__
@@ -38,12 +39,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``geoloc ARGS``; the exit status (1 for bad input, with a one-line message)."""
+    """Run ``geoloc ARGS``; the exit status (1 for bad input, with a one-line message).
+
+    Warnings are printed as one line each, ``geoloc COMMAND: warning: ...``.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    previous = warnings.formatwarning
+    warnings.formatwarning = lambda message, *_, **__: (
+        f"geoloc {args.command}: warning: {message}\n"
+    )
     try:
         return int(args.func(args) or 0)
     except (UsageError, ValueError, FileNotFoundError, NotADirectoryError) as err:
@@ -52,3 +60,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"geoloc {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.formatwarning = previous

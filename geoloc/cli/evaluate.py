@@ -59,18 +59,18 @@ def run(args: argparse.Namespace) -> int:
         attention=args.attention,
         split=args.split,
     ).metrics
-    print(
-        json.dumps(
-            {
-                k: m[k]
-                for k in (
-                    "frames",
-                    "median_translation_m",
-                    "median_rotation_deg",
-                    "mean_translation_m",
-                    "mean_rotation_deg",
-                )
-            }
+    printed = {
+        k: m[k]
+        for k in (
+            "frames",
+            "median_translation_m",
+            "median_rotation_deg",
+            "mean_translation_m",
+            "mean_rotation_deg",
         )
-    )
+    }
+    if m["pgo"]["enabled"]:
+        printed["pgo_windows"] = m["pgo"]["windows"]
+        printed["pgo_converged_windows"] = m["pgo"]["converged_windows"]
+    print(json.dumps(printed))
     return 0

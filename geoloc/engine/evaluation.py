@@ -1,6 +1,10 @@
 """Evaluation: ``geoloc.engine.evaluate(...) -> Evaluation`` (metrics, predictions, errors).
 
-Conventions: every test frame is predicted exactly once (``ClipDataset(mode="eval")`` and its
+Conventions: nothing is computed before the inputs are checked: the checkpoint (and, in a run
+folder, that it belongs to the same run as ``run.json`` and ``config.yaml``), the scene, and
+that ``out`` can be written. Every output file is built from a plain sequence name inside
+``out`` (:func:`geoloc.io.output_path`), so predictions and ground truth never share a file.
+Every test frame is predicted exactly once (``ClipDataset(mode="eval")`` and its
 ``eval_assignment``); with test-time PGO (eq. 4) each clip's global poses are refined with its
 own VO edges fixed before frames are picked. Weights of eq. (4): ``pgo.prior_weights`` and
 ``pgo.edge_weights`` when the config gives them, else the learnt ones: ``(e^-beta, e^-gamma)``
@@ -13,8 +17,11 @@ denormalized (``scene.denormalize``) before errors are measured and files writte
   ``mean_translation_m``, ``mean_rotation_deg``, ``recall`` and ``sequences`` (per test
   sequence) for the headline predictions (with PGO when it is on); ``without_pgo`` (the same
   numbers before PGO) when PGO ran; ``pgo`` (settings, iterations, convergence);
-  ``pgo_sweep`` (one summary per ``--pgo-alpha`` value) when several alphas were given;
-  ``run`` (what was evaluated).
+  ``pgo_sweep`` (one summary per ``--pgo-alpha`` value, with its converged windows) when
+  several alphas were given; ``run`` (what was evaluated, and under ``trained_on`` what the
+  model was trained on: dataset, scene, training sequences, the source of its image and
+  translation statistics); ``warnings`` when there are any: the evaluated scene is not the one
+  trained on, or PGO stopped before converging in some windows. Each is also a ``UserWarning``.
 - ``predictions/SEQUENCE.txt`` and ``ground_truth/SEQUENCE.txt``: TUM lines
   ``timestamp tx ty tz qx qy qz qw``, camera-to-world, one per frame (:mod:`geoloc.io.tum`).
 - ``plots/``: ``trajectory_SEQUENCE.png``, ``errors_SEQUENCE.png`` and ``cdf.png``;
@@ -31,6 +38,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,6 +47,7 @@ import numpy as np
 import pypose as pp
 import torch
 
+from geoloc.data import Scene
 from geoloc.engine.attention import attention_maps
 from geoloc.engine.checkpoint import load_checkpoint, load_state
 from geoloc.engine.config import Config, config_from_dict
@@ -46,7 +55,8 @@ from geoloc.engine.inputs import eval_dataset, open_run_scene, split_train_val, 
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
 from geoloc.engine.predict import SequencePrediction, assemble, predict_clips, refine_with_pgo
-from geoloc.io import write_json, write_tum
+from geoloc.engine.rundir import check_run_identity
+from geoloc.io import ensure_writable_folder, output_path, write_json, write_tum
 from geoloc.reporting import SequenceErrors, plot_attention, write_evaluation_report
 
 __all__ = ["Evaluation", "evaluate", "find_checkpoint"]
@@ -128,6 +138,56 @@ def _summaries(
     return preds, out
 
 
+def _trained_on(ckpt: dict[str, Any]) -> dict[str, Any]:
+    """What the checkpoint says its model was trained on (``None`` where an older one is silent)."""
+    stats = ckpt.get("stats")
+    sequences = ckpt.get("train_sequences")
+    return {
+        "dataset": ckpt.get("dataset"),
+        "scene": ckpt.get("scene"),
+        "train_sequences": sequences,
+        "image_statistics": None
+        if stats is None
+        else {"sequences": sequences, "frames": int(stats["frames"])},
+        "translation_statistics": ckpt.get("translation_stats"),
+    }
+
+
+def _provenance_warnings(trained: dict[str, Any], dataset: str, scene: Scene) -> list[str]:
+    """Warnings when the evaluated scene is not the one the model was trained on."""
+    if trained["dataset"] is None:
+        return []
+    if (trained["dataset"], trained["scene"]) != (dataset, scene.name):
+        return [
+            f"the model was trained on {trained['dataset']} scene {trained['scene']!r} but is "
+            f"evaluated on {dataset} scene {scene.name!r}: its image statistics and translation "
+            "frame are those of its training data"
+        ]
+    own, used = scene.translation_stats, trained["translation_statistics"]
+    if own is not None and used is not None:
+        same = all(
+            torch.allclose(torch.tensor(used[k], dtype=torch.float64), v, rtol=1e-9, atol=1e-12)
+            for k, v in zip(("mean", "std"), own, strict=True)
+        )
+        if not same:
+            return [
+                f"scene {scene.name!r} now normalizes translations with other statistics than "
+                "the model was trained with (its training data changed since)"
+            ]
+    return []
+
+
+def _convergence_warning(alpha: float, converged: int, windows: int, cfg: Config) -> list[str]:
+    if converged == windows:
+        return []
+    return [
+        f"PGO converged in {converged} of {windows} windows (alpha {alpha:g}, at most "
+        f"{cfg.pgo.max_iterations} iterations): the other windows stopped before converging, so "
+        "the 'with PGO' numbers are not those of eq. (4)'s optimum; try a smaller --pgo-alpha "
+        "or a larger pgo.max_iterations"
+    ]
+
+
 def _display_image(path: Path, cfg: Config) -> np.ndarray:
     from geoloc.data import make_transform
     from geoloc.data.images import read_image
@@ -151,7 +211,7 @@ def _save_attention(model, dataset, cfg: Config, out: Path, device: torch.device
         frame = int(sample["indices"][slot])
         name = f"{seq.name}_frame{frame:06d}.png"
         plot_attention(
-            out / "attention" / name,
+            output_path(out, "attention", name),
             _display_image(seq.image_paths[frame], cfg),
             maps[0, slot].cpu().numpy(),
             f"{seq.name} frame {frame}: {kind}",
@@ -188,6 +248,7 @@ def evaluate(
     """
     path = find_checkpoint(run, checkpoint)
     ckpt = load_checkpoint(path)
+    check_run_identity(path.parent, {path.name: ckpt.get("run_id")})
     cfg = config_from_dict(ckpt["config"], f"checkpoint {path}")
     m = cfg.model
     if pgo_alpha is not None and (not pgo_alpha or min(pgo_alpha) < 0):
@@ -208,10 +269,9 @@ def evaluate(
         ("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device
     )
     the_scene = open_run_scene(dataset, root, scene, cfg)
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise NotADirectoryError(f"--out {out}: exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    out = ensure_writable_folder(out, "--out")
+    trained_on = _trained_on(ckpt)
+    notes = _provenance_warnings(trained_on, dataset, the_scene)
 
     model = model_from_config(m, "random")
     load_state(model, ckpt["model"], "model", path)
@@ -244,6 +304,8 @@ def evaluate(
                 tol=cfg.pgo.tol,
             )
             p, e = _summaries(the_scene, ds, refined)
+            windows, converged = int(result.converged.numel()), int(result.converged.sum())
+            notes += _convergence_warning(alpha, converged, windows, cfg)
             if i == 0:
                 preds, errors = p, e
                 pgo_info.update(
@@ -251,12 +313,15 @@ def evaluate(
                     model=cfg.pgo.model,
                     prior_weights=list(prior_w),
                     edge_weights=list(edge_w),
-                    windows=int(result.converged.numel()),
-                    converged_windows=int(result.converged.sum()),
+                    windows=windows,
+                    converged_windows=converged,
                     mean_iterations=float(result.iterations.double().mean()),
                 )
             if len(alphas) > 1:
-                sweep.append({"alpha": alpha, **summarize(e)})
+                sweep.append(
+                    {"alpha": alpha, "windows": windows, "converged_windows": converged}
+                    | summarize(e)
+                )
         metrics = summarize(errors)
         metrics["without_pgo"] = summarize(raw_errors)
         if sweep:
@@ -273,12 +338,22 @@ def evaluate(
         "step": int(ckpt["step"]),
         "split": split,
         "test_sequences": [s.name for s in test],
+        "trained_on": trained_on,
     }
+    if notes:
+        metrics["warnings"] = notes
+    for note in notes:
+        warnings.warn(note, stacklevel=2)
 
     for name, p in preds.items():
-        write_tum(out / "predictions" / f"{name}.txt", p.stamps, p.poses, stamp_unit=p.stamp_unit)
         write_tum(
-            out / "ground_truth" / f"{name}.txt",
+            output_path(out, "predictions", f"{name}.txt"),
+            p.stamps,
+            p.poses,
+            stamp_unit=p.stamp_unit,
+        )
+        write_tum(
+            output_path(out, "ground_truth", f"{name}.txt"),
             p.stamps,
             p.ground_truth,
             stamp_unit=p.stamp_unit,

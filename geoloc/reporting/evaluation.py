@@ -1,7 +1,9 @@
 """The report of one evaluation: ``report.md`` and the plots it shows.
 
-``report.md`` says what was evaluated, the headline numbers, per-sequence tables, the PGO
-comparison (and alpha sweep) when there is one, and shows the plots. Numbers come from the
+``report.md`` says what was evaluated and what the model was trained on, the warnings of the
+evaluation first (another scene than trained on, PGO windows that did not converge), the
+headline numbers, per-sequence tables, the PGO comparison (with how many windows converged,
+and the alpha sweep) when there is one, and shows the plots. Numbers come from the
 metrics dict that ``metrics.json`` holds (:func:`geoloc.engine.evaluate` computes it);
 translation in metres, rotation in degrees. 7-Scenes and Cambridge usually quote medians,
 RobotCar means: the report shows both. ``plots/`` receives ``trajectory_SEQUENCE.png``,
@@ -21,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from geoloc.io import write_text
+from geoloc.io import output_path, write_text
 from geoloc.reporting.plots import plot_cdf, plot_errors_over_time, plot_trajectory
 
 __all__ = ["SequenceErrors", "render_report", "write_evaluation_report"]
@@ -78,14 +80,28 @@ def render_report(metrics: dict[str, Any], plots: list[str]) -> str:
     """The Markdown text for ``metrics`` (as in metrics.json) and plot paths relative to it."""
     run = metrics.get("run", {})
     lines = ["# geoloc evaluation", ""]
+    if metrics.get("warnings"):
+        lines += [f"> **Warning:** {w}" for w in metrics["warnings"]] + [""]
     for key in ("dataset", "scene", "model", "variant", "checkpoint", "step"):
         if key in run:
             lines.append(f"- {key}: `{run[key]}`")
+    trained = run.get("trained_on") or {}
+    if trained.get("dataset") is not None:
+        sequences = ", ".join(trained.get("train_sequences") or [])
+        lines.append(
+            f"- trained on: `{trained['dataset']}` scene `{trained['scene']}`"
+            + (f" ({sequences})" if sequences else "")
+        )
     pgo = metrics.get("pgo", {})
     if pgo.get("enabled"):
         lines.append(
             f"- test-time PGO (eq. 4): on, alpha = {pgo['alpha']:g}, model `{pgo['model']}`, "
             f"prior weights {pgo['prior_weights']}, edge weights {pgo['edge_weights']}"
+            + (
+                f"; converged in {pgo['converged_windows']} of {pgo['windows']} windows"
+                if "windows" in pgo
+                else ""
+            )
         )
     else:
         lines.append("- test-time PGO (eq. 4): off")
@@ -132,14 +148,17 @@ def write_evaluation_report(
     if plots:
         for name, s in sequences.items():
             plot_trajectory(
-                out / "plots" / f"trajectory_{name}.png",
+                output_path(out, "plots", f"trajectory_{name}.png"),
                 s.predicted,
                 s.truth,
                 s.translation_m,
                 f"{name}: prediction vs ground truth",
             )
             plot_errors_over_time(
-                out / "plots" / f"errors_{name}.png", s.translation_m, s.rotation_deg, name
+                output_path(out, "plots", f"errors_{name}.png"),
+                s.translation_m,
+                s.rotation_deg,
+                name,
             )
             files += [f"plots/trajectory_{name}.png", f"plots/errors_{name}.png"]
         run = metrics["run"]

@@ -70,6 +70,20 @@ def test_render_report_tables() -> None:
     assert "test-time PGO (eq. 4): off" in render_report(_metrics(pgo=False), [])
 
 
+def test_report_leads_with_warnings_and_says_what_was_trained_on() -> None:
+    m = _metrics(pgo=True)
+    m["pgo"].update(windows=14, converged_windows=3)
+    m["run"]["trained_on"] = {"dataset": "tum", "scene": "office", "train_sequences": ["a", "b"]}
+    m["warnings"] = ["PGO converged in 3 of 14 windows", "trained elsewhere"]
+    text = render_report(m, [])
+    assert text.startswith(
+        "# geoloc evaluation\n\n> **Warning:** PGO converged in 3 of 14 windows\n"
+        "> **Warning:** trained elsewhere\n\n"
+    )
+    assert "- trained on: `tum` scene `office` (a, b)" in text
+    assert "; converged in 3 of 14 windows" in text
+
+
 def test_evaluation_report_draws_what_it_is_handed(tmp_path: Path) -> None:
     sequences = {"seq-01": _sequence(0), "seq-02": _sequence(1)}
     path = write_evaluation_report(
