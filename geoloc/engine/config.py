@@ -361,7 +361,7 @@ def _read_yaml(path: Path) -> Any:
     except FormatError as err:
         raise ConfigError(str(err)) from None
     try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader: plain data only
     except _DuplicateKey as err:
         raise ConfigError(
             f"{path}: duplicate key {err.key!r} (lines {err.first} and {err.second}); each "
