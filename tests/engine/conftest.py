@@ -39,18 +39,23 @@ def config_file(tmp_path: Path) -> Path:
     return write_config(tmp_path / "test.yaml")
 
 
+def _data_argv(dataset: str, root: Path, scene: str) -> list[str]:
+    return ["--dataset", dataset, "--root", str(root), "--scene", scene]
+
+
 def train_argv(
-    root: Path, config: Path, out: Path, *, scene: str = SCENE, model: str = "lsg"
+    root: Path,
+    config: Path,
+    out: Path,
+    *,
+    scene: str = SCENE,
+    model: str = "lsg",
+    dataset: str = "7scenes",
 ) -> list[str]:
     """``geoloc train`` arguments (after the program name) for a scene under ``root``."""
     return [
         "train",
-        "--dataset",
-        "7scenes",
-        "--root",
-        str(root),
-        "--scene",
-        scene,
+        *_data_argv(dataset, root, scene),
         "--model",
         model,
         "--config",
@@ -58,3 +63,10 @@ def train_argv(
         "--out",
         str(out),
     ]
+
+
+def eval_argv(
+    run: Path, root: Path, out: Path, *extra: str, scene: str = SCENE, dataset: str = "7scenes"
+) -> list[str]:
+    """``geoloc eval --run RUN`` arguments for a scene under ``root``, then ``extra``."""
+    return ["eval", "--run", str(run), *_data_argv(dataset, root, scene), "--out", str(out), *extra]

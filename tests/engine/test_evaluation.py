@@ -19,7 +19,7 @@ from geoloc.engine.config import load_config
 from geoloc.engine.evaluation import _pgo_weights, evaluate
 from geoloc.engine.training import train
 from geoloc.io import read_tum
-from tests.engine.conftest import SCENE, write_config
+from tests.engine.conftest import SCENE, eval_argv, write_config
 
 KEYS = ("median_translation_m", "median_rotation_deg", "mean_translation_m", "mean_rotation_deg")
 
@@ -33,23 +33,7 @@ def run_dir(scene_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _eval(run_dir: Path, scene_root: Path, out: Path, *extra: str) -> dict:
-    rc = main(
-        [
-            "eval",
-            "--run",
-            str(run_dir),
-            "--dataset",
-            "7scenes",
-            "--root",
-            str(scene_root),
-            "--scene",
-            SCENE,
-            "--out",
-            str(out),
-            *extra,
-        ]
-    )
-    assert rc == 0
+    assert main(eval_argv(run_dir, scene_root, out, *extra)) == 0
     return json.loads((out / "metrics.json").read_text())
 
 

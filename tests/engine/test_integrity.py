@@ -26,7 +26,7 @@ from geoloc.engine.config import ConfigError, load_config
 from geoloc.engine.rundir import RunDirError
 from geoloc.engine.training import train
 from tests.data.fixtures import write_tum
-from tests.engine.conftest import REPO, SCENE, train_argv, write_config
+from tests.engine.conftest import REPO, SCENE, eval_argv, train_argv, write_config
 
 LOCK_NAME = ".lock"
 
@@ -63,23 +63,6 @@ def _scene_copy(scene_root: Path, tmp_path: Path, name: str = SCENE) -> Path:
     root = tmp_path / "data"
     shutil.copytree(scene_root / SCENE, root / name, ignore=shutil.ignore_patterns(".geoloc_cache"))
     return root
-
-
-def _eval_argv(run: Path, root: Path, out: Path, *extra: str, scene: str = SCENE) -> list[str]:
-    return [
-        "eval",
-        "--run",
-        str(run),
-        "--dataset",
-        "7scenes",
-        "--root",
-        str(root),
-        "--scene",
-        scene,
-        "--out",
-        str(out),
-        *extra,
-    ]
 
 
 # -- case 4: duplicate keys in a config ----------------------------------------------------
@@ -133,8 +116,7 @@ def test_resume_with_another_scene_or_dataset_changes_nothing(
     other = _scene_copy(scene_root, tmp_path, "other")
     with pytest.raises(RunDirError, match=r"trained on --dataset 7scenes --scene tiny"):
         _train(cfg, other, run_copy, scene="other", resume=True)
-    argv = train_argv(scene_root, cfg, run_copy, scene=SCENE)
-    argv[argv.index("7scenes")] = "tum"
+    argv = train_argv(scene_root, cfg, run_copy, dataset="tum")
     assert main([*argv, "--resume"]) == 1
     assert "trained on --dataset 7scenes --scene tiny" in capsys.readouterr().err
     assert snapshot(run_copy) == before
@@ -263,7 +245,7 @@ def test_files_of_another_run_are_refused(
     assert main([*train_argv(scene_root, cfg, run_copy), "--resume", "--max-steps", "6"]) == 1
     err = capsys.readouterr().err
     assert f"{which} belongs to run {'0' * 32}" in err and "last.pt" in err
-    assert main(_eval_argv(run_copy, scene_root, tmp_path / "e")) == 1
+    assert main(eval_argv(run_copy, scene_root, tmp_path / "e")) == 1
     assert f"{which} belongs to run {'0' * 32}" in capsys.readouterr().err
     assert snapshot(run_copy) == before and not (tmp_path / "e").exists()
 
@@ -362,7 +344,7 @@ def test_unwritable_eval_out_fails_before_the_work(
 
     monkeypatch.setattr(atomic.tempfile, "TemporaryFile", read_only)
     monkeypatch.setattr(evaluation, "predict_clips", no_work)
-    assert main(_eval_argv(base[0], scene_root, out)) == 1
+    assert main(eval_argv(base[0], scene_root, out)) == 1
     assert f"--out {out}: not writable (Permission denied)" in capsys.readouterr().err
 
 
@@ -404,9 +386,7 @@ def test_eval_of_a_split_name_that_is_a_path_writes_nothing(
     line = str(root / "outside") if name == "ABSOLUTE" else name
     (root / "office" / "test.txt").write_text(f"b\n{line}\n")
     out = tmp_path / "eval"
-    argv = _eval_argv(base[0], root, out, scene="office")
-    argv[argv.index("7scenes")] = "tum"
-    assert main(argv) == 1
+    assert main(eval_argv(base[0], root, out, scene="office", dataset="tum")) == 1
     assert "test.txt: line 2: sequence name" in capsys.readouterr().err
     assert not list(tmp_path.rglob("outside.txt")) and not out.exists()
 
@@ -448,7 +428,7 @@ def test_unconverged_pgo_windows_are_printed_reported_and_warned(
 ) -> None:
     out = tmp_path / "e"
     with pytest.warns(UserWarning, match=r"PGO converged in 0 of 5 windows"):
-        rc = main(_eval_argv(base[0], scene_root, out, "--pgo", "--pgo-alpha", "1e6"))
+        rc = main(eval_argv(base[0], scene_root, out, "--pgo", "--pgo-alpha", "1e6"))
     assert rc == 0
     printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert (printed["pgo_converged_windows"], printed["pgo_windows"]) == (0, 5)
@@ -462,7 +442,7 @@ def test_unconverged_pgo_windows_are_printed_reported_and_warned(
 def test_converged_pgo_is_printed_without_a_warning(
     base, scene_root: Path, tmp_path: Path, capsys, recwarn
 ) -> None:
-    rc = main(_eval_argv(base[0], scene_root, tmp_path / "e", "--pgo", "--pgo-alpha", "0"))
+    rc = main(eval_argv(base[0], scene_root, tmp_path / "e", "--pgo", "--pgo-alpha", "0"))
     assert rc == 0
     printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert printed["pgo_converged_windows"] == printed["pgo_windows"] == 5
