@@ -1,7 +1,9 @@
 """The report of one evaluation: ``report.md`` and the plots it shows.
 
-``report.md`` says what was evaluated, the headline numbers, per-sequence tables, the PGO
-comparison (and alpha sweep) when there is one, and shows the plots. Numbers come from the
+``report.md`` says what was evaluated and what the model was trained on, the warnings of the
+evaluation first (another scene than trained on, PGO windows that did not converge), the
+headline numbers, per-sequence tables, the PGO comparison (with how many windows converged,
+and the alpha sweep) when there is one, and shows the plots. Numbers come from the
 metrics dict that ``metrics.json`` holds (:func:`geoloc.engine.evaluate` or
 :func:`geoloc.engine.scoring.score` computes it); translation in metres (or in the unit
 ``metrics["translation_unit"]`` names, "model units" for a scene without a metric scale),
@@ -23,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from geoloc.io import write_text
+from geoloc.io import output_path, write_text
 from geoloc.reporting.plots import plot_cdf, plot_errors_over_time, plot_trajectory
 
 __all__ = ["SequenceErrors", "render_report", "write_evaluation_report"]
@@ -86,6 +88,8 @@ def render_report(metrics: dict[str, Any], plots: list[str]) -> str:
     run = metrics.get("run", {})
     unit = metrics.get("translation_unit", "m")
     lines = ["# geoloc evaluation", ""]
+    if metrics.get("warnings"):
+        lines += [f"> **Warning:** {w}" for w in metrics["warnings"]] + [""]
     for key in (
         "dataset",
         "scene",
@@ -98,6 +102,13 @@ def render_report(metrics: dict[str, Any], plots: list[str]) -> str:
     ):
         if key in run:
             lines.append(f"- {key}: `{run[key]}`")
+    trained = run.get("trained_on") or {}
+    if trained.get("dataset") is not None:
+        sequences = ", ".join(trained.get("train_sequences") or [])
+        lines.append(
+            f"- trained on: `{trained['dataset']}` scene `{trained['scene']}`"
+            + (f" ({sequences})" if sequences else "")
+        )
     if unit != "m":
         lines.append(
             f"- translations in {unit}: the scene has no metric scale, so the recall "
@@ -113,6 +124,11 @@ def render_report(metrics: dict[str, Any], plots: list[str]) -> str:
         lines.append(
             f"- test-time PGO (eq. 4): on, alpha = {pgo['alpha']:g}, model `{pgo['model']}`, "
             f"prior weights {pgo['prior_weights']}, edge weights {pgo['edge_weights']}"
+            + (
+                f"; converged in {pgo['converged_windows']} of {pgo['windows']} windows"
+                if "windows" in pgo
+                else ""
+            )
         )
     elif "pgo" in metrics:
         lines.append("- test-time PGO (eq. 4): off")
@@ -160,7 +176,7 @@ def write_evaluation_report(
     if plots:
         for name, s in sequences.items():
             plot_trajectory(
-                out / "plots" / f"trajectory_{name}.png",
+                output_path(out, "plots", f"trajectory_{name}.png"),
                 s.predicted,
                 s.truth,
                 s.translation_m,
@@ -168,7 +184,7 @@ def write_evaluation_report(
                 unit=unit,
             )
             plot_errors_over_time(
-                out / "plots" / f"errors_{name}.png",
+                output_path(out, "plots", f"errors_{name}.png"),
                 s.translation_m,
                 s.rotation_deg,
                 name,
