@@ -52,7 +52,7 @@ from geoloc.geometry._validate import pose_data
 from geoloc.geometry.quaternion import quaternion_canonical, quaternion_normalize
 from geoloc.io.atomic import write_text
 from geoloc.io.errors import FormatError
-from geoloc.io.text import read_text_utf8
+from geoloc.io.text import finite_number, read_text_utf8
 
 __all__ = [
     "NORM_TOLERANCE",
@@ -126,16 +126,6 @@ def check_quaternion_norm(q: list[float] | tuple[float, ...]) -> None:
         )
 
 
-def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"value {text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise ValueError(f"value {text!r} is not finite")
-    return value
-
-
 def read_tum(
     path: str | os.PathLike, *, stamp_unit: StampUnit
 ) -> tuple[torch.Tensor, pp.LieTensor]:
@@ -154,7 +144,7 @@ def read_tum(
             raise FormatError(path, f"expected 8 fields '{_FIELDS}', got {len(fields)}", n)
         try:
             stamp = parse_stamp(fields[0], stamp_unit)
-            values = [_number(v) for v in fields[1:]]
+            values = [finite_number(v, "value") for v in fields[1:]]
         except ValueError as err:
             raise FormatError(path, str(err), n) from None
         if stamp in seen:
