@@ -15,13 +15,17 @@ Which function to use:
 - clips for training or evaluation: :class:`ClipDataset`; which clip predicts each test
   frame: :meth:`ClipDataset.eval_assignment`
 - normalization statistics of the training split: :func:`compute_statistics`
-- the image pipeline: :func:`make_transform`
+- the image pipeline: :func:`make_transform`; over a batch of clips on the training device:
+  :class:`BatchTransform`
+- frames decoded and resized once (``geoloc prepare``): :func:`prepare_frames`, read back by
+  :func:`open_frame_cache` as a :class:`FrameStore` for :class:`ClipDataset`
 - validate and summarize a scene: :func:`inspect_scene`; RobotCar preprocessing:
   :func:`prepare_robotcar`
 """
 
 from geoloc.data.clips import ClipDataset, eval_windows, train_starts
 from geoloc.data.errors import DatasetError
+from geoloc.data.framecache import FrameStore, open_frame_cache, prepare_frames
 from geoloc.data.inspection import inspect_scene
 from geoloc.data.registry import DATASETS, open_scene
 from geoloc.data.robotcar_prepare import prepare_robotcar
@@ -29,13 +33,15 @@ from geoloc.data.scene import Scene, isotropic_std
 from geoloc.data.sequence import Sequence
 from geoloc.data.statistics import ImageStatistics, compute_statistics
 from geoloc.data.synth import SynthConfig, synthesize_scene
-from geoloc.data.transforms import ClipTransform, make_transform
+from geoloc.data.transforms import BatchTransform, ClipTransform, make_transform
 
 __all__ = [
     "DATASETS",
+    "BatchTransform",
     "ClipDataset",
     "ClipTransform",
     "DatasetError",
+    "FrameStore",
     "ImageStatistics",
     "Scene",
     "Sequence",
@@ -45,7 +51,9 @@ __all__ = [
     "inspect_scene",
     "isotropic_std",
     "make_transform",
+    "open_frame_cache",
     "open_scene",
+    "prepare_frames",
     "prepare_robotcar",
     "synthesize_scene",
     "train_starts",

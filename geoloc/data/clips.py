@@ -22,6 +22,11 @@ overlap is at most ``steps - 1`` frames per subsequence.
 A sequence too short for one clip is an error (naming it), in either mode: its frames
 would otherwise be skipped silently.
 
+Frames are decoded from the image files, or read from the frame cache when ``frames`` (a
+:class:`~geoloc.data.framecache.FrameStore`) is given: the same frames, already resized.
+``as_uint8=True`` returns them untransformed as uint8, for a transform that runs on the
+training device over whole batches (:class:`~geoloc.data.transforms.BatchTransform`).
+
 Which function to use: :class:`ClipDataset`; the index arithmetic alone:
 :func:`train_starts`, :func:`eval_windows`.
 """
@@ -36,6 +41,7 @@ import torch
 from torch.utils.data import Dataset
 
 from geoloc.data.errors import DatasetError
+from geoloc.data.framecache import FrameStore
 from geoloc.data.images import read_image
 from geoloc.data.sequence import Sequence
 
@@ -90,7 +96,8 @@ class ClipDataset(Dataset):
 
     ``transform`` maps a clip's ``uint8 (N, 3, H, W)`` images to ``float32 (N, 3, H', W')``
     (see :func:`geoloc.data.make_transform`); without one the images are returned as float32
-    in ``[0, 1]`` at their size on disk.
+    in ``[0, 1]`` at their size on disk (or in the cache), or as they are with ``as_uint8``.
+    ``frames`` reads every sequence's frames from the frame cache instead of its images.
     """
 
     def __init__(
@@ -101,8 +108,12 @@ class ClipDataset(Dataset):
         random_skip: bool = False,
         transform: TransformFn | None = None,
         mode: Literal["train", "eval"] = "train",
+        frames: FrameStore | None = None,
+        as_uint8: bool = False,
     ) -> None:
         _check_args(steps, skip)
+        if as_uint8 and transform is not None:
+            raise ValueError("as_uint8: returns the frames untransformed; give no transform")
         if mode not in ("train", "eval"):
             raise ValueError(f"mode: expected 'train' or 'eval', got {mode!r}")
         if mode == "eval" and random_skip:
@@ -112,6 +123,11 @@ class ClipDataset(Dataset):
         names = [s.name for s in sequences]
         if len(set(names)) != len(names):
             raise ValueError(f"sequences: names must be unique, got {names}")
+        if frames is not None and any(n not in frames for n in names):
+            raise ValueError(
+                f"frames: the frame cache holds none of {[n for n in names if n not in frames]}"
+            )
+        self.frames, self.as_uint8 = frames, as_uint8
         self.sequences = list(sequences)
         self.steps, self.skip, self.random_skip = steps, skip, random_skip
         self.transform = transform
@@ -164,17 +180,11 @@ class ClipDataset(Dataset):
         "sequence": str, "indices": int64 (N,), "stamps": int64 (N,), "clip": int}``."""
         q, indices = self.clip_indices(k)
         seq = self.sequences[q]
-        frames = [read_image(seq.image_paths[i]) for i in indices]
-        shapes = {f.shape for f in frames}
-        if len(shapes) > 1:
-            raise DatasetError(
-                seq.source,
-                f"sequence {seq.name!r}: images of one clip differ in size "
-                f"({sorted(shapes)}): {[seq.image_paths[i].name for i in indices]}",
-            )
-        images = torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).contiguous()
+        images = torch.from_numpy(self._read(seq, indices)).permute(0, 3, 1, 2).contiguous()
         if self.transform is not None:
             out = self.transform(images)
+        elif self.as_uint8:
+            out = images
         else:
             out = images.to(torch.float32) / 255.0
         idx = torch.tensor(indices, dtype=torch.int64)
@@ -186,6 +196,20 @@ class ClipDataset(Dataset):
             "stamps": seq.stamps[idx],
             "clip": k,
         }
+
+    def _read(self, seq: Sequence, indices: list[int]) -> np.ndarray:
+        """uint8 ``(N, H, W, 3)`` frames, from the cache or decoded."""
+        if self.frames is not None:
+            return self.frames.read(seq.name, indices)
+        frames = [read_image(seq.image_paths[i]) for i in indices]
+        shapes = {f.shape for f in frames}
+        if len(shapes) > 1:
+            raise DatasetError(
+                seq.source,
+                f"sequence {seq.name!r}: images of one clip differ in size "
+                f"({sorted(shapes)}): {[seq.image_paths[i].name for i in indices]}",
+            )
+        return np.stack(frames)
 
     def eval_assignment(self) -> dict[str, torch.Tensor]:
         """For each sequence (in order), an int64 ``(M, 2)`` tensor: row ``i`` is

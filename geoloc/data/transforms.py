@@ -16,7 +16,13 @@ Every geometric choice (the crop offset) is drawn once per clip, so all frames o
 get the same transform. The mean image is subtracted before cropping, so it is cropped with
 the frames. Random draws use torch's global generator (DataLoader seeds it per worker).
 
-Which function to use: :func:`make_transform`.
+:class:`BatchTransform` applies the same transform to a whole batch of clips
+``(B, N, 3, H, W)`` on the tensor's device (the GPU in training, fed by the frame cache):
+the same steps in the same order, one draw of crop offset and jitter per clip, the
+parameters drawn from torch's global CPU generator (so a checkpoint's RNG state covers them)
+and applied on the device in one pass.
+
+Which function to use: :func:`make_transform`; :class:`BatchTransform` of it for batches.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from kornia.geometry.transform import resize
 if TYPE_CHECKING:
     from geoloc.data.statistics import ImageStatistics
 
-__all__ = ["ClipTransform", "make_transform", "resize_short_side"]
+__all__ = ["BatchTransform", "ClipTransform", "make_transform", "resize_short_side"]
 
 Normalization = Literal["mean_image", "channel", "none"]
 Crop = Literal["center", "random", "none"]
@@ -59,6 +65,10 @@ class ClipTransform:
         self.crop, self.multiple = crop, multiple
         self.jitter = (
             KA.ColorJitter(*color_jitter, same_on_batch=True, p=1.0) if color_jitter else None
+        )
+        # A batch of clips draws per clip, never the same for all (BatchTransform).
+        self._batch_jitter = (
+            KA.ColorJitter(*color_jitter, same_on_batch=False, p=1.0) if color_jitter else None
         )
 
     def __call__(self, images: torch.Tensor) -> torch.Tensor:
@@ -90,19 +100,71 @@ class ClipTransform:
             )
         return x - stats.mean_image.to(x)[None]
 
+    def crop_size(self, h: int, w: int) -> tuple[int, int]:
+        """The cropped ``(height, width)`` of ``h x w`` frames: multiples of ``multiple``."""
+        if self.crop == "none":
+            return h, w
+        ch, cw = (h // self.multiple) * self.multiple, (w // self.multiple) * self.multiple
+        if ch == 0 or cw == 0:
+            raise ValueError(f"images of {h}x{w} are smaller than multiple={self.multiple}")
+        return ch, cw
+
+    def crop_offset(self, h: int, w: int) -> tuple[int, int]:
+        """``(top, left)`` of one clip's crop (drawn for ``crop="random"``)."""
+        ch, cw = self.crop_size(h, w)
+        if self.crop != "random":
+            return (h - ch) // 2, (w - cw) // 2
+        top = int(torch.randint(0, h - ch + 1, ()).item())
+        left = int(torch.randint(0, w - cw + 1, ()).item())
+        return top, left
+
     def _crop(self, x: torch.Tensor) -> torch.Tensor:
         if self.crop == "none":
             return x
         h, w = x.shape[-2:]
-        ch, cw = (h // self.multiple) * self.multiple, (w // self.multiple) * self.multiple
-        if ch == 0 or cw == 0:
-            raise ValueError(f"images of {h}x{w} are smaller than multiple={self.multiple}")
-        if self.crop == "center":
-            top, left = (h - ch) // 2, (w - cw) // 2
-        else:
-            top = int(torch.randint(0, h - ch + 1, ()).item())
-            left = int(torch.randint(0, w - cw + 1, ()).item())
+        (ch, cw), (top, left) = self.crop_size(h, w), self.crop_offset(h, w)
         return x[..., top : top + ch, left : left + cw].contiguous()
+
+
+class BatchTransform:
+    """A :class:`ClipTransform` over batches of clips ``(B, N, 3, H, W)`` on their device."""
+
+    def __init__(self, clip: ClipTransform) -> None:
+        self.clip = clip
+
+    def __call__(self, images: torch.Tensor) -> torch.Tensor:
+        if images.dim() != 5 or images.shape[2] != 3:
+            raise ValueError(f"images: expected (B, N, 3, H, W), got {tuple(images.shape)}")
+        t = self.clip
+        B, N = images.shape[:2]
+        x = images.flatten(0, 1).to(torch.float32)
+        if images.dtype == torch.uint8:
+            x = x / 255.0
+        if t.size is not None:
+            x = resize_short_side(x, t.size)
+        if t.jitter is not None:
+            x = self._jitter(x, B, N)
+        x = t._normalize(x)
+        h, w = x.shape[-2:]
+        ch, cw = t.crop_size(h, w)
+        x = x.unflatten(0, (B, N))
+        if (ch, cw) == (h, w):
+            return x.contiguous()
+        offsets = [t.crop_offset(h, w) for _ in range(B)]
+        return torch.stack([x[b, :, :, i : i + ch, j : j + cw] for b, (i, j) in enumerate(offsets)])
+
+    def _jitter(self, x: torch.Tensor, clips: int, frames: int) -> torch.Tensor:
+        """Colour jitter drawn per clip (on the CPU generator), shared by the clip's frames."""
+        jitter = self.clip._batch_jitter
+        assert jitter is not None
+        params = jitter.forward_parameters(torch.Size((clips, *x.shape[1:])))
+        per_frame = {
+            k: (v.repeat_interleave(frames) if k.endswith("_factor") or k == "batch_prob" else v)
+            for k, v in params.items()
+        }
+        per_frame["forward_input_shape"] = torch.tensor(x.shape)
+        per_frame = {k: v.to(x.device) for k, v in per_frame.items()}
+        return jitter(x, params=per_frame).clamp(0.0, 1.0)
 
 
 def make_transform(

@@ -42,6 +42,7 @@ __all__ = [
     "config_from_dict",
     "dump_config",
     "load_config",
+    "saved_config",
 ]
 
 ModelName = Literal["posenet", "mapnet", "lsg"]
@@ -86,7 +87,15 @@ class DataConfig:
     normalization: Literal["mean_image", "channel", "none"] = "mean_image"
     crop: Literal["center", "random"] = "center"
     color_jitter: list[float] | None = None
+    # "split": the scene's own validation split (ValSplit.txt) when it has one, else none, so
+    # every training sequence is trained on (the paper's protocol); "holdout": validate on
+    # val_sequences, held out of training (null: the scene's own validation split, else the
+    # last training sequence); "none": never validate.
+    validation: Literal["split", "holdout", "none"] = "split"
     val_sequences: list[str] | None = None
+    # Frames resized once by `geoloc prepare` (geoloc.data.framecache): "auto" reads them when
+    # the cache is there and current, "require" fails without it, "off" always decodes images.
+    frame_cache: Literal["auto", "require", "off"] = "auto"
     num_workers: int = 0
     scene_options: dict[str, Any] = field(default_factory=dict)
 
@@ -125,6 +134,10 @@ class TrainConfig:
     log_every: int = 10
     device: str = "auto"
     sync_bn: bool = True
+    # Mixed precision of the forward pass (autocast; fp16 with a gradient scaler). The pose
+    # heads, the losses and the pose graph stay in float32/float64.
+    precision: Literal["fp32", "bf16", "fp16"] = "fp32"
+    compile: bool = False  # torch.compile the network and loss
 
 
 @dataclass
@@ -271,6 +284,12 @@ def _check_ranges(cfg: Config, source: str) -> None:
         "null or [brightness, contrast, saturation, hue] >= 0",
         d.color_jitter,
     )
+    need(
+        d.val_sequences is None or d.validation == "holdout",
+        "data.val_sequences",
+        "null unless data.validation is 'holdout' (the sequences it holds out)",
+        d.val_sequences,
+    )
     need(d.num_workers >= 0, "data.num_workers", ">= 0", d.num_workers)
     need(o.lr > 0, "optim.lr", "> 0", o.lr)
     need(o.weight_decay >= 0, "optim.weight_decay", ">= 0", o.weight_decay)
@@ -318,6 +337,24 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> Config:
     cfg = _build(Config, data, "", source)
     _check_ranges(cfg, source)
     return cfg
+
+
+# Keys that configs saved in checkpoints before the key existed must read as another value than
+# today's default, because that value is what those runs did.
+_SAVED_BEFORE_KEY: dict[tuple[str, str], Any] = {("data", "validation"): "holdout"}
+
+
+def saved_config(data: dict[str, Any], source: str = "checkpoint") -> Config:
+    """The :class:`Config` of a run from its saved dict (a checkpoint's ``config`` entry).
+
+    A key added since the run was saved reads as the default, except where that would change
+    what the run did (``data.validation``: such runs held a sequence out, ``"holdout"``).
+    """
+    data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for (section, key), value in _SAVED_BEFORE_KEY.items():
+        if isinstance(data.get(section), dict):
+            data[section].setdefault(key, value)
+    return config_from_dict(data, source)
 
 
 def load_config(

@@ -41,7 +41,7 @@ import torch
 
 from geoloc.engine.attention import attention_maps
 from geoloc.engine.checkpoint import load_checkpoint, load_state
-from geoloc.engine.config import Config, config_from_dict
+from geoloc.engine.config import Config, saved_config
 from geoloc.engine.inputs import eval_dataset, open_run_scene, split_train_val, stats_from_state
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
@@ -188,7 +188,7 @@ def evaluate(
     """
     path = find_checkpoint(run, checkpoint)
     ckpt = load_checkpoint(path)
-    cfg = config_from_dict(ckpt["config"], f"checkpoint {path}")
+    cfg = saved_config(ckpt["config"], f"checkpoint {path}")
     m = cfg.model
     if pgo_alpha is not None and (not pgo_alpha or min(pgo_alpha) < 0):
         raise ValueError(f"--pgo-alpha: need one or more values >= 0, got {pgo_alpha}")
@@ -221,8 +221,14 @@ def evaluate(
     else:
         test = split_train_val(the_scene, cfg)[split == "val"]
     if not test:
-        raise ValueError(f"--split {split}: scene {scene} has no such sequences")
-    ds = eval_dataset(test, cfg, stats_from_state(ckpt.get("stats")))
+        why = (
+            f" (the run trained with data.validation {cfg.data.validation!r}: no validation "
+            "sequences; 'holdout' holds one out)"
+            if split == "val"
+            else ""
+        )
+        raise ValueError(f"--split {split}: scene {scene} has no such sequences{why}")
+    ds = eval_dataset(test, cfg, stats_from_state(ckpt.get("stats")), the_scene)
     clips = predict_clips(model, ds, batch_size=cfg.eval.batch_size, device=dev)
 
     raw_preds, raw_errors = _summaries(the_scene, ds, clips.global_poses)

@@ -1,13 +1,23 @@
 """From a dataset on disk to the clip datasets a run trains, validates and tests on.
 
-Conventions: validation sequences are never test sequences. ``data.val_sequences`` names them
-(training sequences named there are held out of training); by default a scene's own validation
-split is used (``ValSplit.txt``, as ``geoloc synth`` writes), else the last training sequence
-is held out when there are at least two, else there is no validation (and no ``best.pt``).
-Test sequences are never used for validation or statistics. Pixel statistics (the
+Conventions: validation sequences are never test sequences. ``data.validation`` chooses them:
+``"split"`` (the default) validates on the scene's own validation split (``ValSplit.txt``, as
+``geoloc synth`` writes) and, where there is none (7-Scenes, Cambridge, RobotCar), trains on
+every training sequence without validation, the paper's protocol (no ``best.pt``; evaluation
+takes ``last.pt``); ``"holdout"`` validates on ``data.val_sequences``, held out of training
+(null: the scene's own validation split, else the last training sequence); ``"none"`` never
+validates. Test sequences are never used for validation or statistics. Pixel statistics (the
 per-scene mean image the paper subtracts) are computed from the remaining training sequences,
 cached in the scene's cache folder (``.geoloc_cache`` for 7-Scenes) for the next run, and
 stored in every checkpoint, so evaluation normalizes its images exactly as training did.
+
+Frames come from the frame cache (``geoloc prepare``, :mod:`geoloc.data.framecache`) when
+``data.frame_cache`` allows it and every sequence of the split is cached at
+``data.shorter_side``; else they are decoded from the images. With the cache, training clips
+leave the loader as uint8 and :attr:`RunData.train_transform` (crop, colour jitter, mean
+subtraction) runs on the training device over each batch; without it, the loader
+transforms each clip on the CPU as before. Validation and evaluation clips are transformed
+in the loader either way (a centre crop and a subtraction).
 
 Which function to use: :func:`open_run_scene` (fails early, naming a bad root, scene or
 sequence), :func:`split_train_val`, :func:`build_datasets` (train / val), :func:`eval_dataset`.
@@ -22,13 +32,16 @@ from pathlib import Path
 from typing import Any
 
 from geoloc.data import (
+    BatchTransform,
     ClipDataset,
     ClipTransform,
+    FrameStore,
     ImageStatistics,
     Scene,
     Sequence,
     compute_statistics,
     make_transform,
+    open_frame_cache,
     open_scene,
 )
 from geoloc.engine.config import Config, ConfigError
@@ -46,7 +59,11 @@ __all__ = [
 
 @dataclass
 class RunData:
-    """The scene, the clip datasets of a run and the statistics its transform uses."""
+    """The scene, the clip datasets of a run and the statistics its transform uses.
+
+    ``train_transform`` is set when the training clips come from the frame cache as uint8:
+    the transform the training step applies to each batch on its device.
+    """
 
     scene: Scene
     train: ClipDataset
@@ -54,6 +71,7 @@ class RunData:
     train_names: list[str]
     val_names: list[str]
     stats: ImageStatistics | None
+    train_transform: BatchTransform | None = None
 
 
 def open_run_scene(dataset: str, root: str | os.PathLike[str], scene: str, cfg: Config) -> Scene:
@@ -69,15 +87,25 @@ def open_run_scene(dataset: str, root: str | os.PathLike[str], scene: str, cfg: 
 
 
 def split_train_val(scene: Scene, cfg: Config) -> tuple[list[Sequence], list[Sequence]]:
-    """``(train, val)`` sequences by ``data.val_sequences`` (see the module docstring)."""
+    """``(train, val)`` sequences by ``data.validation`` (see the module docstring)."""
     train, test = scene.sequences("train"), scene.sequences("test")
     own_val = scene.sequences("val") if scene.has_split("val") else []
+    mode = cfg.data.validation
+    if mode == "none":
+        return train, []
+    if mode == "split":
+        return train, own_val
     names = [s.name for s in train]
     wanted = cfg.data.val_sequences
     if wanted is None:
         if own_val:  # the scene's own validation split (ValSplit.txt)
             return train, own_val
-        wanted = names[-1:] if len(names) >= 2 else []
+        if len(names) < 2:
+            raise ConfigError(
+                f"data.validation: 'holdout' needs two or more training sequences to hold one "
+                f"out; scene {scene.name!r} has {len(names)} ({', '.join(names)}); use 'split'"
+            )
+        wanted = names[-1:]
     test_names = {s.name for s in test}
     val_names = [s.name for s in own_val]
     for name in wanted:
@@ -123,49 +151,56 @@ def stats_from_state(state: dict[str, Any] | None) -> ImageStatistics | None:
     return None if state is None else ImageStatistics(**state)
 
 
+def _frames(scene: Scene | None, sequences: list[Sequence], cfg: Config) -> FrameStore | None:
+    if scene is None:
+        return None
+    return open_frame_cache(scene, sequences, cfg.data.shorter_side, cfg.data.frame_cache)
+
+
 def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = None) -> RunData:
     """Train and validation clip datasets; ``stats`` from a checkpoint, else computed."""
     train, val = split_train_val(scene, cfg)
+    frames = _frames(scene, train, cfg)
     if stats is None and cfg.data.normalization != "none":
-        stats = compute_statistics(train, size=cfg.data.shorter_side, cache_dir=scene.cache_dir)
+        stats = compute_statistics(
+            train, size=cfg.data.shorter_side, cache_dir=scene.cache_dir, frames=frames
+        )
     d = cfg.data
+    train_transform = _transform(stats, cfg, train=True)
     train_ds = ClipDataset(
         train,
         steps=d.steps,
         skip=d.skip,
         random_skip=d.random_skip,
-        transform=_transform(stats, cfg, train=True),
+        transform=None if frames is not None else train_transform,
         mode="train",
-    )
-    val_ds = (
-        ClipDataset(
-            val,
-            steps=d.steps,
-            skip=d.skip,
-            transform=_transform(stats, cfg, train=False),
-            mode="eval",
-        )
-        if val
-        else None
+        frames=frames,
+        as_uint8=frames is not None,
     )
     return RunData(
         scene=scene,
         train=train_ds,
-        val=val_ds,
+        val=eval_dataset(val, cfg, stats, scene) if val else None,
         train_names=[s.name for s in train],
         val_names=[s.name for s in val],
         stats=stats,
+        train_transform=BatchTransform(train_transform) if frames is not None else None,
     )
 
 
 def eval_dataset(
-    sequences: list[Sequence], cfg: Config, stats: ImageStatistics | None
+    sequences: list[Sequence],
+    cfg: Config,
+    stats: ImageStatistics | None,
+    scene: Scene | None = None,
 ) -> ClipDataset:
-    """Clips covering every frame of ``sequences`` (``mode="eval"``), transformed as in training."""
+    """Clips covering every frame of ``sequences`` (``mode="eval"``), transformed as in training;
+    read from ``scene``'s frame cache when ``data.frame_cache`` allows it."""
     return ClipDataset(
         sequences,
         steps=cfg.data.steps,
         skip=cfg.data.skip,
         transform=_transform(stats, cfg, train=False),
         mode="eval",
+        frames=_frames(scene, sequences, cfg),
     )

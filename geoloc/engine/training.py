@@ -57,7 +57,14 @@ from geoloc.engine.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from geoloc.engine.config import Config, ConfigError, TrainConfig, dump_config, load_config
+from geoloc.engine.config import (
+    Config,
+    ConfigError,
+    TrainConfig,
+    dump_config,
+    load_config,
+    saved_config,
+)
 from geoloc.engine.distributed import Dist, EpochBatchSampler, setup, teardown
 from geoloc.engine.inputs import (
     RunData,
@@ -79,6 +86,7 @@ from geoloc.engine.trainstep import (
     ModelAndLoss,
     NonFiniteLossError,
     StepOutput,
+    grad_scaler,
     train_step,
 )
 
@@ -91,6 +99,8 @@ _RESUMABLE_CHANGES = {
     "train.log_every",
     "train.device",
     "data.num_workers",
+    "data.frame_cache",
+    "train.compile",
     "eval.batch_size",
     "eval.attention_frames",
 }
@@ -190,6 +200,8 @@ def _build(cfg: Config, dist: Dist) -> tuple[nn.Module, nn.Module]:
     )
     if dist.enabled and dist.device.type == "cuda" and cfg.train.sync_bn:
         model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    if dist.device.type == "cuda":  # the layout cuDNN's convolutions are fastest in
+        model = model.to(memory_format=torch.channels_last)
     return model.to(dist.device), loss.to(dist.device)
 
 
@@ -310,7 +322,7 @@ def _train(
 def _read_resume(path: Path, cfg: Config, dist: Dist) -> dict[str, Any]:
     """The checkpoint at ``path``, checked to continue a run of ``cfg``; writes nothing."""
     ckpt = load_checkpoint(path)
-    _check_resume_config(ckpt["config"], cfg, path)
+    _check_resume_config(saved_config(ckpt["config"], f"checkpoint {path}").to_dict(), cfg, path)
     saved_world = ckpt.get("world_size", 1)
     if saved_world != dist.world_size:
         warnings.warn(
@@ -359,7 +371,19 @@ def _learner(cfg: Config, dist: Dist) -> Learner:
         module = nn.parallel.DistributedDataParallel(
             module, device_ids=[dist.device.index] if dist.device.type == "cuda" else None
         )
-    return Learner(net, loss, optimizer, module, dist, cfg.model.freeze_bn)
+    if cfg.train.compile:
+        module = torch.compile(module)  # type: ignore[assignment]
+    t = cfg.train
+    return Learner(
+        net,
+        loss,
+        optimizer,
+        module,
+        dist,
+        cfg.model.freeze_bn,
+        precision=t.precision,
+        scaler=grad_scaler(dist.device, t.precision),
+    )
 
 
 def _start(run: _Run, saved: dict[str, Any] | None) -> TrainState:
@@ -420,7 +444,7 @@ def _loop(run: _Run, state: TrainState, log: TrainLog) -> float:
     loss = math.nan
     while not state.done(run.cfg.train):
         lr = learning_rate(run.cfg.optim, state.step, run.total_steps)
-        out = train_step(run.learner, next(samples), lr, state)
+        out = train_step(run.learner, next(samples), lr, state, run.data.train_transform)
         state.advance(run.steps_per_epoch)
         loss = out.loss
         _after_step(run, state, out, log)

@@ -5,14 +5,26 @@ DistributedDataParallel synchronizes the learnable ``beta``/``gamma`` too. The l
 over processes before it is checked, so every process stops at the same step; a NaN or
 infinite loss raises :class:`NonFiniteLossError` before ``backward``, so nothing is updated.
 
+Mixed precision (``train.precision``): the network's forward pass runs under ``torch.autocast``
+in bfloat16 or float16; its pose heads, the pose algebra and the loss run in float32 with
+autocast off (:class:`ModelAndLoss`), and the optimizer updates float32 weights. float16 scales
+the loss with a :class:`torch.amp.GradScaler` whose state is saved in the checkpoint
+(``scaler``), so a resumed fp16 run continues exactly; a step whose scaled gradients overflow
+is skipped by the scaler, as ``GradScaler`` does. A clip transform that runs on the device
+(``transform``: random crop, colour jitter and mean subtraction of frames read from the frame
+cache, :class:`geoloc.data.BatchTransform`) is applied to the batch before the forward pass.
+
 Which function to use: :func:`train_step` for a batch; :meth:`Learner.state_dict` /
-:meth:`Learner.restore` for the checkpoint entries ``model``, ``loss`` and ``optimizer``;
-:meth:`Learner.all_finite` before a save.
+:meth:`Learner.restore` for the checkpoint entries ``model``, ``loss``, ``optimizer`` (and
+``scaler`` for fp16); :meth:`Learner.all_finite` before a save; :func:`autocast` for a forward
+pass at a configured precision elsewhere (benchmarks, inference).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +37,38 @@ from geoloc.engine.checkpoint import CheckpointError, load_state
 from geoloc.engine.distributed import Dist
 from geoloc.engine.trainstate import TrainState
 
-__all__ = ["Learner", "ModelAndLoss", "NonFiniteLossError", "StepOutput", "train_step"]
+__all__ = [
+    "PRECISIONS",
+    "Learner",
+    "ModelAndLoss",
+    "NonFiniteLossError",
+    "StepOutput",
+    "autocast",
+    "grad_scaler",
+    "train_step",
+]
+
+#: ``train.precision`` -> the autocast dtype (``None``: float32, no autocast)
+PRECISIONS: dict[str, torch.dtype | None] = {
+    "fp32": None,
+    "bf16": torch.bfloat16,
+    "fp16": torch.float16,
+}
+
+
+def autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager[Any]:
+    """The autocast context of ``precision`` on ``device`` (a no-op for ``"fp32"``)."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    dtype = PRECISIONS[precision]
+    if dtype is None:
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=dtype)
+
+
+def grad_scaler(device: torch.device, precision: str) -> torch.amp.GradScaler | None:
+    """A gradient scaler for ``"fp16"`` (float16 gradients underflow without one), else None."""
+    return torch.amp.GradScaler(device.type) if precision == "fp16" else None
 
 
 class NonFiniteLossError(RuntimeError):
@@ -43,7 +86,9 @@ class ModelAndLoss(nn.Module):
     def forward(
         self, images: torch.Tensor, poses: torch.Tensor
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        terms = self.loss(self.model(images), pp.SE3(poses))
+        out = self.model(images)
+        with torch.autocast(images.device.type, enabled=False):
+            terms = self.loss(out, pp.SE3(poses))
         return terms.total, terms.parts
 
 
@@ -51,7 +96,9 @@ class ModelAndLoss(nn.Module):
 class Learner:
     """What training changes: network, loss weights, optimizer; ``module`` runs the first two.
 
-    ``module`` is :class:`ModelAndLoss` of ``net`` and ``loss``, wrapped in DDP under torchrun.
+    ``module`` is :class:`ModelAndLoss` of ``net`` and ``loss``, wrapped in DDP under torchrun
+    (and compiled with ``train.compile``); ``precision`` is ``train.precision``; ``scaler`` the
+    fp16 gradient scaler (:func:`grad_scaler`), ``None`` otherwise.
     """
 
     net: nn.Module
@@ -60,6 +107,8 @@ class Learner:
     module: nn.Module
     dist: Dist
     freeze_bn: bool
+    precision: str = "fp32"
+    scaler: torch.amp.GradScaler | None = None
 
     def train_mode(self) -> None:
         """Training mode, but frozen BatchNorm layers keep using their running statistics."""
@@ -75,12 +124,15 @@ class Learner:
         )
 
     def state_dict(self) -> dict[str, Any]:
-        """The checkpoint entries ``model``, ``loss`` and ``optimizer``."""
-        return {
+        """The checkpoint entries ``model``, ``loss``, ``optimizer`` and, for fp16, ``scaler``."""
+        state = {
             "model": self.net.state_dict(),
             "loss": self.loss.state_dict(),
             "optimizer": self.optimizer.state_dict(),
         }
+        if self.scaler is not None:
+            state["scaler"] = self.scaler.state_dict()
+        return state
 
     def restore(self, ckpt: dict[str, Any], path: Path) -> None:
         """Load what :meth:`state_dict` saved; ``CheckpointError`` naming what does not fit."""
@@ -90,6 +142,12 @@ class Learner:
             self.optimizer.load_state_dict(ckpt["optimizer"])
         except (ValueError, KeyError) as err:
             raise CheckpointError(f"checkpoint {path}: optimizer state: {err}") from err
+        if self.scaler is not None:
+            if "scaler" not in ckpt:
+                raise CheckpointError(
+                    f"checkpoint {path}: no gradient scaler state (scaler) for an fp16 run"
+                )
+            self.scaler.load_state_dict(ckpt["scaler"])
 
 
 @dataclass(frozen=True)
@@ -104,25 +162,39 @@ class StepOutput:
 
 
 def train_step(
-    learner: Learner, sample: dict[str, torch.Tensor], lr: float, state: TrainState
+    learner: Learner,
+    sample: dict[str, torch.Tensor],
+    lr: float,
+    state: TrainState,
+    transform: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> StepOutput:
     """Forward, loss, backward and an optimizer step at rate ``lr`` on one batch of clips.
 
-    ``state`` is read only, to name the step and the last good checkpoint in an error.
+    ``transform`` maps the batch's images on the device before the forward pass (frames from
+    the frame cache arrive as uint8 and are augmented there). ``state`` is read only, to name
+    the step and the last good checkpoint in an error.
     """
     device = learner.dist.device
     learner.train_mode()
     images = sample["images"].to(device, non_blocking=True)
     poses = sample["poses"].to(device, non_blocking=True)
-    total, parts = learner.module(images, poses)
+    if transform is not None:
+        images = transform(images)
+    with autocast(device, learner.precision):
+        total, parts = learner.module(images, poses)
     loss = float(learner.dist.mean(total.detach()))
     if not math.isfinite(loss):
         raise _non_finite_loss(loss, parts, state)
     learner.optimizer.zero_grad(set_to_none=True)
-    total.backward()
     for group in learner.optimizer.param_groups:
         group["lr"] = lr
-    learner.optimizer.step()
+    if learner.scaler is None:
+        total.backward()
+        learner.optimizer.step()
+    else:
+        learner.scaler.scale(total).backward()
+        learner.scaler.step(learner.optimizer)
+        learner.scaler.update()
     return StepOutput(
         loss=loss,
         parts={k: v.detach() for k, v in parts.items()},

@@ -17,6 +17,8 @@ Conventions:
   signed, absolute values summing to one.
 - Cosines divide by ``max(|a|, eps) max(|b|, eps)`` (``eps = 1e-8``), so an all-zero map
   (a dead ReLU channel) gives similarity 0 and finite gradients, not NaN.
+- It computes in float32 even under bf16/fp16 autocast (half-precision inputs are cast up):
+  sums of squares over a whole map overflow float16 and ``eps**2`` underflows it.
 
 Which class to use: :class:`ContentAugmentation`.
 """
@@ -28,6 +30,7 @@ from typing import Literal
 import torch
 from torch import nn
 
+from geoloc.models.heads import full_precision
 from geoloc.models.output import AttentionWeights
 
 __all__ = ["ContentAugmentation", "SpatialNorm", "TemporalNorm"]
@@ -76,6 +79,12 @@ class ContentAugmentation(nn.Module):
             raise ValueError(
                 f"raw and memory maps differ: {tuple(raw.shape[2:])} vs {tuple(memory.shape[2:])}"
             )
+        with torch.autocast(raw.device.type, enabled=False):
+            return self._attend(full_precision(raw), full_precision(memory))
+
+    def _attend(
+        self, raw: torch.Tensor, memory: torch.Tensor
+    ) -> tuple[torch.Tensor, AttentionWeights]:
         # contiguous first: on channels_last features the batched product below falls back to
         # one small copy and product per channel (measured over 1 s instead of 0.2 ms on CPU)
         x = raw.contiguous().flatten(3)  # (B, N, C, S)

@@ -2,11 +2,12 @@
 
 Conventions: a head maps a pooled feature ``(..., C)`` to ``[t, log q]`` ``(..., 6)`` through
 ``FC hidden -> ReLU -> dropout -> (FC 3 translation, FC 3 log quaternion)``, the paper's
-"three FC layers (2048, 3 and 3)". The estimator's convolutions are two 3x3 conv-BN-ReLU
+"three FC layers (2048, 3 and 3)". A head computes in float32 even under bf16/fp16 autocast
+(its input is cast up), so poses never pass through half precision. The estimator's convolutions are two 3x3 conv-BN-ReLU
 layers at stride 1; global average pooling is done by :func:`global_pool`.
 
 Which to use: :class:`PoseHead` (VO, global and PoseNet heads), :class:`EstimatorConvs`,
-:func:`global_pool`.
+:func:`global_pool`; :func:`full_precision` to cast a half-precision tensor up.
 """
 
 from __future__ import annotations
@@ -14,7 +15,12 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-__all__ = ["EstimatorConvs", "PoseHead", "global_pool"]
+__all__ = ["EstimatorConvs", "PoseHead", "full_precision", "global_pool"]
+
+
+def full_precision(x: torch.Tensor) -> torch.Tensor:
+    """``x`` as float32 if it is bfloat16 or float16 (what autocast produces), else unchanged."""
+    return x.float() if x.dtype in (torch.float16, torch.bfloat16) else x
 
 
 def global_pool(x: torch.Tensor) -> torch.Tensor:
@@ -36,8 +42,9 @@ class PoseHead(nn.Module):
         self.fc_rotation = nn.Linear(hidden, 3)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        z = self.dropout(self.relu(self.fc(x)))
-        return torch.cat([self.fc_translation(z), self.fc_rotation(z)], dim=-1)
+        with torch.autocast(x.device.type, enabled=False):
+            z = self.dropout(self.relu(self.fc(full_precision(x))))
+            return torch.cat([self.fc_translation(z), self.fc_rotation(z)], dim=-1)
 
 
 class EstimatorConvs(nn.Sequential):

@@ -13,6 +13,7 @@ import pypose as pp
 import torch
 
 from geoloc.geometry import logq_to_pose
+from geoloc.models.heads import full_precision
 
 __all__ = ["AttentionWeights", "PoseOutput", "make_output"]
 
@@ -41,24 +42,21 @@ class PoseOutput:
     attention: AttentionWeights | None = None
 
 
-def _full_precision(x: torch.Tensor) -> torch.Tensor:
-    # heads under bf16/fp16 autocast give half-precision vectors; poses are built in float32
-    return x.float() if x.dtype in (torch.float16, torch.bfloat16) else x
-
-
 def make_output(
     global_logq: torch.Tensor,
     relative_logq: torch.Tensor | None = None,
     attention: AttentionWeights | None = None,
 ) -> PoseOutput:
     """Wrap raw ``(B, N, 6)`` / ``(B, N-1, 6)`` head outputs as poses (half precision -> float32)."""
-    global_logq = _full_precision(global_logq)
+    global_logq = full_precision(global_logq)
     if relative_logq is not None:
-        relative_logq = _full_precision(relative_logq)
-    return PoseOutput(
-        global_poses=logq_to_pose(global_logq),
-        global_logq=global_logq,
-        relative_poses=None if relative_logq is None else logq_to_pose(relative_logq),
-        relative_logq=relative_logq,
-        attention=attention,
-    )
+        relative_logq = full_precision(relative_logq)
+    # Pose algebra never runs under autocast (its products would be cast to half precision).
+    with torch.autocast(global_logq.device.type, enabled=False):
+        return PoseOutput(
+            global_poses=logq_to_pose(global_logq),
+            global_logq=global_logq,
+            relative_poses=None if relative_logq is None else logq_to_pose(relative_logq),
+            relative_logq=relative_logq,
+            attention=attention,
+        )

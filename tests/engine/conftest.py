@@ -25,9 +25,11 @@ def scene_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def write_config(path: Path, **sections: dict) -> Path:
-    """configs/tiny.yaml at 64x48 (shorter side 48, cropped to 64x32), plus ``sections``."""
+    """configs/tiny.yaml at 64x48 (shorter side 48, cropped to 64x32), validating on a held-out
+    training sequence, plus ``sections``."""
     cfg = yaml.safe_load((REPO / "configs" / "tiny.yaml").read_text())
     cfg["data"]["shorter_side"] = 48
+    cfg["data"]["validation"] = "holdout"  # the tiny scene has no ValSplit: hold seq-02 out
     for name, values in sections.items():
         cfg.setdefault(name, {}).update(values)
     path.write_text(yaml.safe_dump(cfg))

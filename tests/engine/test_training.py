@@ -292,14 +292,22 @@ def _names(seqs: list) -> list[str]:
 
 
 def test_validation_split_choice() -> None:
-    cfg = load_config()
+    paper = load_config()  # data.validation "split": the scene's own split, else none
+    tr, va = split_train_val(_FakeScene(["a", "b", "c"], ["t"], []), paper)
+    assert (_names(tr), _names(va)) == (["a", "b", "c"], [])  # every training sequence
+    tr, va = split_train_val(_FakeScene(["a", "b"], ["t"], ["v"]), paper)
+    assert (_names(tr), _names(va)) == (["a", "b"], ["v"])  # the scene's ValSplit
+    none = load_config(overrides={"data": {"validation": "none"}})
+    tr, va = split_train_val(_FakeScene(["a", "b"], ["t"], ["v"]), none)
+    assert (_names(tr), _names(va)) == (["a", "b"], [])
+    cfg = load_config(overrides={"data": {"validation": "holdout"}})
     tr, va = split_train_val(_FakeScene(["a", "b", "c"], ["t"], []), cfg)
     assert (_names(tr), _names(va)) == (["a", "b"], ["c"])  # the last training sequence
     tr, va = split_train_val(_FakeScene(["a", "b"], ["t"], ["v"]), cfg)
     assert (_names(tr), _names(va)) == (["a", "b"], ["v"])  # the scene's ValSplit
-    tr, va = split_train_val(_FakeScene(["a"], ["t"], []), cfg)
-    assert (_names(tr), _names(va)) == (["a"], [])  # nothing to spare
-    named = load_config(overrides={"data": {"val_sequences": ["a", "v"]}})
+    with pytest.raises(ConfigError, match="needs two or more training sequences"):
+        split_train_val(_FakeScene(["a"], ["t"], []), cfg)
+    named = load_config(overrides={"data": {"validation": "holdout", "val_sequences": ["a", "v"]}})
     tr, va = split_train_val(_FakeScene(["a", "b"], ["t"], ["v"]), named)
     assert (_names(tr), _names(va)) == (["b"], ["a", "v"])
     for bad, msg in (
@@ -310,8 +318,19 @@ def test_validation_split_choice() -> None:
         with pytest.raises(ConfigError, match=msg):
             split_train_val(
                 _FakeScene(["a", "b"], ["t"], []),
-                load_config(overrides={"data": {"val_sequences": bad}}),
+                load_config(overrides={"data": {"validation": "holdout", "val_sequences": bad}}),
             )
+    with pytest.raises(ConfigError, match=r"'data\.val_sequences' must be null unless"):
+        load_config(overrides={"data": {"val_sequences": ["a"]}})
+
+
+def test_saved_configs_of_older_runs_read_as_they_trained() -> None:
+    from geoloc.engine.config import saved_config
+
+    old = load_config().to_dict()
+    del old["data"]["validation"], old["train"]["precision"]
+    cfg = saved_config(old)
+    assert cfg.data.validation == "holdout" and cfg.train.precision == "fp32"
 
 
 def test_log_truncation_drops_rows_after_the_checkpoint(tmp_path: Path) -> None:
