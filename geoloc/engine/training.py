@@ -423,6 +423,9 @@ def _run_start(run: _Run) -> dict[str, Any]:
         "variant": run.cfg.model.variant,
         "train_sequences": run.data.train_names,
         "val_sequences": run.data.val_names,
+        "validation": run.cfg.data.validation,
+        "train_frames_from": "frame cache" if run.data.train_transform else "image files",
+        "precision": run.cfg.train.precision,
         "geoloc_version": __version__,
         "torch_version": torch.__version__,
     }

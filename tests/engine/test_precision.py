@@ -21,7 +21,9 @@ def test_mixed_precision_trains_and_resumes_exactly(
     scene_root: Path, tmp_path: Path, precision: str
 ) -> None:
     cfg = write_config(
-        tmp_path / "c.yaml", train={"precision": precision, "max_steps": 4, "checkpoint_every": 2}
+        tmp_path / "c.yaml",
+        data={"validation": "none"},  # a validation at the first half's end would draw RNG
+        train={"precision": precision, "max_steps": 4, "checkpoint_every": 2},
     )
     kw = {"dataset": "7scenes", "root": scene_root, "scene": SCENE, "progress": False}
     whole = train(cfg, out=tmp_path / "whole", **kw)

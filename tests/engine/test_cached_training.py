@@ -1,0 +1,53 @@
+"""Training from the frame cache: uint8 clips transformed on the device, resumed exactly."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from geoloc.data import open_scene, prepare_frames
+from geoloc.data.synth import SynthConfig, synthesize_scene
+from geoloc.engine import checkpoint as ck
+from geoloc.engine import evaluate
+from geoloc.engine.training import train
+from tests.engine.conftest import SCENE, write_config
+
+
+def test_training_reads_the_cache_and_resumes_exactly(tmp_path: Path) -> None:
+    root = tmp_path / "scenes"
+    synthesize_scene(
+        root,
+        SynthConfig(name=SCENE, size=(64, 48), train_seqs=2, test_seqs=1, val_seqs=0, frames=14),
+    )
+    prepare_frames(open_scene("7scenes", root, SCENE), size=48)
+    cfg = write_config(
+        tmp_path / "c.yaml",
+        data={
+            "crop": "random",
+            "color_jitter": [0.3, 0.3, 0.3, 0.05],
+            "frame_cache": "require",
+            # no validation at the end of the first half: it would draw from the RNG there
+            "validation": "none",
+        },
+        train={"max_steps": 4, "checkpoint_every": 2},
+    )
+    kw = {"dataset": "7scenes", "root": root, "scene": SCENE, "progress": False}
+    whole = train(cfg, out=tmp_path / "whole", **kw)
+    run = json.loads((tmp_path / "whole" / "run.json").read_text())
+    assert run["train_frames_from"] == "frame cache" and run["validation"] == "none"
+    train(cfg, out=tmp_path / "split", max_steps=2, **kw)
+    resumed = train(cfg, out=tmp_path / "split", max_steps=4, resume=True, **kw)
+    assert whole.final_loss == resumed.final_loss
+    a, b = (ck.load_checkpoint(tmp_path / r / "last.pt")["model"] for r in ("whole", "split"))
+    assert all(torch.equal(v, b[k]) for k, v in a.items())
+    ev = evaluate(
+        dataset="7scenes", root=root, scene=SCENE, out=tmp_path / "ev", run=tmp_path / "whole"
+    )
+    assert ev.metrics["frames"] == 14
+
+    decoded = write_config(tmp_path / "d.yaml", data={"frame_cache": "off"}, train={"max_steps": 1})
+    train(decoded, out=tmp_path / "decoded", **kw)
+    run = json.loads((tmp_path / "decoded" / "run.json").read_text())
+    assert run["train_frames_from"] == "image files"
