@@ -6,7 +6,7 @@ model:
   variant: full
   backbone: resnet34
   width: 1.0
-  weights: imagenet  # torchvision's cached ResNet34 ImageNet weights (never downloaded)
+  weights: imagenet  # torchvision's ResNet34 ImageNet weights (from the torch hub cache, else downloaded once)
   freeze_bn: false
 data:
   steps: 3
@@ -16,7 +16,9 @@ data:
   normalization: mean_image  # the per-scene pixel-wise mean image (paper Sec. 4)
   crop: center
   color_jitter: null
-  val_sequences: null  # null: hold out the last training sequence
+  validation: split  # the paper's protocol: train on every training sequence (no validation split here, so no best.pt; evaluation uses last.pt). holdout: validate on a held-out training sequence instead
+  val_sequences: null  # with validation: holdout, the sequences held out (null: the last training sequence)
+  frame_cache: auto  # read frames cached by 'geoloc prepare' when they are there and current
   num_workers: 4
 loss:
   beta: 0.0
@@ -36,6 +38,8 @@ train:
   log_every: 20
   device: auto
   sync_bn: true
+  precision: fp32  # the paper's; bf16 (or fp16) trains with mixed precision on a GPU
+  compile: false  # torch.compile the network (see docs/training.md)
 pgo:
   enabled: null  # null: on for lsg full, off otherwise
   alpha: 1.0

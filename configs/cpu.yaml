@@ -14,6 +14,7 @@ data:
   shorter_side: 64   # 160x120 synthetic frames -> 85x64, centre-cropped to 64x64
   normalization: mean_image
   crop: center
+  validation: split  # geoloc synth writes a ValSplit.txt: validate on it (best.pt)
 loss:
   beta: -3.0
   gamma: 0.0

@@ -13,6 +13,7 @@ data:
   skip: 1
   shorter_side: 120  # 160x120 frames, centre-cropped to 160x96 (multiples of 32)
   normalization: mean_image
+  validation: split  # geoloc synth writes a ValSplit.txt: validate on it (best.pt)
 loss:
   beta: -3.0
   gamma: 0.0

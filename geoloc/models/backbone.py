@@ -10,9 +10,11 @@ Conventions:
   ``BasicBlock``.
 - ``weights``: ``None`` (random MSRA initialization, with one :class:`RandomInitWarning`),
   ``"random"`` (the same, silently: for a model whose weights come from a checkpoint),
-  ``"imagenet"`` (torchvision's ImageNet file from the local torch hub cache; never
-  downloaded) or a path to a state dict of the same architecture (an ``fc.*`` entry is
-  ignored).
+  ``"imagenet"`` (torchvision's ImageNet weights through its weights API: the file in the
+  torch hub cache, ``$TORCH_HOME/hub/checkpoints/resnet34-b627a593.pth`` by default, else
+  downloaded there once with torchvision's progress bar; offline, an error that names the
+  URL and where to put the file) or a path to a state dict of the same architecture (an
+  ``fc.*`` entry is ignored).
 
 Which function to use: :func:`build_trunk` for the trunk, :func:`resnet_stage` for a stage of
 BasicBlocks elsewhere (the VO ResBlock), :func:`scaled_channels` for a width-scaled count.
@@ -22,8 +24,10 @@ from __future__ import annotations
 
 import math
 import os
+import pickle
 import warnings
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -38,6 +42,8 @@ __all__ = [
     "ResNetTrunk",
     "WeightsSpec",
     "build_trunk",
+    "imagenet_state_dict",
+    "imagenet_weights_path",
     "resnet_stage",
     "scaled_channels",
 ]
@@ -121,13 +127,40 @@ def imagenet_weights_path(backbone: str) -> Path:
     return Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(url)
 
 
-def _load_state(trunk: ResNetTrunk, path: Path, origin: str) -> None:
+def imagenet_state_dict(backbone: str) -> dict[str, torch.Tensor]:
+    """torchvision's ImageNet state dict of ``backbone``: cached, else downloaded once."""
+    weights, path = _IMAGENET[backbone], imagenet_weights_path(backbone)
+    try:
+        state: dict[str, torch.Tensor] = weights.get_state_dict(
+            progress=True, map_location="cpu", weights_only=True
+        )
+    except OSError as err:  # URLError (no network) and other I/O errors
+        if path.is_file():
+            raise ValueError(f"weights='imagenet': cannot read {path}: {err}") from err
+        raise FileNotFoundError(
+            f"weights='imagenet': {path} is not in the torch hub cache and could not be "
+            f"downloaded ({getattr(err, 'reason', err)}); download {weights.url} on a machine "
+            f"with network access and put it at {path} (the folder follows $TORCH_HOME), or "
+            "pass the file's path as weights"
+        ) from err
+    except (RuntimeError, pickle.UnpicklingError, EOFError) as err:  # a truncated file
+        raise ValueError(
+            f"weights='imagenet': {path} cannot be read as a state dict ({err}); delete it to "
+            "download it again"
+        ) from err
+    return state
+
+
+def _read_state(path: Path, origin: str) -> Any:
     if not path.is_file():
         raise FileNotFoundError(f"weights: {origin} file {path} does not exist")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # a truncated or foreign file: say which one
         raise ValueError(f"weights: cannot read {path} as a torch state dict: {err}") from err
+
+
+def _load_state(trunk: ResNetTrunk, state: Any, path: Path) -> None:
     if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
         state = state["state_dict"]
     if not isinstance(state, dict):
@@ -159,8 +192,8 @@ def build_trunk(
     if weights is None:
         warnings.warn(
             f"{backbone} trunk (width {width}) starts from random weights: pass weights='imagenet' "
-            "(torchvision's cached file) or a state-dict path for the paper's ImageNet start, "
-            "or weights='random' to silence this",
+            "(torchvision's weights, cached or downloaded) or a state-dict path for the paper's "
+            "ImageNet start, or weights='random' to silence this",
             RandomInitWarning,
             stacklevel=3,
         )
@@ -169,15 +202,9 @@ def build_trunk(
     elif weights == "imagenet":
         if width != 1.0:
             raise ValueError(f"weights='imagenet' needs width=1.0, got width={width}")
-        path = imagenet_weights_path(backbone)
-        if not path.is_file():
-            raise FileNotFoundError(
-                f"weights='imagenet': {path} is not in the torch hub cache and geoloc never "
-                "downloads; copy torchvision's file there or pass its path as weights"
-            )
-        _load_state(trunk, path, "ImageNet")
+        _load_state(trunk, imagenet_state_dict(backbone), imagenet_weights_path(backbone))
     elif isinstance(weights, str | os.PathLike):
-        _load_state(trunk, Path(weights), "weights")
+        _load_state(trunk, _read_state(Path(weights), "weights"), Path(weights))
     else:
         raise ValueError(
             f"weights: expected None, 'random', 'imagenet' or a path, got {type(weights).__name__}"

@@ -156,6 +156,12 @@ def test_shipped_configs_are_valid(path: Path) -> None:
     load_config(path)
 
 
+@pytest.mark.parametrize("path", sorted(Path(__file__).parents[2].glob("configs/*.yaml")))
+def test_shipped_configs_state_their_validation_protocol(path: Path) -> None:
+    lines = [x for x in path.read_text().splitlines() if x.strip().startswith("validation:")]
+    assert len(lines) == 1 and "#" in lines[0], f"{path.name}: say what data.validation does"
+
+
 def test_config_saved_with_a_variant_name_still_loads() -> None:
     # The model section as checkpoints and config.yaml files hold it: the variant by name.
     saved = load_config().to_dict()

@@ -1,4 +1,6 @@
 import warnings
+from pathlib import Path
+from urllib.error import URLError
 
 import pytest
 import torch
@@ -56,16 +58,69 @@ def test_weights_file_errors(tmp_path):
         build_trunk("resnet18", weights=3)
 
 
-def test_imagenet_from_the_hub_cache(tmp_path, monkeypatch):
-    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path))
-    with pytest.raises(FileNotFoundError, match="never downloads"):
-        build_trunk("resnet18", weights="imagenet")
-    path = imagenet_weights_path("resnet18")
-    assert path.parent == tmp_path / "checkpoints" and path.name.startswith("resnet18-")
-    path.parent.mkdir()
-    state = _torchvision_resnet18_state(seed=1)
+def _fake_imagenet(path, seed=1):
+    """A state dict of torchvision's ResNet34 keys, saved where torchvision caches the file."""
+    torch.manual_seed(seed)
+    state = torchvision.models.resnet34().state_dict()
+    path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(state, path)
-    trunk = build_trunk("resnet18", weights="imagenet")
-    torch.testing.assert_close(trunk.conv1.weight, state["conv1.weight"])
+    return state
+
+
+def test_imagenet_uses_the_torch_hub_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+    path = imagenet_weights_path("resnet34")
+    # torchvision's own file name for ResNet34_Weights.IMAGENET1K_V1, under $TORCH_HOME
+    assert path == tmp_path / "hub" / "checkpoints" / "resnet34-b627a593.pth"
+    state = _fake_imagenet(path)
+
+    def no_download(*args, **kwargs):
+        raise AssertionError("the cached file must be used, not downloaded")
+
+    monkeypatch.setattr(torch.hub, "download_url_to_file", no_download)
+    trunk = build_trunk("resnet34", weights="imagenet")
+    torch.testing.assert_close(trunk.layer4[2].conv2.weight, state["layer4.2.conv2.weight"])
     with pytest.raises(ValueError, match=r"width=1\.0"):
-        build_trunk("resnet18", width=0.5, weights="imagenet")
+        build_trunk("resnet34", width=0.5, weights="imagenet")
+
+
+def test_imagenet_downloads_through_torchvision_when_not_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+    calls = []
+
+    def fake_download(url, dst, hash_prefix=None, progress=True):
+        calls.append((url, progress))
+        _fake_imagenet(Path(dst), seed=2)
+
+    monkeypatch.setattr(torch.hub, "download_url_to_file", fake_download)
+    trunk = build_trunk("resnet34", weights="imagenet")
+    assert calls == [(torchvision.models.ResNet34_Weights.IMAGENET1K_V1.url, True)]
+    assert imagenet_weights_path("resnet34").is_file()  # cached for the next time
+    build_trunk("resnet34", weights="imagenet")
+    assert len(calls) == 1
+    assert trunk.conv1.weight.shape == (64, 3, 7, 7)
+
+
+def test_imagenet_offline_says_where_to_put_the_file(tmp_path, monkeypatch):
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+
+    def offline(*args, **kwargs):
+        raise URLError("[Errno -3] Temporary failure in name resolution")
+
+    monkeypatch.setattr(torch.hub, "download_url_to_file", offline)
+    expected = tmp_path / "hub" / "checkpoints" / "resnet34-b627a593.pth"
+    with pytest.raises(FileNotFoundError) as err:
+        build_trunk("resnet34", weights="imagenet")
+    message = str(err.value)
+    assert str(expected) in message and "could not be downloaded" in message
+    assert torchvision.models.ResNet34_Weights.IMAGENET1K_V1.url in message
+    assert "name resolution" in message
+
+
+def test_imagenet_truncated_cache_file(tmp_path, monkeypatch):
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+    path = imagenet_weights_path("resnet18")
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"PK\x03\x04 cut short")
+    with pytest.raises(ValueError, match=r"resnet18-f37072fd\.pth.*delete it"):
+        build_trunk("resnet18", weights="imagenet")
