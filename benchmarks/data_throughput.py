@@ -1,9 +1,19 @@
-"""Clips per second read, decoded and transformed (shorter side 256), 0 vs 2 DataLoader workers.
+"""Frames per second of the training data path, with and without the frame cache, side by side.
 
-Writes its own 7-Scenes-format fixture (640x480 noisy PNGs, like the real colour frames)
-to a temporary folder, then times training clips of 7 frames through ClipDataset with the
-paper's pipeline (resize to 256, pixel-wise mean subtraction, random crop to 256x320) in
-one run, side by side. Data loading runs on the CPU whatever accelerator is present.
+Writes its own 7-Scenes-format fixture (640x480 noisy PNGs, like the real colour frames) to
+a temporary folder and times training clips of 7 frames through a ``DataLoader`` in one run:
+
+- ``uncached``: the loader decodes each PNG and runs the paper's pipeline on the CPU (resize
+  to shorter side 256, pixel-wise mean subtraction, random crop to 256x320), as training does
+  without a frame cache;
+- ``cached``: ``geoloc prepare``'s frame cache (decoded and resized once, memory-mapped); the
+  loader hands uint8 frames over, and the crop and mean subtraction run over the whole batch
+  on the device (:class:`geoloc.data.BatchTransform`), timed apart as ``device_transform``.
+
+Both with 0 worker processes (the main process loads: the rate of one worker) and with 2.
+``cached_over_uncached`` is the ratio of the per-worker rates. With a GPU present, the device
+transform runs there and the frames/s of a training step of SeqRelocNet at the paper's size
+(bf16, batch 16 x 7 frames, 256x320; ``benchmarks/train_throughput.py``) is reported beside.
 
     .venv/bin/python benchmarks/data_throughput.py [--clips 48] [--frames 40]
 
@@ -24,7 +34,15 @@ from torch.utils.data import DataLoader
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from geoloc.data import ClipDataset, compute_statistics, make_transform, open_scene
+from geoloc.data import (
+    BatchTransform,
+    ClipDataset,
+    compute_statistics,
+    make_transform,
+    open_frame_cache,
+    open_scene,
+    prepare_frames,
+)
 from tests.data.fixtures import write_7scenes
 
 
@@ -46,11 +64,31 @@ def _time_loader(ds: ClipDataset, workers: int, clips: int, batch: int) -> float
     return done / (time.perf_counter() - start)
 
 
+def _time_transform(transform: BatchTransform, batch: torch.Tensor, repeats: int) -> float:
+    """Clips per second of the batched transform on ``batch``'s device (median of runs)."""
+    sync = torch.cuda.synchronize if batch.is_cuda else (lambda: None)
+    transform(batch)
+    sync()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        transform(batch)
+        sync()
+        times.append(time.perf_counter() - start)
+    return batch.shape[0] / sorted(times)[len(times) // 2]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clips", type=int, default=48, help="clips timed per setting")
+    parser.add_argument("--clips", type=int, default=48, help="uncached clips timed per setting")
     parser.add_argument("--frames", type=int, default=40, help="frames per fixture sequence")
     parser.add_argument("--batch", type=int, default=4)
+    parser.add_argument(
+        "--cached-factor",
+        type=int,
+        default=10,
+        help="cached settings time this many times more clips",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)  # one thread per process, so worker counts compare fairly
     with tempfile.TemporaryDirectory() as tmp:
@@ -69,19 +107,50 @@ def main() -> None:
         t0 = time.perf_counter()
         stats = compute_statistics(train, size=256)
         stats_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        prepare_frames(scene, size=256, workers=1)
+        prepare_s = time.perf_counter() - t0
+        frames = open_frame_cache(scene, train, 256, "require")
         transform = make_transform(size=256, statistics=stats, crop="random")
-        ds = ClipDataset(train, steps=7, transform=transform)
-        shape = tuple(ds[0]["images"].shape)
-        rates = {w: _time_loader(ds, w, args.clips, args.batch) for w in (0, 2)}
+        uncached = ClipDataset(train, steps=7, transform=transform)
+        cached = ClipDataset(train, steps=7, frames=frames, as_uint8=True)
+        shape = tuple(uncached[0]["images"].shape)
+        rates = {("uncached", w): _time_loader(uncached, w, args.clips, args.batch) for w in (0, 2)}
+        rates.update(
+            {
+                ("cached", w): _time_loader(cached, w, args.clips * args.cached_factor, args.batch)
+                for w in (0, 2)
+            }
+        )
+        device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        batch = torch.stack([cached[k]["images"] for k in range(16)]).to(device)
+        on_device = BatchTransform(make_transform(size=256, statistics=stats, crop="random"))
+        transform_rate = _time_transform(on_device, batch, repeats=5)
+        assert tuple(on_device(batch).shape[1:]) == shape
+    gpu_step = None
+    if torch.cuda.is_available():
+        from benchmarks.train_throughput import time_training
+
+        gpu_step = time_training(
+            torch.device("cuda"), "bf16", batch=16, steps=7, size=(256, 320), repeats=10
+        )["frames_per_s"]
+
+    def fps(kind: str, w: int) -> float:
+        return round(7 * rates[(kind, w)], 1)
+
     result = {
         "benchmark": "data_throughput",
-        "device": "cpu (data loading)",
+        "device_transform_on": str(device),
         "clip": {"steps": 7, "source_size": [640, 480], "output_shape": list(shape)},
-        "clips_per_s": {"workers_0": round(rates[0], 2), "workers_2": round(rates[2], 2)},
-        "frames_per_s": {"workers_0": round(7 * rates[0], 1), "workers_2": round(7 * rates[2], 1)},
-        "speedup_2_over_0": round(rates[2] / rates[0], 2),
+        "frames_per_s_per_worker": {"uncached": fps("uncached", 0), "cached": fps("cached", 0)},
+        "frames_per_s_2_workers": {"uncached": fps("uncached", 2), "cached": fps("cached", 2)},
+        "cached_over_uncached": round(rates[("cached", 0)] / rates[("uncached", 0)], 2),
+        "cached_over_uncached_2_workers": round(rates[("cached", 2)] / rates[("uncached", 2)], 2),
+        "device_transform_frames_per_s": round(7 * transform_rate, 1),
+        "gpu_training_step_frames_per_s": gpu_step,
+        "prepare_s_per_frame": round(prepare_s / (2 * args.frames), 4),
         "statistics_s_per_frame": round(stats_s / (2 * args.frames), 4),
-        "clips_timed": args.clips,
+        "clips_timed": {"uncached": args.clips, "cached": args.clips * args.cached_factor},
     }
     print(json.dumps(result))
 

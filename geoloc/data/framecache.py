@@ -118,7 +118,8 @@ def _write_sequence(folder: Path, seq: Sequence, size: int, workers: int) -> lis
     paths = seq.image_paths
     first = resized_frame(paths[0], size)
     array, index = _files(folder, seq)
-    header = {"descr": "|u1", "fortran_order": False, "shape": (len(paths), *first.shape)}
+    shape = [len(paths), *first.shape]
+    header = {"descr": "|u1", "fortran_order": False, "shape": tuple(shape)}
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool, atomic_open(array, "wb") as f:
         np.lib.format.write_array_header_1_0(f, header)
         for start in range(0, len(paths), _CHUNK):
@@ -134,7 +135,6 @@ def _write_sequence(folder: Path, seq: Sequence, size: int, workers: int) -> lis
                         "one size to be cached",
                     )
                 f.write(np.ascontiguousarray(frame).tobytes())
-    shape = list(header["shape"])
     write_json(
         index,
         {

@@ -42,6 +42,7 @@ __all__ = [
     "config_from_dict",
     "dump_config",
     "load_config",
+    "merge_overrides",
     "saved_config",
 ]
 
@@ -330,6 +331,11 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
         else:
             out[k] = v
     return out
+
+
+def merge_overrides(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """``override``'s keys over ``base``'s, section by section (``options`` replaced whole)."""
+    return _merge(base, override)
 
 
 def config_from_dict(data: dict[str, Any], source: str = "config") -> Config:

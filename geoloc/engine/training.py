@@ -86,6 +86,7 @@ from geoloc.engine.trainstep import (
     ModelAndLoss,
     NonFiniteLossError,
     StepOutput,
+    compile_network,
     grad_scaler,
     train_step,
 )
@@ -366,13 +367,13 @@ def _learner(cfg: Config, dist: Dist) -> Learner:
         ],
         lr=cfg.optim.lr,
     )
+    if cfg.train.compile:
+        compile_network(net)
     module: nn.Module = ModelAndLoss(net, loss)
     if dist.enabled:
         module = nn.parallel.DistributedDataParallel(
             module, device_ids=[dist.device.index] if dist.device.type == "cuda" else None
         )
-    if cfg.train.compile:
-        module = torch.compile(module)  # type: ignore[assignment]
     t = cfg.train
     return Learner(
         net,

@@ -44,6 +44,7 @@ __all__ = [
     "NonFiniteLossError",
     "StepOutput",
     "autocast",
+    "compile_network",
     "grad_scaler",
     "train_step",
 ]
@@ -64,6 +65,17 @@ def autocast(device: torch.device, precision: str) -> contextlib.AbstractContext
     if dtype is None:
         return contextlib.nullcontext()
     return torch.autocast(device_type=device.type, dtype=dtype)
+
+
+def compile_network(net: nn.Module) -> nn.Module:
+    """``torch.compile`` the network's tensor computation (``forward_logq``) in place.
+
+    Only that part: the pose algebra after it runs on pypose LieTensors, a tensor subclass
+    that torch.compile's autograd tracing rejects (``aten.detach`` dispatch fails).
+    """
+    forward = getattr(net, "forward_logq")  # noqa: B009 (every geoloc network has one)
+    setattr(net, "forward_logq", torch.compile(forward))  # noqa: B010
+    return net
 
 
 def grad_scaler(device: torch.device, precision: str) -> torch.amp.GradScaler | None:
@@ -97,7 +109,7 @@ class Learner:
     """What training changes: network, loss weights, optimizer; ``module`` runs the first two.
 
     ``module`` is :class:`ModelAndLoss` of ``net`` and ``loss``, wrapped in DDP under torchrun
-    (and compiled with ``train.compile``); ``precision`` is ``train.precision``; ``scaler`` the
+    (``net``'s tensor part compiled with ``train.compile``, :func:`compile_network`); ``precision`` is ``train.precision``; ``scaler`` the
     fp16 gradient scaler (:func:`grad_scaler`), ``None`` otherwise.
     """
 

@@ -15,6 +15,7 @@ Which function to use:
 - one evaluation's plots and ``report.md``: :func:`write_evaluation_report`
   (:func:`render_report` for the Markdown alone)
 - the demo's side-by-side plots and ``report.md``: :func:`write_demo_report`
+- ``geoloc reproduce``'s table beside the paper's: :func:`write_reproduce_table`
 - a single plot: :func:`plot_trajectory`, :func:`plot_cdf`, :func:`plot_errors_over_time`,
   :func:`plot_attention` (the paper's Fig. 12); any figure: :func:`save_figure`
 """
@@ -23,6 +24,7 @@ from geoloc.reporting.attention import plot_attention
 from geoloc.reporting.demo import write_demo_report
 from geoloc.reporting.evaluation import SequenceErrors, render_report, write_evaluation_report
 from geoloc.reporting.plots import plot_cdf, plot_errors_over_time, plot_trajectory, save_figure
+from geoloc.reporting.reproduce import render_reproduce_table, write_reproduce_table
 
 __all__ = [
     "SequenceErrors",
@@ -31,7 +33,9 @@ __all__ = [
     "plot_errors_over_time",
     "plot_trajectory",
     "render_report",
+    "render_reproduce_table",
     "save_figure",
     "write_demo_report",
     "write_evaluation_report",
+    "write_reproduce_table",
 ]

@@ -78,3 +78,18 @@ def test_precision_is_checked() -> None:
         load_config(overrides={"train": {"precision": "fp8"}})
     with pytest.raises(ValueError, match="precision: expected one of"):
         autocast(torch.device("cpu"), "int8")
+
+
+def test_train_compile_compiles_the_networks_tensor_part(
+    scene_root: Path, tmp_path: Path, monkeypatch
+) -> None:
+    compiled = []
+
+    def fake_compile(fn):  # torch.compile itself takes minutes on a CPU: check the wiring
+        compiled.append(fn)
+        return fn
+
+    monkeypatch.setattr(torch, "compile", fake_compile)
+    cfg = write_config(tmp_path / "c.yaml", train={"compile": True, "max_steps": 1})
+    train(cfg, dataset="7scenes", root=scene_root, scene=SCENE, out=tmp_path / "r", progress=False)
+    assert [f.__name__ for f in compiled] == ["forward_logq"]
