@@ -123,7 +123,7 @@ def main() -> None:
             }
         )
         device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-        batch = torch.stack([cached[k]["images"] for k in range(16)]).to(device)
+        batch = torch.stack([cached[k]["images"] for k in range(min(16, len(cached)))]).to(device)
         on_device = BatchTransform(make_transform(size=256, statistics=stats, crop="random"))
         transform_rate = _time_transform(on_device, batch, repeats=5)
         assert tuple(on_device(batch).shape[1:]) == shape

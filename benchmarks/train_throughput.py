@@ -7,10 +7,11 @@ autocast, the paper's loss in float32, backward, Adam; channels_last on CUDA, as
 warmed up (cuDNN picks its kernels), then timed over ``--repeats`` steps, synchronized; on
 CUDA the peak memory of each is reported. Inference: frames per second of the same network
 in eval mode under bf16 autocast (``torch.inference_mode``), batch of ``--batch`` clips.
-``--compile`` also times ``torch.compile`` of the network and loss (first step reported
-apart as compile time).
+``--parts`` chooses what runs: ``train`` (each of ``--precisions``), ``inference``,
+``compile`` (the bf16 step with ``train.compile``'s :func:`~geoloc.engine.trainstep.compile_network`,
+its first step, which compiles, reported apart).
 
-    python benchmarks/train_throughput.py [--device cuda] [--precisions fp32 bf16]
+    python benchmarks/train_throughput.py [--device cuda] [--precisions fp32 bf16] [--parts ...]
     python benchmarks/train_throughput.py --device cpu --batch 2 --size 64x96 --width 0.25
 
 The last line printed is one JSON object (``bf16_over_fp32`` is the ratio of steps/s).
@@ -147,7 +148,11 @@ def time_inference(
             net(clip)
         _sync(device)
     seconds = (time.perf_counter() - start) / repeats
-    return {"frames_per_s": round(batch * steps / seconds, 1), "precision": precision}
+    return {
+        "frames_per_s": round(batch * steps / seconds, 1),
+        "precision": precision,
+        "via": "model",
+    }
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -165,27 +170,37 @@ def main() -> None:
     p.add_argument("--width", type=float, default=1.0)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--warmup", type=int, default=3)
-    p.add_argument("--compile", action="store_true", help="also time torch.compile (bf16)")
+    p.add_argument(
+        "--parts",
+        nargs="+",
+        choices=["train", "inference", "compile"],
+        default=["train", "inference"],
+        help="what to time (compile: the bf16 step under torch.compile)",
+    )
     args = p.parse_args()
     auto = "cuda" if torch.cuda.is_available() else "cpu"
     device = torch.device(auto if args.device == "auto" else args.device)
     shape = {"batch": args.batch, "steps": args.steps, "size": list(args.size), "width": args.width}
-    kw = {k: v for k, v in shape.items() if k != "size"} | {"size": args.size}
+    kw: dict[str, Any] = {**shape, "size": args.size}
     result: dict[str, Any] = {
         "benchmark": "train_throughput",
         "device": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
         "torch": torch.__version__,
         "shape": shape,
-        "train": {
+    }
+    if "train" in args.parts:
+        result["train"] = {
             prec: time_training(device, prec, repeats=args.repeats, warmup=args.warmup, **kw)
             for prec in args.precisions
-        },
-    }
-    if "fp32" in result["train"] and "bf16" in result["train"]:
+        }
         tr = result["train"]
-        result["bf16_over_fp32"] = round(tr["bf16"]["steps_per_s"] / tr["fp32"]["steps_per_s"], 2)
-    result["inference_bf16"] = time_inference(device, "bf16", repeats=args.repeats, **kw)
-    if args.compile:
+        if "fp32" in tr and "bf16" in tr:
+            result["bf16_over_fp32"] = round(
+                tr["bf16"]["steps_per_s"] / tr["fp32"]["steps_per_s"], 2
+            )
+    if "inference" in args.parts:
+        result["inference_bf16"] = time_inference(device, "bf16", repeats=args.repeats, **kw)
+    if "compile" in args.parts:
         try:
             result["compile_bf16"] = time_training(
                 device, "bf16", repeats=args.repeats, warmup=args.warmup, compile_=True, **kw
