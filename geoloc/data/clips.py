@@ -177,7 +177,8 @@ class ClipDataset(Dataset):
 
     def __getitem__(self, k: int) -> dict[str, object]:
         """``{"images": float32 (N, 3, H, W), "poses": float32 (N, 7) SE3 storage,
-        "sequence": str, "indices": int64 (N,), "stamps": int64 (N,), "clip": int}``."""
+        "sequence": str, "indices": int64 (N,), "stamps": int64 (N,), "clip": int}``
+        (``images`` uint8 with ``as_uint8``)."""
         q, indices = self.clip_indices(k)
         seq = self.sequences[q]
         images = torch.from_numpy(self._read(seq, indices)).permute(0, 3, 1, 2).contiguous()

@@ -96,3 +96,19 @@ def test_paper_figure_names_its_source() -> None:
     )
     assert paper_figure("cambridge", "lsg", "KingsCollege") is None  # the paper reports none
     assert paper_figure("7scenes", "lsg", "my_room") is None
+
+
+def test_docs_reproduce_quotes_the_same_figures() -> None:
+    text = (REPO / "docs" / "reproduce.md").read_text()
+    for table, columns in (
+        (TABLE_1, ["PoseNet17"]),
+        (TABLE_2, ["MapNet", "Ours"]),
+        (TABLE_3, ["PoseNet", "MapNet", "Ours"]),
+    ):
+        for column in columns:
+            for row, fig in table[column].items():
+                line = next(ln for ln in text.splitlines() if ln.startswith(f"| {row} |"))
+                if table is TABLE_3 and row == "average":
+                    line = [ln for ln in text.splitlines() if ln.startswith("| average |")][1]
+                cell = f"{fig.translation_m:.2f} m, {fig.rotation_deg:.2f}°"
+                assert cell in line, (column, row, cell, line)
