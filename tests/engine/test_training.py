@@ -274,6 +274,8 @@ def test_config_conflicts() -> None:
 
 
 class _FakeScene:
+    name = "fake"
+
     def __init__(self, train: list[str], test: list[str], val: list[str]) -> None:
         self.splits = {
             k: [SimpleNamespace(name=n) for n in v]
