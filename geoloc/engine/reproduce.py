@@ -129,13 +129,15 @@ def _check_out(out: Path, record: dict[str, Any]) -> None:
     write_json(path, record)
 
 
-def _prepare(benchmark: str, bench: Benchmark, root: Path, scene: str, size: int) -> None:
+def _prepare(benchmark: str, bench: Benchmark, root: Path, scene: str, cfg: Config) -> None:
+    """RobotCar's traverses of ``scene``, then (unless ``data.frame_cache`` is off) its frames."""
+    options = cfg.data.scene_options
     if benchmark == "robotcar":
         train_dates, test_dates = ROBOTCAR_SPLITS[scene]
-        prepare_robotcar(root, [*train_dates, *test_dates], size=size)
-        prepare_frames(open_scene(bench.dataset, root, scene, size=size), size=size)
-    else:
-        prepare_frames(open_scene(bench.dataset, root, scene), size=size)
+        prepare_robotcar(root, [*train_dates, *test_dates], size=int(options.get("size", 256)))
+    if cfg.data.frame_cache != "off":
+        scene_ = open_scene(bench.dataset, root, scene, **options)
+        prepare_frames(scene_, size=cfg.data.shorter_side)
 
 
 def _unit(
@@ -304,18 +306,19 @@ def reproduce(
     )
     table: dict[str, Any] = {}
     for scene in scenes:
-        prepared: set[int] = set()
+        prepared: set[str] = set()
         for method in methods:
             marker = out / "done" / scene / f"{method}.json"
             if marker.is_file():
                 log(f"[reproduce] {scene} {method}: done ({marker})")
                 continue
             cfg = cfgs[method]
-            size = cfg.data.shorter_side
-            if cfg.data.frame_cache != "off" and size not in prepared:
-                log(f"[reproduce] {scene}: preparing its frames at shorter side {size}")
-                _prepare(benchmark, bench, root, scene, size)
-                prepared.add(size)
+            d = cfg.data
+            key = f"{d.shorter_side} {d.frame_cache != 'off'} {sorted(d.scene_options.items())}"
+            if key not in prepared:
+                log(f"[reproduce] {scene}: preparing it (frames at shorter side {d.shorter_side})")
+                _prepare(benchmark, bench, root, scene, cfg)
+                prepared.add(key)
             unit = _unit(
                 cfg, bench, root, scene, method, out, plots=not tiny, progress=progress, log=log
             )

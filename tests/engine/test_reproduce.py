@@ -157,3 +157,32 @@ def test_cli_and_bad_input(standin: Path, tmp_path: Path, capsys) -> None:
     )
     assert "RobotCar scenes are" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # nothing written before the checks pass
+
+
+def test_robotcar_rows_are_the_test_traverses(tmp_path: Path) -> None:
+    from geoloc.data.robotcar import ROBOTCAR_SPLITS
+    from tests.data.fixtures import write_robotcar
+
+    root = tmp_path / "robotcar"
+    train_dates, test_dates = ROBOTCAR_SPLITS["loop"]
+    for i, date in enumerate([*train_dates, *test_dates]):
+        write_robotcar(root, date, 10, seed=i)
+    small = {
+        "data": {"shorter_side": 48, "scene_options": {"size": 48}},
+        "train": {"max_steps": 2},
+    }
+    table = rp.reproduce(
+        "robotcar", root, tmp_path / "out", scenes=["loop"], methods=["lsg"], tiny=True,
+        overrides=small, progress=False,
+    )  # fmt: skip
+    assert table["statistic"] == "mean"
+    assert [r["row"] for r in table["rows"]] == ["loop1", "loop2"]  # no average: no FULL rows
+    metrics = json.loads((tmp_path / "out" / "eval" / "loop" / "lsg" / "metrics.json").read_text())
+    loop2 = metrics["sequences"][test_dates[1]]
+    assert table["rows"][1]["ours"]["lsg"]["translation_m"] == loop2["mean_translation_m"]
+    assert table["rows"][0]["paper"]["lsg"] == {
+        "translation_m": 9.07,
+        "rotation_deg": 3.31,
+        "source": "Table 3, Ours",
+    }
+    assert (root / train_dates[0] / "geoloc" / "centre_48").is_dir()  # prepared by reproduce
