@@ -41,15 +41,8 @@ def standin(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_reproduce_end_to_end_then_resume(standin: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "out"
-    table = rp.reproduce(
-        "7scenes",
-        standin,
-        out,
-        scenes=["chess", "fire"],
-        tiny=True,
-        overrides=SMALL,
-        progress=False,
-    )
+    kw = {"scenes": ["chess", "fire"], "tiny": True, "overrides": QUICK, "progress": False}
+    table = rp.reproduce("7scenes", standin, out, **kw)
     assert [r["row"] for r in table["rows"]] == ["chess", "fire"]  # no average: 2 of 7 scenes
     chess = table["rows"][0]
     assert set(chess["ours"]) == {"posenet", "mapnet", "lsg"}
@@ -72,16 +65,7 @@ def test_reproduce_end_to_end_then_resume(standin: Path, tmp_path: Path, capsys)
     assert json.loads((out / "table.json").read_text()) == table
 
     # Done units are not run again.
-    again = rp.reproduce(
-        "7scenes",
-        standin,
-        out,
-        scenes=["chess", "fire"],
-        tiny=True,
-        overrides=SMALL,
-        progress=False,
-    )
-    assert again == table
+    assert rp.reproduce("7scenes", standin, out, **kw) == table
     with pytest.raises(
         ValueError, match=r"holds another reproduction \(tiny: True there, False now"
     ):
