@@ -64,7 +64,14 @@ from geoloc.engine.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from geoloc.engine.config import Config, ConfigError, TrainConfig, dump_config, load_config
+from geoloc.engine.config import (
+    Config,
+    ConfigError,
+    TrainConfig,
+    dump_config,
+    load_config,
+    saved_config,
+)
 from geoloc.engine.distributed import Dist, EpochBatchSampler, setup, teardown
 from geoloc.engine.inputs import (
     RunData,
@@ -86,6 +93,8 @@ from geoloc.engine.trainstep import (
     ModelAndLoss,
     NonFiniteLossError,
     StepOutput,
+    compile_network,
+    grad_scaler,
     train_step,
 )
 from geoloc.io import remove_temporaries
@@ -99,6 +108,8 @@ _RESUMABLE_CHANGES = {
     "train.log_every",
     "train.device",
     "data.num_workers",
+    "data.frame_cache",
+    "train.compile",
     "eval.batch_size",
     "eval.attention_frames",
 }
@@ -198,6 +209,8 @@ def _build(cfg: Config, dist: Dist) -> tuple[nn.Module, nn.Module]:
     )
     if dist.enabled and dist.device.type == "cuda" and cfg.train.sync_bn:
         model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    if dist.device.type == "cuda":  # the layout cuDNN's convolutions are fastest in
+        model = model.to(memory_format=torch.channels_last)
     return model.to(dist.device), loss.to(dist.device)
 
 
@@ -338,7 +351,7 @@ def _read_resume(out: Path, cfg: Config, dist: Dist, dataset: str, scene: str) -
             f"command gives --dataset {dataset} --scene {scene}: resume with the run's own data, "
             "or train into another --out"
         )
-    _check_resume_config(ckpt["config"], cfg, path)
+    _check_resume_config(saved_config(ckpt["config"], f"checkpoint {path}").to_dict(), cfg, path)
     _check_steps_left(ckpt, cfg.train, path)
     saved_world = ckpt.get("world_size", 1)
     if saved_world != dist.world_size:
@@ -419,12 +432,24 @@ def _learner(cfg: Config, dist: Dist) -> Learner:
         ],
         lr=cfg.optim.lr,
     )
+    if cfg.train.compile:
+        compile_network(net)
     module: nn.Module = ModelAndLoss(net, loss)
     if dist.enabled:
         module = nn.parallel.DistributedDataParallel(
             module, device_ids=[dist.device.index] if dist.device.type == "cuda" else None
         )
-    return Learner(net, loss, optimizer, module, dist, cfg.model.freeze_bn)
+    t = cfg.train
+    return Learner(
+        net,
+        loss,
+        optimizer,
+        module,
+        dist,
+        cfg.model.freeze_bn,
+        precision=t.precision,
+        scaler=grad_scaler(dist.device, t.precision),
+    )
 
 
 def _start(run: _Run, saved: dict[str, Any] | None) -> TrainState:
@@ -472,6 +497,9 @@ def _run_start(run: _Run) -> dict[str, Any]:
         "variant": run.cfg.model.variant,
         "train_sequences": run.data.train_names,
         "val_sequences": run.data.val_names,
+        "validation": run.cfg.data.validation,
+        "train_frames_from": "frame cache" if run.data.train_transform else "image files",
+        "precision": run.cfg.train.precision,
         "geoloc_version": __version__,
         "torch_version": torch.__version__,
     }
@@ -493,7 +521,7 @@ def _loop(run: _Run, state: TrainState, log: TrainLog) -> float:
     loss = math.nan
     while not state.done(run.cfg.train):
         lr = learning_rate(run.cfg.optim, state.step, run.total_steps)
-        out = train_step(run.learner, next(samples), lr, state)
+        out = train_step(run.learner, next(samples), lr, state, run.data.train_transform)
         state.advance(run.steps_per_epoch)
         loss = out.loss
         _after_step(run, state, out, log)
