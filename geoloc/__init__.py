@@ -1,8 +1,9 @@
 """geoloc: camera relocalization from image sequences.
 
-``from geoloc import PoseGraph, SeqRelocNet``. The layers, bottom to top:
+``from geoloc import PoseGraph, Relocalizer, SeqRelocNet``. The layers, bottom to top:
 ``geometry`` (pose algebra, PoseGraph), ``io`` (atomic writes, TUM files), ``models``,
-``data`` and ``reporting`` (figures and reports), ``engine``, ``demo``, ``cli``.
+``data`` and ``reporting`` (figures and reports), ``engine``, ``localize`` (Relocalizer) and
+``demo``, ``cli``.
 Heavy submodules are imported on first use so that ``import geoloc.geometry`` stays light.
 """
 
@@ -21,6 +22,7 @@ with warnings.catch_warnings():
 
 _LAZY = {
     "PoseGraph": "geoloc.geometry",
+    "Relocalizer": "geoloc.localize",
     "SeqRelocNet": "geoloc.models",
 }
 

@@ -1,7 +1,7 @@
 """The ``geoloc`` command: argument parsing only; each subcommand calls one library entry point.
 
 One module per subcommand (``geoloc.cli.synth``, ``inspect``, ``prepare``, ``train``,
-``evaluate`` for ``eval``, ``demo``), each with ``add(subparsers)``, which declares its
+``evaluate`` for ``eval``, ``localize``, ``demo``), each with ``add(subparsers)``, which declares its
 arguments and sets ``func`` to ``run(args) -> int``, which imports its layer lazily (so
 ``geoloc --help`` stays fast) and calls one library function. The choices of ``--dataset``,
 ``--model`` and ``--variant`` are the registries' names: :data:`geoloc.data.DATASETS`, the
@@ -16,12 +16,12 @@ import sys
 from collections.abc import Sequence
 
 from geoloc._version import __version__
-from geoloc.cli import demo, evaluate, inspect, prepare, synth, train
+from geoloc.cli import demo, evaluate, inspect, localize, prepare, synth, train
 from geoloc.cli.common import UsageError
 
 __all__ = ["UsageError", "build_parser", "main"]
 
-COMMANDS = (synth, inspect, prepare, train, evaluate, demo)
+COMMANDS = (synth, inspect, prepare, train, evaluate, localize, demo)
 
 
 def build_parser() -> argparse.ArgumentParser:

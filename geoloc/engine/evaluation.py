@@ -29,7 +29,6 @@ demo) as :meth:`Evaluation.sequence_errors`.
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,7 +44,14 @@ from geoloc.engine.config import Config, config_from_dict
 from geoloc.engine.inputs import eval_dataset, open_run_scene, split_train_val, stats_from_state
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
-from geoloc.engine.predict import SequencePrediction, assemble, predict_clips, refine_with_pgo
+from geoloc.engine.predict import (
+    SequencePrediction,
+    assemble,
+    predict_clips,
+    refine_with_pgo,
+    resolve_pgo,
+)
+from geoloc.engine.predict import pgo_weights as _pgo_weights
 from geoloc.io import write_json, write_tum
 from geoloc.reporting import SequenceErrors, plot_attention, write_evaluation_report
 
@@ -98,22 +104,6 @@ def find_checkpoint(run: str | os.PathLike | None, checkpoint: str | os.PathLike
         if (run / name).is_file():
             return run / name
     raise FileNotFoundError(f"--run {run}: no best.pt or last.pt in it")
-
-
-def _learnt_weights(loss_state: dict[str, torch.Tensor], name: str) -> tuple[float, float]:
-    beta, gamma = loss_state[f"{name}.beta"], loss_state[f"{name}.gamma"]
-    return (math.exp(-float(beta)), math.exp(-float(gamma)))
-
-
-def _pgo_weights(cfg: Config, loss_state: dict[str, Any]) -> tuple[tuple, tuple]:
-    prior = cfg.pgo.prior_weights
-    edge = cfg.pgo.edge_weights
-    if prior is None:
-        prior = _learnt_weights(loss_state, "global_distance")
-    if edge is None:
-        name = "joint_distance" if "joint_distance.beta" in loss_state else "vo_distance"
-        edge = _learnt_weights(loss_state, name)
-    return tuple(float(v) for v in prior), tuple(float(v) for v in edge)
 
 
 def _summaries(
@@ -192,13 +182,7 @@ def evaluate(
     m = cfg.model
     if pgo_alpha is not None and (not pgo_alpha or min(pgo_alpha) < 0):
         raise ValueError(f"--pgo-alpha: need one or more values >= 0, got {pgo_alpha}")
-    use_pgo = pgo if pgo is not None else cfg.pgo.enabled
-    if use_pgo is None:
-        use_pgo = m.switches.test_time_pgo
-    if use_pgo and m.name != "lsg":
-        raise ValueError(
-            f"--pgo: model {m.name} predicts no relative poses (no VO head); use --no-pgo"
-        )
+    use_pgo = resolve_pgo(cfg, pgo)
     if pgo_alpha is not None and not use_pgo:
         raise ValueError("--pgo-alpha needs PGO on (--pgo)")
     if split not in ("test", "val", "train"):

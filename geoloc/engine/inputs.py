@@ -10,17 +10,22 @@ cached in the scene's cache folder (``.geoloc_cache`` for 7-Scenes) for the next
 stored in every checkpoint, so evaluation normalizes its images exactly as training did.
 
 Which function to use: :func:`open_run_scene` (fails early, naming a bad root, scene or
-sequence), :func:`split_train_val`, :func:`build_datasets` (train / val), :func:`eval_dataset`.
+sequence), :func:`split_train_val`, :func:`build_datasets` (train / val), :func:`eval_dataset`;
+:func:`eval_transform` for frames that come from elsewhere (``geoloc localize``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from geoloc.data import (
+    DATASETS,
     ClipDataset,
     ClipTransform,
     ImageStatistics,
@@ -30,16 +35,20 @@ from geoloc.data import (
     make_transform,
     open_scene,
 )
+from geoloc.engine.checkpoint import CheckpointError
 from geoloc.engine.config import Config, ConfigError
 
 __all__ = [
     "RunData",
     "build_datasets",
     "eval_dataset",
+    "eval_transform",
     "open_run_scene",
     "split_train_val",
     "stats_from_state",
     "stats_to_state",
+    "translation_from_checkpoint",
+    "translation_to_state",
 ]
 
 
@@ -113,6 +122,11 @@ def _transform(stats: ImageStatistics | None, cfg: Config, *, train: bool) -> Cl
     )
 
 
+def eval_transform(cfg: Config, stats: ImageStatistics | None) -> ClipTransform:
+    """What evaluation does to a clip's ``uint8 (N, 3, H, W)`` frames (no jitter, centre crop)."""
+    return _transform(stats, cfg, train=False)
+
+
 def stats_to_state(stats: ImageStatistics | None) -> dict[str, Any] | None:
     """Image statistics as plain tensors and numbers (what a checkpoint may hold)."""
     return None if stats is None else dataclasses.asdict(stats)
@@ -120,6 +134,44 @@ def stats_to_state(stats: ImageStatistics | None) -> dict[str, Any] | None:
 
 def stats_from_state(state: dict[str, Any] | None) -> ImageStatistics | None:
     return None if state is None else ImageStatistics(**state)
+
+
+def translation_to_state(scene: Scene) -> dict[str, torch.Tensor] | None:
+    """The scene's translation normalization ``{"mean", "std"}`` (float64 ``(3,)``), or None."""
+    stats = scene.translation_stats
+    return None if stats is None else {"mean": stats[0], "std": stats[1]}
+
+
+def translation_from_checkpoint(
+    ckpt: dict[str, Any], cfg: Config, source: str
+) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The ``(mean, std)`` a run's poses were normalized with, or None (metric poses).
+
+    Checkpoints hold it as ``translation_stats``; for older ones it is read from the config
+    (``data.scene_options``) and the dataset's default, and where neither says, the dataset
+    is needed: ``CheckpointError``.
+    """
+    if "translation_stats" in ckpt:
+        state = ckpt["translation_stats"]
+        return None if state is None else (state["mean"].double(), state["std"].double())
+    options = cfg.data.scene_options
+    if options.get("translation_stats") is not None:
+        mean, std = (torch.as_tensor(v, dtype=torch.float64) for v in options["translation_stats"])
+        return mean, std
+    dataset = ckpt.get("dataset")
+    loader = DATASETS.get(dataset) if isinstance(dataset, str) else None
+    default = (
+        None
+        if loader is None
+        else inspect.signature(loader.__init__).parameters["normalize_translation"].default
+    )
+    if options.get("normalize_translation", default) is False:
+        return None
+    raise CheckpointError(
+        f"{source}: written before checkpoints recorded the translation normalization, for "
+        f"a {dataset or 'unknown'} scene whose poses were normalized; retrain, or evaluate "
+        "it on its dataset with geoloc eval"
+    )
 
 
 def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = None) -> RunData:
@@ -165,6 +217,6 @@ def eval_dataset(
         sequences,
         steps=cfg.data.steps,
         skip=cfg.data.skip,
-        transform=_transform(stats, cfg, train=False),
+        transform=eval_transform(cfg, stats),
         mode="eval",
     )

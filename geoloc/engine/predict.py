@@ -7,29 +7,40 @@ frame here; callers denormalize with ``scene.denormalize``. Test-time PGO refine
 global poses with its own VO edges fixed (:class:`geoloc.geometry.PoseGraph`, model ``"paper"``:
 ``sum_i D(P_i, P'_i) + alpha sum_i D(P'_{i+1}, P'_i T_{i,i+1})``) before frames are picked.
 
-Which function to use: :func:`predict_clips` (raw per-clip outputs), :func:`refine_with_pgo`,
-:func:`assemble` (per-sequence poses); :func:`predict_sequences` does all three without PGO.
+Weights of eq. (4) (:func:`pgo_weights`): ``pgo.prior_weights`` and ``pgo.edge_weights`` when the
+config gives them, else the learnt ones: ``(e^-beta, e^-gamma)`` of ``L_g`` for the priors and of
+``L_joint`` (or ``L_vo`` without it) for the edges.
+
+Which function to use: :func:`predict_clips` (raw per-clip outputs), :func:`pgo_weights` and
+:func:`refine_with_pgo`, :func:`assemble` (per-sequence poses; :func:`frame_poses` for one
+assignment); :func:`predict_sequences` does it all without PGO.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import pypose as pp
 import torch
 from torch import nn
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, Dataset
 
 from geoloc.data import ClipDataset
+from geoloc.engine.config import Config
 from geoloc.geometry import PoseGraph, PoseGraphResult
 
 __all__ = [
     "ClipPredictions",
     "SequencePrediction",
     "assemble",
+    "frame_poses",
+    "pgo_weights",
     "predict_clips",
     "predict_sequences",
     "refine_with_pgo",
+    "resolve_pgo",
 ]
 
 
@@ -54,9 +65,12 @@ class SequencePrediction:
 
 @torch.no_grad()
 def predict_clips(
-    model: nn.Module, dataset: ClipDataset, *, batch_size: int, device: torch.device | str = "cpu"
+    model: nn.Module, dataset: Dataset, *, batch_size: int, device: torch.device | str = "cpu"
 ) -> ClipPredictions:
-    """Run ``model`` (in eval mode; its mode is restored) over every clip of ``dataset``."""
+    """Run ``model`` (in eval mode; its mode is restored) over every clip of ``dataset``.
+
+    ``dataset[k]["images"]`` is clip ``k``, ``float32 (N, 3, H, W)`` (a :class:`ClipDataset`).
+    """
     was_training = model.training
     model.eval()
     glob, rel = [], []
@@ -72,6 +86,36 @@ def predict_clips(
         global_poses=pp.SE3(torch.cat(glob)),
         relative_poses=pp.SE3(torch.cat(rel)) if rel else None,
     )
+
+
+def _learnt_weights(loss_state: dict[str, torch.Tensor], name: str) -> tuple[float, float]:
+    beta, gamma = loss_state[f"{name}.beta"], loss_state[f"{name}.gamma"]
+    return (math.exp(-float(beta)), math.exp(-float(gamma)))
+
+
+def resolve_pgo(cfg: Config, pgo: bool | None) -> bool:
+    """Whether test-time PGO runs: ``pgo``, or with ``None`` the config's ``pgo.enabled``, whose
+    default is on for ``lsg`` ``full`` and off otherwise. ``ValueError`` for PGO without VO."""
+    use = pgo if pgo is not None else cfg.pgo.enabled
+    if use is None:
+        use = cfg.model.switches.test_time_pgo
+    if use and cfg.model.name != "lsg":
+        raise ValueError(
+            f"--pgo: model {cfg.model.name} predicts no relative poses (no VO head); use --no-pgo"
+        )
+    return bool(use)
+
+
+def pgo_weights(
+    cfg: Config, loss_state: dict[str, Any]
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``(prior_weights, edge_weights)`` of eq. (4) for a run (see the module doc);
+    ``loss_state`` is a checkpoint's ``"loss"`` entry."""
+    edge_term = "joint_distance" if "joint_distance.beta" in loss_state else "vo_distance"
+    p, e = cfg.pgo.prior_weights, cfg.pgo.edge_weights
+    prior = (float(p[0]), float(p[1])) if p else _learnt_weights(loss_state, "global_distance")
+    edge = (float(e[0]), float(e[1])) if e else _learnt_weights(loss_state, edge_term)
+    return prior, edge
 
 
 def refine_with_pgo(
@@ -106,9 +150,13 @@ def refine_with_pgo(
     return pp.SE3(poses.tensor().detach()), result
 
 
+def frame_poses(clip_poses: pp.LieTensor, rows: torch.Tensor) -> pp.LieTensor:
+    """SE3 ``(M,)``: frame ``i``'s pose is ``clip_poses[rows[i, 0], rows[i, 1]]`` (``(K, N)``)."""
+    return pp.SE3(clip_poses.tensor()[rows[:, 0], rows[:, 1]])
+
+
 def assemble(dataset: ClipDataset, clip_poses: pp.LieTensor) -> dict[str, SequencePrediction]:
     """Pick each frame's pose from ``clip_poses`` ``(K, N)`` by ``dataset.eval_assignment()``."""
-    x = clip_poses.tensor()
     out: dict[str, SequencePrediction] = {}
     assignment = dataset.eval_assignment()
     for seq in dataset.sequences:
@@ -119,7 +167,7 @@ def assemble(dataset: ClipDataset, clip_poses: pp.LieTensor) -> dict[str, Sequen
             )
         out[seq.name] = SequencePrediction(
             name=seq.name,
-            poses=pp.SE3(x[rows[:, 0], rows[:, 1]]),
+            poses=frame_poses(clip_poses, rows),
             ground_truth=pp.SE3(seq.poses.tensor().double()),
             stamps=seq.stamps,
             stamp_unit=seq.stamp_unit,

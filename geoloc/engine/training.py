@@ -65,6 +65,7 @@ from geoloc.engine.inputs import (
     open_run_scene,
     stats_from_state,
     stats_to_state,
+    translation_to_state,
 )
 from geoloc.engine.losses import build_loss
 from geoloc.engine.metrics import frame_errors, summarize
@@ -514,6 +515,7 @@ def _checkpoint_dict(run: _Run, state: TrainState, rngs: list[Any]) -> dict[str,
         "rng": rngs,
         "config": run.cfg.to_dict(),
         "stats": stats_to_state(run.data.stats),
+        "translation_stats": translation_to_state(run.data.scene),
         "world_size": run.dist.world_size,
         "dataset": run.dataset,
         "scene": run.scene,

@@ -36,21 +36,31 @@ class ConvLSTM(nn.Module):
             hidden_channels, 4 * hidden_channels, kernel_size, padding=pad, bias=False
         )
 
+    def input_gates(self, x: torch.Tensor) -> torch.Tensor:
+        """The input part of the gates, ``W_x * x + b``: ``(B, C_in, h, w) -> (B, 4C, h, w)``."""
+        return self.input_conv(x)
+
+    def step(
+        self, gates_x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One step from ``input_gates(x_t)`` and ``(h_{t-1}, c_{t-1})`` (``None``: zero state)."""
+        C = self.hidden_channels
+        g = gates_x if state is None else gates_x + self.hidden_conv(state[0])
+        # few, large elementwise ops: on a busy CPU each op costs a thread hand-off
+        i, f, o = torch.sigmoid(g[:, : 3 * C]).chunk(3, dim=1)
+        u = torch.tanh(g[:, 3 * C :])
+        c = i * u if state is None else torch.addcmul(f * state[1], i, u)
+        return o * torch.tanh(c), c
+
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if x.dim() != 5:
             raise ValueError(f"x: expected (B, T, C, h, w), got shape {tuple(x.shape)}")
         B, T = x.shape[:2]
-        C = self.hidden_channels
-        gates_x = self.input_conv(x.flatten(0, 1)).unflatten(0, (B, T))
+        gates_x = self.input_gates(x.flatten(0, 1)).unflatten(0, (B, T))
         outputs, cells = [], []
-        h = c = None
+        state = None
         for t in range(T):
-            g = gates_x[:, t] if h is None else gates_x[:, t] + self.hidden_conv(h)
-            # few, large elementwise ops: on a busy CPU each op costs a thread hand-off
-            i, f, o = torch.sigmoid(g[:, : 3 * C]).chunk(3, dim=1)
-            u = torch.tanh(g[:, 3 * C :])
-            c = i * u if c is None else torch.addcmul(f * c, i, u)
-            h = o * torch.tanh(c)
-            outputs.append(h)
-            cells.append(c)
+            state = self.step(gates_x[:, t], state)
+            outputs.append(state[0])
+            cells.append(state[1])
         return torch.stack(outputs, 1), torch.stack(cells, 1)

@@ -141,22 +141,46 @@ class SeqRelocNet(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor, AttentionWeights | None]:
         """The raw head outputs ``(B, N, 6)``, ``(B, N-1, 6)`` and the attention (or ``None``)."""
         B, N = check_clip(clip, min_frames=2)
-        x = self.trunk(clip.flatten(0, 1)).unflatten(0, (B, N))  # (B, N, C, h, w)
-        pairs = torch.cat([x[:, :-1], x[:, 1:]], dim=2).flatten(0, 1)
-        fused = self.vo_fusion(pairs).unflatten(0, (B, N - 1))
-        outputs, cells = self.convlstm(fused)
-        relative_logq = self.vo_head(global_pool(outputs))  # (B, N-1, 6)
+        x = self.encode(clip.flatten(0, 1)).unflatten(0, (B, N))  # (B, N, C, h, w)
+        fused = self.fuse_pair(x[:, :-1].flatten(0, 1), x[:, 1:].flatten(0, 1))
+        outputs, cells = self.convlstm(fused.unflatten(0, (B, N - 1)))
+        global_logq, weights = self.global_logq(x, outputs, cells)
+        return global_logq, self.vo_logq(outputs), weights
+
+    # The parts of forward_logq, for running a stream one frame at a time (geoloc.localize):
+    # each frame is encoded once and each consecutive pair fused once.
+
+    def encode(self, images: torch.Tensor) -> torch.Tensor:
+        """Trunk features of frames: ``(B, 3, H, W) -> (B, C, h, w)``."""
+        return self.trunk(images)
+
+    def fuse_pair(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+        """The VO fusion of two frames' features, ``(B, C, h, w)`` each -> ``(B, C, h, w)``; its
+        ConvLSTM steps are ``convlstm.step(convlstm.input_gates(fused), state)``."""
+        return self.vo_fusion(torch.cat([first, second], dim=1))
+
+    def vo_logq(self, hidden: torch.Tensor) -> torch.Tensor:
+        """``[t, log q]`` of ``T_{i,i+1}`` from ConvLSTM outputs ``(..., C, h, w) -> (..., 6)``."""
+        return self.vo_head(global_pool(hidden))
+
+    def global_logq(
+        self, features: torch.Tensor, outputs: torch.Tensor, cells: torch.Tensor
+    ) -> tuple[torch.Tensor, AttentionWeights | None]:
+        """Global ``[t, log q]`` ``(B, K, 6)`` of ``K`` frames from their trunk features
+        ``(B, K, C, h, w)``, each attending to the ``M`` ConvLSTM outputs and cell states
+        ``(B, M, C, h, w)`` of its clip (unused without content augmentation)."""
+        B, K = features.shape[:2]
         weights = None
         if self.attention is None:
-            features = x
+            fused = features
         else:
-            augmented, weights = self.attention(x, outputs if self.memory == "hidden" else cells)
+            memory = outputs if self.memory == "hidden" else cells
+            augmented, weights = self.attention(features, memory)
             if self.fusion == "augmented":
-                features = augmented
+                fused = augmented
             elif self.fusion == "residual":
-                features = x + augmented
+                fused = features + augmented
             else:
-                features = torch.cat([x, augmented], dim=2)
-        g = self.estimator(features.flatten(0, 1))
-        global_logq = self.global_head(global_pool(g)).unflatten(0, (B, N))
-        return global_logq, relative_logq, weights
+                fused = torch.cat([features, augmented], dim=2)
+        g = self.estimator(fused.flatten(0, 1))
+        return self.global_head(global_pool(g)).unflatten(0, (B, K)), weights

@@ -16,19 +16,27 @@ Which function to use:
   (:func:`render_report` for the Markdown alone)
 - the demo's side-by-side plots and ``report.md``: :func:`write_demo_report`
 - a single plot: :func:`plot_trajectory`, :func:`plot_cdf`, :func:`plot_errors_over_time`,
-  :func:`plot_attention` (the paper's Fig. 12); any figure: :func:`save_figure`
+  :func:`plot_attention` (the paper's Fig. 12), :func:`plot_top_view` (a trajectory without
+  ground truth); any figure: :func:`save_figure`
 """
 
 from geoloc.reporting.attention import plot_attention
 from geoloc.reporting.demo import write_demo_report
 from geoloc.reporting.evaluation import SequenceErrors, render_report, write_evaluation_report
-from geoloc.reporting.plots import plot_cdf, plot_errors_over_time, plot_trajectory, save_figure
+from geoloc.reporting.plots import (
+    plot_cdf,
+    plot_errors_over_time,
+    plot_top_view,
+    plot_trajectory,
+    save_figure,
+)
 
 __all__ = [
     "SequenceErrors",
     "plot_attention",
     "plot_cdf",
     "plot_errors_over_time",
+    "plot_top_view",
     "plot_trajectory",
     "render_report",
     "save_figure",

@@ -6,6 +6,8 @@
 - :func:`plot_cdf`: cumulative distributions of translation and rotation errors (the paper's
   Fig. 5), one curve per label (e.g. without and with PGO).
 - :func:`plot_errors_over_time`: translation and rotation error per frame.
+- :func:`plot_top_view`: positions without ground truth (a localized sequence), coloured by
+  frame, on the two axes along which they spread most.
 
 Inputs are numpy arrays; each function writes one PNG atomically (:func:`save_figure`, which
 the other reports use too).
@@ -22,7 +24,7 @@ from matplotlib.figure import Figure
 
 from geoloc.io import atomic_open
 
-__all__ = ["plot_cdf", "plot_errors_over_time", "plot_trajectory", "save_figure"]
+__all__ = ["plot_cdf", "plot_errors_over_time", "plot_top_view", "plot_trajectory", "save_figure"]
 
 _AXES = "xyz"
 
@@ -34,6 +36,38 @@ def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 110) -> Path
     return Path(path)
 
 
+def _top_axes(t: np.ndarray) -> tuple[int, int]:
+    """The two axes along which positions ``(M, 3)`` spread most, in axis order."""
+    a, b = np.sort(np.argsort(np.ptp(t, axis=0))[-2:])
+    return int(a), int(b)
+
+
+def plot_top_view(path: str | os.PathLike, positions: np.ndarray, title: str = "") -> Path:
+    """Positions ``(M, 3)`` seen from above (see the module doc), coloured by frame number."""
+    a, b = _top_axes(positions)
+    fig = Figure(figsize=(6, 5), layout="tight")
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(positions[:, a], positions[:, b], "-", color="0.7", lw=0.8)
+    sc = ax.scatter(positions[:, a], positions[:, b], c=np.arange(len(positions)), s=8)
+    ax.scatter(
+        positions[:1, a],
+        positions[:1, b],
+        marker="o",
+        s=60,
+        facecolors="none",
+        edgecolors="k",
+        label="first frame",
+    )
+    ax.set_xlabel(f"{_AXES[a]} (m)")
+    ax.set_ylabel(f"{_AXES[b]} (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="best", fontsize=8)
+    fig.colorbar(sc, ax=ax, shrink=0.8, label="frame")
+    if title:
+        ax.set_title(title)
+    return save_figure(fig, path)
+
+
 def plot_trajectory(
     path: str | os.PathLike,
     pred_t: np.ndarray,
@@ -42,7 +76,7 @@ def plot_trajectory(
     title: str = "",
 ) -> Path:
     """Top view and 3D view of positions ``(M, 3)``, predictions coloured by ``err_t`` (m)."""
-    a, b = np.sort(np.argsort(np.ptp(gt_t, axis=0))[-2:])
+    a, b = _top_axes(gt_t)
     fig = Figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1)
     ax.plot(gt_t[:, a], gt_t[:, b], "k-", lw=1.2, label="ground truth")

@@ -1,0 +1,411 @@
+"""``Relocalizer``: a trained model that says where a camera is, from frames without poses.
+
+Conventions:
+
+- Everything inference needs comes from the checkpoint: the model config, the image
+  statistics, the translation normalization, the clip length and skip, and the learnt
+  weights of test-time PGO (eq. 4). A run folder copied to another machine works without its
+  dataset.
+- A frame is an image file's path, an RGB ``uint8 (H, W, 3)`` numpy array (OpenCV's images
+  after ``cv2.cvtColor(image, cv2.COLOR_BGR2RGB)``) or a ``(3, H, W)`` tensor, ``uint8`` or
+  float in ``[0, 1]``. Frames get the evaluation transform of training
+  (:func:`geoloc.engine.inputs.eval_transform`: shorter side resized to ``data.shorter_side``,
+  normalized, centre-cropped to multiples of 32). A frame of another size is resized by that
+  rule; one of another aspect ratio than the training frames (which the mean image, or for
+  the other normalizations the training frame size, records) is refused with both sizes named.
+- Poses come back in metres in the scene's world frame: SE3 camera-to-world, float64.
+- Offline (:meth:`Relocalizer.localize`) is ``geoloc eval`` without the ground truth: the same
+  clip tiling (:func:`geoloc.data.eval_windows`), network pass
+  (:func:`geoloc.engine.predict.predict_clips`) and test-time PGO per clip
+  (:func:`~geoloc.engine.predict.refine_with_pgo`), so the poses of a scene's test sequence
+  are ``geoloc eval``'s predictions for it.
+- A stream (:meth:`Relocalizer.stream`) is causal, frame by frame; its semantics are
+  :mod:`geoloc.localize.stream`'s.
+
+Which to use: :meth:`Relocalizer.from_checkpoint`, then :meth:`~Relocalizer.localize` or
+:meth:`~Relocalizer.stream`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from collections.abc import Sequence as SequenceOf
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+import pypose as pp
+import torch
+from torch import nn
+from torch.utils.data import Dataset
+
+from geoloc._version import __version__
+from geoloc.data import ImageStatistics, eval_windows
+from geoloc.data.images import read_image, short_side_size
+from geoloc.engine.checkpoint import CheckpointError, load_checkpoint, load_state
+from geoloc.engine.config import Config, ConfigError, config_from_dict
+from geoloc.engine.evaluation import find_checkpoint
+from geoloc.engine.inputs import eval_transform, stats_from_state, translation_from_checkpoint
+from geoloc.engine.network import model_from_config
+from geoloc.engine.predict import (
+    ClipPredictions,
+    frame_poses,
+    pgo_weights,
+    predict_clips,
+    refine_with_pgo,
+    resolve_pgo,
+)
+from geoloc.geometry import PoseGraphResult, affine_translation
+from geoloc.io import StampUnit
+from geoloc.localize.trajectory import FramePose, Trajectory, frame_label
+
+if TYPE_CHECKING:
+    from geoloc.localize.stream import StreamSession
+
+__all__ = ["Frame", "Precision", "Relocalizer"]
+
+Frame = str | os.PathLike | np.ndarray | torch.Tensor
+Precision = Literal["fp32", "bf16"]
+
+
+def _device(device: str | torch.device) -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {device}: CUDA is not available on this machine")
+    if dev.type not in ("cpu", "cuda"):
+        raise ValueError(f"--device {device}: expected cpu, cuda or auto")
+    return dev
+
+
+def _checkpoint_file(path: Path) -> Path:
+    """``path`` itself, or a run folder's ``best.pt`` (else ``last.pt``), as ``geoloc eval --run``."""
+    if path.is_dir():
+        try:
+            return find_checkpoint(path, None)
+        except FileNotFoundError:
+            raise FileNotFoundError(
+                f"--checkpoint {path}: a folder without best.pt or last.pt (not a run folder)"
+            ) from None
+    if not path.exists():
+        raise FileNotFoundError(f"--checkpoint {path}: no such file or run folder")
+    return path
+
+
+def frameframe_label(frame: object, index: int) -> str | int:
+    """How a frame is named in errors and ``frames.jsonl``: its path, else its index."""
+    return str(frame) if isinstance(frame, str | os.PathLike) else index
+
+
+class Relocalizer:
+    """A trained network with what it needs to localize frames (see the module doc).
+
+    Build it with :meth:`from_checkpoint`; the constructor takes the parts themselves (a
+    network with random weights is enough to time it). ``pgo``: test-time PGO, ``None`` as
+    ``geoloc eval`` decides (the config's ``pgo.enabled``; on for ``lsg`` ``full``).
+    ``precision="bf16"`` runs the network under bfloat16 autocast (for GPUs); poses and PGO
+    stay in float32 / float64.
+    """
+
+    def __init__(
+        self,
+        model: nn.Module,
+        config: Config,
+        *,
+        image_stats: ImageStatistics | None,
+        translation_stats: tuple[torch.Tensor, torch.Tensor] | None = None,
+        pgo: bool | None = None,
+        pgo_weights: tuple[tuple[float, float], tuple[float, float]] | None = None,
+        device: str | torch.device = "cpu",
+        precision: Precision = "fp32",
+        source: str = "model",
+    ) -> None:
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision: expected 'fp32' or 'bf16', got {precision!r}")
+        self.config = config
+        self.device = _device(device)
+        self.precision = precision
+        self.source = source
+        self.pgo = resolve_pgo(config, pgo)
+        if self.pgo and pgo_weights is None:
+            raise ValueError("pgo_weights: test-time PGO needs the prior and edge weights")
+        self.pgo_weights = pgo_weights
+        self.image_stats = image_stats
+        self.translation_stats = (
+            None
+            if translation_stats is None
+            else (translation_stats[0].double(), translation_stats[1].double())
+        )
+        self.model = model.to(self.device).eval()
+        self.transform = eval_transform(config, image_stats)
+        # The training frames' size after resizing, (width, height); unknown without statistics.
+        self.frame_size = (
+            None
+            if image_stats is None
+            else (int(image_stats.mean_image.shape[2]), int(image_stats.mean_image.shape[1]))
+        )
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | os.PathLike,
+        device: str | torch.device = "cpu",
+        pgo: bool | None = None,
+        precision: Precision = "fp32",
+    ) -> Relocalizer:
+        """Load a run folder (``best.pt``, else ``last.pt``) or a checkpoint file.
+
+        ``CheckpointError`` names the file when it is not a geoloc checkpoint, comes from an
+        incompatible geoloc version (another format version, a config or network this version
+        does not build), or lacks what inference needs.
+        """
+        file = _checkpoint_file(Path(path))
+        ckpt = load_checkpoint(file)
+        where = f"checkpoint {file}"
+        try:
+            cfg = config_from_dict(ckpt["config"], where)
+        except ConfigError as err:
+            raise CheckpointError(
+                f"{where}: its config does not fit geoloc {__version__} (written by another "
+                f"version?): {err}"
+            ) from None
+        try:
+            stats = stats_from_state(ckpt.get("stats"))
+        except TypeError as err:
+            raise CheckpointError(f"{where}: image statistics of another format: {err}") from None
+        if stats is None and cfg.data.normalization != "none":
+            raise CheckpointError(
+                f"{where}: holds no image statistics, but its model normalizes frames with them "
+                f"(data.normalization: {cfg.data.normalization})"
+            )
+        translation = translation_from_checkpoint(ckpt, cfg, where)
+        try:
+            model = model_from_config(cfg.model, "random")
+        except (ValueError, TypeError) as err:
+            raise CheckpointError(
+                f"{where}: geoloc {__version__} cannot build its network: {err}"
+            ) from None
+        load_state(model, ckpt["model"], "model", file)
+        weights = None
+        if cfg.model.name == "lsg":
+            try:
+                weights = pgo_weights(cfg, ckpt["loss"])
+            except (KeyError, TypeError) as err:
+                raise CheckpointError(f"{where}: no learnt loss weight {err} for PGO") from None
+        return cls(
+            model,
+            cfg,
+            image_stats=stats,
+            translation_stats=translation,
+            pgo=pgo,
+            pgo_weights=weights,
+            device=device,
+            precision=precision,
+            source=str(file),
+        )
+
+    @property
+    def steps(self) -> int:
+        """Frames per clip (``data.steps``)."""
+        return self.config.data.steps
+
+    @property
+    def skip(self) -> int:
+        """Frames between consecutive frames of a clip (``data.skip``)."""
+        return self.config.data.skip
+
+    @property
+    def has_vo(self) -> bool:
+        """Whether the model predicts relative poses (SeqRelocNet); PGO needs them."""
+        return self.config.model.name == "lsg"
+
+    def autocast(self) -> contextlib.AbstractContextManager[Any]:
+        """The context the network runs in: bfloat16 autocast, or nothing for fp32."""
+        if self.precision == "bf16":
+            return torch.autocast(self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    # frames
+
+    def prepare(self, frame: Frame, label: str | int) -> torch.Tensor:
+        """One frame as float32 ``(3, H, W)`` in ``[0, 1]`` at its own size, checked.
+
+        ``label`` names it in errors (a path names itself); raises ``DatasetError`` for an
+        unreadable image file, ``ValueError`` for anything else wrong with it.
+        """
+        if isinstance(frame, str | os.PathLike):
+            frame = read_image(Path(frame))
+        if isinstance(frame, np.ndarray):
+            if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+                raise ValueError(
+                    f"frame {label}: expected an RGB uint8 array (H, W, 3), got "
+                    f"{frame.dtype} {tuple(frame.shape)}"
+                )
+            x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)
+        elif isinstance(frame, torch.Tensor):
+            if frame.dim() != 3 or frame.shape[0] != 3:
+                raise ValueError(
+                    f"frame {label}: expected a (3, H, W) tensor, got {tuple(frame.shape)}"
+                )
+            x = frame.detach().cpu()
+        else:
+            raise ValueError(
+                f"frame {label}: expected an image path, a numpy array or a tensor, got "
+                f"{type(frame).__name__}"
+            )
+        x = x.to(torch.float32) / 255.0 if x.dtype == torch.uint8 else x.to(torch.float32)
+        self._check_size(x, label)
+        return x
+
+    def _check_size(self, x: torch.Tensor, label: str | int) -> None:
+        if self.frame_size is None:
+            return
+        height, width = x.shape[1:]
+        size = self.config.data.shorter_side
+        resized = short_side_size(width, height, size)
+        if resized != self.frame_size:
+            w, h = self.frame_size
+            raise ValueError(
+                f"frame {label}: {width}x{height} pixels, {resized[0]}x{resized[1]} after "
+                f"resizing its shorter side to {size}; the model was trained on {w}x{h} "
+                "frames (after that resize): give frames of the training aspect ratio"
+            )
+
+    def to_input(self, frames: list[torch.Tensor]) -> torch.Tensor:
+        """Prepared frames of one clip -> the network's ``(N, 3, H', W')`` input."""
+        sizes = {tuple(f.shape) for f in frames}
+        if len(sizes) > 1:
+            raise ValueError(f"frames of one clip differ in size: {sorted(sizes)}")
+        return self.transform(torch.stack(frames))
+
+    def to_world(self, poses: pp.LieTensor) -> pp.LieTensor:
+        """Network poses (translations normalized as in training) -> metres, float64."""
+        x = pp.SE3(poses.tensor().detach().to("cpu", torch.float64))
+        if self.translation_stats is None:
+            return x
+        mean, std = self.translation_stats
+        return affine_translation(x, std, mean)
+
+    def refine(self, clips: ClipPredictions) -> tuple[pp.LieTensor, PoseGraphResult]:
+        """Eq. (4) on each clip's global poses with its VO edges fixed, as ``geoloc eval``."""
+        assert self.pgo_weights is not None
+        p = self.config.pgo
+        return refine_with_pgo(
+            clips,
+            alpha=p.alpha,
+            prior_weights=self.pgo_weights[0],
+            edge_weights=self.pgo_weights[1],
+            model=p.model,
+            max_iterations=p.max_iterations,
+            tol=p.tol,
+        )
+
+    # offline
+
+    def min_frames(self) -> int:
+        """The fewest frames :meth:`localize` takes: every interleaved subsequence fills a clip."""
+        return self.steps * self.skip
+
+    def localize(
+        self,
+        frames: SequenceOf[Frame] | np.ndarray | torch.Tensor,
+        stamps: SequenceOf[int] | torch.Tensor | None = None,
+        *,
+        stamp_unit: StampUnit = "frame",
+        batch_size: int | None = None,
+    ) -> Trajectory:
+        """Every frame's pose from the whole sequence at once (see the module doc).
+
+        ``frames``: a sequence of frames, or all of them as one ``(M, H, W, 3)`` array or
+        ``(M, 3, H, W)`` tensor. ``stamps``: one int64 key per frame (default: the indices).
+        Image files are decoded clip by clip. ``latency_ms`` of each frame is the run's time
+        divided by the frames. Raises (naming the frame) on any frame that cannot be used.
+        """
+        started = time.perf_counter()
+        items = list(frames)
+        count = len(items)
+        keys = _stamps(stamps, count)
+        try:
+            windows, assignment = eval_windows(count, self.steps, self.skip)
+        except ValueError:
+            raise ValueError(
+                f"localize: {count} frames are too few for the model's clips of {self.steps} "
+                f"frames {self.skip} apart (at least {self.min_frames()} frames); a stream "
+                "(--stream) gives poses from the first frame on"
+            ) from None
+        clips = _Clips(self, items, windows)
+        with self.autocast():
+            predicted = predict_clips(
+                self.model,
+                clips,
+                batch_size=batch_size or self.config.eval.batch_size,
+                device=self.device,
+            )
+        rows = torch.from_numpy(assignment)
+        raw = self.to_world(frame_poses(predicted.global_poses, rows))
+        poses, status = raw, ["off"] * len(windows)
+        if self.pgo:
+            refined, result = self.refine(predicted)
+            poses, status = self.to_world(frame_poses(refined, rows)), list(result.status)
+        per_frame_ms = 1000 * (time.perf_counter() - started) / count
+        out = [
+            FramePose(
+                index=i,
+                stamp=int(keys[i]),
+                source=frame_label(items[i], i),
+                pose=poses[i],
+                raw_pose=raw[i],
+                latency_ms=per_frame_ms,
+                window=self.steps,
+                clip=int(c),
+                pgo=status[int(c)],
+            )
+            for i, c in enumerate(rows[:, 0].tolist())
+        ]
+        return Trajectory(out, stamp_unit, mode="offline")
+
+    def stream(self, *, mode: str = "carried", pgo: bool | None = None) -> StreamSession:
+        """A causal session (:class:`geoloc.localize.stream.StreamSession`): ``push`` frames.
+
+        ``mode``: ``"carried"`` (default) or ``"window"``; ``pgo``: fixed-lag PGO over the last
+        window (``None``: off; see :mod:`geoloc.localize.stream`).
+        """
+        from geoloc.localize.stream import StreamSession
+
+        return StreamSession(self, mode=mode, pgo=pgo)
+
+
+def _stamps(stamps: SequenceOf[int] | torch.Tensor | None, count: int) -> torch.Tensor:
+    if stamps is None:
+        return torch.arange(count, dtype=torch.int64)
+    keys = torch.as_tensor(stamps)
+    if keys.shape != (count,) or keys.dtype not in (torch.int64, torch.int32):
+        raise ValueError(
+            f"stamps: expected {count} integers (one per frame), got {keys.dtype} "
+            f"{tuple(keys.shape)}"
+        )
+    return keys.to(torch.int64)
+
+
+class _Clips(Dataset):
+    """The tiling's clips of ``frames``, each ``{"images": (N, 3, H', W')}``, decoded on demand."""
+
+    def __init__(self, reloc: Relocalizer, frames: list[Any], windows: list[list[int]]) -> None:
+        self.reloc, self.frames, self.windows = reloc, frames, windows
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
+        window = self.windows[k]
+        frames = [
+            self.reloc.prepare(self.frames[i], frame_label(self.frames[i], i)) for i in window
+        ]
+        try:
+            return {"images": self.reloc.to_input(frames)}
+        except ValueError as err:
+            names = [frame_label(self.frames[i], i) for i in window]
+            raise ValueError(f"frames {names}: {err}") from None

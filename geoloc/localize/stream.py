@@ -1,0 +1,206 @@
+"""Causal localization, frame by frame: ``session = relocalizer.stream()``, ``session.push(frame)``.
+
+The pose of a frame uses that frame and earlier ones only, and is final when ``push`` returns.
+
+Semantics. Frames are numbered ``n = 0, 1, ...`` as they are localized (a frame that fails, an
+unreadable image say, is returned with ``pose=None`` and its ``error`` and takes no part in
+later poses). With the model's clip length ``N`` and skip ``k`` (``data.steps``,
+``data.skip``), frame ``n``'s *chain* is ``n mod k, ..., n - 2k, n - k, n``, as evaluation splits
+a sequence into ``k`` interleaved subsequences, and its *window* is the last
+``min(N, len(chain))`` frames of the chain: the clip that ends at ``n``. SeqRelocNet:
+
+- ``mode="window"``: frame ``n``'s pose is the network's output for the last frame of that
+  clip, exactly ``model(window)`` on the same transformed frames (up to float rounding). The
+  ConvLSTM is re-run from a zero state over the window's pairs for every frame.
+- ``mode="carried"`` (the default): the ConvLSTM state is carried along the chain, one step
+  per frame, ``(h_n, c_n) = step(fuse(x_{n-k}, x_n), (h_{n-k}, c_{n-k}))`` from a zero state at
+  the chain's first pair: the ConvLSTM's outputs are those of one offline pass over the whole
+  chain so far. The relative pose of the pair ending at ``n`` is the VO head of ``h_n``; the
+  global pose is the estimator on ``x_n`` after content augmentation over the window's
+  hidden states ``h`` (the last ``N - 1`` of the chain), as within a training clip. Without
+  content augmentation (the basic variant) that is ``model(chain)``'s last pose.
+- A window of one frame (the chain's first frame: the first ``k`` frames of a stream) is
+  predicted as the clip ``(frame, frame)``, a camera at rest. Frames whose window is shorter
+  than ``N`` say ``partial=True``.
+- ``pgo=True``: fixed-lag PGO, eq. (4) over the window's frames, with their streamed poses
+  (before PGO) as priors and their streamed relative poses (each computed when the later
+  frame of its pair came) as the fixed edges; the frame gets the optimized pose of its node.
+  Earlier frames' poses are not revised.
+
+PoseNet and MapNet predict each frame from itself: the pose is ``model(frame)``.
+
+Cost and memory: each frame goes through the trunk once, each pair through the VO fusion and
+the input half of the ConvLSTM's gates once. ``"carried"`` adds one hidden-state convolution
+per frame, ``"window"`` ``N - 2``. The session keeps the last ``(N - 1) k`` frames' features
+and ConvLSTM states in a bounded deque; nothing grows with the stream.
+
+Which to use: :meth:`geoloc.Relocalizer.stream` returns a :class:`StreamSession`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal, cast
+
+import pypose as pp
+import torch
+
+from geoloc.engine.predict import ClipPredictions
+from geoloc.geometry import logq_to_pose
+from geoloc.localize.trajectory import FramePose, frame_label
+
+if TYPE_CHECKING:
+    from geoloc.localize.relocalizer import Frame, Relocalizer
+    from geoloc.models import PoseNet, SeqRelocNet
+
+__all__ = ["MODES", "StreamMode", "StreamSession"]
+
+StreamMode = Literal["carried", "window"]
+MODES: tuple[str, ...] = ("carried", "window")
+
+
+@dataclass
+class _Past:
+    """What a frame leaves for later ones (SeqRelocNet)."""
+
+    features: torch.Tensor  # trunk output (1, C, h, w)
+    gates: torch.Tensor | None  # "window": input gates of the pair ending here
+    state: tuple[torch.Tensor, torch.Tensor] | None  # "carried": (h, c) after that pair
+    raw: torch.Tensor  # global pose (7,) float64, network frame, before PGO
+    relative: torch.Tensor | None  # the pair's relative pose (7,) float64
+
+
+def _pose(logq: torch.Tensor) -> torch.Tensor:
+    """``[t, log q]`` -> SE3 storage, float64, as the offline path makes it (float32 first)."""
+    return logq_to_pose(logq.float()).tensor().double()
+
+
+class StreamSession:
+    """A causal localization session (see the module doc for what each pose equals)."""
+
+    def __init__(
+        self, reloc: Relocalizer, *, mode: str = "carried", pgo: bool | None = None
+    ) -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {mode!r}")
+        if pgo and not reloc.has_vo:
+            raise ValueError(
+                f"pgo=True: model {reloc.config.model.name} predicts no relative poses; "
+                "fixed-lag PGO needs them"
+            )
+        if pgo and reloc.pgo_weights is None:
+            raise ValueError("pgo=True: the relocalizer has no PGO weights")
+        self.reloc = reloc
+        self.mode = mode
+        self.pgo = bool(pgo)
+        self.frames = 0  # frames pushed, failed ones included
+        self.localized = 0
+        n, k = reloc.steps, reloc.skip
+        self._past: deque[_Past] = deque(maxlen=max((n - 1) * k, 1))
+        self._shape: tuple[int, ...] | None = None
+        self._last_stamp: int | None = None
+
+    def reset(self) -> None:
+        """Forget the frames so far (a cut in the video): the next frame starts new chains."""
+        self._past.clear()
+        self._shape = None
+
+    def push(
+        self, frame: Frame, stamp: int | None = None, *, source: str | int | None = None
+    ) -> FramePose:
+        """Localize the next frame; ``stamp`` defaults to its index, ``source`` names it.
+
+        A frame that cannot be used (unreadable, another size) comes back with ``pose=None``
+        and the reason in ``error``; the session goes on. Stamps must increase.
+        """
+        started = time.perf_counter()
+        index = self.frames
+        key = index if stamp is None else int(stamp)
+        if self._last_stamp is not None and key <= self._last_stamp:
+            raise ValueError(f"stamp {key} after {self._last_stamp}: stamps must increase")
+        self.frames += 1
+        self._last_stamp = key
+        label = source if source is not None else frame_label(frame, index)
+        try:
+            x = self.reloc.prepare(frame, label)
+            if self._shape is not None and tuple(x.shape) != self._shape:
+                h, w = self._shape[1:]
+                raise ValueError(
+                    f"frame {label}: {x.shape[2]}x{x.shape[1]} pixels, the stream's frames are "
+                    f"{w}x{h}"
+                )
+        except ValueError as err:  # DatasetError (unreadable image files) is one
+            ms = 1000 * (time.perf_counter() - started)
+            return FramePose(index, key, label, None, latency_ms=ms, error=str(err))
+        self._shape = tuple(x.shape)
+        with torch.inference_mode(), self.reloc.autocast():
+            image = self.reloc.to_input([x]).to(self.reloc.device)
+            if self.reloc.has_vo:
+                raw, window, refined, status = self._sequence_step(image)
+            else:
+                single = cast("PoseNet", self.reloc.model)  # or MapNet, the same network
+                raw = _pose(single.forward_logq(image[None])[0, 0])
+                window, refined, status = 1, raw, "off"
+        self.localized += 1
+        return FramePose(
+            index=index,
+            stamp=key,
+            source=label,
+            pose=self.reloc.to_world(pp.SE3(refined)),
+            raw_pose=self.reloc.to_world(pp.SE3(raw)),
+            latency_ms=1000 * (time.perf_counter() - started),
+            window=window,
+            partial=self.reloc.has_vo and window < self.reloc.steps,
+            pgo=status,
+        )
+
+    def _sequence_step(self, image: torch.Tensor) -> tuple[torch.Tensor, int, torch.Tensor, str]:
+        """SeqRelocNet on the next frame: ``(raw pose, window frames, pose, PGO status)``."""
+        net = cast("SeqRelocNet", self.reloc.model)
+        lstm = net.convlstm
+        n, k = self.reloc.steps, self.reloc.skip
+        x = net.encode(image)
+        past = self._past
+        # the window's earlier frames, oldest first: frame t - jk sits at past[-jk]
+        chain = [past[-j * k] for j in range(n - 1, 0, -1) if j * k <= len(past)]
+        if not chain:
+            gates = lstm.input_gates(net.fuse_pair(x, x))
+            h, c = lstm.step(gates, None)
+            logq, _ = net.global_logq(x[:, None], h[:, None], c[:, None])
+            raw = _pose(logq[0, 0])
+            past.append(_Past(x, None, None, raw, None))
+            return raw, 1, raw, "off" if not self.pgo else "skipped: one frame"
+        gates = lstm.input_gates(net.fuse_pair(chain[-1].features, x))
+        if self.mode == "window":
+            state = None
+            outputs, cells = [], []
+            for g in [*(p.gates for p in chain[1:]), gates]:
+                assert g is not None
+                state = lstm.step(g, state)
+                outputs.append(state[0])
+                cells.append(state[1])
+            own: tuple[torch.Tensor | None, tuple[torch.Tensor, torch.Tensor] | None]
+            own = (gates, None)
+        else:
+            state = lstm.step(gates, chain[-1].state)
+            earlier = [p.state for p in chain[1:]]
+            outputs = [*(s[0] for s in earlier if s is not None), state[0]]
+            cells = [*(s[1] for s in earlier if s is not None), state[1]]
+            own = (None, state)
+        logq, _ = net.global_logq(x[:, None], torch.stack(outputs, 1), torch.stack(cells, 1))
+        raw = _pose(logq[0, 0])
+        relative = _pose(net.vo_logq(outputs[-1])[0])
+        past.append(_Past(x, own[0], own[1], raw, relative))
+        window = len(chain) + 1
+        if not self.pgo:
+            return raw, window, raw, "off"
+        nodes = torch.stack([*(p.raw for p in chain), raw])
+        edges = [*(p.relative for p in chain[1:]), relative]
+        clip = ClipPredictions(
+            global_poses=pp.SE3(nodes[None]),
+            relative_poses=pp.SE3(torch.stack([e for e in edges if e is not None])[None]),
+        )
+        refined, result = self.reloc.refine(clip)
+        return raw, window, refined.tensor()[0, -1], result.status[0]

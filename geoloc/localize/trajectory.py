@@ -1,0 +1,191 @@
+"""What localizing returns and writes: one :class:`FramePose` per frame, a :class:`Trajectory`.
+
+Conventions: poses are SE3 ``[tx, ty, tz, qx, qy, qz, qw]`` float64, camera-to-world, in metres
+in the world frame of the scene the model was trained on (translations denormalized). Stamps
+are int64 keys in the unit ``stamp_unit`` names (:mod:`geoloc.io.tum`).
+
+``OUT/`` receives (every file atomically, through :mod:`geoloc.io`):
+
+- ``trajectory.txt``: TUM lines ``stamp tx ty tz qx qy qz qw``, one per localized frame (a
+  frame that failed has no line); ``evo_traj tum OUT/trajectory.txt --plot`` shows it.
+- ``frames.jsonl``: one JSON object per frame in input order (:meth:`FramePose.to_json`):
+  ``index``, ``stamp``, ``source`` (the image file, or the video or camera frame's index),
+  ``pose`` (the 7 numbers, or null), ``raw_pose`` (before PGO), ``latency_ms``, ``window``
+  (frames of the clip that predicted it), ``partial`` (that clip was shorter than the model's),
+  ``clip`` (offline: which clip of the tiling), ``pgo`` (``"off"``, ``"converged"`` or why
+  not) and ``error`` (why the frame failed, else null).
+- ``trajectory.png``: a top view of the positions (:func:`geoloc.reporting.plot_top_view`).
+
+Which to use: :class:`Trajectory` (``Relocalizer.localize`` returns one; :meth:`Trajectory.write`);
+:class:`TrajectoryWriter` writes frames as they come (a stream) in bounded memory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+import numpy as np
+import pypose as pp
+import torch
+
+from geoloc.io import StampUnit, atomic_open, format_stamp, write_tum
+from geoloc.reporting import plot_top_view
+
+__all__ = ["FramePose", "Trajectory", "TrajectoryWriter", "frame_label"]
+
+
+def frame_label(frame: object, index: int) -> str | int:
+    """How a frame is named in errors and ``frames.jsonl``: its path, else its index."""
+    return str(frame) if isinstance(frame, str | os.PathLike) else index
+
+
+def _numbers(pose: pp.LieTensor | None) -> list[float] | None:
+    return None if pose is None else [float(v) for v in pose.tensor().tolist()]
+
+
+@dataclass(frozen=True)
+class FramePose:
+    """One frame's result. ``pose`` is None when the frame failed (``error`` says why)."""
+
+    index: int
+    stamp: int
+    source: str | int
+    pose: pp.LieTensor | None
+    raw_pose: pp.LieTensor | None = None
+    latency_ms: float = 0.0
+    window: int = 0
+    partial: bool = False
+    clip: int | None = None
+    pgo: str = "off"
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.pose is not None
+
+    def to_json(self, stamp_unit: StampUnit) -> dict[str, Any]:
+        """The ``frames.jsonl`` object; ``stamp`` as text when it is in seconds (``"us"``)."""
+        return {
+            "index": self.index,
+            "stamp": self.stamp if stamp_unit == "frame" else format_stamp(self.stamp, "us"),
+            "source": self.source,
+            "pose": _numbers(self.pose),
+            "raw_pose": _numbers(self.raw_pose),
+            "latency_ms": round(self.latency_ms, 3),
+            "window": self.window,
+            "partial": self.partial,
+            "clip": self.clip,
+            "pgo": self.pgo,
+            "error": self.error,
+        }
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Every frame's :class:`FramePose`, in input order, and how they were computed."""
+
+    frames: list[FramePose]
+    stamp_unit: StampUnit
+    mode: str
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def poses(self) -> pp.LieTensor:
+        """SE3 ``(M,)`` float64 of the localized frames (failed ones left out)."""
+        rows = [f.pose.tensor() for f in self.frames if f.pose is not None]
+        return pp.SE3(torch.stack(rows) if rows else torch.zeros(0, 7, dtype=torch.float64))
+
+    @property
+    def stamps(self) -> torch.Tensor:
+        """int64 ``(M,)``, the stamps of :attr:`poses`."""
+        return torch.tensor([f.stamp for f in self.frames if f.ok], dtype=torch.int64)
+
+    def write(self, out: str | os.PathLike, *, plot: bool = True) -> Path:
+        """Write ``trajectory.txt``, ``frames.jsonl`` and ``trajectory.png`` into ``out``."""
+        with TrajectoryWriter(out, self.stamp_unit, mode=self.mode, plot=plot) as writer:
+            for frame in self.frames:
+                writer.add(frame)
+        return Path(out)
+
+
+class TrajectoryWriter:
+    """Writes frames into ``out`` as they come; the files appear when it closes without error.
+
+    ``with TrajectoryWriter(out, stamp_unit) as w: w.add(frame_pose) ...``. ``frames.jsonl``
+    goes to a temporary file line by line; the poses are kept as 8 numbers per frame for
+    ``trajectory.txt`` and the plot. On an exception nothing is written; with no localized
+    frame at all the writer raises ``ValueError`` and writes nothing.
+    """
+
+    def __init__(
+        self, out: str | os.PathLike, stamp_unit: StampUnit, *, mode: str = "", plot: bool = True
+    ) -> None:
+        self.out = Path(out)
+        if self.out.exists() and not self.out.is_dir():
+            raise NotADirectoryError(f"--out {self.out}: exists and is not a folder")
+        self.stamp_unit = stamp_unit
+        self.mode = mode
+        self.plot = plot
+        self.count = 0
+        self.failed = 0
+        self._stamps: list[int] = []
+        self._poses: list[np.ndarray] = []
+        self._stack: ExitStack | None = None
+        self._jsonl: IO[Any] | None = None
+
+    def __enter__(self) -> TrajectoryWriter:
+        self.out.mkdir(parents=True, exist_ok=True)
+        self._stack = ExitStack()
+        self._jsonl = self._stack.enter_context(atomic_open(self.out / "frames.jsonl", "w"))
+        return self
+
+    def add(self, frame: FramePose) -> None:
+        if self._jsonl is None:
+            raise RuntimeError("TrajectoryWriter.add: use it inside a with block")
+        self._jsonl.write(json.dumps(frame.to_json(self.stamp_unit)) + "\n")
+        self.count += 1
+        if frame.pose is None:
+            self.failed += 1
+            return
+        self._stamps.append(frame.stamp)
+        self._poses.append(frame.pose.tensor().detach().cpu().double().numpy())
+
+    def __exit__(
+        self, kind: type[BaseException] | None, err: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        assert self._stack is not None
+        if err is not None:
+            self._stack.__exit__(type(err), err, tb)
+            return
+        try:
+            if not self._poses:
+                raise ValueError(
+                    f"no frame could be localized ({self.count} frames, all failed); "
+                    f"nothing written to {self.out}"
+                )
+            poses = pp.SE3(torch.from_numpy(np.stack(self._poses)))
+            if self.plot:
+                plot_top_view(
+                    self.out / "trajectory.png",
+                    poses.tensor()[:, :3].numpy(),
+                    title=f"{len(self._poses)} frames ({self.mode})",
+                )
+            write_tum(
+                self.out / "trajectory.txt",
+                torch.tensor(self._stamps, dtype=torch.int64),
+                poses,
+                stamp_unit=self.stamp_unit,
+                header=f"geoloc localize ({self.mode}): camera-to-world poses",
+            )
+        except BaseException as failure:
+            self._stack.__exit__(type(failure), failure, failure.__traceback__)
+            raise
+        self._stack.__exit__(None, None, None)
