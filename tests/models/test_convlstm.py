@@ -44,3 +44,14 @@ def test_bad_input():
         ConvLSTM(2, 2, 4)
     with pytest.raises(ValueError, match=r"\(B, T, C, h, w\)"):
         ConvLSTM(2, 2)(torch.zeros(1, 2, 3, 3))
+
+
+def test_step_by_step_is_the_whole_clip():
+    torch.manual_seed(0)
+    cell = ConvLSTM(5, 4, 3)
+    x = torch.randn(2, 4, 5, 3, 6)
+    out, c = cell(x)
+    state = None
+    for t in range(4):
+        state = cell.step(cell.input_gates(x[:, t]), state)
+        assert torch.equal(state[0], out[:, t]) and torch.equal(state[1], c[:, t])

@@ -90,3 +90,24 @@ def test_top_level_import():
     import geoloc
 
     assert geoloc.SeqRelocNet is SeqRelocNet
+
+
+@pytest.mark.parametrize("memory", ["hidden", "cell"])
+def test_the_parts_of_forward_give_forward(memory):
+    # what a stream runs frame by frame (geoloc.localize) is forward_logq taken apart
+    torch.manual_seed(0)
+    net = build_model("lsg", **TINY, memory=memory, fusion="residual").eval()
+    clip = make_clip(B=1, N=4)
+    with torch.no_grad():
+        glob, rel, _ = net.forward_logq(clip)
+        x = net.encode(clip[0])
+        state, outputs, cells = None, [], []
+        for i in range(3):
+            state = net.convlstm.step(
+                net.convlstm.input_gates(net.fuse_pair(x[i : i + 1], x[i + 1 : i + 2])), state
+            )
+            outputs.append(state[0])
+            cells.append(state[1])
+        last, _ = net.global_logq(x[None, 3:], torch.stack(outputs, 1), torch.stack(cells, 1))
+        torch.testing.assert_close(last[0, 0], glob[0, 3], atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(net.vo_logq(outputs[-1])[0], rel[0, 2], atol=1e-5, rtol=1e-5)

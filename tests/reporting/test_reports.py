@@ -9,6 +9,7 @@ import numpy as np
 from geoloc.reporting import (
     SequenceErrors,
     plot_attention,
+    plot_top_view,
     render_report,
     write_demo_report,
     write_evaluation_report,
@@ -106,6 +107,13 @@ def test_attention_figure(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     path = plot_attention(tmp_path / "a" / "f.png", rng.random((8, 10, 3)), rng.random((8, 10)))
     assert path.read_bytes()[:8] == PNG
+
+
+def test_top_view_of_a_trajectory(tmp_path: Path) -> None:
+    t = np.linspace(0, 1, 20)
+    positions = np.stack([np.cos(t), np.full_like(t, 0.3), np.sin(t)], axis=1)  # y is "up"
+    assert plot_top_view(tmp_path / "t.png", positions, "x").read_bytes()[:8] == PNG
+    assert plot_top_view(tmp_path / "one.png", positions[:1]).read_bytes()[:8] == PNG
 
 
 def test_demo_report_from_objects(tmp_path: Path) -> None:
