@@ -11,8 +11,9 @@ Conventions:
   float in ``[0, 1]``. Frames get the evaluation transform of training
   (:func:`geoloc.engine.inputs.eval_transform`: shorter side resized to ``data.shorter_side``,
   normalized, centre-cropped to multiples of 32). A frame of another size is resized by that
-  rule; one of another aspect ratio than the training frames (which the mean image, or for
-  the other normalizations the training frame size, records) is refused with both sizes named.
+  rule; one of another aspect ratio than the training frames (whose size the checkpoint's
+  image statistics record) is refused with both sizes named. A model trained without image
+  normalization records no size and takes any.
 - Poses come back in metres in the scene's world frame: SE3 camera-to-world, float64.
 - Offline (:meth:`Relocalizer.localize`) is ``geoloc eval`` without the ground truth: the same
   clip tiling (:func:`geoloc.data.eval_windows`), network pass

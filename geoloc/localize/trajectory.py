@@ -120,8 +120,8 @@ class TrajectoryWriter:
     """Writes frames into ``out`` as they come; the files appear when it closes without error.
 
     ``with TrajectoryWriter(out, stamp_unit) as w: w.add(frame_pose) ...``. ``frames.jsonl``
-    goes to a temporary file line by line; the poses are kept as 8 numbers per frame for
-    ``trajectory.txt`` and the plot. On an exception nothing is written; with no localized
+    goes to a temporary file line by line; each localized frame's stamp and pose are kept (64
+    bytes) for ``trajectory.txt`` and the plot, written at the end. On an exception nothing is written; with no localized
     frame at all the writer raises ``ValueError`` and writes nothing.
     """
 
@@ -136,8 +136,10 @@ class TrajectoryWriter:
         self.plot = plot
         self.count = 0
         self.failed = 0
-        self._stamps: list[int] = []
-        self._poses: list[np.ndarray] = []
+        # what trajectory.txt will hold, 64 bytes a frame: grown by doubling
+        self._stamps = np.empty(1024, dtype=np.int64)
+        self._poses = np.empty((1024, 7), dtype=np.float64)
+        self._kept = 0
         self._stack: ExitStack | None = None
         self._jsonl: IO[Any] | None = None
 
@@ -155,8 +157,12 @@ class TrajectoryWriter:
         if frame.pose is None:
             self.failed += 1
             return
-        self._stamps.append(frame.stamp)
-        self._poses.append(frame.pose.tensor().detach().cpu().double().numpy())
+        if self._kept == len(self._stamps):
+            self._stamps = np.resize(self._stamps, 2 * self._kept)
+            self._poses = np.resize(self._poses, (2 * self._kept, 7))
+        self._stamps[self._kept] = frame.stamp
+        self._poses[self._kept] = frame.pose.tensor().detach().cpu().double().numpy()
+        self._kept += 1
 
     def __exit__(
         self, kind: type[BaseException] | None, err: BaseException | None, tb: TracebackType | None
@@ -166,21 +172,21 @@ class TrajectoryWriter:
             self._stack.__exit__(type(err), err, tb)
             return
         try:
-            if not self._poses:
+            if not self._kept:
                 raise ValueError(
                     f"no frame could be localized ({self.count} frames, all failed); "
                     f"nothing written to {self.out}"
                 )
-            poses = pp.SE3(torch.from_numpy(np.stack(self._poses)))
+            poses = pp.SE3(torch.from_numpy(self._poses[: self._kept].copy()))
             if self.plot:
                 plot_top_view(
                     self.out / "trajectory.png",
                     poses.tensor()[:, :3].numpy(),
-                    title=f"{len(self._poses)} frames ({self.mode})",
+                    title=f"{self._kept} frames ({self.mode})",
                 )
             write_tum(
                 self.out / "trajectory.txt",
-                torch.tensor(self._stamps, dtype=torch.int64),
+                torch.from_numpy(self._stamps[: self._kept].copy()),
                 poses,
                 stamp_unit=self.stamp_unit,
                 header=f"geoloc localize ({self.mode}): camera-to-world poses",
