@@ -1,4 +1,4 @@
-"""Fixtures: one tiny synthetic scene and tiny runs trained on it in a few steps.
+"""Fixtures: the engine tests' tiny synthetic scene and tiny runs trained on it in a few steps.
 
 ``lsg_run``: SeqRelocNet full, clips of 3 frames, skip 1 (configs/tiny.yaml at 64x48).
 ``skip_run``: SeqRelocNet basic, clips of 3 frames 2 apart, translations normalized through
@@ -11,22 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from geoloc.data.synth import SynthConfig, synthesize_scene
 from geoloc.engine.training import train
-from tests.engine.conftest import SCENE, write_config
+from tests.engine.conftest import SCENE, scene_root, write_config
+
+__all__ = ["scene_root"]  # the engine tests' scene: two training sequences, one test sequence
 
 TEST_SEQUENCE = "seq-03"
-
-
-@pytest.fixture(scope="session")
-def scene_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Two training sequences (one becomes validation) and one test sequence, 14 frames each."""
-    root = tmp_path_factory.mktemp("synth")
-    synthesize_scene(
-        root,
-        SynthConfig(name=SCENE, size=(64, 48), train_seqs=2, test_seqs=1, val_seqs=0, frames=14),
-    )
-    return root
 
 
 @pytest.fixture(scope="session")

@@ -36,6 +36,13 @@ def _localize(*args: str) -> int:
     return main(["localize", *args])
 
 
+def _run(checkpoint, frames, out, *extra: str, source: str = "--images") -> int:
+    """``geoloc localize --checkpoint C --images F --out O EXTRA`` (or ``--video F``)."""
+    return _localize(
+        "--checkpoint", str(checkpoint), source, str(frames), "--out", str(out), *extra
+    )
+
+
 def _read(out: Path, unit: str = "frame"):
     return read_tum(out / "trajectory.txt", stamp_unit=unit)
 
@@ -56,12 +63,7 @@ def test_images_give_evals_predictions(lsg_run, scene_root, sequence_dir, tmp_pa
     )
     out = tmp_path / "loc"
     # the sequence folder as it is: pose and depth files beside the colour images
-    assert (
-        _localize(
-            "--checkpoint", str(lsg_run), "--images", str(sequence_dir), "--out", str(out), pgo
-        )
-        == 0
-    )
+    assert _run(lsg_run, sequence_dir, out, pgo) == 0
     stamps, poses = _read(out)
     assert stamps.tolist() == want_stamps.tolist()
     assert_same_poses(poses, want)
@@ -77,20 +79,7 @@ def test_images_give_evals_predictions(lsg_run, scene_root, sequence_dir, tmp_pa
 def test_stream_writes_as_it_goes(lsg_run, sequence_dir, tmp_path, monkeypatch, capsys) -> None:
     monkeypatch.setattr(geoloc.localize.command, "PROGRESS_EVERY_S", 0.0)
     out = tmp_path / "s"
-    assert (
-        _localize(
-            "--checkpoint",
-            str(lsg_run),
-            "--images",
-            str(sequence_dir),
-            "--out",
-            str(out),
-            "--stream",
-            "--max-frames",
-            "9",
-        )
-        == 0
-    )
+    assert _run(lsg_run, sequence_dir, out, "--stream", "--max-frames", "9") == 0
     io = capsys.readouterr()
     assert "geoloc localize: 9 frames, " in io.err and "last pose t = (" in io.err
     summary = json.loads(io.out)
@@ -109,20 +98,13 @@ def test_a_failed_frame_in_a_stream(lsg_run, sequence_dir, tmp_path, capsys) -> 
     broken = folder / "frame-000003.color.png"
     broken.write_bytes(broken.read_bytes()[:120])
     out = tmp_path / "s"
-    assert (
-        _localize(
-            "--checkpoint", str(lsg_run), "--images", str(folder), "--out", str(out), "--stream"
-        )
-        == 0
-    )
+    assert _run(lsg_run, folder, out, "--stream") == 0
     assert json.loads(capsys.readouterr().out)["failed"] == 1
     frames = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
     assert frames[3]["pose"] is None and "truncated PNG" in frames[3]["error"]
     assert 3 not in _read(out)[0].tolist() and len(_read(out)[0]) == 13
     # offline, the same folder is refused, naming the image, and nothing is written
-    rc = _localize(
-        "--checkpoint", str(lsg_run), "--images", str(folder), "--out", str(tmp_path / "o")
-    )
+    rc = _run(lsg_run, folder, tmp_path / "o")
     assert rc == 1 and "frame-000003.color.png: truncated PNG" in capsys.readouterr().err
     assert not any((tmp_path / "o").glob("*"))
 
@@ -147,30 +129,8 @@ def test_a_video_of_the_frames(lsg_run, sequence_dir, tmp_path, codec, tol, stre
     frames = [read_image(p) for p in list_images(sequence_dir)]
     video = _write_video(tmp_path / "seq.avi", frames, codec)
     extra = ["--stream"] if stream else []
-    assert (
-        _localize(
-            "--checkpoint",
-            str(lsg_run),
-            "--images",
-            str(sequence_dir),
-            "--out",
-            str(tmp_path / "i"),
-            *extra,
-        )
-        == 0
-    )
-    assert (
-        _localize(
-            "--checkpoint",
-            str(lsg_run),
-            "--video",
-            str(video),
-            "--out",
-            str(tmp_path / "v"),
-            *extra,
-        )
-        == 0
-    )
+    assert _run(lsg_run, sequence_dir, tmp_path / "i", *extra) == 0
+    assert _run(lsg_run, video, tmp_path / "v", *extra, source="--video") == 0
     poses_i = _read(tmp_path / "i")[1]
     stamps_v, poses_v = _read(tmp_path / "v")
     assert stamps_v.tolist() == list(range(len(frames)))  # a video's frames are numbered
@@ -197,19 +157,7 @@ def test_stamps_file(lsg_run, sequence_dir, tmp_path) -> None:
         + "".join(f"{1305031102.175304 + 0.1 * i:.6f} rgb/{n}\n" for i, n in enumerate(names))
     )
     out = tmp_path / "o"
-    assert (
-        _localize(
-            "--checkpoint",
-            str(lsg_run),
-            "--images",
-            str(sequence_dir),
-            "--out",
-            str(out),
-            "--stamps",
-            str(stamps),
-        )
-        == 0
-    )
+    assert _run(lsg_run, sequence_dir, out, "--stamps", str(stamps)) == 0
     keys, _ = _read(out, "us")
     assert keys[0] == 1305031102175304 and keys[1] == 1305031102275304
     assert (out / "trajectory.txt").read_text().splitlines()[1].startswith("1305031102.175304 ")
@@ -255,19 +203,11 @@ def test_refusals_name_the_problem(lsg_run, sequence_dir, tmp_path, capsys) -> N
     assert "--camera 97: cannot open the camera" in refused("--camera", "97", "--stream")
     weights = tmp_path / "weights.pt"
     torch.save({"fc.weight": torch.zeros(1)}, weights)
-    assert (
-        _localize("--checkpoint", str(weights), "--images", str(sequence_dir), "--out", str(out))
-        == 1
-    )
+    assert _run(weights, sequence_dir, out) == 1
     assert f"checkpoint {weights}: not a geoloc checkpoint" in capsys.readouterr().err
     file_out = tmp_path / "file"
     file_out.write_text("x")
-    assert (
-        _localize(
-            "--checkpoint", str(lsg_run), "--images", str(sequence_dir), "--out", str(file_out)
-        )
-        == 1
-    )
+    assert _run(lsg_run, sequence_dir, file_out) == 1
     assert "exists and is not a folder" in capsys.readouterr().err
 
 
