@@ -1,8 +1,8 @@
 """The ``geoloc`` command: argument parsing only; each subcommand calls one library entry point.
 
 One module per subcommand (``geoloc.cli.synth``, ``inspect``, ``prepare``, ``train``,
-``evaluate`` for ``eval``, ``demo``, ``import_scene`` for ``import``, ``score``,
-``reproduce``), each with ``add(subparsers)``, which declares its
+``evaluate`` for ``eval``, ``localize``, ``demo``, ``import_scene`` for ``import``,
+``score``, ``reproduce``), each with ``add(subparsers)``, which declares its
 arguments and sets ``func`` to ``run(args) -> int``, which imports its layer lazily (so
 ``geoloc --help`` stays fast) and calls one library function. The choices of ``--dataset``,
 ``--model`` and ``--variant`` are the registries' names: :data:`geoloc.data.DATASETS`, the
@@ -23,6 +23,7 @@ from geoloc.cli import (
     evaluate,
     import_scene,
     inspect,
+    localize,
     prepare,
     reproduce,
     score,
@@ -33,7 +34,18 @@ from geoloc.cli.common import UsageError
 
 __all__ = ["UsageError", "build_parser", "main"]
 
-COMMANDS = (synth, inspect, prepare, train, evaluate, demo, import_scene, score, reproduce)
+COMMANDS = (
+    synth,
+    inspect,
+    prepare,
+    train,
+    evaluate,
+    localize,
+    demo,
+    import_scene,
+    score,
+    reproduce,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

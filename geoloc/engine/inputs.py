@@ -20,18 +20,23 @@ transforms each clip on the CPU as before. Validation and evaluation clips are t
 in the loader either way (a centre crop and a subtraction).
 
 Which function to use: :func:`open_run_scene` (fails early, naming a bad root, scene,
-sequence, or an image that is broken or of another size than the rest), :func:`split_train_val`, :func:`build_datasets` (train / val), :func:`eval_dataset`.
+sequence, or an image that is broken or of another size than the rest), :func:`split_train_val`, :func:`build_datasets` (train / val), :func:`eval_dataset`;
+:func:`eval_transform` for frames that come from elsewhere (``geoloc localize``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from geoloc.data import (
+    DATASETS,
     BatchTransform,
     ClipDataset,
     ClipTransform,
@@ -46,16 +51,20 @@ from geoloc.data import (
 )
 from geoloc.data.images import check_same_size
 from geoloc.data.scene import Split
+from geoloc.engine.checkpoint import CheckpointError
 from geoloc.engine.config import Config, ConfigError
 
 __all__ = [
     "RunData",
     "build_datasets",
     "eval_dataset",
+    "eval_transform",
     "open_run_scene",
     "split_train_val",
     "stats_from_state",
     "stats_to_state",
+    "translation_from_checkpoint",
+    "translation_to_state",
 ]
 
 
@@ -148,6 +157,11 @@ def _transform(stats: ImageStatistics | None, cfg: Config, *, train: bool) -> Cl
     )
 
 
+def eval_transform(cfg: Config, stats: ImageStatistics | None) -> ClipTransform:
+    """What evaluation does to a clip's ``uint8 (N, 3, H, W)`` frames (no jitter, centre crop)."""
+    return _transform(stats, cfg, train=False)
+
+
 def stats_to_state(stats: ImageStatistics | None) -> dict[str, Any] | None:
     """Image statistics as plain tensors and numbers (what a checkpoint may hold)."""
     return None if stats is None else dataclasses.asdict(stats)
@@ -161,6 +175,49 @@ def _frames(scene: Scene | None, sequences: list[Sequence], cfg: Config) -> Fram
     if scene is None:
         return None
     return open_frame_cache(scene, sequences, cfg.data.shorter_side, cfg.data.frame_cache)
+
+
+def translation_to_state(scene: Scene) -> dict[str, list[float]] | None:
+    """The scene's translation normalization ``{"mean", "std"}`` (3 floats each), or None.
+
+    Plain lists, so that ``metrics.json`` can record them as they are."""
+    stats = scene.translation_stats
+    return None if stats is None else {"mean": stats[0].tolist(), "std": stats[1].tolist()}
+
+
+def translation_from_checkpoint(
+    ckpt: dict[str, Any], cfg: Config, source: str
+) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The ``(mean, std)`` a run's poses were normalized with, or None (metric poses).
+
+    Checkpoints hold it as ``translation_stats``; for older ones it is read from the config
+    (``data.scene_options``) and the dataset's default, and where neither says, the dataset
+    is needed: ``CheckpointError``.
+    """
+    if "translation_stats" in ckpt:
+        state = ckpt["translation_stats"]
+        if state is None:
+            return None
+        mean, std = (torch.as_tensor(state[k], dtype=torch.float64) for k in ("mean", "std"))
+        return mean, std
+    options = cfg.data.scene_options
+    if options.get("translation_stats") is not None:
+        mean, std = (torch.as_tensor(v, dtype=torch.float64) for v in options["translation_stats"])
+        return mean, std
+    dataset = ckpt.get("dataset")
+    loader = DATASETS.get(dataset) if isinstance(dataset, str) else None
+    default = (
+        None
+        if loader is None
+        else inspect.signature(loader.__init__).parameters["normalize_translation"].default
+    )
+    if options.get("normalize_translation", default) is False:
+        return None
+    raise CheckpointError(
+        f"{source}: written before checkpoints recorded the translation normalization, for "
+        f"a {dataset or 'unknown'} scene whose poses were normalized; retrain, or evaluate "
+        "it on its dataset with geoloc eval"
+    )
 
 
 def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = None) -> RunData:
@@ -206,7 +263,7 @@ def eval_dataset(
         sequences,
         steps=cfg.data.steps,
         skip=cfg.data.skip,
-        transform=_transform(stats, cfg, train=False),
+        transform=eval_transform(cfg, stats),
         mode="eval",
         frames=_frames(scene, sequences, cfg),
     )

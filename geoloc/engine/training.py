@@ -79,6 +79,7 @@ from geoloc.engine.inputs import (
     open_run_scene,
     stats_from_state,
     stats_to_state,
+    translation_to_state,
 )
 from geoloc.engine.losses import build_loss
 from geoloc.engine.metrics import frame_errors, summarize
@@ -615,17 +616,11 @@ def _checkpoint_dict(run: _Run, state: TrainState, rngs: list[Any]) -> dict[str,
         "rng": rngs,
         "config": run.cfg.to_dict(),
         "stats": stats_to_state(run.data.stats),
+        "translation_stats": translation_to_state(run.data.scene),
         "world_size": run.dist.world_size,
         "run_id": run.run_id,
         "dataset": run.dataset,
         "scene": run.scene,
         "train_sequences": run.data.train_names,
         "train_clips": len(run.data.train),
-        "translation_stats": _translation_stats(run.data),
     }
-
-
-def _translation_stats(data: RunData) -> dict[str, list[float]] | None:
-    """The translation normalization the run trained with (``mean``, ``std``), or ``None``."""
-    stats = data.scene.translation_stats
-    return None if stats is None else {"mean": stats[0].tolist(), "std": stats[1].tolist()}
