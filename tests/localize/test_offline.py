@@ -55,7 +55,7 @@ def test_offline_equals_eval(run_name, pgo, request, scene_root, sequence_dir, t
 def test_normalized_translations_come_back_in_metres(skip_run: Path) -> None:
     ckpt = ck.load_checkpoint(skip_run / "last.pt")
     mean, std = ckpt["translation_stats"]["mean"], ckpt["translation_stats"]["std"]
-    assert mean.tolist() == [0.5, 1.0, -0.2] and std.tolist() == [2.0, 2.0, 2.0]
+    assert mean == [0.5, 1.0, -0.2] and std == [2.0, 2.0, 2.0]
     reloc = Relocalizer.from_checkpoint(skip_run)
     raw = torch.tensor([[0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 1.0]], dtype=torch.float64)
     import pypose as pp
