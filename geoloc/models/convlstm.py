@@ -17,9 +17,13 @@ Which class to use: :class:`ConvLSTM`.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 __all__ = ["ConvLSTM"]
+
+# from this hidden width on, the CPU computes the gates one by one (see the module doc)
+_GATEWISE_FROM = 512
 
 
 class ConvLSTM(nn.Module):
@@ -36,16 +40,28 @@ class ConvLSTM(nn.Module):
             hidden_channels, 4 * hidden_channels, kernel_size, padding=pad, bias=False
         )
 
+    def _gates(self, conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
+        if x.device.type != "cpu" or self.hidden_channels < _GATEWISE_FROM:
+            return conv(x)
+        biases = [None] * 4 if conv.bias is None else conv.bias.chunk(4)
+        return torch.cat(
+            [
+                F.conv2d(x, w, b, padding=conv.padding)
+                for w, b in zip(conv.weight.chunk(4), biases, strict=True)
+            ],
+            dim=1,
+        )
+
     def input_gates(self, x: torch.Tensor) -> torch.Tensor:
         """The input part of the gates, ``W_x * x + b``: ``(B, C_in, h, w) -> (B, 4C, h, w)``."""
-        return self.input_conv(x)
+        return self._gates(self.input_conv, x)
 
     def step(
         self, gates_x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """One step from ``input_gates(x_t)`` and ``(h_{t-1}, c_{t-1})`` (``None``: zero state)."""
         C = self.hidden_channels
-        g = gates_x if state is None else gates_x + self.hidden_conv(state[0])
+        g = gates_x if state is None else gates_x + self._gates(self.hidden_conv, state[0])
         # few, large elementwise ops: on a busy CPU each op costs a thread hand-off
         i, f, o = torch.sigmoid(g[:, : 3 * C]).chunk(3, dim=1)
         u = torch.tanh(g[:, 3 * C :])

@@ -55,3 +55,14 @@ def test_step_by_step_is_the_whole_clip():
     for t in range(4):
         state = cell.step(cell.input_gates(x[:, t]), state)
         assert torch.equal(state[0], out[:, t]) and torch.equal(state[1], c[:, t])
+
+
+def test_a_wide_convlstm_computes_the_same_gate_by_gate():
+    torch.manual_seed(0)
+    cell = ConvLSTM(8, 512, 3)  # wide enough for the CPU's gate-by-gate convolutions
+    x = torch.randn(2, 3, 8, 2, 3)
+    want_out, want_c = reference(cell, x)
+    out, c = cell(x)
+    torch.testing.assert_close(out, want_out, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(c, want_c, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(cell.input_gates(x[:, 0]), cell.input_conv(x[:, 0]))
