@@ -25,7 +25,7 @@ evaluation transform: 256x341 frames, mean image subtracted, centre-cropped to 2
   same image size; ``--memory-model default`` uses the full network.
 
 Offline and stream runs are interleaved ``--repeats`` times and medians taken, so a shared,
-noisy machine affects both alike. CPU: ``--threads`` torch threads (default 2), fp32. CUDA
+noisy machine affects both alike; the 1-minute load average is recorded before and after. CPU: ``--threads`` torch threads (default 2), fp32. CUDA
 (when available, or ``--device cuda``): bf16 autocast (``precision="bf16"``).
 
     .venv/bin/python benchmarks/localize.py [--threads 2] [--frames 28] [--repeats 3]
@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import os
 import platform
 import statistics
 import time
@@ -185,6 +186,7 @@ def stats_ms(seconds: list[float]) -> dict[str, float]:
 
 def main() -> None:
     args = parse_args()
+    load_before = os.getloadavg()[0]
     torch.set_num_threads(args.threads)
     device = (
         ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
@@ -258,6 +260,8 @@ def main() -> None:
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
         "machine": platform.machine(),
+        # the 1-minute load average before and after: batch-1 work suffers most from a busy CPU
+        "load_average": [round(load_before, 2), round(os.getloadavg()[0], 2)],
     }
     print(
         f"offline {result['offline_frames_per_s']} frames/s; stream (carried) p50 "
