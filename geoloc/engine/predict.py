@@ -11,9 +11,9 @@ Weights of eq. (4) (:func:`pgo_weights`): ``pgo.prior_weights`` and ``pgo.edge_w
 config gives them, else the learnt ones: ``(e^-beta, e^-gamma)`` of ``L_g`` for the priors and of
 ``L_joint`` (or ``L_vo`` without it) for the edges.
 
-Which function to use: :func:`predict_clips` (raw per-clip outputs), :func:`pgo_weights` and
-:func:`refine_with_pgo`, :func:`assemble` (per-sequence poses; :func:`frame_poses` for one
-assignment); :func:`predict_sequences` does it all without PGO.
+Which function to use: :func:`predict_clips` (raw per-clip outputs); :func:`resolve_pgo` (on or
+off), :func:`pgo_weights` and :func:`refine_with_pgo`; :func:`assemble` (per-sequence poses;
+:func:`frame_poses` for one assignment); :func:`predict_sequences` does it all without PGO.
 """
 
 from __future__ import annotations
