@@ -131,15 +131,18 @@ def test_exact_problem_stays_put():
     np.testing.assert_allclose(Xt.tensor().numpy(), gt.tensor().numpy(), atol=1e-12, rtol=0)
 
 
-def test_threads_give_the_same_result():
+@pytest.mark.parametrize("per_window", [False, True])
+def test_threads_give_the_same_result(per_window):
     _, prior, rel, _ = random_problem(9, 7, seed=6)
     Z = torch.cat([prior.tensor(), rel.tensor()], 1).numpy()
-    w = np.ones((13, 6))
+    # Per-window weights (and a kernel) check that each thread reads its windows' weights.
+    w = np.random.default_rng(0).uniform(0.5, 2, (9, 13, 1)).repeat(6, -1)
+    w = w if per_window else np.ones((1, 13, 6))
     out = []
     for threads in (1, 3):
         X = prior.tensor().clone().numpy()
         cost, iters, status, _ = fused.solve_windows(
-            "se3", Z, w, 1e-3, X, 50, 1e-12, np.inf, 1e-13, threads
+            "se3", Z, w, 1e-3, X, 50, 1e-12, np.inf, 1e-13, threads, int(per_window), 0.1
         )
         out.append((X, cost, iters, status))
     for a, b in zip(*out, strict=True):

@@ -131,7 +131,7 @@ def problem(B: int, N: int, edges: list[tuple[int, int]], seed: int):
 
 def linearize(model: str, X, Z, w, a, c) -> Linearization:
     """Cost, gradient and Jacobians at ``X`` (smoothing 0.01, float64 steps)."""
-    return linearize_at(evaluate(model, X, Z, w, a, c, 0.01), Z, w, 0.01, F64)
+    return linearize_at(evaluate(model, X, Z, w, a, c, 0.01), Z, 0.01, F64)
 
 
 GRAPHS = [(6, []), (7, [(0, 3), (2, 6), (1, 5)]), (9, [(0, 2), (3, 5)])]

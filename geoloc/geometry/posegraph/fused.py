@@ -63,7 +63,27 @@ __all__ = ["MODEL_CODES", "compile_kernel", "optimize_chains", "solve_windows"]
 
 MODEL_CODES = {"se3": 0, "paper": 1}
 IntArray = npt.NDArray[np.int64]
-PAR = 26  # per-factor values an evaluation keeps for the linearization
+PAR = 27  # per-factor values an evaluation keeps for the linearization
+OMEGA = PAR - 1  # where: the robust kernel's weight of a prior (1 without a kernel, and on edges)
+
+
+@jit
+def _robust(model: int, kind: int, k: float, plain: float) -> tuple[float, float]:
+    """:func:`.robust.prior_kernel` of one prior: ``(cost, omega)``; ``kind``: ``KERNEL_CODES``."""
+    if model == 0:  # plain = x^2, the squared whitened norm
+        if kind == 1:
+            if plain <= k * k:
+                return 0.5 * plain, 1.0
+            x = math.sqrt(plain)
+            return k * x - 0.5 * k * k, k / x
+        ratio = plain / (k * k)
+        return 0.5 * k * k * math.log1p(ratio), 1.0 / (1.0 + ratio)
+    if kind == 1:  # plain = d, the weighted L1 distance
+        if plain <= k:
+            return plain, 1.0
+        return k * (1.0 + math.log(plain / k)), k / plain
+    ratio = plain / k
+    return k * math.atan(ratio), 1.0 / (1.0 + ratio * ratio)
 
 
 @jit
@@ -92,13 +112,18 @@ def _retract(X: Array, i: int, delta: Array, out: Array) -> None:
 
 
 @jit
-def _evaluate(model: int, X: Array, Z: Array, Zi: Array, w: Array, c: float, par: Array) -> float:
+def _evaluate(
+    model: int, kind: int, k: float, X: Array, Z: Array, Zi: Array, w: Array, c: float,
+    par: Array,
+) -> float:  # fmt: skip
     """Cost at node poses ``X`` ``(N, 7)``; fills ``par`` ``(F, PAR)`` for :func:`_linearize`.
 
     Factors: ``N`` priors (``A = I``, ``C = X[k]``, ``Z[k]``), then edges ``(k, k+1)``
     (``Z[N + k]``); ``Zi = Z^-1``, ``w`` ``(F, 6)``. ``par[f]``: ``"se3"``: ``rho`` then the
     :func:`_log_quaternion` block of ``phi`` at 3; ``"paper"``: ``r`` ``(6)``,
-    ``sqrt(r^2 + c^2)`` ``(6)``, the blocks of ``phi_C`` at 12 and ``phi_AZ`` at 19.
+    ``sqrt(r^2 + c^2)`` ``(6)``, the blocks of ``phi_C`` at 12 and ``phi_AZ`` at 19; both:
+    the robust weight ``omega`` at :data:`OMEGA` (``kind`` 0: no kernel, 1 Huber, 2 Cauchy,
+    scale ``k``).
     """
     N = X.shape[0]
     F = Z.shape[0]
@@ -127,9 +152,10 @@ def _evaluate(model: int, X: Array, Z: Array, Zi: Array, w: Array, c: float, par
             par[f, 0] = tx - 0.5 * ax + cj * bx
             par[f, 1] = ty - 0.5 * ay + cj * by
             par[f, 2] = tz - 0.5 * az + cj * bz
-            for j in range(3):
-                cost += 0.5 * w[f, j] * par[f, j] * par[f, j]
-                cost += 0.5 * w[f, 3 + j] * par[f, 3 + j] * par[f, 3 + j]
+            plain = 0.0
+            for j in range(6):
+                plain += w[f, j] * par[f, j] * par[f, j]
+            plain_cost = 0.5 * plain
         else:
             if f < N:
                 tx, ty, tz = Z[f, 0], Z[f, 1], Z[f, 2]
@@ -145,10 +171,19 @@ def _evaluate(model: int, X: Array, Z: Array, Zi: Array, w: Array, c: float, par
             par[f, 0], par[f, 1], par[f, 2] = cx - tx, cy - ty, cz - tz
             for j in range(3):
                 par[f, 3 + j] = 0.5 * (par[f, 12 + j] - par[f, 19 + j])
+            plain = 0.0
             for j in range(6):
                 root = math.sqrt(par[f, j] * par[f, j] + c * c)
                 par[f, 6 + j] = root
-                cost += w[f, j] * (root - c)
+                plain += w[f, j] * (root - c)
+            plain_cost = plain
+        if kind != 0 and f < N:
+            term, omega = _robust(model, kind, k, plain)
+            par[f, OMEGA] = omega
+            cost += term
+        else:
+            par[f, OMEGA] = 1.0
+            cost += plain_cost
     return cost
 
 
@@ -167,8 +202,8 @@ def _linearize_se3(X: Array, w: Array, par: Array, D: Array, A: Array, g: Array)
     ``dr/dC = [[K, L], [0, K]]``; for an edge, with ``S = C^-1 A``, ``dr/dA = -J_r^-1 Ad(S)
     = -[[P, Mp], [0, P]]``, ``P = K R_S``, ``Mp = (K t_S^ + L) R_S``. The weights are ``w1``
     on the three translation and ``w2`` on the three rotation residuals (as
-    :class:`PoseGraph` builds them); ``u = w r``. Only the upper-right 3x3 block of each
-    diagonal ``D`` block is written (the caller mirrors it).
+    :class:`PoseGraph` builds them), times the robust weight ``omega``; ``u = w r``. Only the
+    upper-right 3x3 block of each diagonal ``D`` block is written (the caller mirrors it).
     """
     N = X.shape[0]
     F = par.shape[0]
@@ -178,9 +213,10 @@ def _linearize_se3(X: Array, w: Array, par: Array, D: Array, A: Array, g: Array)
             par[f, 0], par[f, 1], par[f, 2], par[f, 3], par[f, 4], par[f, 5],
             par[f, 6], par[f, 7], par[f, 8], par[f, 9],
         )  # fmt: skip
-        w1, w2 = w[f, 0], w[f, 3]
-        u0, u1, u2 = w[f, 0] * par[f, 0], w[f, 1] * par[f, 1], w[f, 2] * par[f, 2]
-        u3, u4, u5 = w[f, 3] * par[f, 3], w[f, 4] * par[f, 4], w[f, 5] * par[f, 5]
+        om = par[f, OMEGA]
+        w1, w2 = om * w[f, 0], om * w[f, 3]
+        u0, u1, u2 = w1 * par[f, 0], w1 * par[f, 1], w1 * par[f, 2]
+        u3, u4, u5 = w2 * par[f, 3], w2 * par[f, 4], w2 * par[f, 5]
         KK = atb(K, K)
         _add(D, ci, 0, 0, KK, w1)
         _add(D, ci, 0, 3, atb(K, L), w1)
@@ -278,7 +314,8 @@ def _linearize_paper(
     D: Array, A: Array, g: Array, dm: Array, ws: Array, vs: Array,
 ) -> None:  # fmt: skip
     """The ``"paper"`` part of :func:`_linearize`: ``H = J^T diag(w rho'') J``, gradient
-    ``J^T (w rho')``, damping diagonal ``diag(J^T diag(w rho' / r) J)`` (IRLS weights)."""
+    ``J^T (w rho')``, damping diagonal ``diag(J^T diag(w rho' / r) J)`` (IRLS weights),
+    each ``w`` times the robust weight ``omega``."""
     N = X.shape[0]
     F = Z.shape[0]
     Jc, Ja, WB = ws[0], ws[1], ws[2]
@@ -288,9 +325,10 @@ def _linearize_paper(
         ai = f - N
         for j in range(6):
             root = par[f, 6 + j]
-            u[j] = w[f, j] * par[f, j] / root
-            hw[j] = w[f, j] * (c * c) / (root * root * root)
-            dw[j] = w[f, j] / root
+            wj = par[f, OMEGA] * w[f, j]
+            u[j] = wj * par[f, j] / root
+            hw[j] = wj * (c * c) / (root * root * root)
+            dw[j] = wj / root
         # dr/dC = [[R_C, 0], [0, J_r^-1(phi_C) / 2]].
         R = rotation(X[ci, 3], X[ci, 4], X[ci, 5], X[ci, 6])
         Kc = jr_inv_so3(par[f, 12], par[f, 13], par[f, 14], par[f, 15], par[f, 16])
@@ -351,7 +389,8 @@ def _linearize(
 
 @jit
 def _window(
-    model: int, Z: Array, w: Array, c: float, X: Array, max_iterations: int, tol: float,
+    model: int, kind: int, k: float, Z: Array, w: Array, c: float, X: Array,
+    max_iterations: int, tol: float,
     step_tol: float, resolution: float, hist: Array, work: tuple[Array, ...],
 ) -> tuple[float, int, int]:  # fmt: skip
     """Levenberg-Marquardt on one window, ``X`` ``(N, 7)`` updated in place.
@@ -368,7 +407,7 @@ def _window(
         tx, ty, tz = qrot(qx, qy, qz, qw, Z[f, 0], Z[f, 1], Z[f, 2])
         Zi[f, 0], Zi[f, 1], Zi[f, 2] = -tx, -ty, -tz
         Zi[f, 3], Zi[f, 4], Zi[f, 5], Zi[f, 6] = qx, qy, qz, qw
-    cost = _evaluate(model, X, Z, Zi, w, c, par)
+    cost = _evaluate(model, kind, k, X, Z, Zi, w, c, par)
     _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
     status = CONVERGED if cost == 0 else RUNNING
     lam, nu = LAMBDA_INIT, 2.0
@@ -387,7 +426,7 @@ def _window(
                 finite = finite and not math.isnan(x[i, j])
             _retract(X, i, x, X_new)
         predicted = 0.5 * (lam * dmd - gd)
-        cost_new = _evaluate(model, X_new, Z, Zi, w, c, par_new)
+        cost_new = _evaluate(model, kind, k, X_new, Z, Zi, w, c, par_new)
         change = cost - cost_new
         noise = resolution * cost
         accept = (cost_new < cost) or ((cost_new <= cost + noise) and (lam <= 1))
@@ -419,7 +458,8 @@ def _window(
 
 @jit
 def _solve_windows(
-    model: int, Z: Array, w: Array, c: float, X: Array, max_iterations: int, tol: float,
+    model: int, kind: int, k: float, Z: Array, w: Array, c: float, X: Array,
+    max_iterations: int, tol: float,
     step_tol: float, resolution: float, cost: Array, iters: IntArray, status: IntArray,
     hist: Array,
 ) -> None:  # fmt: skip
@@ -442,10 +482,13 @@ def _solve_windows(
         np.empty((3, 6, 6)),
         np.empty((3, 6)),
     )
+    shared = w.shape[0] == 1  # one set of weights for every window
     for b in range(X.shape[0]):
+        wb = w[0] if shared else w[b]
         cost[b], iters[b], status[b] = _window(
-            model, Z[b], w, c, X[b], max_iterations, tol, step_tol, resolution, hist[b], work
-        )
+            model, kind, k, Z[b], wb, c, X[b], max_iterations, tol, step_tol, resolution,
+            hist[b], work,
+        )  # fmt: skip
 
 
 def solve_windows(
@@ -459,19 +502,24 @@ def solve_windows(
     step_tol: float,
     resolution: float,
     threads: int = 1,
+    robust: int = 0,
+    robust_scale: float = 1.0,
 ) -> tuple[Array, IntArray, IntArray, Array]:
     """Solve ``B`` chain windows in place (``threads > 1``: slices of the batch in parallel).
 
     Args:
         model: ``"se3"`` or ``"paper"``.
         Z: ``(B, 2N - 1, 7)`` float64 measurements, the ``N`` priors then the ``N - 1`` edges.
-        w: ``(2N - 1, 6)`` weights per factor (edges already times ``alpha``), equal within
-            the translation and within the rotation triple (as :class:`PoseGraph` builds them;
-            the ``"se3"`` linearization relies on it).
+        w: ``(1, 2N - 1, 6)`` weights per factor, the same for every window, or
+            ``(B, 2N - 1, 6)``, per window (edges already times ``alpha``), equal within the
+            translation and within the rotation triple (as :class:`PoseGraph` builds them; the
+            ``"se3"`` linearization relies on it).
         smoothing: Charbonnier ``c`` of ``"paper"``.
         X: ``(B, N, 7)`` float64 initial poses, overwritten with the result.
         max_iterations, tol, step_tol: as :meth:`PoseGraph.optimize`.
         resolution: relative floating-point resolution of the cost (as :mod:`.lm`).
+        robust, robust_scale: the priors' robust kernel (:data:`.robust.KERNEL_CODES`: 0
+            none, 1 Huber, 2 Cauchy) and its scale.
 
     Returns:
         ``cost`` ``(B,)``, ``iterations`` and ``status`` ``(B,)`` int64, and the per-window
@@ -484,11 +532,13 @@ def solve_windows(
     hist = np.empty((B, max_iterations + 1))
     settings = (int(max_iterations), float(tol), float(step_tol), float(resolution))
     code, c = MODEL_CODES[model], float(smoothing)
+    kind, k = int(robust), float(robust_scale)
+    shared = w.shape[0] == 1
 
     def run(lo: int, hi: int) -> None:
         _solve_windows(
-            code, Z[lo:hi], w, c, X[lo:hi], *settings, cost[lo:hi], iters[lo:hi],
-            status[lo:hi], hist[lo:hi],
+            code, kind, k, Z[lo:hi], w if shared else w[lo:hi], c, X[lo:hi], *settings,
+            cost[lo:hi], iters[lo:hi], status[lo:hi], hist[lo:hi],
         )  # fmt: skip
 
     threads = max(1, min(int(threads), B))
@@ -507,6 +557,8 @@ def optimize_chains(
     Z: torch.Tensor,
     w: torch.Tensor,
     smoothing: float,
+    robust: int,
+    robust_scale: float,
     X0: torch.Tensor,
     max_iterations: int,
     tol: float,
@@ -517,7 +569,8 @@ def optimize_chains(
     """:func:`solve_windows` on torch tensors (CPU, no gradient), results in ``X0``'s dtype.
 
     Args:
-        Z: ``(B, 2N - 1, 7)`` priors then edges; ``w``: ``(2N - 1, 6)``; ``X0``: ``(B, N, 7)``.
+        Z: ``(B, 2N - 1, 7)`` priors then edges; ``w``: ``(1 or B, 2N - 1, 6)``; ``X0``:
+        ``(B, N, 7)``; ``robust``, ``robust_scale``: as :func:`solve_windows`.
 
     Returns:
         Poses ``(B, N, 7)``, cost ``(B,)``, iterations and status codes ``(B,)`` int64, and
@@ -529,8 +582,9 @@ def optimize_chains(
     Zn = Z.detach().to(torch.float64).contiguous().numpy()
     wn = w.detach().to(torch.float64).contiguous().numpy()
     cost, iters, status, hist = solve_windows(
-        model, Zn, wn, smoothing, X, max_iterations, tol, step_tol, resolution, threads
-    )
+        model, Zn, wn, smoothing, X, max_iterations, tol, step_tol, resolution, threads,
+        robust, robust_scale,
+    )  # fmt: skip
     T = int(iters.max()) if iters.size else 0
     hist = hist[:, : T + 1]
     hist = np.where(np.arange(T + 1)[None, :] > iters[:, None], cost[:, None], hist)
@@ -549,5 +603,5 @@ def compile_kernel() -> float:
     for model in MODEL_CODES:
         Z = np.zeros((1, 3, 7))
         Z[..., 6] = 1.0
-        solve_windows(model, Z, np.ones((3, 6)), 1e-3, Z[:, :2].copy(), 2, 0.0, 1.0, 0.0)
+        solve_windows(model, Z, np.ones((1, 3, 6)), 1e-3, Z[:, :2].copy(), 2, 0.0, 1.0, 0.0)
     return time.perf_counter() - start

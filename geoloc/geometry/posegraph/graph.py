@@ -16,7 +16,11 @@ Models:
   the objective (and value) of GTSAM's ``PriorFactorPose3`` + ``BetweenFactorPose3`` with
   diagonal sigmas ``1 / sqrt(w)`` (edges ``1 / sqrt(alpha w)``), rotation sigmas first.
 
-Weights are ``(w_translation, w_rotation)`` pairs, applied to each of the three components.
+Weights are ``(w_translation, w_rotation)`` pairs, applied to each of the three components:
+one pair for every factor of a kind, or tensors of pairs per window and factor (per-frame
+confidences; :mod:`.weights`). ``robust="huber"|"cauchy"`` puts a robust kernel on the prior
+terms (:mod:`.robust`), so that a prior far from what its neighbours' edges allow loses its
+pull instead of dragging them.
 
 Backends of :meth:`PoseGraph.optimize`: ``"torch"`` (batched tensor operations: any graph,
 CPU or CUDA, differentiable) and ``"fused"`` (the compiled per-window kernel of :mod:`.fused`:
@@ -46,6 +50,8 @@ from geoloc.geometry.posegraph.lm import (
     levenberg_marquardt,
 )
 from geoloc.geometry.posegraph.residuals import Evaluation, evaluate, linearize_at
+from geoloc.geometry.posegraph.robust import KERNEL_CODES, check_robust
+from geoloc.geometry.posegraph.weights import WeightsArg, factor_weights, shared_by_all_edges
 
 __all__ = ["ConvergenceWarning", "PoseGraph", "PoseGraphResult"]
 
@@ -85,22 +91,6 @@ class PoseGraphResult:
         return bool(self.converged.all())
 
 
-def _weight_pair(value: tuple[float, float], name: str, strict: bool) -> tuple[float, float]:
-    try:
-        wt, wr = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{name}: expected a pair (w_translation, w_rotation), got {value!r}"
-        ) from None
-    for label, v in (("translation", wt), ("rotation", wr)):
-        if not (v == v) or v in (float("inf"), float("-inf")):
-            raise ValueError(f"{name}: {label} weight must be finite, got {v}")
-        if v < 0 or (strict and v == 0):
-            want = "positive" if strict else "non-negative"
-            raise ValueError(f"{name}: {label} weight must be {want}, got {v}")
-    return wt, wr
-
-
 def _poses(P: pp.LieTensor, name: str, batch_shape: tuple[int, ...] | None) -> torch.Tensor:
     x = pose_data(P, name)
     if x.dim() != 3:
@@ -135,12 +125,25 @@ class PoseGraph:
         relative: SE3 ``(B, N-1)`` edges ``T_{i,i+1} = P_i^-1 P_{i+1}``.
         alpha: weight of every edge term relative to the prior terms (paper eq. (4)), ``>= 0``.
         model: ``"paper"`` (eq. (4), smoothed L1 on ``[t, log q]``) or ``"se3"`` (GTSAM).
-        prior_weights: ``(w_t, w_r) > 0`` for the prior terms.
-        edge_weights: ``(w_t, w_r) >= 0`` for the edge terms (then multiplied by ``alpha``).
+        prior_weights: ``(w_t, w_r) > 0`` for the prior terms: one pair, or a tensor
+            broadcastable to ``(B, N, 2)`` (a pair per window and frame).
+        edge_weights: ``(w_t, w_r) >= 0`` for the edge terms (then multiplied by ``alpha``):
+            one pair, or a tensor broadcastable to ``(B, N-1, 2)``.
         extra_edges: optional int tensor ``(E, 2)`` of node pairs ``(i, j)``, shared by all windows.
         extra_relative: SE3 ``(B, E)`` measured ``T_ij = P_i^-1 P_j`` for ``extra_edges``.
+        extra_weights: ``(w_t, w_r) >= 0`` for the extra edges (times ``alpha``): a pair or a
+            tensor broadcastable to ``(B, E, 2)``; default ``edge_weights`` when those are
+            the same for every edge (else a ``ValueError`` asks for them).
         smoothing: Charbonnier scale ``c`` of the ``"paper"`` model, in the units of the
             residual (metres for translation, log-quaternion radians for rotation).
+        robust: ``None`` (default), ``"huber"`` or ``"cauchy"``: a robust kernel on every
+            prior term (see :mod:`.robust`; for ``"se3"`` exactly GTSAM's
+            ``noiseModel.Robust`` with ``mEstimator.Huber`` / ``Cauchy``).
+        robust_scale: the kernel's scale ``k`` (required with ``robust``), in the units of
+            the prior's weighted distance: ``"se3"``: the whitened norm
+            ``sqrt(w_t |rho|^2 + w_r |phi|^2)`` (metres and radians times ``sqrt(w)``:
+            sigmas when the weights are inverse variances); ``"paper"``: ``D(P_i, P'_i) =
+            w_t |dt|_1 + w_r |d log q|_1`` (metres and log-quaternion units times ``w``).
 
     Device and dtype follow ``prior``; ``relative`` must match them.
 
@@ -171,11 +174,14 @@ class PoseGraph:
         *,
         alpha: float = 1.0,
         model: str = "paper",
-        prior_weights: tuple[float, float] = (1.0, 1.0),
-        edge_weights: tuple[float, float] = (1.0, 1.0),
+        prior_weights: WeightsArg = (1.0, 1.0),
+        edge_weights: WeightsArg = (1.0, 1.0),
         extra_edges: torch.Tensor | None = None,
         extra_relative: pp.LieTensor | None = None,
+        extra_weights: WeightsArg | None = None,
         smoothing: float = DEFAULT_SMOOTHING,
+        robust: str | None = None,
+        robust_scale: float | None = None,
     ) -> None:
         if model not in MODELS:
             raise ValueError(f"model: expected one of {MODELS}, got {model!r}")
@@ -194,20 +200,38 @@ class PoseGraph:
         smoothing = float(smoothing)
         if not (smoothing > 0 and smoothing < float("inf")):
             raise ValueError(f"smoothing: must be finite and > 0, got {smoothing}")
-        wp = _weight_pair(prior_weights, "prior_weights", strict=True)
-        we = _weight_pair(edge_weights, "edge_weights", strict=False)
+        self.robust = check_robust(robust, robust_scale)
+        weights = [
+            factor_weights(prior_weights, "prior_weights", (B, N, 2), True, P),
+            alpha * factor_weights(edge_weights, "edge_weights", (B, N - 1, 2), False, P),
+        ]
+        given = [prior_weights, edge_weights]
         device = P.device
         a = torch.arange(N - 1, device=device)
         c = a + 1
         Z = [P, T]
         if (extra_edges is None) != (extra_relative is None):
             raise ValueError("extra_edges and extra_relative must be given together")
+        if extra_edges is None and extra_weights is not None:
+            raise ValueError("extra_weights: given without extra_edges")
         if extra_edges is not None:
             a_x, c_x = self._check_edges(extra_edges, N)
             E = a_x.numel()
             Zx = _poses(extra_relative, "extra_relative", (B, E))
             if Zx.dtype != P.dtype or Zx.device != device:
                 raise ValueError("extra_relative: dtype/device differ from prior's")
+            if extra_weights is None:
+                if not shared_by_all_edges(edge_weights):
+                    raise ValueError(
+                        "extra_weights: required when edge_weights differ from edge to edge "
+                        "(a tensor broadcastable to (B, E, 2) for the extra edges)"
+                    )
+                extra_weights = edge_weights
+                name = "edge_weights"
+            else:
+                given.append(extra_weights)
+                name = "extra_weights"
+            weights.append(alpha * factor_weights(extra_weights, name, (B, E, 2), False, P))
             a = torch.cat([a, a_x.to(device)])
             c = torch.cat([c, c_x.to(device)])
             Z.append(Zx)
@@ -217,13 +241,20 @@ class PoseGraph:
         self.num_windows, self.num_nodes = B, N
         self._prior = P
         self._Z_batch = torch.cat(Z, dim=1)  # (B, F, 7): priors, then edges
-        w_prior = torch.tensor([wp[0]] * 3 + [wp[1]] * 3, dtype=P.dtype, device=device)
-        w_edge = alpha * torch.tensor([we[0]] * 3 + [we[1]] * 3, dtype=P.dtype, device=device)
-        self._w = torch.cat([w_prior.expand(N, 6), w_edge.expand(a.numel(), 6)]).T[..., None]
+        Bw = max(w.shape[0] for w in weights)  # 1 when every weight is a pair
+        pairs = torch.cat([w.expand(Bw, -1, 2) for w in weights], dim=1)  # (Bw, F, 2)
+        self._w_batch = pairs.repeat_interleave(3, dim=-1)  # (Bw, F, 6)
+        self._w = self._w_batch.permute(2, 1, 0)  # (6, F, Bw), the torch backend's layout
         self._a, self._c = a, c
         self._plain_chain = a.numel() == N - 1  # no extra edges (none given, or zero of them)
         named = zip(("prior", "relative", "extra_relative"), Z, strict=False)
         self._grad_inputs = [name for name, t in named if t.requires_grad]
+        names = ("prior_weights", "edge_weights", "extra_weights")
+        self._grad_inputs += [
+            name
+            for name, t in zip(names, given, strict=False)
+            if isinstance(t, torch.Tensor) and t.requires_grad
+        ]
 
     # The torch backend's layouts, built on its first use (the fused backend needs none).
     @functools.cached_property
@@ -231,8 +262,8 @@ class PoseGraph:
         return _components_first(self._Z_batch)
 
     @functools.cached_property
-    def _Z_inv(self) -> torch.Tensor | None:
-        return se3_inverse(self._Z, 0) if self.model == "se3" else None
+    def _Z_inv(self) -> torch.Tensor:
+        return se3_inverse(self._Z, 0)
 
     @functools.cached_property
     def _layout(self) -> BlockLayout:
@@ -261,9 +292,20 @@ class PoseGraph:
             raise ValueError(f"extra_edges: edge {k} joins node {int(edges[k, 0])} to itself")
         return edges[:, 0], edges[:, 1]
 
-    def _evaluate(self, X: torch.Tensor) -> Evaluation:
+    def _evaluate(
+        self, X: torch.Tensor, model: str, robust: tuple[str, float] | None
+    ) -> Evaluation:
+        """The objective at ``X`` ``(7, N, B)`` of this graph's factors under ``model``."""
         return evaluate(
-            self.model, X, self._Z, self._w, self._a, self._c, self.smoothing, self._Z_inv
+            model,
+            X,
+            self._Z,
+            self._w,
+            self._a,
+            self._c,
+            self.smoothing,
+            self._Z_inv if model == "se3" else None,
+            robust,
         )
 
     def cost(self, poses: pp.LieTensor) -> torch.Tensor:
@@ -283,7 +325,7 @@ class PoseGraph:
             [0.1, 0.1, 0.1]
         """
         X = _components_first(_poses(poses, "poses", (self.num_windows, self.num_nodes)))
-        return self._evaluate(X).cost
+        return self._evaluate(X, self.model, self.robust).cost
 
     def optimize(
         self,
@@ -377,23 +419,27 @@ class PoseGraph:
         why_not = self.fused_unavailable(initial, step_dtype)
         if backend == "fused" and why_not is not None:
             raise ValueError(f"backend: 'fused' does not apply here: {why_not}")
-        if backend != "torch" and why_not is None:
-            poses, result = self._optimize_fused(X0, max_iterations, tol, step_tol)
-        else:
-            steps = X0.dtype if step_dtype is None else step_dtype
-            state = levenberg_marquardt(
-                self._evaluate,
-                lambda ev: linearize_at(ev, self._Z, self._w, self.smoothing, steps),
-                X0,
-                self._layout,
-                max_iterations,
-                tol,
-                step_tol,
-            )
-            poses = pp.SE3(state.poses.permute(2, 1, 0))
-            result = self._result(
-                state.iterations, state.cost, state.status, state.cost_history, "torch"
-            )
+        if initial is None and self.robust is not None and self.model == "paper":
+            # From the priors every L1 prior term sits at its kink, which holds a wrong prior
+            # in place whenever it outweighs its edges there: start from least squares.
+            with torch.no_grad():
+                fused_start = (
+                    backend != "torch" and self.fused_unavailable(None, step_dtype) is None
+                )
+                start, _ = self._solve(
+                    "se3", None, X0, max_iterations, tol, float("inf"), step_dtype, fused_start
+                )
+            X0 = _components_first(start.tensor())
+        poses, result = self._solve(
+            self.model,
+            self.robust,
+            X0,
+            max_iterations,
+            tol,
+            step_tol,
+            step_dtype,
+            backend != "torch" and why_not is None,
+        )
         if warn and not result.all_converged:
             bad = torch.nonzero(~result.converged).squeeze(1).tolist()
             reasons = sorted({result.status[k] for k in bad})
@@ -434,18 +480,56 @@ class PoseGraph:
                 )
         return None
 
+    def _solve(
+        self,
+        model: str,
+        robust: tuple[str, float] | None,
+        X0: torch.Tensor,
+        max_iterations: int,
+        tol: float,
+        step_tol: float,
+        step_dtype: torch.dtype | None,
+        use_fused: bool,
+    ) -> tuple[pp.LieTensor, PoseGraphResult]:
+        """LM on this graph's factors with ``model`` and ``robust``, from ``X0`` ``(7, N, B)``."""
+        if use_fused:
+            return self._optimize_fused(model, robust, X0, max_iterations, tol, step_tol)
+        steps = X0.dtype if step_dtype is None else step_dtype
+        state = levenberg_marquardt(
+            lambda X: self._evaluate(X, model, robust),
+            lambda ev: linearize_at(ev, self._Z, self.smoothing, steps),
+            X0,
+            self._layout,
+            max_iterations,
+            tol,
+            step_tol,
+        )
+        poses = pp.SE3(state.poses.permute(2, 1, 0))
+        return poses, self._result(
+            state.iterations, state.cost, state.status, state.cost_history, "torch"
+        )
+
     def _optimize_fused(
-        self, X0: torch.Tensor, max_iterations: int, tol: float, step_tol: float
+        self,
+        model: str,
+        robust: tuple[str, float] | None,
+        X0: torch.Tensor,
+        max_iterations: int,
+        tol: float,
+        step_tol: float,
     ) -> tuple[pp.LieTensor, PoseGraphResult]:
         from geoloc.geometry.posegraph import fused  # numba: loaded on first use
 
         N = self.num_nodes
         terms = 6 * (N + 2 * (N - 1))  # as the torch path counts them: 6 (F + E)
+        kind, scale = (None, 1.0) if robust is None else robust
         poses, cost, iterations, status, history = fused.optimize_chains(
-            self.model,
+            model,
             self._Z_batch,
-            self._w[..., 0].T,
+            self._w_batch,
             self.smoothing,
+            KERNEL_CODES[kind],
+            scale,
             X0.permute(2, 1, 0),
             max_iterations,
             tol,

@@ -23,6 +23,11 @@ and two per-residual weight vectors: ``curv`` (``H = J^T diag(curv) J``) and ``d
 ``damp = w rho'(r) / r`` (the IRLS weights, a majorizer's curvature, so that strong damping
 becomes a safe IRLS-like step where the kernel is flat).
 
+Weights are ``(6, F, 1)`` (the same for every window) or ``(6, F, B)``. A robust kernel on the
+priors (:mod:`.robust`) replaces each prior's plain term by ``rho`` of its distance; the
+linearization then uses the weights ``w_lin = omega w`` on the priors (IRLS: gradient
+``J^T (omega u)``, ``curv`` and ``damp`` times ``omega``), kept in the evaluation's parts.
+
 Which function to use: :func:`evaluate` (cost) then :func:`linearize_at` (gradient and
 Jacobians at that estimate).
 """
@@ -47,6 +52,7 @@ from geoloc.geometry.lie import (
     so3_right_jacobian_inverse,
     so3_right_jacobian_inverse_t,
 )
+from geoloc.geometry.posegraph.robust import prior_kernel
 from geoloc.geometry.quaternion import (
     cross,
     quaternion_conjugate,
@@ -140,7 +146,8 @@ class Se3Parts(NamedTuple):
     A_edges: torch.Tensor
     C: torch.Tensor
     d: torch.Tensor  # t_C - t_A
-    wr: torch.Tensor  # w r
+    wr: torch.Tensor  # w_lin r
+    w_lin: torch.Tensor  # the weights, times the robust kernel's omega on the priors
 
 
 class PaperParts(NamedTuple):
@@ -153,6 +160,7 @@ class PaperParts(NamedTuple):
     phi_az: torch.Tensor
     A_edges: torch.Tensor
     C: torch.Tensor
+    w_lin: torch.Tensor  # the weights, times the robust kernel's omega on the priors
 
 
 class Evaluation(NamedTuple):
@@ -171,24 +179,41 @@ def evaluate(
     c_index: torch.Tensor,
     smoothing: float,
     Z_inv: torch.Tensor | None = None,
+    robust: tuple[str, float] | None = None,
 ) -> Evaluation:
-    """The objective ``(B,)`` at node poses ``X`` ``(7, N, B)`` (``Z_inv``: ``Z^-1`` if known)."""
+    """The objective ``(B,)`` at node poses ``X`` ``(7, N, B)`` (``Z_inv``: ``Z^-1`` if known).
+
+    ``robust``: ``(kind, k)`` of :func:`.robust.prior_kernel` for the priors, or ``None``.
+    """
     N = X.shape[1]
     A_edges, C = _endpoints(X, a_index, c_index)
     if model == "se3":
         rho, phi, d = se3_residual(se3_inverse(Z, 0) if Z_inv is None else Z_inv, A_edges, C, N)
         r = torch.cat([rho, phi])
-        wr = w * r
-        cost = 0.5 * (wr * r).sum((0, 1))
-        return Evaluation(cost, Se3Parts(N, rho, phi, A_edges, C, d, wr))
+        terms = w * r * r
+        if robust is None:
+            w_lin = w
+            cost = 0.5 * terms.sum((0, 1))
+        else:
+            prior_cost, omega = prior_kernel(model, *robust, terms[:, :N].sum(0))
+            w_lin = torch.cat([w[:, :N] * omega, w[:, N:].expand(-1, -1, X.shape[2])], dim=1)
+            cost = prior_cost.sum(0) + 0.5 * terms[:, N:].sum((0, 1))
+        return Evaluation(cost, Se3Parts(N, rho, phi, A_edges, C, d, w_lin * r, w_lin))
     r, phi_c, phi_az = paper_residual(Z, A_edges, C, N)
     kernel, root = _charbonnier(r, smoothing)
-    cost = (w * kernel).sum((0, 1))
-    return Evaluation(cost, PaperParts(N, r, root, phi_c, phi_az, A_edges, C))
+    terms = w * kernel
+    if robust is None:
+        w_lin = w
+        cost = terms.sum((0, 1))
+    else:
+        prior_cost, omega = prior_kernel(model, *robust, terms[:, :N].sum(0))
+        w_lin = torch.cat([w[:, :N] * omega, w[:, N:].expand(-1, -1, X.shape[2])], dim=1)
+        cost = prior_cost.sum(0) + terms[:, N:].sum((0, 1))
+    return Evaluation(cost, PaperParts(N, r, root, phi_c, phi_az, A_edges, C, w_lin))
 
 
 def linearize_at(
-    ev: Evaluation, Z: torch.Tensor, w: torch.Tensor, smoothing: float, step_dtype: torch.dtype
+    ev: Evaluation, Z: torch.Tensor, smoothing: float, step_dtype: torch.dtype
 ) -> Linearization:
     """Gradient, weights and Jacobians at an evaluated estimate.
 
@@ -198,7 +223,7 @@ def linearize_at(
     """
     sd = step_dtype
     if isinstance(ev.parts, Se3Parts):
-        N, rho, phi, A_edges, C, d, wr = ev.parts
+        N, rho, phi, A_edges, C, d, wr, w = ev.parts
         coef = so3_coefficients(phi, 0)
         p, q = se3_right_jacobian_inverse_t(rho, phi, wr, coef, 0)
         # S = C^-1 A: Ad(S) moves a perturbation of A onto C.
@@ -222,7 +247,7 @@ def linearize_at(
         La = -mm(mm(Ke, hat(S[:3], 0)) + Le, R_S)
         jc, ja = Jacobian(K, L, K), Jacobian(-KR, La, -KR)
         return Linearization(ev.cost, torch.cat([p, q]), grad_a, w.to(sd), None, jc, ja)
-    N, r, root, phi_c, phi_az, A_edges, C = ev.parts
+    N, r, root, phi_c, phi_az, A_edges, C, w = ev.parts
     u = w * r / root
     ut, ur = u[:3], u[3:]
     coef_c = so3_coefficients(phi_c, 0)
