@@ -13,8 +13,11 @@ with its float64 default (``*_torch_speedup_full_precision``). ``fused_compile_s
 one-time numba compile or cache load, measured first and left out of every timed run.
 ``windows_speedup_2_threads`` times the default path again with 2 torch threads (the fused
 kernel then splits the windows over 2 threads; graph construction's torch operations use
-2 threads too). ``max_rel_cost_gap`` covers every geoloc run against GTSAM. A PNG shows the
-cost per iteration of both. The last line printed is one JSON object.
+2 threads too). ``robust_*``: the windows again with 5% of the priors moved by about 1 m and
+0.6 rad, Huber (k = 1.345) and Cauchy (k = 2.3849) on every prior, against GTSAM's
+``noiseModel.Robust`` with the same ``mEstimator`` (default ``optimize()`` on both sides).
+``max_rel_cost_gap`` covers every geoloc run against GTSAM. A PNG shows the cost per
+iteration of both. The last line printed is one JSON object.
 
     .venv/bin/python benchmarks/pgo_vs_gtsam.py [--out DIR] [--device auto|cpu|cuda]
 """
@@ -42,6 +45,9 @@ import matplotlib.pyplot as plt
 
 TOL = 1e-12
 W_PRIOR, W_EDGE, ALPHA = (4.0, 9.0), (16.0, 25.0), 1.0
+# The classical scales, in sigmas: 95% efficiency on Gaussian residuals.
+ROBUST_SCALES = {"huber": 1.345, "cauchy": 2.3849}
+OUTLIER_FRACTION = 0.05
 
 
 def random_problem(B: int, N: int, seed: int):
@@ -56,8 +62,26 @@ def random_problem(B: int, N: int, seed: int):
     return pp.SE3(prior), pp.SE3(rel)
 
 
-def noise(w_t: float, w_r: float):
-    return gtsam.noiseModel.Diagonal.Sigmas(np.array([w_r**-0.5] * 3 + [w_t**-0.5] * 3))
+def with_outliers(prior: pp.LieTensor, fraction: float, seed: int) -> pp.LieTensor:
+    """``prior`` with a random ``fraction`` of its poses moved by about 1 m and 0.6 rad."""
+    g = torch.Generator().manual_seed(seed)
+    x = prior.tensor().clone()
+    hit = torch.rand(x.shape[:2], generator=g) < fraction
+    kick = torch.randn(int(hit.sum()), 6, generator=g, dtype=x.dtype)
+    kick = torch.cat([kick[:, :3] / kick[:, :3].norm(dim=1, keepdim=True), 0.35 * kick[:, 3:]], 1)
+    x[hit] = retract(x[hit], kick)
+    return pp.SE3(x)
+
+
+def noise(w_t: float, w_r: float, robust: str | None = None):
+    base = gtsam.noiseModel.Diagonal.Sigmas(np.array([w_r**-0.5] * 3 + [w_t**-0.5] * 3))
+    if robust is None:
+        return base
+    estimator = {
+        "huber": gtsam.noiseModel.mEstimator.Huber,
+        "cauchy": gtsam.noiseModel.mEstimator.Cauchy,
+    }
+    return gtsam.noiseModel.Robust.Create(estimator[robust].Create(ROBUST_SCALES[robust]), base)
 
 
 def gtsam_window(prior_m: np.ndarray, rel_m: np.ndarray, pn, en):
@@ -79,9 +103,9 @@ def gtsam_params() -> gtsam.LevenbergMarquardtParams:
     return params
 
 
-def run_gtsam(prior_m: np.ndarray, rel_m: np.ndarray):
+def run_gtsam(prior_m: np.ndarray, rel_m: np.ndarray, robust: str | None = None):
     """Build and solve every window; returns poses (B, N, 4, 4), errors (B,), iterations (B,)."""
-    pn, en = noise(*W_PRIOR), noise(ALPHA * W_EDGE[0], ALPHA * W_EDGE[1])
+    pn, en = noise(*W_PRIOR, robust), noise(ALPHA * W_EDGE[0], ALPHA * W_EDGE[1])
     poses, errors, iterations = [], [], []
     for b in range(prior_m.shape[0]):
         graph, values = gtsam_window(prior_m[b], rel_m[b], pn, en)
@@ -108,11 +132,17 @@ def gtsam_history(prior_m: np.ndarray, rel_m: np.ndarray) -> list[float]:
 
 
 def run_geoloc(
-    prior: pp.LieTensor, rel: pp.LieTensor, model: str, step_dtype, backend: str = "auto"
+    prior: pp.LieTensor,
+    rel: pp.LieTensor,
+    model: str,
+    step_dtype,
+    backend: str = "auto",
+    robust: str | None = None,
 ):
     graph = PoseGraph(
-        prior, rel, model=model, alpha=ALPHA, prior_weights=W_PRIOR, edge_weights=W_EDGE
-    )
+        prior, rel, model=model, alpha=ALPHA, prior_weights=W_PRIOR, edge_weights=W_EDGE,
+        robust=robust, robust_scale=ROBUST_SCALES.get(robust),
+    )  # fmt: skip
     poses, result = graph.optimize(tol=TOL, step_dtype=step_dtype, backend=backend)
     if prior.device.type == "cuda":
         torch.cuda.synchronize()
@@ -246,6 +276,7 @@ def main() -> None:
                 seconds, (_, paper) = timed(run_geoloc, prior_d, rel_d, "paper", None, backend)
                 report[f"windows_paper_model{label}_s"] = seconds
                 report[f"windows_paper_model{label}_iterations_max"] = int(paper.iterations.max())
+    report.update(robust_case(args, device))
     # The headline ratios time the default optimize() (the fused kernel here); the torch
     # backend's ratios are *_torch_speedup (float32 steps) and *_torch_speedup_full_precision.
     report["windows_speedup"] = report.pop("windows_speedup")
@@ -255,6 +286,39 @@ def main() -> None:
     _plot(figures, png)
     report["png"] = str(png)
     print(json.dumps(report))
+
+
+def robust_case(args, device: str) -> dict:
+    """Huber and Cauchy priors on windows with outliers: geoloc's default path against GTSAM."""
+    prior, rel = random_problem(args.windows, args.window_size, 2)
+    prior = with_outliers(prior, OUTLIER_FRACTION, 3)
+    prior_m, rel_m = pose_to_matrix(prior).numpy(), pose_to_matrix(rel).numpy()
+    prior_d, rel_d = pp.SE3(prior.tensor().to(device)), pp.SE3(rel.tensor().to(device))
+    report: dict = {"robust_outlier_fraction": OUTLIER_FRACTION}
+    for kernel in ROBUST_SCALES:
+        run_geoloc(prior_d, rel_d, "se3", None, "auto", kernel)  # warm-up
+        best, out = best_of(
+            args.repeats,
+            {
+                "gtsam": (run_gtsam, (prior_m, rel_m, kernel)),
+                "geoloc": (run_geoloc, (prior_d, rel_d, "se3", None, "auto", kernel)),
+            },
+        )
+        g_values, g_errors, g_iterations = out["gtsam"]
+        poses, result = out["geoloc"]
+        if not bool(result.converged.all()):
+            raise RuntimeError(f"robust {kernel}: {result.status}")
+        name = f"robust_{kernel}"
+        report.update(
+            compare(name, poses, result, gtsam_matrices(g_values, args.window_size), g_errors)
+        )
+        report[f"{name}_backend"] = result.backend
+        report[f"{name}_gtsam_s"] = best["gtsam"]
+        report[f"{name}_geoloc_s"] = best["geoloc"]
+        report[f"{name}_speedup"] = best["gtsam"] / best["geoloc"]
+        report[f"{name}_iterations_geoloc_max"] = int(result.iterations.max())
+        report[f"{name}_iterations_gtsam_max"] = int(g_iterations.max())
+    return report
 
 
 def _pad(history: list[float], length: int) -> np.ndarray:

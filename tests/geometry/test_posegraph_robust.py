@@ -313,6 +313,21 @@ def test_one_outlier_prior_is_pulled_back_by_exact_vo_with_a_kernel_only(model, 
         assert (t_err < 0.01 * t_plain).all()
 
 
+def test_robust_paper_solves_start_from_least_squares_not_from_the_priors():
+    # From the priors, the outlier's L1 prior sits at its kink and outweighs its two edges:
+    # a local minimum of the robust objective too, which the default start avoids.
+    gt, _, _, _ = random_problem(1, 7, seed=43)
+    prior = with_outliers(gt, [(0, 3)])
+    graph = PoseGraph(
+        prior, consecutive_relative_poses(gt), alpha=0.3, robust="cauchy", robust_scale=0.1
+    )
+    stuck, _ = graph.optimize(prior)
+    X, result = graph.optimize()
+    assert float(pose_errors(stuck, gt)[0].max()) > 1.0
+    assert float(pose_errors(X, gt)[0].max()) < 1e-3
+    assert float(result.cost[0]) < float(graph.cost(stuck)[0])
+
+
 # ---------------------------------------------------------------- gradients
 
 
@@ -325,7 +340,7 @@ def test_gradcheck_through_a_robust_weighted_optimum(model, robust, smoothing):
     # backend, unrolled). Huber's kink at x = k is avoided: no prior sits near it here.
     _, prior, rel, _ = random_problem(1, 3, seed=40, noise=0.2)
     prior = with_outliers(prior, [(0, 1)], size=0.5)
-    k = 0.4
+    k = 0.8 if (model, robust) == ("se3", "cauchy") else 0.4  # 28 iterations, not 134
 
     def optimized(p, r, wp, we):
         graph = PoseGraph(
