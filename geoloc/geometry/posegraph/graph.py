@@ -165,6 +165,19 @@ class PoseGraph:
         >>> before, after = pose_errors(prior, truth)[0], pose_errors(poses, truth)[0]
         >>> round(float(before.mean()), 3), round(float(after.mean()), 3)  # metres
         (0.091, 0.042)
+
+        A confused frame, its prior 2 m off: a lower weight for it, then a Cauchy kernel too.
+
+        >>> wrong = prior.tensor().clone()
+        >>> wrong[:, 3, 0] += 2.0  # frame 3 of each window, 2 m along x
+        >>> weights = torch.full((2, 7, 2), 4.0, dtype=torch.float64)  # (w_t, w_r) per frame
+        >>> weights[:, 3] = 0.5  # less sure of frame 3
+        >>> for kernel, scale in ((None, None), ("cauchy", 0.3)):
+        ...     graph = PoseGraph(pp.SE3(wrong), relative, alpha=4.0, model="se3",
+        ...                       prior_weights=weights, robust=kernel, robust_scale=scale)
+        ...     print(round(float(pose_errors(graph.optimize()[0], truth)[0].mean()), 3))
+        0.087
+        0.057
     """
 
     def __init__(
