@@ -506,7 +506,26 @@ class PoseGraph:
     ) -> tuple[pp.LieTensor, PoseGraphResult]:
         """LM on this graph's factors with ``model`` and ``robust``, from ``X0`` ``(7, N, B)``."""
         if use_fused:
-            return self._optimize_fused(model, robust, X0, max_iterations, tol, step_tol)
+            from geoloc.geometry.posegraph import fused  # numba: loaded on first use
+
+            N = self.num_nodes
+            terms = 6 * (N + 2 * (N - 1))  # as the torch path counts them: 6 (F + E)
+            kind, scale = (None, 1.0) if robust is None else robust
+            X, cost, iterations, status, history = fused.optimize_chains(
+                model,
+                self._Z_batch,
+                self._w_batch,
+                self.smoothing,
+                KERNEL_CODES[kind],
+                scale,
+                X0.permute(2, 1, 0),
+                max_iterations,
+                tol,
+                step_tol,
+                cost_resolution(self._prior.dtype, terms),
+                torch.get_num_threads(),
+            )
+            return pp.SE3(X), self._result(iterations, cost, status, history, "fused")
         steps = X0.dtype if step_dtype is None else step_dtype
         state = levenberg_marquardt(
             lambda X: self._evaluate(X, model, robust),
@@ -521,36 +540,6 @@ class PoseGraph:
         return poses, self._result(
             state.iterations, state.cost, state.status, state.cost_history, "torch"
         )
-
-    def _optimize_fused(
-        self,
-        model: str,
-        robust: tuple[str, float] | None,
-        X0: torch.Tensor,
-        max_iterations: int,
-        tol: float,
-        step_tol: float,
-    ) -> tuple[pp.LieTensor, PoseGraphResult]:
-        from geoloc.geometry.posegraph import fused  # numba: loaded on first use
-
-        N = self.num_nodes
-        terms = 6 * (N + 2 * (N - 1))  # as the torch path counts them: 6 (F + E)
-        kind, scale = (None, 1.0) if robust is None else robust
-        poses, cost, iterations, status, history = fused.optimize_chains(
-            model,
-            self._Z_batch,
-            self._w_batch,
-            self.smoothing,
-            KERNEL_CODES[kind],
-            scale,
-            X0.permute(2, 1, 0),
-            max_iterations,
-            tol,
-            step_tol,
-            cost_resolution(self._prior.dtype, terms),
-            torch.get_num_threads(),
-        )
-        return pp.SE3(poses), self._result(iterations, cost, status, history, "fused")
 
     @staticmethod
     def _result(
