@@ -441,3 +441,16 @@ def test_extra_edges_take_edge_weights_shared_by_all_edges():
     one = _graph(extra=True, edge_weights=torch.tensor([[[2.0, 3.0]]]))
     two = _graph(extra=True, edge_weights=(2.0, 3.0), extra_weights=(2.0, 3.0))
     torch.testing.assert_close(one.optimize()[0].tensor(), two.optimize()[0].tensor())
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_cuda_weights_and_kernels_match_cpu():
+    _, prior, rel, _ = random_problem(4, 7, seed=44, noise=0.2)
+    wp, we = random_weights((4, 7, 2), 14), random_weights((4, 6, 2), 15)
+    for model in ("se3", "paper"):
+        kw = dict(model=model, prior_weights=wp, robust="cauchy", robust_scale=0.5)
+        X, _ = PoseGraph(prior, rel, edge_weights=we, **kw).optimize()
+        cuda = pp.SE3(prior.tensor().cuda()), pp.SE3(rel.tensor().cuda())
+        Xc, result = PoseGraph(*cuda, edge_weights=we.cuda(), **kw).optimize()
+        assert result.backend == "torch" and result.all_converged
+        np.testing.assert_allclose(Xc.tensor().cpu().numpy(), X.tensor().numpy(), atol=1e-7)

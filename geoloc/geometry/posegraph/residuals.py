@@ -170,6 +170,16 @@ class Evaluation(NamedTuple):
     parts: Se3Parts | PaperParts
 
 
+def _robust_priors(
+    model: str, robust: tuple[str, float], w: torch.Tensor, terms: torch.Tensor, N: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The priors' robust cost ``(B,)`` and the weights ``w_lin`` ``(6, F, B)`` (``terms``:
+    the plain terms' components ``(6, F, B)``, ``w r^2`` or ``w kappa(r)``)."""
+    prior_cost, omega = prior_kernel(model, *robust, terms[:, :N].sum(0))
+    w_lin = torch.cat([w[:, :N] * omega, w[:, N:].expand(-1, -1, terms.shape[2])], dim=1)
+    return prior_cost.sum(0), w_lin
+
+
 def evaluate(
     model: str,
     X: torch.Tensor,
@@ -195,9 +205,8 @@ def evaluate(
             w_lin = w
             cost = 0.5 * terms.sum((0, 1))
         else:
-            prior_cost, omega = prior_kernel(model, *robust, terms[:, :N].sum(0))
-            w_lin = torch.cat([w[:, :N] * omega, w[:, N:].expand(-1, -1, X.shape[2])], dim=1)
-            cost = prior_cost.sum(0) + 0.5 * terms[:, N:].sum((0, 1))
+            cost, w_lin = _robust_priors(model, robust, w, terms, N)
+            cost = cost + 0.5 * terms[:, N:].sum((0, 1))
         return Evaluation(cost, Se3Parts(N, rho, phi, A_edges, C, d, w_lin * r, w_lin))
     r, phi_c, phi_az = paper_residual(Z, A_edges, C, N)
     kernel, root = _charbonnier(r, smoothing)
@@ -206,9 +215,8 @@ def evaluate(
         w_lin = w
         cost = terms.sum((0, 1))
     else:
-        prior_cost, omega = prior_kernel(model, *robust, terms[:, :N].sum(0))
-        w_lin = torch.cat([w[:, :N] * omega, w[:, N:].expand(-1, -1, X.shape[2])], dim=1)
-        cost = prior_cost.sum(0) + terms[:, N:].sum((0, 1))
+        cost, w_lin = _robust_priors(model, robust, w, terms, N)
+        cost = cost + terms[:, N:].sum((0, 1))
     return Evaluation(cost, PaperParts(N, r, root, phi_c, phi_az, A_edges, C, w_lin))
 
 
