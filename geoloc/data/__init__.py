@@ -18,7 +18,8 @@ Which function to use:
 - the image pipeline: :func:`make_transform`; over a batch of clips on the training device:
   :class:`BatchTransform`
 - frames decoded and resized once (``geoloc prepare``): :func:`prepare_frames`, read back by
-  :func:`open_frame_cache` as a :class:`FrameStore` for :class:`ClipDataset`
+  :func:`open_frame_cache` as a :class:`FrameStore` for :class:`ClipDataset`; held in
+  memory for one run instead (nothing written, nothing rounded): :func:`preload_frames`
 - validate and summarize a scene: :func:`inspect_scene`; RobotCar preprocessing:
   :func:`prepare_robotcar`
 """
@@ -27,6 +28,7 @@ from geoloc.data.clips import ClipDataset, eval_windows, train_starts
 from geoloc.data.errors import DatasetError
 from geoloc.data.framecache import FrameStore, open_frame_cache, prepare_frames
 from geoloc.data.inspection import inspect_scene
+from geoloc.data.memframes import MemoryFrames, preload_frames
 from geoloc.data.registry import DATASETS, open_scene
 from geoloc.data.robotcar_prepare import prepare_robotcar
 from geoloc.data.scene import Scene, isotropic_std
@@ -43,6 +45,7 @@ __all__ = [
     "DatasetError",
     "FrameStore",
     "ImageStatistics",
+    "MemoryFrames",
     "Scene",
     "Sequence",
     "SynthConfig",
@@ -53,6 +56,7 @@ __all__ = [
     "make_transform",
     "open_frame_cache",
     "open_scene",
+    "preload_frames",
     "prepare_frames",
     "prepare_robotcar",
     "synthesize_scene",

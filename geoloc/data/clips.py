@@ -23,7 +23,9 @@ A sequence too short for one clip is an error (naming it), in either mode: its f
 would otherwise be skipped silently.
 
 Frames are decoded from the image files, or read from the frame cache when ``frames`` (a
-:class:`~geoloc.data.framecache.FrameStore`) is given: the same frames, already resized.
+:class:`~geoloc.data.framecache.FrameStore`) is given: the same frames, already resized, or
+from memory (a :class:`~geoloc.data.memframes.MemoryFrames`: float32 frames in ``[0, 1]``,
+decoded and resized once, which the transform then does not resize again).
 ``as_uint8=True`` returns them untransformed as uint8, for a transform that runs on the
 training device over whole batches (:class:`~geoloc.data.transforms.BatchTransform`).
 
@@ -43,6 +45,7 @@ from torch.utils.data import Dataset
 from geoloc.data.errors import DatasetError
 from geoloc.data.framecache import FrameStore
 from geoloc.data.images import read_image
+from geoloc.data.memframes import MemoryFrames
 from geoloc.data.sequence import Sequence
 
 __all__ = ["ClipDataset", "eval_windows", "train_starts"]
@@ -97,7 +100,8 @@ class ClipDataset(Dataset):
     ``transform`` maps a clip's ``uint8 (N, 3, H, W)`` images to ``float32 (N, 3, H', W')``
     (see :func:`geoloc.data.make_transform`); without one the images are returned as float32
     in ``[0, 1]`` at their size on disk (or in the cache), or as they are with ``as_uint8``.
-    ``frames`` reads every sequence's frames from the frame cache instead of its images.
+    ``frames`` reads every sequence's frames from the frame cache (or from memory) instead of
+    its images.
     """
 
     def __init__(
@@ -108,12 +112,14 @@ class ClipDataset(Dataset):
         random_skip: bool = False,
         transform: TransformFn | None = None,
         mode: Literal["train", "eval"] = "train",
-        frames: FrameStore | None = None,
+        frames: FrameStore | MemoryFrames | None = None,
         as_uint8: bool = False,
     ) -> None:
         _check_args(steps, skip)
         if as_uint8 and transform is not None:
             raise ValueError("as_uint8: returns the frames untransformed; give no transform")
+        if as_uint8 and isinstance(frames, MemoryFrames):
+            raise ValueError("as_uint8: frames held in memory are float32, not uint8")
         if mode not in ("train", "eval"):
             raise ValueError(f"mode: expected 'train' or 'eval', got {mode!r}")
         if mode == "eval" and random_skip:
@@ -181,10 +187,10 @@ class ClipDataset(Dataset):
         (``images`` uint8 with ``as_uint8``)."""
         q, indices = self.clip_indices(k)
         seq = self.sequences[q]
-        images = torch.from_numpy(self._read(seq, indices)).permute(0, 3, 1, 2).contiguous()
+        images = self._images(seq, indices)
         if self.transform is not None:
             out = self.transform(images)
-        elif self.as_uint8:
+        elif self.as_uint8 or images.dtype != torch.uint8:
             out = images
         else:
             out = images.to(torch.float32) / 255.0
@@ -198,9 +204,15 @@ class ClipDataset(Dataset):
             "clip": k,
         }
 
+    def _images(self, seq: Sequence, indices: list[int]) -> torch.Tensor:
+        """``(N, 3, H, W)`` frames: float32 from memory, else uint8 from the cache or decoded."""
+        if isinstance(self.frames, MemoryFrames):
+            return self.frames.read(seq.name, indices)
+        return torch.from_numpy(self._read(seq, indices)).permute(0, 3, 1, 2).contiguous()
+
     def _read(self, seq: Sequence, indices: list[int]) -> np.ndarray:
         """uint8 ``(N, H, W, 3)`` frames, from the cache or decoded."""
-        if self.frames is not None:
+        if isinstance(self.frames, FrameStore):
             return self.frames.read(seq.name, indices)
         frames = [read_image(seq.image_paths[i]) for i in indices]
         shapes = {f.shape for f in frames}

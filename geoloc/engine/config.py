@@ -102,6 +102,10 @@ class DataConfig:
     # Frames resized once by `geoloc prepare` (geoloc.data.framecache): "auto" reads them when
     # the cache is there and current, "require" fails without it, "off" always decodes images.
     frame_cache: Literal["auto", "require", "off"] = "auto"
+    # Without the frame cache, decode and resize the training and validation frames once and
+    # hold them in memory (float32, geoloc.data.memframes) when they take at most this many
+    # MiB; 0: decode every clip's frames when it is read. The numbers trained on are the same.
+    preload_mib: int = 1024
     num_workers: int = 0
     scene_options: dict[str, Any] = field(default_factory=dict)
 
@@ -297,6 +301,7 @@ def _check_ranges(cfg: Config, source: str) -> None:
         d.val_sequences,
     )
     need(d.num_workers >= 0, "data.num_workers", ">= 0", d.num_workers)
+    need(d.preload_mib >= 0, "data.preload_mib", ">= 0", d.preload_mib)
     need(o.lr > 0, "optim.lr", "> 0", o.lr)
     need(o.weight_decay >= 0, "optim.weight_decay", ">= 0", o.weight_decay)
     need(o.warmup_steps >= 0, "optim.warmup_steps", ">= 0", o.warmup_steps)

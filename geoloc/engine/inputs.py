@@ -13,7 +13,9 @@ stored in every checkpoint, so evaluation normalizes its images exactly as train
 
 Frames come from the frame cache (``geoloc prepare``, :mod:`geoloc.data.framecache`) when
 ``data.frame_cache`` allows it and every sequence of the split is cached at
-``data.shorter_side``; else they are decoded from the images. With the cache, training clips
+``data.shorter_side``; else the training and validation frames are decoded and resized once
+and held in memory when they fit in ``data.preload_mib`` (:mod:`geoloc.data.memframes`: the
+same numbers as decoding clip by clip), and otherwise decoded from the images clip by clip. With the cache, training clips
 leave the loader as uint8 and :attr:`RunData.train_transform` (crop, colour jitter, mean
 subtraction) runs on the training device over each batch; without it, the loader
 transforms each clip on the CPU as before. Validation and evaluation clips are transformed
@@ -42,12 +44,14 @@ from geoloc.data import (
     ClipTransform,
     FrameStore,
     ImageStatistics,
+    MemoryFrames,
     Scene,
     Sequence,
     compute_statistics,
     make_transform,
     open_frame_cache,
     open_scene,
+    preload_frames,
 )
 from geoloc.data.images import check_same_size
 from geoloc.data.scene import Split
@@ -177,6 +181,13 @@ def _frames(scene: Scene | None, sequences: list[Sequence], cfg: Config) -> Fram
     return open_frame_cache(scene, sequences, cfg.data.shorter_side, cfg.data.frame_cache)
 
 
+def _preloaded(sequences: list[Sequence], cfg: Config, used: int = 0) -> MemoryFrames | None:
+    """The frames held in memory for a run, within ``data.preload_mib`` less the ``used``
+    bytes already held; None: decode each clip's frames."""
+    limit = cfg.data.preload_mib * 2**20 - used
+    return preload_frames(sequences, cfg.data.shorter_side, limit_bytes=limit)
+
+
 def translation_to_state(scene: Scene) -> dict[str, list[float]] | None:
     """The scene's translation normalization ``{"mean", "std"}`` (3 floats each), or None.
 
@@ -230,6 +241,7 @@ def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = No
         )
     d = cfg.data
     train_transform = _transform(stats, cfg, train=True)
+    held = _preloaded(train, cfg) if frames is None else None
     train_ds = ClipDataset(
         train,
         steps=d.steps,
@@ -237,13 +249,15 @@ def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = No
         random_skip=d.random_skip,
         transform=None if frames is not None else train_transform,
         mode="train",
-        frames=frames,
+        frames=frames if frames is not None else held,
         as_uint8=frames is not None,
     )
+    # validated again and again: worth holding too, in what the training frames leave
+    val_held = 0 if held is None else held.nbytes
     return RunData(
         scene=scene,
         train=train_ds,
-        val=eval_dataset(val, cfg, stats, scene) if val else None,
+        val=eval_dataset(val, cfg, stats, scene, preload_used=val_held) if val else None,
         train_names=[s.name for s in train],
         val_names=[s.name for s in val],
         stats=stats,
@@ -256,14 +270,22 @@ def eval_dataset(
     cfg: Config,
     stats: ImageStatistics | None,
     scene: Scene | None = None,
+    *,
+    preload_used: int | None = None,
 ) -> ClipDataset:
     """Clips covering every frame of ``sequences`` (``mode="eval"``), transformed as in training;
-    read from ``scene``'s frame cache when ``data.frame_cache`` allows it."""
+    read from ``scene``'s frame cache when ``data.frame_cache`` allows it. With
+    ``preload_used`` (bytes already held) and no frame cache, the frames are held in memory
+    when they fit in what ``data.preload_mib`` leaves (worth it for validation, which reads
+    the same frames again and again; a test set is read once)."""
+    frames: FrameStore | MemoryFrames | None = _frames(scene, sequences, cfg)
+    if frames is None and preload_used is not None:
+        frames = _preloaded(sequences, cfg, preload_used)
     return ClipDataset(
         sequences,
         steps=cfg.data.steps,
         skip=cfg.data.skip,
         transform=eval_transform(cfg, stats),
         mode="eval",
-        frames=_frames(scene, sequences, cfg),
+        frames=frames,
     )

@@ -56,6 +56,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from geoloc._version import __version__
+from geoloc.data import MemoryFrames
 from geoloc.engine.checkpoint import (
     CheckpointError,
     load_checkpoint,
@@ -110,6 +111,7 @@ _RESUMABLE_CHANGES = {
     "train.device",
     "data.num_workers",
     "data.frame_cache",
+    "data.preload_mib",
     "train.compile",
     "eval.batch_size",
     "eval.attention_frames",
@@ -499,11 +501,18 @@ def _run_start(run: _Run) -> dict[str, Any]:
         "train_sequences": run.data.train_names,
         "val_sequences": run.data.val_names,
         "validation": run.cfg.data.validation,
-        "train_frames_from": "frame cache" if run.data.train_transform else "image files",
+        "train_frames_from": _frames_from(run.data),
         "precision": run.cfg.train.precision,
         "geoloc_version": __version__,
         "torch_version": torch.__version__,
     }
+
+
+def _frames_from(data: RunData) -> str:
+    """Where the training frames are read from, as ``run.json`` records it."""
+    if data.train_transform is not None:
+        return "frame cache"
+    return "memory" if isinstance(data.train.frames, MemoryFrames) else "image files"
 
 
 def _session(dist: Dist) -> dict[str, Any]:

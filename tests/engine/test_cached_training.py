@@ -47,7 +47,28 @@ def test_training_reads_the_cache_and_resumes_exactly(tmp_path: Path) -> None:
     )
     assert ev.metrics["frames"] == 14
 
-    decoded = write_config(tmp_path / "d.yaml", data={"frame_cache": "off"}, train={"max_steps": 1})
+    decoded = write_config(
+        tmp_path / "d.yaml", data={"frame_cache": "off", "preload_mib": 0}, train={"max_steps": 1}
+    )
     train(decoded, out=tmp_path / "decoded", **kw)
     run = json.loads((tmp_path / "decoded" / "run.json").read_text())
     assert run["train_frames_from"] == "image files"
+
+
+def test_frames_held_in_memory_train_the_same_weights(scene_root: Path, tmp_path: Path) -> None:
+    """Preloaded frames (the default when they fit) give the run that decodes every clip gives,
+    bit for bit, random crops and validation included."""
+    kw = {"dataset": "7scenes", "root": scene_root, "scene": SCENE, "progress": False}
+    runs = {}
+    for name, mib in (("memory", 1024), ("image files", 0)):
+        cfg = write_config(
+            tmp_path / f"{mib}.yaml",
+            data={"crop": "random", "preload_mib": mib},
+            train={"max_steps": 4, "validate_every": 2},
+        )
+        runs[name] = train(cfg, out=tmp_path / str(mib), **kw)
+        run = json.loads((tmp_path / str(mib) / "run.json").read_text())
+        assert run["train_frames_from"] == name
+    a, b = (ck.load_checkpoint(r.last_checkpoint)["model"] for r in runs.values())
+    assert all(torch.equal(v, b[k]) for k, v in a.items())
+    assert runs["memory"].best == runs["image files"].best
