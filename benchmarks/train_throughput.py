@@ -1,35 +1,61 @@
-"""Training steps per second of SeqRelocNet at each precision, side by side, and bf16 inference.
+"""Training throughput: the demo's training steps (against another revision's), and
+SeqRelocNet at the paper's size per precision.
 
-Times geoloc's own training step (:func:`geoloc.engine.trainstep.train_step`: forward under
-autocast, the paper's loss in float32, backward, Adam; channels_last on CUDA, as
-``geoloc train`` builds it) on random clips at the paper's size by default: batch 16 clips x
-7 frames, 256x320 (after the crop), ResNet34 at width 1, random weights. Each precision is
-warmed up (cuDNN picks its kernels), then timed over ``--repeats`` steps, synchronized; on
-CUDA the peak memory of each is reported. Inference: frames per second of the same network
-in eval mode under bf16 autocast (``torch.inference_mode``), batch of ``--batch`` clips.
-``--parts`` chooses what runs: ``train`` (each of ``--precisions``), ``inference``,
-``compile`` (the bf16 step with ``train.compile``'s :func:`~geoloc.engine.trainstep.compile_network`,
-its first step, which compiles, reported apart).
+``demo`` (the default on the CPU): each demo method's training step exactly as
+``geoloc demo`` trains it (:mod:`benchmarks.demo_step`, one process per method and
+revision, on the demo's scene: seed 0, 160x120 frames, shorter side 64, ResNet18 at width
+1/4, 40 frames a step), timed in turns (this revision, then ``--baseline``'s, method after
+method, ``--rounds`` times; the median of each is kept). Per method: training frames/s, the
+share of each step spent waiting for the batch, FLOPs per frame (forward and backward,
+counted as ``benchmarks/model_throughput.py`` counts them), achieved GFLOP/s and its
+fraction of the fp32 matmul peak measured in the same process. With ``--baseline DIR``
+(a checkout of another revision, e.g. ``git worktree add DIR REV``) the same steps run with
+that revision's ``geoloc``, in the environment this script was started with, and the ratio
+of frames/s and whether both took the same losses are reported. ``paper`` is the reference
+at the paper's size timed in this process: ResNet34 at width 1, ``--batch`` clips of
+``--steps`` frames at ``--size``, random clips (no data wait), fp32.
 
-    python benchmarks/train_throughput.py [--device cuda] [--precisions fp32 bf16] [--parts ...]
-    python benchmarks/train_throughput.py --device cpu --batch 2 --size 64x96 --width 0.25
+``train``, ``inference``, ``compile`` (the default with a GPU): the training step
+(:func:`geoloc.engine.trainstep.train_step`; channels_last on CUDA, as ``geoloc train``
+builds it) at each of ``--precisions`` at the paper's size, its peak memory on CUDA; bf16
+inference in eval mode; the bf16 step under ``train.compile``'s
+:func:`~geoloc.engine.trainstep.compile_network` (its first step, which compiles, apart).
 
-The last line printed is one JSON object (``bf16_over_fp32`` is the ratio of steps/s).
+    python benchmarks/train_throughput.py --baseline ../base [--scene DIR] [--rounds 2]
+    python benchmarks/train_throughput.py --device cuda [--precisions fp32 bf16] [--parts ...]
+
+The last line printed is one JSON object: ``frames_per_s`` and
+``demo_step_fraction_of_peak`` per demo method, ``speedup`` (frames/s over the baseline's),
+``demo_train_estimate_s`` (the demo's training of those methods at those rates), and the
+other parts' figures (``bf16_over_fp32``: the ratio of steps/s).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import torch
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import geoloc  # noqa: F401  (first: it chooses OpenMP's wait policy before torch loads)
+
+# isort: split
+import torch
+from demo_step import matmul_gflops, step_flops
+
+from geoloc._openmp import given_environment
+from geoloc.data.synth import synthesize_scene
+from geoloc.demo.pipeline import DEMO_METHODS, DEMO_SCENE, DemoBudget
 from geoloc.engine.config import load_config
 from geoloc.engine.distributed import Dist
 from geoloc.engine.losses import build_loss
@@ -43,6 +69,8 @@ from geoloc.engine.trainstep import (
     grad_scaler,
     train_step,
 )
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _sync(device: torch.device) -> None:
@@ -81,6 +109,23 @@ def _batch(batch: int, steps: int, size: tuple[int, int]) -> dict[str, torch.Ten
     return {"images": torch.randn(batch, steps, 3, *size, generator=g), "poses": poses}
 
 
+def _timed(call: Callable[[], Any], device: torch.device, warmup: int, repeats: int) -> dict:
+    """``{"first_s", "seconds", "last"}``: the first call (warm-up), the mean of ``repeats``
+    calls after ``warmup`` in all, and the last call's result; synchronized on CUDA."""
+    start = time.perf_counter()
+    call()
+    _sync(device)
+    first_s = time.perf_counter() - start
+    for _ in range(warmup - 1):
+        call()
+    _sync(device)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        last = call()
+    _sync(device)
+    return {"first_s": first_s, "seconds": (time.perf_counter() - start) / repeats, "last": last}
+
+
 def time_training(
     device: torch.device,
     precision: str,
@@ -92,8 +137,10 @@ def time_training(
     repeats: int = 10,
     warmup: int = 3,
     compile_: bool = False,
+    count_flops: bool = False,
 ) -> dict[str, Any]:
-    """Steps/s, frames/s and peak memory (GiB, CUDA) of the training step at ``precision``."""
+    """Steps/s, frames/s and peak memory (GiB, CUDA) of the training step at ``precision``;
+    with ``count_flops``, its FLOPs per frame (forward and backward) too."""
     torch.manual_seed(0)
     learner = _learner(device, precision, width, compile_)
     sample = _batch(batch, steps, size)
@@ -101,27 +148,24 @@ def time_training(
     if device.type == "cuda":
         torch.cuda.empty_cache()
         torch.cuda.reset_peak_memory_stats(device)
-    start = time.perf_counter()
-    first_loss = train_step(learner, sample, 1e-4, state).loss
-    _sync(device)
-    first_s = time.perf_counter() - start
-    for _ in range(warmup - 1):
-        train_step(learner, sample, 1e-4, state)
-    _sync(device)
-    start = time.perf_counter()
-    for _ in range(repeats):
-        last = train_step(learner, sample, 1e-4, state)
-    _sync(device)
-    seconds = (time.perf_counter() - start) / repeats
+    losses: list[float] = []
+
+    def step() -> float:
+        losses.append(train_step(learner, sample, 1e-4, state).loss)
+        return losses[-1]
+
+    t = _timed(step, device, warmup, repeats)
     out: dict[str, Any] = {
-        "steps_per_s": round(1 / seconds, 3),
-        "frames_per_s": round(batch * steps / seconds, 1),
-        "first_step_s": round(first_s, 2),
-        "loss_first": round(first_loss, 3),
-        "loss_last": round(last.loss, 3),
+        "steps_per_s": round(1 / t["seconds"], 3),
+        "frames_per_s": round(batch * steps / t["seconds"], 1),
+        "first_step_s": round(t["first_s"], 2),
+        "loss_first": round(losses[0], 3),
+        "loss_last": round(t["last"], 3),
     }
     if device.type == "cuda":
         out["peak_memory_gib"] = round(torch.cuda.max_memory_allocated(device) / 2**30, 2)
+    if count_flops:
+        out["gflop_per_frame"] = round(step_flops(step) / (batch * steps) / 1e9, 3)
     return out
 
 
@@ -140,19 +184,86 @@ def time_inference(
     net = _learner(device, precision, width, False).net.eval()
     clip = _batch(batch, steps, size)["images"].to(device)
     with autocast(device, precision):
-        for _ in range(2):
-            net(clip)
-        _sync(device)
-        start = time.perf_counter()
-        for _ in range(repeats):
-            net(clip)
-        _sync(device)
-    seconds = (time.perf_counter() - start) / repeats
+        t = _timed(lambda: net(clip), device, 2, repeats)
     return {
-        "frames_per_s": round(batch * steps / seconds, 1),
+        "frames_per_s": round(batch * steps / t["seconds"], 1),
         "precision": precision,
         "via": "model",
     }
+
+
+def _demo_step(code: Path, method: str, scene: Path, steps: int, warmup: int) -> dict[str, Any]:
+    """One ``demo_step.py`` process timing ``method`` with the ``geoloc`` of checkout ``code``."""
+    script = Path(__file__).with_name("demo_step.py")
+    args = ["--method", method, "--scene", str(scene), "--steps", str(steps)]
+    done = subprocess.run(
+        [sys.executable, str(script), *args, "--warmup", str(warmup)],
+        # as this script was started: each revision chooses its own OpenMP wait policy
+        env={**given_environment(), "PYTHONPATH": str(code)},
+        capture_output=True,
+        text=True,
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"demo_step.py {method} with {code} failed:\n{done.stderr[-2000:]}")
+    result: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    return result
+
+
+def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Medians over the rounds of one method and revision."""
+    med = {
+        k: statistics.median(r[k] for r in runs)
+        for k in ("frames_per_s", "data_wait_share", "gflop_per_s", "matmul_gflop_per_s")
+    }
+    med["fraction_of_peak"] = statistics.median(r["fraction_of_peak"] for r in runs)
+    return {
+        "frames_per_s": round(med["frames_per_s"], 1),
+        "data_wait_share": round(med["data_wait_share"], 3),
+        "gflop_per_frame": round(runs[0]["gflop_per_frame"], 4),
+        "gflop_per_s": round(med["gflop_per_s"], 2),
+        "matmul_gflop_per_s": round(med["matmul_gflop_per_s"], 1),
+        "fraction_of_peak": round(med["fraction_of_peak"], 4),
+        "frames_per_step": runs[0]["frames_per_step"],
+        "setup_s": round(statistics.median(r["setup_s"] for r in runs), 1),
+        "threads": runs[0]["threads"],
+    }
+
+
+def time_demo(
+    methods: list[str], scene: Path, baseline: Path | None, steps: int, warmup: int, rounds: int
+) -> dict[str, Any]:
+    """Each method's demo step with this revision and ``baseline``'s, in turns."""
+    codes = {"this": ROOT, **({"baseline": baseline} if baseline else {})}
+    runs: dict[str, dict[str, list[dict[str, Any]]]] = {m: {c: [] for c in codes} for m in methods}
+    for _ in range(rounds):
+        for method in methods:
+            for name, code in codes.items():
+                runs[method][name].append(_demo_step(code, method, scene, steps, warmup))
+    budget = DemoBudget()
+    out: dict[str, Any] = {}
+    for method, by_code in runs.items():
+        entry = {name: _summary(r) for name, r in by_code.items()}
+        frames = budget.steps * entry["this"]["frames_per_step"]
+        entry["train_estimate_s"] = round(frames / entry["this"]["frames_per_s"], 1)
+        if baseline:
+            base = entry["baseline"]
+            entry["speedup"] = round(entry["this"]["frames_per_s"] / base["frames_per_s"], 2)
+            entry["baseline_train_estimate_s"] = round(frames / base["frames_per_s"], 1)
+            entry["same_losses"] = all(
+                a["losses"] == b["losses"] for a, b in zip(*by_code.values(), strict=True)
+            )
+        out[method] = entry
+    return out
+
+
+def _demo_scene(path: Path | None, work: Path) -> Path:
+    """The root holding the demo's scene ``synth`` (seed 0): ``path``, else rendered now."""
+    if path is not None:
+        if not (path / "synth").is_dir():
+            raise SystemExit(f"--scene {path}: no scene 'synth' in it (render it with this script)")
+        return path
+    synthesize_scene(work / "synth", name="synth", seed=0, **DEMO_SCENE)
+    return work
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -164,31 +275,62 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda")
     p.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
-    p.add_argument("--batch", type=int, default=16, help="clips per step")
+    p.add_argument("--batch", type=int, default=None, help="clips per step (16; 1 for paper)")
     p.add_argument("--steps", type=int, default=7, help="frames per clip")
     p.add_argument("--size", type=_size, default=(256, 320), help="HxW after the crop")
     p.add_argument("--width", type=float, default=1.0)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--warmup", type=int, default=3)
+    trained = [m.name for m in DEMO_METHODS if m.trains]
+    p.add_argument("--methods", nargs="+", choices=trained, default=["posenet", "lsg-full"])
+    p.add_argument("--baseline", type=Path, help="a checkout of the revision to compare with")
+    p.add_argument("--scene", type=Path, help="a folder holding the demo's scene 'synth'")
+    p.add_argument("--demo-steps", type=int, default=10, help="timed steps per demo process")
+    p.add_argument("--rounds", type=int, default=2, help="turns of every demo method")
     p.add_argument(
         "--parts",
         nargs="+",
-        choices=["train", "inference", "compile"],
-        default=["train", "inference"],
-        help="what to time (compile: the bf16 step under torch.compile)",
+        choices=["demo", "paper", "train", "inference", "compile"],
+        help="what to time (default: demo and paper on the CPU, train and inference on CUDA)",
     )
     args = p.parse_args()
     auto = "cuda" if torch.cuda.is_available() else "cpu"
     device = torch.device(auto if args.device == "auto" else args.device)
-    shape = {"batch": args.batch, "steps": args.steps, "size": list(args.size), "width": args.width}
+    parts = args.parts or (["train", "inference"] if device.type == "cuda" else ["demo", "paper"])
+    batch = args.batch or (1 if parts == ["demo", "paper"] or "paper" in parts else 16)
+    shape = {"batch": batch, "steps": args.steps, "size": list(args.size), "width": args.width}
     kw: dict[str, Any] = {**shape, "size": args.size}
     result: dict[str, Any] = {
         "benchmark": "train_throughput",
         "device": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
+        "machine": platform.machine(),
         "torch": torch.__version__,
-        "shape": shape,
+        "load_average_before": [round(v, 2) for v in os.getloadavg()],
     }
-    if "train" in args.parts:
+    if "demo" in parts:
+        with tempfile.TemporaryDirectory() as work:
+            scene = _demo_scene(args.scene, Path(work))
+            demo = time_demo(args.methods, scene, args.baseline, args.demo_steps, 2, args.rounds)
+        result["demo"] = demo
+        result["frames_per_s"] = {m: d["this"]["frames_per_s"] for m, d in demo.items()}
+        result["demo_step_fraction_of_peak"] = {
+            m: d["this"]["fraction_of_peak"] for m, d in demo.items()
+        }
+        result["demo_train_estimate_s"] = {m: d["train_estimate_s"] for m, d in demo.items()}
+        if args.baseline:
+            result["speedup"] = {m: d["speedup"] for m, d in demo.items()}
+            result["baseline"] = str(args.baseline)
+    if "paper" in parts:
+        paper = time_training(
+            torch.device("cpu"), "fp32", repeats=3, warmup=1, count_flops=True, **kw
+        )
+        peak = matmul_gflops()
+        paper["gflop_per_s"] = round(paper["gflop_per_frame"] * paper["frames_per_s"], 1)
+        paper["matmul_gflop_per_s"] = round(peak, 1)
+        paper["fraction_of_peak"] = round(paper["gflop_per_s"] / peak, 4)
+        result["paper"] = {**paper, "shape": shape}
+    if "train" in parts:
+        result["shape"] = shape
         result["train"] = {
             prec: time_training(device, prec, repeats=args.repeats, warmup=args.warmup, **kw)
             for prec in args.precisions
@@ -198,15 +340,16 @@ def main() -> None:
             result["bf16_over_fp32"] = round(
                 tr["bf16"]["steps_per_s"] / tr["fp32"]["steps_per_s"], 2
             )
-    if "inference" in args.parts:
+    if "inference" in parts:
         result["inference_bf16"] = time_inference(device, "bf16", repeats=args.repeats, **kw)
-    if "compile" in args.parts:
+    if "compile" in parts:
         try:
             result["compile_bf16"] = time_training(
                 device, "bf16", repeats=args.repeats, warmup=args.warmup, compile_=True, **kw
             )
         except Exception as err:  # report why it does not compile, keep the other figures
             result["compile_bf16"] = {"error": f"{type(err).__name__}: {str(err)[:300]}"}
+    result["load_average_after"] = [round(v, 2) for v in os.getloadavg()]
     print(json.dumps(result))
 
 

@@ -15,7 +15,8 @@ same bit for bit. It must be in the environment before the OpenMP runtime is loa
 says otherwise (``OMP_WAIT_POLICY=ACTIVE`` brings the spinning back) or ``torch`` was
 imported first (then it has no effect, and nothing is changed).
 
-Which function to use: :func:`prefer_passive_waiting` (called by ``geoloc/__init__.py``).
+Which function to use: :func:`prefer_passive_waiting` (called by ``geoloc/__init__.py``);
+:func:`given_environment` for a child process that should start as this one was started.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ from __future__ import annotations
 import os
 import sys
 
-__all__ = ["prefer_passive_waiting"]
+__all__ = ["given_environment", "prefer_passive_waiting"]
+
+_SET: list[str] = []  # the variables this module put into the environment
 
 
 def prefer_passive_waiting() -> bool:
@@ -32,4 +35,10 @@ def prefer_passive_waiting() -> bool:
     if "torch" in sys.modules or "OMP_WAIT_POLICY" in os.environ:
         return False
     os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+    _SET.append("OMP_WAIT_POLICY")
     return True
+
+
+def given_environment() -> dict[str, str]:
+    """The environment without what :func:`prefer_passive_waiting` added to it."""
+    return {k: v for k, v in os.environ.items() if k not in _SET}
