@@ -31,3 +31,15 @@ def test_wait_policy(imports: str, given: str | None, seen: str) -> None:
         check=True,
     )
     assert out.stdout.strip() == seen
+
+
+def test_given_environment_leaves_out_what_geoloc_set() -> None:
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    code = (
+        "import os, geoloc; from geoloc._openmp import given_environment; "
+        "print(os.environ['OMP_WAIT_POLICY'], given_environment().get('OMP_WAIT_POLICY'))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.split() == ["PASSIVE", "None"]
