@@ -297,7 +297,7 @@ def main() -> None:
     auto = "cuda" if torch.cuda.is_available() else "cpu"
     device = torch.device(auto if args.device == "auto" else args.device)
     parts = args.parts or (["train", "inference"] if device.type == "cuda" else ["demo", "paper"])
-    batch = args.batch or (1 if parts == ["demo", "paper"] or "paper" in parts else 16)
+    batch = args.batch or (1 if "paper" in parts else 16)
     shape = {"batch": batch, "steps": args.steps, "size": list(args.size), "width": args.width}
     kw: dict[str, Any] = {**shape, "size": args.size}
     result: dict[str, Any] = {
