@@ -34,6 +34,8 @@ Which function to use:
 - the paper's loss term ``D``: :class:`PoseDistance`
 - test-time pose graph optimization (paper eq. (4)): :class:`PoseGraph`; SE(3) exp/log and
   Jacobians: :mod:`geoloc.geometry.lie`
+- a frame seen from a displaced camera, with its depth (novel views): :func:`warp_to_offset`;
+  the displacements: :func:`random_offsets`; a clip's poses after one: :func:`displace_clip`
 - raw quaternion algebra (rarely needed above this layer): :mod:`geoloc.geometry.quaternion`
 """
 
@@ -69,6 +71,7 @@ from geoloc.geometry.frames import (
 from geoloc.geometry.interpolation import interpolate_poses
 from geoloc.geometry.logq import logq_to_pose, pose_to_logq
 from geoloc.geometry.posegraph import ConvergenceWarning, PoseGraph, PoseGraphResult
+from geoloc.geometry.warp import WarpedView, displace_clip, random_offsets, warp_to_offset
 
 __all__ = [
     "ORTHONORMALIZE_MAX",
@@ -78,9 +81,11 @@ __all__ = [
     "PoseDistance",
     "PoseGraph",
     "PoseGraphResult",
+    "WarpedView",
     "affine_translation",
     "compose",
     "consecutive_relative_poses",
+    "displace_clip",
     "error_summary",
     "euler_to_matrix",
     "gravity_alignment",
@@ -100,7 +105,9 @@ __all__ = [
     "pose_to_matrix",
     "pose_to_translation_quaternion",
     "pose_to_world_to_camera",
+    "random_offsets",
     "relative_pose",
     "rotation_angle_deg",
     "transform_points",
+    "warp_to_offset",
 ]
