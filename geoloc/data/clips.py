@@ -48,6 +48,10 @@ from geoloc.data.sequence import Sequence
 __all__ = ["ClipDataset", "eval_windows", "train_starts"]
 
 TransformFn = Callable[[torch.Tensor], torch.Tensor]
+ClipHook = Callable[
+    [torch.Tensor, Sequence, list[int], torch.Tensor], tuple[torch.Tensor, torch.Tensor]
+]
+"""``(uint8 frames (N, 3, H, W), sequence, frame indices, poses (N, 7)) -> (frames, poses)``."""
 
 
 def _check_args(steps: int, skip: int) -> None:
@@ -98,6 +102,8 @@ class ClipDataset(Dataset):
     (see :func:`geoloc.data.make_transform`); without one the images are returned as float32
     in ``[0, 1]`` at their size on disk (or in the cache), or as they are with ``as_uint8``.
     ``frames`` reads every sequence's frames from the frame cache instead of its images.
+    ``clip_hook`` changes each clip's uint8 frames and poses before the transform (novel
+    views, :mod:`geoloc.data.novelviews`).
     """
 
     def __init__(
@@ -110,6 +116,7 @@ class ClipDataset(Dataset):
         mode: Literal["train", "eval"] = "train",
         frames: FrameStore | None = None,
         as_uint8: bool = False,
+        clip_hook: ClipHook | None = None,
     ) -> None:
         _check_args(steps, skip)
         if as_uint8 and transform is not None:
@@ -131,6 +138,7 @@ class ClipDataset(Dataset):
         self.sequences = list(sequences)
         self.steps, self.skip, self.random_skip = steps, skip, random_skip
         self.transform = transform
+        self.clip_hook = clip_hook
         self.mode = mode
         # Plain tensors (not LieTensors) travel to DataLoader workers cheaply.
         self._poses = [s.poses.tensor().to(torch.float64) for s in self.sequences]
@@ -182,16 +190,19 @@ class ClipDataset(Dataset):
         q, indices = self.clip_indices(k)
         seq = self.sequences[q]
         images = torch.from_numpy(self._read(seq, indices)).permute(0, 3, 1, 2).contiguous()
+        idx = torch.tensor(indices, dtype=torch.int64)
+        poses = self._poses[q][idx].to(torch.float32)
+        if self.clip_hook is not None:
+            images, poses = self.clip_hook(images, seq, indices, poses)
         if self.transform is not None:
             out = self.transform(images)
         elif self.as_uint8:
             out = images
         else:
             out = images.to(torch.float32) / 255.0
-        idx = torch.tensor(indices, dtype=torch.int64)
         return {
             "images": out,
-            "poses": self._poses[q][idx].to(torch.float32),
+            "poses": poses,
             "sequence": seq.name,
             "indices": idx,
             "stamps": seq.stamps[idx],

@@ -5,7 +5,8 @@ BGR; the swap happens here and nowhere else). Sizes are ``(width, height)``.
 
 Which function to use:
 
-- decode one image for training or statistics: :func:`read_image`
+- decode one image for training or statistics: :func:`read_image`; a 16-bit depth map:
+  :func:`read_depth16`
 - validate a file fast (header size plus end-of-file marker, no decoding): :func:`check_image`;
   every image of a dataset, and that they share one size: :func:`check_same_size` (a PNG costs
   two small reads, so a whole scene is checked when it is opened for training or evaluation)
@@ -22,7 +23,14 @@ import numpy as np
 
 from geoloc.data.errors import DatasetError
 
-__all__ = ["check_image", "check_same_size", "read_image", "read_raw_image", "short_side_size"]
+__all__ = [
+    "check_image",
+    "check_same_size",
+    "read_depth16",
+    "read_image",
+    "read_raw_image",
+    "short_side_size",
+]
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
@@ -78,6 +86,17 @@ def read_image(path: Path) -> np.ndarray:
     if image.dtype != np.uint8:
         raise DatasetError(path, f"expected an 8-bit image, got {image.dtype}")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_depth16(path: Path) -> np.ndarray:
+    """Decode a 16-bit single-channel depth image unchanged (``uint16 (H, W)``)."""
+    image = _decode(path, cv2.IMREAD_UNCHANGED)
+    if image.ndim != 2 or image.dtype != np.uint16:
+        raise DatasetError(
+            path,
+            f"expected a single-channel 16-bit depth image, got shape {image.shape} {image.dtype}",
+        )
+    return image
 
 
 def read_raw_image(path: Path) -> np.ndarray:

@@ -40,6 +40,7 @@ __all__ = [
     "EvalConfig",
     "LossConfig",
     "ModelConfig",
+    "NovelViewsConfig",
     "OptimConfig",
     "PGOConfig",
     "TrainConfig",
@@ -85,6 +86,16 @@ class ModelConfig:
 
 
 @dataclass
+class NovelViewsConfig:
+    """Training clips replaced by views rendered from depth (:mod:`geoloc.data.novelviews`)."""
+
+    probability: float = 0.0  # 0: off
+    max_translation_m: float = 0.1
+    max_rotation_deg: float = 5.0
+    min_valid_fraction: float = 0.7  # of every frame's pixels; fewer: the offset is redrawn
+
+
+@dataclass
 class DataConfig:
     steps: int = 7
     skip: int = 1
@@ -104,6 +115,7 @@ class DataConfig:
     frame_cache: Literal["auto", "require", "off"] = "auto"
     num_workers: int = 0
     scene_options: dict[str, Any] = field(default_factory=dict)
+    novel_views: NovelViewsConfig = field(default_factory=NovelViewsConfig)
 
 
 @dataclass
@@ -297,6 +309,26 @@ def _check_ranges(cfg: Config, source: str) -> None:
         d.val_sequences,
     )
     need(d.num_workers >= 0, "data.num_workers", ">= 0", d.num_workers)
+    nv = d.novel_views
+    need(0 <= nv.probability <= 1, "data.novel_views.probability", "in [0, 1]", nv.probability)
+    need(
+        nv.max_translation_m >= 0,
+        "data.novel_views.max_translation_m",
+        ">= 0",
+        nv.max_translation_m,
+    )
+    need(
+        0 <= nv.max_rotation_deg <= 180,
+        "data.novel_views.max_rotation_deg",
+        "in [0, 180]",
+        nv.max_rotation_deg,
+    )
+    need(
+        0 <= nv.min_valid_fraction < 1,
+        "data.novel_views.min_valid_fraction",
+        "in [0, 1)",
+        nv.min_valid_fraction,
+    )
     need(o.lr > 0, "optim.lr", "> 0", o.lr)
     need(o.weight_decay >= 0, "optim.weight_decay", ">= 0", o.weight_decay)
     need(o.warmup_steps >= 0, "optim.warmup_steps", ">= 0", o.warmup_steps)

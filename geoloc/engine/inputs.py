@@ -50,6 +50,7 @@ from geoloc.data import (
     open_scene,
 )
 from geoloc.data.images import check_same_size
+from geoloc.data.novelviews import novel_views_for
 from geoloc.data.scene import Split
 from geoloc.engine.checkpoint import CheckpointError
 from geoloc.engine.config import Config, ConfigError
@@ -230,6 +231,19 @@ def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = No
         )
     d = cfg.data
     train_transform = _transform(stats, cfg, train=True)
+    nv = d.novel_views
+    hook = (
+        novel_views_for(
+            scene,
+            train,
+            **dataclasses.asdict(nv),
+            shorter_side=d.shorter_side,
+            statistics=stats,
+            normalization=d.normalization,
+        )
+        if nv.probability > 0
+        else None
+    )
     train_ds = ClipDataset(
         train,
         steps=d.steps,
@@ -239,6 +253,7 @@ def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = No
         mode="train",
         frames=frames,
         as_uint8=frames is not None,
+        clip_hook=hook,
     )
     return RunData(
         scene=scene,

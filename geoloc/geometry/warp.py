@@ -39,7 +39,8 @@ import torch.nn.functional as F
 from kornia.geometry.camera.perspective import project_points, unproject_points
 
 from geoloc.geometry._validate import pose_data
-from geoloc.geometry.composition import compose, invert, transform_points
+from geoloc.geometry.composition import compose, invert
+from geoloc.geometry.conversions import pose_to_matrix
 from geoloc.geometry.logq import logq_to_pose
 
 __all__ = ["WarpedView", "displace_clip", "random_offsets", "warp_to_offset"]
@@ -84,6 +85,11 @@ def _sample(x: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
     grid = (uv * scale - 1.0)[:, :, None, :].to(x.dtype)
     out = F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=True)
     return out[..., 0]
+
+
+def _move(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """Points ``(N, M, 3)`` through the rigid motions ``T`` ``(N, 4, 4)``: ``R x + t``."""
+    return points @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]
 
 
 def _splat_depth(
@@ -149,22 +155,22 @@ def warp_to_offset(
     dtype = depth.dtype if torch.is_floating_point(depth) else torch.float32
     z_src = depth.to(dtype)
     Ks = K.to(dtype=dtype, device=depth.device).expand(n, 3, 3)
-    delta = pose_data(offset, "offset").to(dtype=dtype, device=depth.device)
-    delta = pp.SE3(delta.expand(n, 7)[:, None])  # one offset per frame, over its points
-    to_new = invert(delta)
+    delta = pp.SE3(pose_data(offset, "offset").to(dtype=dtype, device=depth.device).expand(n, 7))
+    # Matrices, not quaternions: one 3x3 product per point is the cheapest way to move many.
+    to_src, to_new = pose_to_matrix(delta), pose_to_matrix(invert(delta))
 
     pixels = _pixel_grid(h, w, z_src).expand(n, -1, -1)
     flat = z_src.reshape(n, -1)
     src_ok = torch.isfinite(flat) & (flat > 0)
     lifted = unproject_points(pixels, torch.where(src_ok, flat, 0.0)[..., None], Ks[:, None])
-    z = _splat_depth(transform_points(to_new, lifted), Ks, src_ok, h, w)
+    z = _splat_depth(_move(to_new, lifted), Ks, src_ok, h, w)
 
     src_mask = src_ok.to(dtype).reshape(n, 1, h, w)
     src_depth = torch.where(src_ok, flat, 0.0).reshape(n, 1, h, w)
     valid = torch.isfinite(z)
     for _ in range(_ROUNDS + 1):
         ray = unproject_points(pixels, torch.where(valid, z, 1.0)[..., None], Ks[:, None])
-        seen = transform_points(delta, ray)  # the target pixel's point, in the source camera
+        seen = _move(to_src, ray)  # the target pixel's point, in the source camera
         uv = project_points(seen, Ks[:, None])
         inside = (
             (seen[..., 2] > _NEAR)
@@ -178,7 +184,7 @@ def warp_to_offset(
         agree = (d - seen[..., 2]).abs() <= depth_tolerance * seen[..., 2]
         valid = valid & inside & known & agree
         surface = unproject_points(uv, d[..., None], Ks[:, None])
-        z = torch.where(valid, transform_points(to_new, surface)[..., 2], math.inf)
+        z = torch.where(valid, _move(to_new, surface)[..., 2], math.inf)
     colour = _sample(image, uv.to(image.dtype))
     keep = valid[:, None]
     return WarpedView(
