@@ -9,10 +9,18 @@ mean over seeds of the ratio of median translation errors, over all test frames,
 ``tours`` / ``walks`` / ``lookalike_frames`` over the test sequences that tour the room, those
 that are look-alike walks, and the frames that look into one of the two identical alcoves.
 ``mean_error_ratios`` holds the same ratios of *mean* translation errors over all test
-frames (the paper's ablation table reports means).
+frames (the paper's ablation table reports means). Rotation stands beside translation:
+``rotation_ratios`` (median rotation errors, all frames), ``mean_rotation_ratios`` and, under
+``rotation``, each subset's ratios of median rotation errors; ``methods`` lists each method's
+median and mean errors, translation and rotation, per seed.
 
     .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
+        [--methods posenet lsg-full ...] [--novel-views P MAX_T_M MAX_R_DEG] [--train-gap]
     .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
+
+``--novel-views`` trains every method with ``data.novel_views`` (probability, largest offset
+in metres and degrees; the fewest valid pixels 0.6); ``--train-gap`` also evaluates each
+trained method on its training sequences (``train_medians``: the generalization gap).
 
 Each seed's numbers are those its demo wrote (``results.json``, ``subsets.json``).
 """
@@ -27,11 +35,46 @@ import tempfile
 import time
 from pathlib import Path
 
-from geoloc.demo import SUBSETS, DemoBudget, ablation_summary, run_demo
+from geoloc.demo import DEMO_METHODS, SUBSETS, DemoBudget, ablation_summary, run_demo
+from geoloc.engine import evaluate
 
 
 def _log(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
+
+
+def _train_medians(seed_dir: Path, methods: tuple, *, fresh: bool) -> dict[str, dict]:
+    """Each trained method's errors on its own training sequences (``eval --split train``)."""
+    out = {}
+    for m in methods:
+        if not m.trains:
+            continue
+        target = seed_dir / "eval_train" / m.name
+        if fresh or not (target / "metrics.json").is_file():
+            evaluate(
+                dataset="7scenes",
+                root=seed_dir / "scene",
+                scene="synth",
+                out=target,
+                run=seed_dir / "runs" / m.name,
+                pgo=m.pgo,
+                plots=False,
+                split="train",
+            )
+        metrics = json.loads((target / "metrics.json").read_text())
+        out[m.name] = {k: metrics[k] for k in ("median_translation_m", "median_rotation_deg")}
+    return out
+
+
+def _per_method(per_seed: list[dict[str, dict]]) -> dict[str, dict[str, list[float]]]:
+    names = sorted({m for seed in per_seed for m in seed})
+    return {
+        m: {
+            k: [s[m][k] for s in per_seed if m in s]
+            for k in ("median_translation_m", "median_rotation_deg")
+        }
+        for m in names
+    }
 
 
 def main() -> int:
@@ -42,21 +85,39 @@ def main() -> int:
     parser.add_argument(
         "--summarize", type=Path, metavar="DIR", help="summarize DIR/seedN of an earlier run"
     )
+    names = [m.name for m in DEMO_METHODS]
+    parser.add_argument("--methods", nargs="+", choices=names, default=names)
+    parser.add_argument(
+        "--novel-views", type=float, nargs=3, metavar=("P", "MAX_T_M", "MAX_R_DEG"), default=None
+    )
+    parser.add_argument("--train-gap", action="store_true", help="also evaluate on train")
     args = parser.parse_args()
+    methods = tuple(m for m in DEMO_METHODS if m.name in args.methods)
+    missing = {m.weights_of for m in methods if m.weights_of} - {m.name for m in methods}
+    if missing:
+        parser.error(f"--methods: {', '.join(sorted(missing))} trains the weights it evaluates")
 
     started = time.perf_counter()
     budget = DemoBudget()
     if args.steps is not None:
         budget = dataclasses.replace(budget, steps=args.steps)
+    if args.novel_views is not None:
+        p, max_t, max_r = args.novel_views
+        nv = {"probability": p, "max_translation_m": max_t, "max_rotation_deg": max_r}
+        budget = dataclasses.replace(budget, novel_views={**nv, "min_valid_fraction": 0.6})
     out = args.summarize or args.out or Path(tempfile.mkdtemp(prefix="geoloc-ablation-"))
-    results, subsets = [], []
+    results, subsets, train_medians = [], [], []
     for seed in args.seeds:
         seed_dir = out / f"seed{seed}"
         if args.summarize:
             seed_results = json.loads((seed_dir / "results.json").read_text())
         else:
             _log(f"[ablation] seed {seed}")
-            seed_results = run_demo(seed_dir, seed=seed, budget=budget, progress=False, log=_log)
+            seed_results = run_demo(
+                seed_dir, seed=seed, budget=budget, methods=methods, progress=False, log=_log
+            )
+        if args.train_gap:
+            train_medians.append(_train_medians(seed_dir, methods, fresh=not args.summarize))
         results.append(seed_results)
         subsets.append(json.loads((seed_dir / "subsets.json").read_text()))
     summary = ablation_summary(results, subsets)
@@ -66,11 +127,23 @@ def main() -> int:
         "methods": summary["methods"],
         **{name: r["mean"] for name, r in summary["ratios"].items()},
         "per_seed_ratios": {name: r["per_seed"] for name, r in summary["ratios"].items()},
+        "rotation_ratios": {name: r["mean"] for name, r in summary["rotation_ratios"].items()},
         "mean_error_ratios": {name: r["mean"] for name, r in summary["mean_ratios"].items()},
+        "mean_rotation_ratios": {
+            name: r["mean"] for name, r in summary["mean_rotation_ratios"].items()
+        },
         **{
             subset: {name: r["mean"] for name, r in summary["subset_ratios"][subset].items()}
             for subset in SUBSETS
         },
+        "rotation": {
+            subset: {
+                name: r["mean"] for name, r in summary["subset_rotation_ratios"][subset].items()
+            }
+            for subset in SUBSETS
+        },
+        **({"train_medians": _per_method(train_medians)} if args.train_gap else {}),
+        "novel_views": budget.novel_views or None,
         "wall_s": time.perf_counter() - started,
         "out": str(out),
     }

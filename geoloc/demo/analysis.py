@@ -38,7 +38,8 @@ RATIOS = {
     "content_over_basic": ("lsg-content", "lsg-basic"),
     "pgo_over_nopgo": ("lsg-full", "lsg-full-nopgo"),
 }
-"""Ratio name -> (numerator, denominator) methods, compared by median translation error."""
+"""Ratio name -> (numerator, denominator) methods, compared by median translation error and,
+beside it, median rotation error."""
 
 SUBSETS = {
     "tours": "tour sequences",
@@ -122,27 +123,34 @@ def ablation_summary(
 ) -> dict[str, Any]:
     """Per method, the median errors of each seed; per ratio, its value per seed and the mean.
 
-    Ratios compare median translation errors (the issue's bar); ``mean_ratios`` compares the
-    mean translation errors, the measure of the paper's own ablation table, where a few far
-    outliers weigh in. ``subsets`` (per seed, method -> :func:`subset_summaries`) adds, under
-    ``subset_ratios``, the median ratios computed on each subset of :data:`SUBSETS` alone.
+    Ratios compare median translation errors; ``rotation_ratios`` the median rotation errors
+    beside them; ``mean_ratios`` and ``mean_rotation_ratios`` the mean errors, the measure of the
+    paper's own ablation table, where a few far outliers weigh in. ``subsets`` (per seed,
+    method -> :func:`subset_summaries`) adds, under ``subset_ratios`` and
+    ``subset_rotation_ratios``, the median ratios computed on each subset of :data:`SUBSETS`.
     """
     methods = sorted({m for r in results for m in r})
-    per_method = {
-        m: {
-            "median_translation_m": [r[m]["median_translation_m"] for r in results if m in r],
-            "median_rotation_deg": [r[m]["median_rotation_deg"] for r in results if m in r],
-        }
-        for m in methods
-    }
+    keys = (
+        "median_translation_m",
+        "median_rotation_deg",
+        "mean_translation_m",
+        "mean_rotation_deg",
+    )
+    per_method = {m: {k: [r[m][k] for r in results if m in r] for k in keys} for m in methods}
     summary: dict[str, Any] = {
         "methods": per_method,
         "ratios": _ratios(results),
+        "rotation_ratios": _ratios(results, "median_rotation_deg"),
         "mean_ratios": _ratios(results, "mean_translation_m"),
+        "mean_rotation_ratios": _ratios(results, "mean_rotation_deg"),
     }
     if subsets is not None:
-        summary["subset_ratios"] = {
-            name: _ratios([{m: per.get(name) for m, per in seed.items()} for seed in subsets])
+        per_subset = {
+            name: [{m: per.get(name) for m, per in seed.items()} for seed in subsets]
             for name in SUBSETS
+        }
+        summary["subset_ratios"] = {name: _ratios(r) for name, r in per_subset.items()}
+        summary["subset_rotation_ratios"] = {
+            name: _ratios(r, "median_rotation_deg") for name, r in per_subset.items()
         }
     return summary

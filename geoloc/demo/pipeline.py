@@ -112,6 +112,8 @@ class DemoBudget:
     joint_beta: float = 0.0
     joint_gamma: float = 3.0
     synth: dict[str, Any] = field(default_factory=lambda: dict(DEMO_SCENE))
+    # data.novel_views for every method (views rendered from depth); empty: off.
+    novel_views: dict[str, float] = field(default_factory=dict)
 
 
 def isotropic_translation_stats(root: Path, scene: str) -> list[list[float]]:
@@ -160,6 +162,7 @@ def demo_config(
                 "shorter_side": budget.shorter_side,
                 "normalization": "mean_image",
                 "crop": "center",
+                "novel_views": dict(budget.novel_views),
             },
             "loss": {
                 "beta": budget.beta,

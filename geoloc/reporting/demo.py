@@ -167,20 +167,27 @@ def write_demo_report(
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "## Ratios of median translation error (all test frames; each subset)",
+        "## Ratios of median errors, translation and rotation (all test frames; each subset)",
         "",
     ]
     for name, r in summary["ratios"].items():
         num, den = ratio_methods[name]
+        rot = summary["rotation_ratios"][name]["mean"]
         parts = []
         for subset, label in subset_labels.items():
             ratio = summary["subset_ratios"][subset].get(name)
-            parts.append(f"{label} {ratio['mean']:.3f}" if ratio else f"{label} n/a")
-        mean_error = summary["mean_ratios"][name]["mean"]
+            ratio_r = summary["subset_rotation_ratios"][subset].get(name)
+            parts.append(
+                f"{label} {ratio['mean']:.3f} / {ratio_r['mean']:.3f}"
+                if ratio and ratio_r
+                else f"{label} n/a"
+            )
+        mean_t = summary["mean_ratios"][name]["mean"]
+        mean_r = summary["mean_rotation_ratios"][name]["mean"]
         lines.append(
-            f"- `{name}` ({num} / {den}): {r['mean']:.3f}; "
+            f"- `{name}` ({num} / {den}): translation {r['mean']:.3f}, rotation {rot:.3f}; "
             + "; ".join(parts)
-            + f" (ratio of mean errors, all frames: {mean_error:.3f})"
+            + f" (ratios of mean errors, all frames: {mean_t:.3f} / {mean_r:.3f})"
         )
     lines += ["", _PAPER, "", "## Plots", ""]
     lines += [f"![{p.stem}](plots/{p.name})" for p in plots]

@@ -99,7 +99,14 @@ def test_ablation_summary_ratios():
     }
     a["lsg-full"]["mean_translation_m"], a["posenet"]["mean_translation_m"] = 3.0, 4.0
     b["lsg-full"]["mean_translation_m"], b["posenet"]["mean_translation_m"] = 1.0, 4.0
+    a["lsg-full"]["median_rotation_deg"] = 3.0  # rotation stands beside translation
+    for seed in (a, b):
+        for m in seed.values():
+            m["mean_rotation_deg"] = 2.0 * m["median_rotation_deg"]
     s = ablation_summary([a, b])
+    assert s["rotation_ratios"]["full_over_posenet"]["per_seed"] == [3.0, 1.0]
+    assert s["mean_rotation_ratios"]["full_over_posenet"]["mean"] == pytest.approx(2.0)
+    assert s["methods"]["lsg-full"]["mean_rotation_deg"] == [6.0, 2.0]
     assert s["ratios"]["full_over_posenet"]["per_seed"] == [0.5, 0.25]
     assert s["mean_ratios"]["full_over_posenet"]["per_seed"] == [0.75, 0.25]
     assert s["ratios"]["full_over_posenet"]["mean"] == pytest.approx(0.375)
@@ -111,6 +118,7 @@ def test_ablation_summary_ratios():
     s = ablation_summary([a, b], subsets)
     assert s["subset_ratios"]["walks"]["full_over_posenet"]["per_seed"] == [0.5]
     assert s["subset_ratios"]["tours"] == {} and s["subset_ratios"]["lookalike_frames"] == {}
+    assert s["subset_rotation_ratios"]["walks"]["full_over_posenet"]["per_seed"] == [3.0]
 
 
 def _frames(t_err: list[float]) -> SequenceErrors:

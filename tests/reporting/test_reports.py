@@ -142,8 +142,11 @@ def test_demo_report_from_objects(tmp_path: Path) -> None:
     subsets = {m: {"tours": _summary(0.1), "walks": None} for m in methods}
     summary = {
         "ratios": {"full_over_posenet": {"per_seed": [0.25], "mean": 0.25}},
+        "rotation_ratios": {"full_over_posenet": {"per_seed": [0.75], "mean": 0.75}},
         "mean_ratios": {"full_over_posenet": {"per_seed": [0.5], "mean": 0.5}},
+        "mean_rotation_ratios": {"full_over_posenet": {"per_seed": [0.6], "mean": 0.6}},
         "subset_ratios": {"tours": {"full_over_posenet": {"mean": 1.0}}, "walks": {}},
+        "subset_rotation_ratios": {"tours": {"full_over_posenet": {"mean": 0.9}}, "walks": {}},
     }
     budget = dict.fromkeys(
         ("steps", "clips_per_step", "clip_frames", "backbone", "width", "shorter_side", "lr"), 1
@@ -177,8 +180,9 @@ def test_demo_report_from_objects(tmp_path: Path) -> None:
     )
     assert "| method | seq-03 (tour) | seq-04 (walk) |" in text
     assert (
-        "- `full_over_posenet` (lsg-full / posenet): 0.250; tour sequences 1.000; "
-        "look-alike walks n/a (ratio of mean errors, all frames: 0.500)"
+        "- `full_over_posenet` (lsg-full / posenet): translation 0.250, rotation 0.750; tour "
+        "sequences 1.000 / 0.900; look-alike walks n/a (ratios of mean errors, all frames: "
+        "0.500 / 0.600)"
     ) in text
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
         "cdf.png",
