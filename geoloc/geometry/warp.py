@@ -20,6 +20,9 @@ How :func:`warp_to_offset` works (forward warping with a z-buffer, then an exact
    (two rounds);
 3. the colour is the source image sampled bilinearly where the pixel's ray meets the surface.
 
+Projection is written out in torch (two lines) rather than through kornia's camera functions,
+whose per-call checks cost more than the arithmetic at these sizes.
+
 Pixels that no source pixel reaches (holes, disocclusions, outside the source view) are
 invalid: ``valid`` is False, ``depth`` 0, and the image there is 0. Everything is batched over
 frames and runs on any device.
@@ -36,7 +39,6 @@ from dataclasses import dataclass
 import pypose as pp
 import torch
 import torch.nn.functional as F
-from kornia.geometry.camera.perspective import project_points, unproject_points
 
 from geoloc.geometry._validate import pose_data
 from geoloc.geometry.composition import compose, invert
@@ -87,6 +89,18 @@ def _sample(x: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
     return out[..., 0]
 
 
+def _lift(K: torch.Tensor, uv: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """Points ``(N, M, 3)`` at z-depths ``z`` ``(N, M)`` on the rays of pixels ``uv``."""
+    f, c = K[:, None, [0, 1], [0, 1]], K[:, None, [0, 1], [2, 2]]
+    return torch.cat([(uv - c) / f * z[..., None], z[..., None]], -1)
+
+
+def _project(K: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """Pixel coordinates ``(N, M, 2)`` of points ``(N, M, 3)`` (in front of the camera)."""
+    f, c = K[:, None, [0, 1], [0, 1]], K[:, None, [0, 1], [2, 2]]
+    return points[..., :2] / points[..., 2:].clamp_min(_NEAR) * f + c
+
+
 def _move(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     """Points ``(N, M, 3)`` through the rigid motions ``T`` ``(N, 4, 4)``: ``R x + t``."""
     return points @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]
@@ -102,7 +116,7 @@ def _splat_depth(
     n = points.shape[0]
     z = points[..., 2]
     ok = ok & (z > _NEAR)
-    uv = project_points(points, K[:, None])
+    uv = _project(K, points)
     frame = torch.arange(n, device=points.device)[:, None] * (h * w)
 
     def splat(iu: torch.Tensor, iv: torch.Tensor, zbuf: torch.Tensor) -> None:
@@ -162,16 +176,15 @@ def warp_to_offset(
     pixels = _pixel_grid(h, w, z_src).expand(n, -1, -1)
     flat = z_src.reshape(n, -1)
     src_ok = torch.isfinite(flat) & (flat > 0)
-    lifted = unproject_points(pixels, torch.where(src_ok, flat, 0.0)[..., None], Ks[:, None])
+    lifted = _lift(Ks, pixels, torch.where(src_ok, flat, 0.0))
     z = _splat_depth(_move(to_new, lifted), Ks, src_ok, h, w)
 
-    src_mask = src_ok.to(dtype).reshape(n, 1, h, w)
-    src_depth = torch.where(src_ok, flat, 0.0).reshape(n, 1, h, w)
+    # Depth and "has a depth" are looked up together; in the last round, the colour with them.
+    src = torch.stack([torch.where(src_ok, flat, 0.0), src_ok.to(dtype)], 1).reshape(n, 2, h, w)
     valid = torch.isfinite(z)
-    for _ in range(_ROUNDS + 1):
-        ray = unproject_points(pixels, torch.where(valid, z, 1.0)[..., None], Ks[:, None])
-        seen = _move(to_src, ray)  # the target pixel's point, in the source camera
-        uv = project_points(seen, Ks[:, None])
+    for last in [False] * _ROUNDS + [True]:
+        seen = _move(to_src, _lift(Ks, pixels, torch.where(valid, z, 1.0)))  # in the source
+        uv = _project(Ks, seen)
         inside = (
             (seen[..., 2] > _NEAR)
             & (uv[..., 0] >= -_EDGE)
@@ -179,13 +192,13 @@ def warp_to_offset(
             & (uv[..., 1] >= -_EDGE)
             & (uv[..., 1] <= h - 1 + _EDGE)
         )
-        d = _sample(src_depth, uv)[:, 0]
-        known = _sample(src_mask, uv)[:, 0] > 1.0 - 1e-4  # all four neighbours have a depth
+        looked = _sample(torch.cat([src, image.to(dtype)], 1) if last else src, uv)
+        d = looked[:, 0]
+        known = looked[:, 1] > 1.0 - 1e-4  # all four neighbours have a depth
         agree = (d - seen[..., 2]).abs() <= depth_tolerance * seen[..., 2]
         valid = valid & inside & known & agree
-        surface = unproject_points(uv, d[..., None], Ks[:, None])
-        z = torch.where(valid, _move(to_new, surface)[..., 2], math.inf)
-    colour = _sample(image, uv.to(image.dtype))
+        z = torch.where(valid, _move(to_new, _lift(Ks, uv, d))[..., 2], math.inf)
+    colour = looked[:, 2:].to(image.dtype)
     keep = valid[:, None]
     return WarpedView(
         image=torch.where(keep, colour, 0.0).reshape(image.shape),
