@@ -126,6 +126,11 @@ class LossConfig:
     # Initial beta/gamma of L_joint (eq. 3) alone; null: beta/gamma, as the paper.
     joint_beta: float | None = None
     joint_gamma: float | None = None
+    # How L_joint compares the rotations of P_{i+1} and P_i T_{i,i+1}: "logq", the paper's
+    # |w_hat - w|_1 of their log quaternions (which jumps by about pi for two nearly equal
+    # rotations on either side of the half-turn seam of the w >= 0 hemisphere), or
+    # "relative", |log q of the rotation between them|_1 (no seam; the same to first order).
+    joint_rotation: Literal["logq", "relative"] = "logq"
 
 
 @dataclass

@@ -9,7 +9,10 @@ the frames (or frame pairs) of a clip, as the paper's equations do, and averages
   eq. (5) ``L_g = sum_i D(P_hat_i, P_i)``, eq. (6) ``L_vo = sum_i D(T_hat_{i,i+1}, T_{i,i+1})`` and
   eq. (3) ``L_joint = sum_i D(P_{i+1}, P_i T_{i,i+1})`` on the predictions alone (the paper's
   ``P^vo_{i+1,i} P_i`` in world-to-camera notation is ``P_i T_{i,i+1}`` here). ``joint=False``
-  (the ``basic`` and ``content`` ablation variants) drops ``L_joint``.
+  (the ``basic`` and ``content`` ablation variants) drops ``L_joint``. ``joint_rotation=
+  "relative"`` compares its rotations through the rotation between them, ``|log(q_b^-1 q_a)|_1``,
+  instead of ``|log q_a - log q_b|_1``: two absolute rotations a hair apart on either side of
+  the ``w >= 0`` hemisphere's half-turn seam have log quaternions about ``pi`` apart.
 - :class:`PoseNetLoss`: ``D(P_hat, P)`` per frame, averaged (Kendall et al. 2017, learnt weights).
 - :class:`MapNetLoss`: the absolute term plus ``D`` between true SE(3) relative poses of
   consecutive ground-truth and predicted frames (Brahmbhatt et al. 2018), each averaged.
@@ -32,6 +35,7 @@ from geoloc.geometry import (
     compose,
     consecutive_relative_poses,
     pose_to_logq,
+    relative_pose,
 )
 from geoloc.models.output import PoseOutput
 
@@ -79,8 +83,14 @@ class SeqRelocLoss(nn.Module):
         joint: bool = True,
         joint_beta: float | None = None,
         joint_gamma: float | None = None,
+        joint_rotation: str = "logq",
     ) -> None:
         super().__init__()
+        if joint_rotation not in ("logq", "relative"):
+            raise ValueError(
+                f"joint_rotation: expected 'logq' or 'relative', got {joint_rotation!r}"
+            )
+        self.joint_rotation = joint_rotation
         self.global_distance = _distance(beta, gamma, learnable)  # L_g, eq. (5)
         self.vo_distance = _distance(beta, gamma, learnable)  # L_vo, eq. (6)
         self.joint_distance = (  # L_joint, eq. (3)
@@ -112,9 +122,20 @@ class SeqRelocLoss(nn.Module):
         total = l_g + l_vo
         if self.joint_distance is not None:
             chained = compose(out.global_poses[:, :-1], out.relative_poses)
-            parts["L_joint"] = _clip_sum(self.joint_distance(out.global_poses[:, 1:], chained))
+            parts["L_joint"] = _clip_sum(self._joint(out.global_poses[:, 1:], chained))
             total = total + parts["L_joint"]
         return LossTerms(total=total, parts=parts)
+
+    def _joint(self, P: pp.LieTensor, chained: pp.LieTensor) -> torch.Tensor:
+        assert self.joint_distance is not None
+        if self.joint_rotation == "logq":
+            return self.joint_distance(P, chained)
+        a, b = pose_to_logq(P), pose_to_logq(chained)
+        between = pose_to_logq(relative_pose(chained, P))[..., 3:]  # 0 when they agree
+        return self.joint_distance.logq_distance(
+            torch.cat([a[..., :3], between], -1),
+            torch.cat([b[..., :3], torch.zeros_like(between)], -1),
+        )
 
 
 class PoseNetLoss(nn.Module):
@@ -165,12 +186,14 @@ def build_loss(
     learnable: bool = True,
     joint_beta: float | None = None,
     joint_gamma: float | None = None,
+    joint_rotation: str = "logq",
 ) -> nn.Module:
     """The loss for ``model`` (``"lsg"``, ``"posenet"`` or ``"mapnet"``).
 
     ``joint`` (the variant's ``joint_loss`` switch; ``lsg`` only) adds ``L_joint``. ``beta``
     and ``gamma`` initialise every ``D`` of the loss, except ``L_joint``'s when
-    ``joint_beta`` / ``joint_gamma`` are given.
+    ``joint_beta`` / ``joint_gamma`` are given; ``joint_rotation`` (``"logq"``, the paper's, or
+    ``"relative"``) is how ``L_joint`` compares rotations.
     """
     if model == "lsg":
         return SeqRelocLoss(
@@ -180,6 +203,7 @@ def build_loss(
             joint=joint,
             joint_beta=joint_beta,
             joint_gamma=joint_gamma,
+            joint_rotation=joint_rotation,
         )
     if model not in _BASELINE_LOSSES:
         raise ValueError(f"model: expected one of {['lsg', *_BASELINE_LOSSES]}, got {model!r}")

@@ -207,6 +207,7 @@ def _build(cfg: Config, dist: Dist) -> tuple[nn.Module, nn.Module]:
         learnable=c.learnable,
         joint_beta=c.joint_beta,
         joint_gamma=c.joint_gamma,
+        joint_rotation=c.joint_rotation,
     )
     if dist.enabled and dist.device.type == "cuda" and cfg.train.sync_bn:
         model = nn.SyncBatchNorm.convert_sync_batchnorm(model)

@@ -132,3 +132,43 @@ def test_build_loss_covers_every_model() -> None:
         build_loss("vidloc", joint=False, beta=0.0, gamma=0.0)
     with pytest.raises(ValueError, match="mapnet predicts none"):
         build_loss("mapnet", joint=True, beta=0.0, gamma=0.0)
+
+
+def _half_turn_pair(eps: float) -> tuple[pp.LieTensor, pp.LieTensor]:
+    """Two cameras at the same place, turned 180 -/+ eps degrees about the vertical: a hair
+    apart, on either side of the w >= 0 hemisphere's seam."""
+    half = torch.tensor([(180.0 - eps) / 2, (-180.0 + eps) / 2], dtype=torch.float64)
+    v = torch.zeros(2, 6, dtype=torch.float64)
+    v[:, 4] = torch.deg2rad(half)  # log q: half the angle, about y
+    P = logq_to_pose(v)
+    return P[:1], P[1:]
+
+
+def test_logq_joint_loss_sees_a_seam_that_the_relative_one_does_not() -> None:
+    a, b = _half_turn_pair(1.0)  # 2 degrees apart
+    P = pp.SE3(torch.stack([a.tensor()[0], b.tensor()[0]])[None])  # a clip of two frames
+    vo = pp.identity_SE3(1, 1, dtype=torch.float64)  # the VO claims no motion
+    terms = {}
+    for mode in ("logq", "relative"):
+        loss = SeqRelocLoss(beta=0.0, gamma=0.0, joint_rotation=mode).double()
+        terms[mode] = float(loss(_output(P, vo), P).parts["L_joint"].detach())
+    assert terms["logq"] > 3.0  # |w_a - w_b|_1 close to pi for a 2 degree difference
+    assert terms["relative"] == pytest.approx(torch.deg2rad(torch.tensor(1.0)).item(), rel=1e-6)
+
+
+def test_relative_joint_loss_matches_the_paper_away_from_the_seam() -> None:
+    pred = _random_poses(2, 6, 7)
+    vo = consecutive_relative_poses(pred)
+    small = logq_to_pose(torch.full((2, 5, 6), 1e-3, dtype=torch.float64))
+    vo = compose(vo, small)  # slightly off
+    out = _output(pred, vo)
+    a = SeqRelocLoss(beta=0.0, gamma=0.0).double()(out, pred).parts["L_joint"]
+    b = SeqRelocLoss(beta=0.0, gamma=0.0, joint_rotation="relative").double()(out, pred)
+    torch.testing.assert_close(b.parts["L_joint"], a, rtol=0.2, atol=1e-4)
+
+
+def test_joint_rotation_is_a_config_key() -> None:
+    cfg = config_from_dict({"loss": {"joint_rotation": "relative"}})
+    assert cfg.loss.joint_rotation == "relative"
+    with pytest.raises(ValueError, match="joint_rotation"):
+        config_from_dict({"loss": {"joint_rotation": "geodesic"}})
