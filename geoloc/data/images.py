@@ -88,26 +88,23 @@ def read_image(path: Path) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
-def read_depth16(path: Path) -> np.ndarray:
-    """Decode a 16-bit single-channel depth image unchanged (``uint16 (H, W)``)."""
+def _single_channel(path: Path, dtype: type, what: str) -> np.ndarray:
     image = _decode(path, cv2.IMREAD_UNCHANGED)
-    if image.ndim != 2 or image.dtype != np.uint16:
+    if image.ndim != 2 or image.dtype != dtype:
         raise DatasetError(
-            path,
-            f"expected a single-channel 16-bit depth image, got shape {image.shape} {image.dtype}",
+            path, f"expected a single-channel {what}, got shape {image.shape} {image.dtype}"
         )
     return image
+
+
+def read_depth16(path: Path) -> np.ndarray:
+    """Decode a 16-bit single-channel depth image unchanged (``uint16 (H, W)``)."""
+    return _single_channel(path, np.uint16, "16-bit depth image")
 
 
 def read_raw_image(path: Path) -> np.ndarray:
     """Decode a single-channel 8-bit image unchanged (RobotCar's raw Bayer mosaics)."""
-    image = _decode(path, cv2.IMREAD_UNCHANGED)
-    if image.ndim != 2 or image.dtype != np.uint8:
-        raise DatasetError(
-            path,
-            f"expected a single-channel 8-bit raw image, got shape {image.shape} {image.dtype}",
-        )
-    return image
+    return _single_channel(path, np.uint8, "8-bit raw image")
 
 
 def _png_size(path: Path, head: bytes) -> tuple[int, int]:
