@@ -8,7 +8,7 @@ import numpy as np
 import pypose as pp
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from geoloc.geometry import (
@@ -59,6 +59,7 @@ def test_identity_offset_returns_the_frame():
 
 
 @given(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3))
+@example(-1e-5, 0.0)  # a hair past the border: within the warp's rounding slack
 @settings(max_examples=20, deadline=None)
 def test_sideways_step_shifts_a_plane_by_f_b_over_z(tx, ty):
     image, depth = _plane_frame(2.0)
@@ -67,7 +68,8 @@ def test_sideways_step_shifts_a_plane_by_f_b_over_z(tx, ty):
     assert torch.allclose(view.depth[view.valid], torch.tensor(2.0, dtype=torch.float64))
     # Colour ramps along u: a pixel now shows what the source saw f tx / z further along.
     u = torch.arange(W, dtype=torch.float64).expand(H, W)
-    expected = ((u - shift_u) / W).expand(3, H, W)
+    # Within the rounding slack past the border the lookup reads the border pixel.
+    expected = ((u - shift_u).clamp(0, W - 1) / W).expand(3, H, W)
     got = view.image[0]
     assert torch.allclose(got[:, view.valid[0]], expected[:, view.valid[0]], atol=1e-9)
     # The strip uncovered by the step is a hole, nothing else is.
