@@ -54,6 +54,7 @@ from geoloc.data import (
     preload_frames,
 )
 from geoloc.data.images import check_same_size
+from geoloc.data.novelviews import novel_views_for
 from geoloc.data.scene import Split
 from geoloc.engine.checkpoint import CheckpointError
 from geoloc.engine.config import Config, ConfigError
@@ -242,6 +243,19 @@ def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = No
     d = cfg.data
     train_transform = _transform(stats, cfg, train=True)
     held = _preloaded(train, cfg) if frames is None else None
+    nv = d.novel_views
+    hook = (
+        novel_views_for(
+            scene,
+            train,
+            **dataclasses.asdict(nv),
+            shorter_side=d.shorter_side,
+            statistics=stats,
+            normalization=d.normalization,
+        )
+        if nv.probability > 0
+        else None
+    )
     train_ds = ClipDataset(
         train,
         steps=d.steps,
@@ -251,6 +265,7 @@ def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = No
         mode="train",
         frames=frames if frames is not None else held,
         as_uint8=frames is not None,
+        clip_hook=hook,
     )
     # validated again and again: worth holding too, in what the training frames leave
     val_held = 0 if held is None else held.nbytes
