@@ -76,6 +76,9 @@ class ModelConfig:
     width: float = 1.0
     weights: str | None = None
     freeze_bn: bool = False
+    # Per-frame log-scales (s_t, s_r) from the pose heads, trained with the per-sample form of
+    # D (docs/model.md, "Per-frame uncertainty"); off keeps the paper's models as published.
+    uncertainty: bool = False
     options: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -277,6 +280,12 @@ def _check_ranges(cfg: Config, source: str) -> None:
         "content_augmentation" not in m.options,
         "model.options",
         "without content_augmentation (model.variant switches it)",
+        m.options,
+    )
+    need(
+        "uncertainty" not in m.options,
+        "model.options",
+        "without uncertainty (model.uncertainty switches it)",
         m.options,
     )
     need(m.width > 0, "model.width", "> 0", m.width)

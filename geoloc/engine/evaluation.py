@@ -24,8 +24,14 @@ denormalized (``scene.denormalize``) before errors are measured and files writte
   trained on, or PGO stopped before converging in some windows. Each is also a ``UserWarning``.
   ``translation_unit`` (``"m"``, or ``"model units"`` for an imported scene without a metric
   scale: translations and the recall thresholds' centimetres are then in the scene's own unit).
+  ``uncertainty`` for a model trained with ``model.uncertainty``: the calibration of its
+  per-frame scales over all test frames, before PGO (:mod:`geoloc.engine.calibration`:
+  ``translation`` and ``rotation``, each with ``median_scale``, ``coverage`` and
+  ``nominal_coverage`` at 1 and 2 scales, ``sparsification`` and ``spearman``).
 - ``predictions/SEQUENCE.txt`` and ``ground_truth/SEQUENCE.txt``: TUM lines
-  ``timestamp tx ty tz qx qy qz qw``, camera-to-world, one per frame (:mod:`geoloc.io.tum`).
+  ``timestamp tx ty tz qx qy qz qw``, camera-to-world, one per frame (:mod:`geoloc.io.tum`);
+  with uncertainty also ``uncertainty/SEQUENCE.txt``, lines ``timestamp scale_t_m scale_r_deg``
+  (each frame's predicted translation scale in metres and rotation scale in degrees).
 - ``plots/``: ``trajectory_SEQUENCE.png``, ``errors_SEQUENCE.png`` and ``cdf.png``;
   ``attention/`` maps of sample frames with ``attention=True``.
 - ``report.md``. The figures and the report are drawn by :mod:`geoloc.reporting`, from the
@@ -51,6 +57,7 @@ import torch
 from geoloc.data import Scene
 from geoloc.data.importing import translation_unit
 from geoloc.engine.attention import attention_maps
+from geoloc.engine.calibration import frame_scales, l1_residuals, uncertainty_summary
 from geoloc.engine.checkpoint import load_checkpoint, load_state
 from geoloc.engine.config import Config, saved_config
 from geoloc.engine.inputs import eval_dataset, open_run_scene, split_train_val, stats_from_state
@@ -62,17 +69,31 @@ from geoloc.engine.predict import (
     predict_clips,
     refine_with_pgo,
     resolve_pgo,
+    resolve_weights,
 )
 from geoloc.engine.predict import pgo_weights as _pgo_weights
 from geoloc.engine.rundir import check_run_identity
-from geoloc.io import ensure_writable_folder, output_path, write_json, write_tum
+from geoloc.io import (
+    StampUnit,
+    ensure_writable_folder,
+    format_stamp,
+    output_path,
+    write_json,
+    write_text,
+    write_tum,
+)
 from geoloc.reporting import SequenceErrors, plot_attention, write_evaluation_report
 
 __all__ = ["Evaluation", "evaluate", "find_checkpoint"]
 
 
+Scales = dict[str, tuple[torch.Tensor, torch.Tensor]]
+
+
 def _sequence_errors(
-    preds: dict[str, SequencePrediction], errors: dict[str, tuple[torch.Tensor, torch.Tensor]]
+    preds: dict[str, SequencePrediction],
+    errors: dict[str, tuple[torch.Tensor, torch.Tensor]],
+    scales: Scales | None = None,
 ) -> dict[str, SequenceErrors]:
     return {
         name: SequenceErrors(
@@ -81,9 +102,47 @@ def _sequence_errors(
             truth=p.ground_truth.tensor()[:, :3].numpy(),
             translation_m=errors[name][0].numpy(),
             rotation_deg=errors[name][1].numpy(),
+            translation_scale_m=None if scales is None else scales[name][0].numpy(),
+            rotation_scale_deg=None if scales is None else scales[name][1].numpy(),
         )
         for name, p in preds.items()
     }
+
+
+def _frame_scales(preds: dict[str, SequencePrediction], scene: Scene) -> Scales | None:
+    """Each sequence's ``(b_t metres, b_r degrees)`` per frame, or None without uncertainty."""
+    stats = scene.translation_stats
+    out = {}
+    for name, p in preds.items():
+        if p.log_scale is None:
+            return None
+        out[name] = frame_scales(p.log_scale, None if stats is None else stats[1])
+    return out
+
+
+def _calibration(
+    preds: dict[str, SequencePrediction],
+    errors: dict[str, tuple[torch.Tensor, torch.Tensor]],
+    scales: Scales,
+) -> dict[str, Any]:
+    names = list(preds)
+    residuals = [l1_residuals(preds[n].poses, preds[n].ground_truth) for n in names]
+
+    def cat(rows: list[tuple[torch.Tensor, torch.Tensor]]) -> tuple[torch.Tensor, torch.Tensor]:
+        return torch.cat([r[0] for r in rows]), torch.cat([r[1] for r in rows])
+
+    return uncertainty_summary(
+        cat([scales[n] for n in names]), cat(residuals), cat([errors[n] for n in names])
+    )
+
+
+def _scales_text(stamps: torch.Tensor, unit: StampUnit, scale: tuple[torch.Tensor, ...]) -> str:
+    lines = ["# timestamp scale_t_m scale_r_deg (predicted per-frame scales, before PGO)"]
+    lines += [
+        f"{format_stamp(int(k), unit)} {float(t):.6g} {float(r):.6g}"
+        for k, t, r in zip(stamps.tolist(), scale[0].tolist(), scale[1].tolist(), strict=True)
+    ]
+    return "\n".join(lines) + "\n"
 
 
 @dataclass(frozen=True)
@@ -92,16 +151,19 @@ class Evaluation:
 
     ``metrics`` is the content of ``metrics.json``; ``predictions`` the headline poses of each
     test sequence (denormalized, after PGO when it ran) with their ground truth and stamps;
-    ``errors`` their per-frame ``(translation_m, rotation_deg)`` float64 tensors.
+    ``errors`` their per-frame ``(translation_m, rotation_deg)`` float64 tensors; ``scales``
+    the predicted per-frame ``(translation_m, rotation_deg)`` scales (before PGO) of a model
+    with uncertainty, else ``None``.
     """
 
     metrics: dict[str, Any]
     predictions: dict[str, SequencePrediction]
     errors: dict[str, tuple[torch.Tensor, torch.Tensor]]
+    scales: Scales | None = None
 
     def sequence_errors(self) -> dict[str, SequenceErrors]:
         """Per sequence, positions and errors as numpy arrays (what the reports draw)."""
-        return _sequence_errors(self.predictions, self.errors)
+        return _sequence_errors(self.predictions, self.errors, self.scales)
 
 
 def find_checkpoint(run: str | os.PathLike | None, checkpoint: str | os.PathLike | None) -> Path:
@@ -121,9 +183,9 @@ def find_checkpoint(run: str | os.PathLike | None, checkpoint: str | os.PathLike
 
 
 def _summaries(
-    scene: Any, dataset: Any, clip_poses: pp.LieTensor
+    scene: Any, dataset: Any, clip_poses: pp.LieTensor, log_scale: torch.Tensor | None = None
 ) -> tuple[dict[str, SequencePrediction], dict[str, tuple[torch.Tensor, torch.Tensor]]]:
-    preds = assemble(dataset, clip_poses)
+    preds = assemble(dataset, clip_poses, log_scale)
     out = {}
     for name, p in preds.items():
         p.poses = scene.denormalize(p.poses)
@@ -279,12 +341,13 @@ def evaluate(
     ds = eval_dataset(test, cfg, stats_from_state(ckpt.get("stats")), the_scene)
     clips = predict_clips(model, ds, batch_size=cfg.eval.batch_size, device=dev)
 
-    raw_preds, raw_errors = _summaries(the_scene, ds, clips.global_poses)
+    raw_preds, raw_errors = _summaries(the_scene, ds, clips.global_poses, clips.global_log_scale)
+    scales = _frame_scales(raw_preds, the_scene)
     metrics: dict[str, Any]
     pgo_info: dict[str, Any] = {"enabled": bool(use_pgo)}
     preds, errors = raw_preds, raw_errors
     if use_pgo:
-        prior_w, edge_w = _pgo_weights(cfg, ckpt["loss"])
+        prior_w, edge_w = resolve_weights(clips, *_pgo_weights(cfg, ckpt["loss"]))
         alphas = list(pgo_alpha) if pgo_alpha else [cfg.pgo.alpha]
         sweep = []
         for i, alpha in enumerate(alphas):
@@ -323,6 +386,8 @@ def evaluate(
     else:
         metrics = summarize(errors)
     metrics["pgo"] = pgo_info
+    if scales is not None:
+        metrics["uncertainty"] = _calibration(raw_preds, raw_errors, scales)
     metrics["translation_unit"] = translation_unit(Path(root), scene)  # "model units" if unscaled
     metrics["run"] = {
         "dataset": dataset,
@@ -353,14 +418,19 @@ def evaluate(
             seq.ground_truth,
             stamp_unit=seq.stamp_unit,
         )
-    evaluation = Evaluation(metrics, preds, errors)
+        if scales is not None:
+            write_text(
+                output_path(out, "uncertainty", f"{name}.txt"),
+                _scales_text(seq.stamps, seq.stamp_unit, scales[name]),
+            )
+    evaluation = Evaluation(metrics, preds, errors, scales)
     figures = _save_attention(model, ds, cfg, out, dev) if attention else []
     write_json(out / "metrics.json", metrics)
     write_evaluation_report(
         out,
         metrics,
         evaluation.sequence_errors(),
-        without_pgo=_sequence_errors(raw_preds, raw_errors) if use_pgo else None,
+        without_pgo=_sequence_errors(raw_preds, raw_errors, scales) if use_pgo else None,
         figures=figures,
         plots=plots,
     )

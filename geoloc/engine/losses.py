@@ -14,6 +14,12 @@ the frames (or frame pairs) of a clip, as the paper's equations do, and averages
 - :class:`MapNetLoss`: the absolute term plus ``D`` between true SE(3) relative poses of
   consecutive ground-truth and predicted frames (Brahmbhatt et al. 2018), each averaged.
 
+With ``uncertainty=True`` (the model predicts log-scales ``[s_t, s_r]`` per pose) the terms on
+the network's own outputs take their weights from those scales instead of one learnt pair,
+:func:`geoloc.geometry.heteroscedastic_distance` per sample: ``L_g`` and ``L_vo`` for ``lsg``,
+``L_abs`` for PoseNet and MapNet. ``L_joint`` and MapNet's ``L_rel`` compare poses derived from
+two predictions, with no scale of their own, and keep their learnt ``beta``/``gamma``.
+
 Which function to use: :func:`build_loss` from a model name, the variant's ``joint_loss``
 switch and a :class:`LossConfig`; every loss returns a :class:`LossTerms` (``total`` plus
 named parts).
@@ -31,6 +37,7 @@ from geoloc.geometry import (
     PoseDistance,
     compose,
     consecutive_relative_poses,
+    heteroscedastic_distance,
     pose_to_logq,
 )
 from geoloc.models.output import PoseOutput
@@ -68,6 +75,36 @@ def _distance(beta: float, gamma: float, learnable: bool) -> PoseDistance:
     return PoseDistance(beta=beta, gamma=gamma, learnable=learnable, reduction="none")
 
 
+class PerSampleDistance(nn.Module):
+    """``D`` weighted by the log-scales the network predicts for each pose (no parameters)."""
+
+    def forward(
+        self, v_hat: torch.Tensor, v: torch.Tensor, log_scale: torch.Tensor | None
+    ) -> torch.Tensor:
+        if log_scale is None:
+            raise ValueError(
+                "the loss was built with uncertainty=True but the model predicts no log-scales "
+                "(build it with uncertainty=True too)"
+            )
+        return heteroscedastic_distance(v_hat, v, log_scale)
+
+
+def _term(
+    beta: float, gamma: float, learnable: bool, uncertainty: bool
+) -> PoseDistance | PerSampleDistance:
+    return PerSampleDistance() if uncertainty else _distance(beta, gamma, learnable)
+
+
+def _logq_term(
+    distance: nn.Module, v_hat: torch.Tensor, v: torch.Tensor, log_scale: torch.Tensor | None
+) -> torch.Tensor:
+    """``D`` per sample of a term on the network's own outputs (learnt pair or per-sample)."""
+    if isinstance(distance, PerSampleDistance):
+        return distance(v_hat, v, log_scale)
+    assert isinstance(distance, PoseDistance)
+    return distance.logq_distance(v_hat, v)
+
+
 class SeqRelocLoss(nn.Module):
     """The paper's total loss (eq. 8); ``joint=False`` for the basic and content variants."""
 
@@ -79,10 +116,11 @@ class SeqRelocLoss(nn.Module):
         joint: bool = True,
         joint_beta: float | None = None,
         joint_gamma: float | None = None,
+        uncertainty: bool = False,
     ) -> None:
         super().__init__()
-        self.global_distance = _distance(beta, gamma, learnable)  # L_g, eq. (5)
-        self.vo_distance = _distance(beta, gamma, learnable)  # L_vo, eq. (6)
+        self.global_distance = _term(beta, gamma, learnable, uncertainty)  # L_g, eq. (5)
+        self.vo_distance = _term(beta, gamma, learnable, uncertainty)  # L_vo, eq. (6)
         self.joint_distance = (  # L_joint, eq. (3)
             _distance(
                 beta if joint_beta is None else joint_beta,
@@ -98,14 +136,20 @@ class SeqRelocLoss(nn.Module):
         if out.relative_poses is None:
             raise ValueError("SeqRelocLoss needs relative poses (a VO head); this model has none")
         l_g = _clip_sum(
-            self.global_distance.logq_distance(
-                _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
+            _logq_term(
+                self.global_distance,
+                _pred_logq(out.global_poses, out.global_logq),
+                pose_to_logq(target),
+                out.global_log_scale,
             )
         )
         target_rel = consecutive_relative_poses(target)
         l_vo = _clip_sum(
-            self.vo_distance.logq_distance(
-                _pred_logq(out.relative_poses, out.relative_logq), pose_to_logq(target_rel)
+            _logq_term(
+                self.vo_distance,
+                _pred_logq(out.relative_poses, out.relative_logq),
+                pose_to_logq(target_rel),
+                out.relative_log_scale,
             )
         )
         parts = {"L_g": l_g, "L_vo": l_vo}
@@ -120,13 +164,22 @@ class SeqRelocLoss(nn.Module):
 class PoseNetLoss(nn.Module):
     """``D(P_hat, P)`` averaged over every frame (PoseNet with learnt weights)."""
 
-    def __init__(self, beta: float = 0.0, gamma: float = -3.0, learnable: bool = True) -> None:
+    def __init__(
+        self,
+        beta: float = 0.0,
+        gamma: float = -3.0,
+        learnable: bool = True,
+        uncertainty: bool = False,
+    ) -> None:
         super().__init__()
-        self.global_distance = _distance(beta, gamma, learnable)
+        self.global_distance = _term(beta, gamma, learnable, uncertainty)
 
     def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
-        d = self.global_distance.logq_distance(
-            _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
+        d = _logq_term(
+            self.global_distance,
+            _pred_logq(out.global_poses, out.global_logq),
+            pose_to_logq(target),
+            out.global_log_scale,
         )
         l_abs = d.mean()
         return LossTerms(total=l_abs, parts={"L_abs": l_abs})
@@ -135,14 +188,23 @@ class PoseNetLoss(nn.Module):
 class MapNetLoss(nn.Module):
     """MapNet: absolute ``D`` plus ``D`` of consecutive relative poses, each averaged."""
 
-    def __init__(self, beta: float = 0.0, gamma: float = -3.0, learnable: bool = True) -> None:
+    def __init__(
+        self,
+        beta: float = 0.0,
+        gamma: float = -3.0,
+        learnable: bool = True,
+        uncertainty: bool = False,
+    ) -> None:
         super().__init__()
-        self.global_distance = _distance(beta, gamma, learnable)
+        self.global_distance = _term(beta, gamma, learnable, uncertainty)
         self.relative_distance = _distance(beta, gamma, learnable)
 
     def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
-        l_abs = self.global_distance.logq_distance(
-            _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
+        l_abs = _logq_term(
+            self.global_distance,
+            _pred_logq(out.global_poses, out.global_logq),
+            pose_to_logq(target),
+            out.global_log_scale,
         ).mean()
         l_rel = self.relative_distance(
             consecutive_relative_poses(out.global_poses), consecutive_relative_poses(target)
@@ -165,12 +227,14 @@ def build_loss(
     learnable: bool = True,
     joint_beta: float | None = None,
     joint_gamma: float | None = None,
+    uncertainty: bool = False,
 ) -> nn.Module:
     """The loss for ``model`` (``"lsg"``, ``"posenet"`` or ``"mapnet"``).
 
     ``joint`` (the variant's ``joint_loss`` switch; ``lsg`` only) adds ``L_joint``. ``beta``
     and ``gamma`` initialise every ``D`` of the loss, except ``L_joint``'s when
-    ``joint_beta`` / ``joint_gamma`` are given.
+    ``joint_beta`` / ``joint_gamma`` are given. ``uncertainty``: the terms on the network's
+    outputs are weighted per sample by its predicted log-scales (see the module doc).
     """
     if model == "lsg":
         return SeqRelocLoss(
@@ -180,12 +244,13 @@ def build_loss(
             joint=joint,
             joint_beta=joint_beta,
             joint_gamma=joint_gamma,
+            uncertainty=uncertainty,
         )
     if model not in _BASELINE_LOSSES:
         raise ValueError(f"model: expected one of {['lsg', *_BASELINE_LOSSES]}, got {model!r}")
     if joint:
         raise ValueError(f"joint=True: L_joint needs relative poses; {model} predicts none")
-    return _BASELINE_LOSSES[model](beta, gamma, learnable)
+    return _BASELINE_LOSSES[model](beta, gamma, learnable, uncertainty)
 
 
 def loss_weights(loss: nn.Module) -> dict[str, dict[str, float]]:

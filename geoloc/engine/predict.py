@@ -9,10 +9,17 @@ global poses with its own VO edges fixed (:class:`geoloc.geometry.PoseGraph`, mo
 
 Weights of eq. (4) (:func:`pgo_weights`): ``pgo.prior_weights`` and ``pgo.edge_weights`` when the
 config gives them, else the learnt ones: ``(e^-beta, e^-gamma)`` of ``L_g`` for the priors and of
-``L_joint`` (or ``L_vo`` without it) for the edges.
+``L_joint`` (or ``L_vo`` without it) for the edges. A model trained with ``model.uncertainty``
+has no learnt pair for ``L_g`` (nor for ``L_vo``): :func:`pgo_weights` gives ``None`` for such a
+term and :func:`refine_with_pgo` uses ``(e^-mean s_t, e^-mean s_r)`` over the predicted
+log-scales of the poses it refines (:func:`scale_weights`), one pair for all of them.
+
+Uncertainty: with ``model.uncertainty`` the clips carry each pose's log-scales
+``[s_t, s_r]`` (``ClipPredictions.global_log_scale``, ``relative_log_scale``) and every
+:class:`SequencePrediction` its frames' (``log_scale``), picked as the poses are.
 
 Which function to use: :func:`predict_clips` (raw per-clip outputs); :func:`resolve_pgo` (on or
-off), :func:`pgo_weights` and :func:`refine_with_pgo`; :func:`assemble` (per-sequence poses;
+off), :func:`pgo_weights`, :func:`resolve_weights` and :func:`refine_with_pgo`; :func:`assemble` (per-sequence poses;
 :func:`frame_poses` for one assignment); :func:`predict_sequences` does it all without PGO.
 """
 
@@ -42,26 +49,35 @@ __all__ = [
     "predict_sequences",
     "refine_with_pgo",
     "resolve_pgo",
+    "resolve_weights",
+    "scale_weights",
 ]
+
+Weights = tuple[float, float]
 
 
 @dataclass
 class ClipPredictions:
-    """Per-clip network outputs: ``global_poses`` SE3 ``(K, N)``, ``relative_poses`` ``(K, N-1)``."""
+    """Per-clip network outputs: ``global_poses`` SE3 ``(K, N)``, ``relative_poses`` ``(K, N-1)``;
+    the log-scales ``(K, N, 2)``, ``(K, N-1, 2)`` of a model with uncertainty, else ``None``."""
 
     global_poses: pp.LieTensor
     relative_poses: pp.LieTensor | None
+    global_log_scale: torch.Tensor | None = None
+    relative_log_scale: torch.Tensor | None = None
 
 
 @dataclass
 class SequencePrediction:
-    """One pose per frame of a sequence, with the ground truth and stamps of those frames."""
+    """One pose per frame of a sequence, with the ground truth and stamps of those frames, and
+    the log-scales ``(M, 2)`` of those poses when the model predicts them."""
 
     name: str
     poses: pp.LieTensor
     ground_truth: pp.LieTensor
     stamps: torch.Tensor
     stamp_unit: StampUnit
+    log_scale: torch.Tensor | None = None
 
 
 @torch.no_grad()
@@ -74,24 +90,38 @@ def predict_clips(
     """
     was_training = model.training
     model.eval()
-    glob, rel = [], []
+    glob, rel, glob_s, rel_s = [], [], [], []
     try:
         for sample in DataLoader(dataset, batch_size=batch_size, shuffle=False):
             out = model(sample["images"].to(device))
             glob.append(out.global_poses.tensor().double().cpu())
             if out.relative_poses is not None:
                 rel.append(out.relative_poses.tensor().double().cpu())
+            if out.global_log_scale is not None:
+                glob_s.append(out.global_log_scale.double().cpu())
+            if out.relative_log_scale is not None:
+                rel_s.append(out.relative_log_scale.double().cpu())
     finally:
         model.train(was_training)
     return ClipPredictions(
         global_poses=pp.SE3(torch.cat(glob)),
         relative_poses=pp.SE3(torch.cat(rel)) if rel else None,
+        global_log_scale=torch.cat(glob_s) if glob_s else None,
+        relative_log_scale=torch.cat(rel_s) if rel_s else None,
     )
 
 
-def _learnt_weights(loss_state: dict[str, torch.Tensor], name: str) -> tuple[float, float]:
+def _learnt_weights(loss_state: dict[str, torch.Tensor], name: str) -> Weights | None:
+    if f"{name}.beta" not in loss_state and f"{name}.gamma" not in loss_state:
+        return None  # a per-sample term (model.uncertainty): weights from the predicted scales
     beta, gamma = loss_state[f"{name}.beta"], loss_state[f"{name}.gamma"]
     return (math.exp(-float(beta)), math.exp(-float(gamma)))
+
+
+def scale_weights(log_scale: torch.Tensor) -> Weights:
+    """``(e^-mean s_t, e^-mean s_r)`` over log-scales ``(..., 2)``: one pair of eq. (4) weights."""
+    mean = log_scale.reshape(-1, 2).double().mean(0)
+    return (math.exp(-float(mean[0])), math.exp(-float(mean[1])))
 
 
 def resolve_pgo(cfg: Config, pgo: bool | None) -> bool:
@@ -109,9 +139,9 @@ def resolve_pgo(cfg: Config, pgo: bool | None) -> bool:
 
 def pgo_weights(
     cfg: Config, loss_state: dict[str, Any]
-) -> tuple[tuple[float, float], tuple[float, float]]:
+) -> tuple[Weights | None, Weights | None]:
     """``(prior_weights, edge_weights)`` of eq. (4) for a run (see the module doc);
-    ``loss_state`` is a checkpoint's ``"loss"`` entry."""
+    ``loss_state`` is a checkpoint's ``"loss"`` entry. ``None``: from the predicted scales."""
     edge_term = "joint_distance" if "joint_distance.beta" in loss_state else "vo_distance"
     p, e = cfg.pgo.prior_weights, cfg.pgo.edge_weights
     prior = (float(p[0]), float(p[1])) if p else _learnt_weights(loss_state, "global_distance")
@@ -123,8 +153,8 @@ def refine_with_pgo(
     clips: ClipPredictions,
     *,
     alpha: float,
-    prior_weights: tuple[float, float],
-    edge_weights: tuple[float, float],
+    prior_weights: Weights | None,
+    edge_weights: Weights | None,
     model: str = "paper",
     max_iterations: int = 50,
     tol: float | None = None,
@@ -132,23 +162,47 @@ def refine_with_pgo(
     """Eq. (4) over every clip at once (a batch of graphs): SE3 ``(K, N)`` and the LM result.
 
     Windows that stop at ``max_iterations`` are counted in the result (and the report)
-    rather than warned about one by one.
+    rather than warned about one by one. Weights given as ``None`` come from the clips'
+    predicted log-scales (:func:`resolve_weights`).
     """
     if clips.relative_poses is None:
         raise ValueError(
             "test-time PGO needs relative poses from a VO head; this model predicts none "
             "(use --no-pgo)"
         )
+    prior, edge = resolve_weights(clips, prior_weights, edge_weights)
     graph = PoseGraph(
         clips.global_poses,
         clips.relative_poses,
         alpha=alpha,
         model=model,
-        prior_weights=prior_weights,
-        edge_weights=edge_weights,
+        prior_weights=prior,
+        edge_weights=edge,
     )
     poses, result = graph.optimize(max_iterations=max_iterations, tol=tol, warn=False)
     return pp.SE3(poses.tensor().detach()), result
+
+
+def resolve_weights(
+    clips: ClipPredictions, prior_weights: Weights | None, edge_weights: Weights | None
+) -> tuple[Weights, Weights]:
+    """The eq. (4) weights used for ``clips``: those given, else :func:`scale_weights` of the
+    clips' global (priors) or relative (edges) log-scales."""
+
+    def pick(given: Weights | None, scales: torch.Tensor | None, what: str) -> Weights:
+        if given is not None:
+            return given
+        if scales is None:
+            raise ValueError(
+                f"test-time PGO: no learnt {what} weights and no predicted log-scales to take "
+                "them from; set pgo.prior_weights / pgo.edge_weights"
+            )
+        return scale_weights(scales)
+
+    return (
+        pick(prior_weights, clips.global_log_scale, "prior"),
+        pick(edge_weights, clips.relative_log_scale, "edge"),
+    )
 
 
 def frame_poses(clip_poses: pp.LieTensor, rows: torch.Tensor) -> pp.LieTensor:
@@ -156,8 +210,11 @@ def frame_poses(clip_poses: pp.LieTensor, rows: torch.Tensor) -> pp.LieTensor:
     return pp.SE3(clip_poses.tensor()[rows[:, 0], rows[:, 1]])
 
 
-def assemble(dataset: ClipDataset, clip_poses: pp.LieTensor) -> dict[str, SequencePrediction]:
-    """Pick each frame's pose from ``clip_poses`` ``(K, N)`` by ``dataset.eval_assignment()``."""
+def assemble(
+    dataset: ClipDataset, clip_poses: pp.LieTensor, log_scale: torch.Tensor | None = None
+) -> dict[str, SequencePrediction]:
+    """Pick each frame's pose from ``clip_poses`` ``(K, N)`` by ``dataset.eval_assignment()``,
+    and its log-scales from ``log_scale`` ``(K, N, 2)`` when given."""
     out: dict[str, SequencePrediction] = {}
     assignment = dataset.eval_assignment()
     for seq in dataset.sequences:
@@ -172,6 +229,7 @@ def assemble(dataset: ClipDataset, clip_poses: pp.LieTensor) -> dict[str, Sequen
             ground_truth=pp.SE3(seq.poses.tensor().double()),
             stamps=seq.stamps,
             stamp_unit=seq.stamp_unit,
+            log_scale=None if log_scale is None else log_scale[rows[:, 0], rows[:, 1]],
         )
     return out
 
@@ -181,4 +239,4 @@ def predict_sequences(
 ) -> dict[str, SequencePrediction]:
     """Every frame's network prediction, without PGO."""
     clips = predict_clips(model, dataset, batch_size=batch_size, device=device)
-    return assemble(dataset, clips.global_poses)
+    return assemble(dataset, clips.global_poses, clips.global_log_scale)

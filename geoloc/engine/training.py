@@ -83,7 +83,7 @@ from geoloc.engine.inputs import (
 )
 from geoloc.engine.losses import build_loss
 from geoloc.engine.metrics import frame_errors, summarize
-from geoloc.engine.network import model_from_config
+from geoloc.engine.network import init_log_scales, model_from_config
 from geoloc.engine.predict import predict_sequences
 from geoloc.engine.rundir import RunDirError, check_run_identity, git_revision, open_run_dir
 from geoloc.engine.schedule import learning_rate
@@ -207,7 +207,10 @@ def _build(cfg: Config, dist: Dist) -> tuple[nn.Module, nn.Module]:
         learnable=c.learnable,
         joint_beta=c.joint_beta,
         joint_gamma=c.joint_gamma,
+        uncertainty=m.uncertainty,
     )
+    if m.uncertainty:  # the per-frame scales start where the paper's learnt pair starts
+        init_log_scales(model, c.beta, c.gamma)
     if dist.enabled and dist.device.type == "cuda" and cfg.train.sync_bn:
         model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
     if dist.device.type == "cuda":  # the layout cuDNN's convolutions are fastest in

@@ -31,7 +31,7 @@ Which function to use:
 - chain a global pose with VO (``P_i T_{i,i+1}``): :func:`compose`; :func:`invert`
 - move points: :func:`transform_points`; rescale translations (normalization): :func:`affine_translation`
 - benchmark errors: :func:`pose_errors`, then :func:`error_summary`
-- the paper's loss term ``D``: :class:`PoseDistance`
+- the paper's loss term ``D``: :class:`PoseDistance`; per sample: :func:`heteroscedastic_distance`
 - test-time pose graph optimization (paper eq. (4)): :class:`PoseGraph`; SE(3) exp/log and
   Jacobians: :mod:`geoloc.geometry.lie`
 - raw quaternion algebra (rarely needed above this layer): :mod:`geoloc.geometry.quaternion`
@@ -55,7 +55,7 @@ from geoloc.geometry.conversions import (
     pose_to_matrix,
     pose_to_translation_quaternion,
 )
-from geoloc.geometry.distance import PoseDistance
+from geoloc.geometry.distance import PoseDistance, heteroscedastic_distance
 from geoloc.geometry.errors import error_summary, pose_errors, rotation_angle_deg
 from geoloc.geometry.euler import euler_to_matrix, pose_from_xyz_rpy
 from geoloc.geometry.frames import (
@@ -84,6 +84,7 @@ __all__ = [
     "error_summary",
     "euler_to_matrix",
     "gravity_alignment",
+    "heteroscedastic_distance",
     "identity_pose",
     "interpolate_poses",
     "invert",

@@ -4,6 +4,12 @@
 ``w = log q`` from :func:`geoloc.geometry.pose_to_logq` (hemisphere ``w >= 0``). ``beta``
 and ``gamma`` are learnt (``learnable=True``): the ``+ beta`` and ``+ gamma`` terms keep the
 weights from growing without bound. Each loss of the model owns one ``PoseDistance``.
+
+Per sample (heteroscedastic, :func:`heteroscedastic_distance`): the same ``D`` with ``beta`` and
+``gamma`` replaced by log-scales ``s_t``, ``s_r`` predicted for each pose. ``r e^-s + s`` is the
+negative log-likelihood of ``r >= 0`` under an exponential distribution of mean ``e^s`` (the
+distribution of ``|x|`` for a Laplace ``x`` of scale ``e^s``), so ``e^{s_t}`` estimates
+``|t_hat - t|_1`` and ``e^{s_r}`` estimates ``|w_hat - w|_1`` of that sample.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from geoloc.geometry.logq import pose_to_logq
 
 Reduction = Literal["mean", "sum", "none"]
 
-__all__ = ["PoseDistance"]
+__all__ = ["PoseDistance", "heteroscedastic_distance"]
 
 
 class PoseDistance(nn.Module):
@@ -85,3 +91,23 @@ class PoseDistance(nn.Module):
 
     def extra_repr(self) -> str:
         return f"beta={float(self.beta):.4g}, gamma={float(self.gamma):.4g}, reduction={self.reduction!r}"
+
+
+def heteroscedastic_distance(
+    v_hat: torch.Tensor, v: torch.Tensor, log_scale: torch.Tensor
+) -> torch.Tensor:
+    """``|t_hat - t|_1 e^-s_t + s_t + |w_hat - w|_1 e^-s_r + s_r`` per sample, unreduced.
+
+    ``v_hat``, ``v``: ``(..., 6)`` vectors ``[t, log q]``; ``log_scale``: ``(..., 2)``
+    ``[s_t, s_r]`` of each ``v_hat``. With the same ``(beta, gamma)`` for every sample it is
+    :meth:`PoseDistance.logq_distance`.
+    """
+    check_last_dims(v_hat, (6,), "v_hat")
+    check_last_dims(v, (6,), "v")
+    check_last_dims(log_scale, (2,), "log_scale")
+    check_same_batch(v_hat, v, "v_hat", "v")
+    check_same_batch(v_hat[..., :2], log_scale, "v_hat", "log_scale")
+    dt = (v_hat[..., :3] - v[..., :3]).abs().sum(-1)
+    dw = (v_hat[..., 3:] - v[..., 3:]).abs().sum(-1)
+    s_t, s_r = log_scale[..., 0], log_scale[..., 1]
+    return dt * torch.exp(-s_t) + s_t + dw * torch.exp(-s_r) + s_r

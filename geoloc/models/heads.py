@@ -2,20 +2,47 @@
 
 Conventions: a head maps a pooled feature ``(..., C)`` to ``[t, log q]`` ``(..., 6)`` through
 ``FC hidden -> ReLU -> dropout -> (FC 3 translation, FC 3 log quaternion)``, the paper's
-"three FC layers (2048, 3 and 3)". A head computes in float32 even under bf16/fp16 autocast
+"three FC layers (2048, 3 and 3)". With ``uncertainty=True`` a third FC 2 gives the log-scales
+``[s_t, s_r]`` of that pose (``(..., 8) = [t, log q, s_t, s_r]``), bounded below by
+:data:`LOG_SCALE_MIN` through ``s = LOG_SCALE_MIN + softplus(a - LOG_SCALE_MIN)`` (docs/model.md,
+"Per-frame uncertainty"); :meth:`PoseHead.init_log_scales` starts every ``s`` at a given value. A head computes in float32 even under bf16/fp16 autocast
 (its input is cast up), so poses never pass through half precision. The estimator's convolutions are two 3x3 conv-BN-ReLU
 layers at stride 1; global average pooling is done by :func:`global_pool`.
 
 Which to use: :class:`PoseHead` (VO, global and PoseNet heads), :class:`EstimatorConvs`,
+:func:`split_log_scales` to separate ``[t, log q]`` from the log-scales,
 :func:`global_pool`; :func:`full_precision` to cast a half-precision tensor up.
 """
 
 from __future__ import annotations
 
+import math
+
 import torch
+import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["EstimatorConvs", "PoseHead", "full_precision", "global_pool"]
+__all__ = [
+    "LOG_SCALE_MIN",
+    "EstimatorConvs",
+    "PoseHead",
+    "full_precision",
+    "global_pool",
+    "split_log_scales",
+]
+
+#: The least log-scale a head predicts: ``e^-6`` (in the loss's units: normalized translation,
+#: log quaternion) bounds the weight ``e^-s`` of a frame the network fits exactly.
+LOG_SCALE_MIN = -6.0
+
+
+def split_log_scales(raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """A head's output ``(..., 6)`` or ``(..., 8)`` -> ``[t, log q]`` and ``[s_t, s_r]`` (or None)."""
+    if raw.shape[-1] == 8:
+        return raw[..., :6], raw[..., 6:]
+    if raw.shape[-1] != 6:
+        raise ValueError(f"pose head output: expected 6 or 8 values, got {raw.shape[-1]}")
+    return raw, None
 
 
 def full_precision(x: torch.Tensor) -> torch.Tensor:
@@ -29,9 +56,15 @@ def global_pool(x: torch.Tensor) -> torch.Tensor:
 
 
 class PoseHead(nn.Module):
-    """``FC hidden -> ReLU -> dropout -> [FC 3 (t), FC 3 (log q)]``."""
+    """``FC hidden -> ReLU -> dropout -> [FC 3 (t), FC 3 (log q)]`` (``+ FC 2 (s_t, s_r)``)."""
 
-    def __init__(self, in_features: int, hidden: int = 2048, dropout: float = 0.0) -> None:
+    def __init__(
+        self,
+        in_features: int,
+        hidden: int = 2048,
+        dropout: float = 0.0,
+        uncertainty: bool = False,
+    ) -> None:
         super().__init__()
         if not 0.0 <= dropout < 1.0:
             raise ValueError(f"dropout: expected a probability in [0, 1), got {dropout!r}")
@@ -40,11 +73,29 @@ class PoseHead(nn.Module):
         self.dropout = nn.Dropout(dropout)
         self.fc_translation = nn.Linear(hidden, 3)
         self.fc_rotation = nn.Linear(hidden, 3)
+        self.fc_log_scale = nn.Linear(hidden, 2) if uncertainty else None
+
+    def init_log_scales(self, s_t: float, s_r: float) -> None:
+        """Start every predicted ``[s_t, s_r]`` at these values (zero weights, matching bias)."""
+        if self.fc_log_scale is None:
+            raise ValueError("init_log_scales: this head predicts no log-scales")
+        values = []
+        for name, s in (("s_t", s_t), ("s_r", s_r)):
+            if s <= LOG_SCALE_MIN:
+                raise ValueError(f"{name}: initial log-scale must be > {LOG_SCALE_MIN}, got {s}")
+            values.append(LOG_SCALE_MIN + math.log(math.expm1(s - LOG_SCALE_MIN)))
+        with torch.no_grad():
+            self.fc_log_scale.weight.zero_()
+            self.fc_log_scale.bias.copy_(torch.tensor(values))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         with torch.autocast(x.device.type, enabled=False):
             z = self.dropout(self.relu(self.fc(full_precision(x))))
-            return torch.cat([self.fc_translation(z), self.fc_rotation(z)], dim=-1)
+            parts = [self.fc_translation(z), self.fc_rotation(z)]
+            if self.fc_log_scale is not None:
+                a = self.fc_log_scale(z)
+                parts.append(LOG_SCALE_MIN + F.softplus(a - LOG_SCALE_MIN))
+            return torch.cat(parts, dim=-1)
 
 
 class EstimatorConvs(nn.Sequential):

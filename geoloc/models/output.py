@@ -2,7 +2,11 @@
 
 Conventions: poses are pypose SE3 ``(B, N)`` camera-to-world made from the raw ``[t, log q]``
 head outputs by :func:`geoloc.geometry.logq_to_pose`; relative poses are
-``T_{i,i+1} = P_i^-1 P_{i+1}`` (in camera ``i``'s frame), ``(B, N-1)``.
+``T_{i,i+1} = P_i^-1 P_{i+1}`` (in camera ``i``'s frame), ``(B, N-1)``. A model built with
+``uncertainty=True`` also returns the log-scales ``[s_t, s_r]`` of each pose
+(``global_log_scale`` ``(B, N, 2)``, ``relative_log_scale`` ``(B, N-1, 2)``), in the units of
+the loss: ``e^{s_t}`` is the expected ``|t_hat - t|_1`` of the (normalized) translation,
+``e^{s_r}`` the expected ``|w_hat - w|_1`` of the log quaternion.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ import pypose as pp
 import torch
 
 from geoloc.geometry import logq_to_pose
-from geoloc.models.heads import full_precision
+from geoloc.models.heads import full_precision, split_log_scales
 
 __all__ = ["AttentionWeights", "PoseOutput", "make_output"]
 
@@ -40,6 +44,8 @@ class PoseOutput:
     relative_poses: pp.LieTensor | None = None
     relative_logq: torch.Tensor | None = None
     attention: AttentionWeights | None = None
+    global_log_scale: torch.Tensor | None = None
+    relative_log_scale: torch.Tensor | None = None
 
 
 def make_output(
@@ -47,10 +53,12 @@ def make_output(
     relative_logq: torch.Tensor | None = None,
     attention: AttentionWeights | None = None,
 ) -> PoseOutput:
-    """Wrap raw ``(B, N, 6)`` / ``(B, N-1, 6)`` head outputs as poses (half precision -> float32)."""
-    global_logq = full_precision(global_logq)
+    """Wrap raw ``(B, N, 6)`` / ``(B, N-1, 6)`` head outputs as poses (half precision -> float32);
+    outputs of 8 values carry the log-scales in their last two."""
+    global_logq, global_scale = split_log_scales(full_precision(global_logq))
+    relative_scale = None
     if relative_logq is not None:
-        relative_logq = full_precision(relative_logq)
+        relative_logq, relative_scale = split_log_scales(full_precision(relative_logq))
     # Pose algebra never runs under autocast (its products would be cast to half precision).
     with torch.autocast(global_logq.device.type, enabled=False):
         return PoseOutput(
@@ -59,4 +67,6 @@ def make_output(
             relative_poses=None if relative_logq is None else logq_to_pose(relative_logq),
             relative_logq=relative_logq,
             attention=attention,
+            global_log_scale=global_scale,
+            relative_log_scale=relative_scale,
         )

@@ -3,7 +3,8 @@
 Conventions: the trunk (ResNet34 by default, see :mod:`geoloc.models.backbone`) -> global
 average pool -> ``FC 2048 -> ReLU -> dropout (0.5) -> FC 3 (t) + FC 3 (log q)``, applied to
 every frame of a clip ``(B, N, 3, H, W)`` independently (the trunk runs once over all
-``B * N`` frames). The learned loss weights of MapNet's PoseNet are the engine's
+``B * N`` frames). ``uncertainty=True`` adds the head's log-scales ``[s_t, s_r]`` per frame
+(:class:`geoloc.models.heads.PoseHead`). The learned loss weights of MapNet's PoseNet are the engine's
 ``PoseDistance``, not part of this network. MapNet is the same network; what makes it MapNet
 is training on clips with a relative-pose loss term, which the engine adds.
 
@@ -39,18 +40,29 @@ class PoseNet(nn.Module):
         weights: WeightsSpec = None,
         fc_hidden: int = 2048,
         dropout: float = 0.5,
+        uncertainty: bool = False,
     ) -> None:
         super().__init__()
         self.trunk = build_trunk(backbone, width, weights)
         self.head = msra_init_(
-            PoseHead(self.trunk.out_channels, scaled_channels(fc_hidden, width), dropout)
+            PoseHead(
+                self.trunk.out_channels, scaled_channels(fc_hidden, width), dropout, uncertainty
+            )
         )
+        self.uncertainty = uncertainty
+        if uncertainty:
+            self.init_log_scales(0.0, -3.0)
         self._config: dict[str, Any] = {
             "backbone": backbone,
             "width": width,
             "fc_hidden": fc_hidden,
             "dropout": dropout,
+            **({"uncertainty": True} if uncertainty else {}),
         }
+
+    def init_log_scales(self, s_t: float, s_r: float) -> None:
+        """Start the predicted log-scales at ``(s_t, s_r)`` (the loss's initial beta, gamma)."""
+        self.head.init_log_scales(s_t, s_r)
 
     def build_config(self) -> dict[str, Any]:
         """Keyword arguments of :func:`geoloc.models.build_model` that rebuild this network."""
@@ -67,7 +79,7 @@ class PoseNet(nn.Module):
         return make_output(self.forward_logq(clip))
 
     def forward_logq(self, clip: torch.Tensor) -> torch.Tensor:
-        """The raw head output ``(B, N, 6)``."""
+        """The raw head output ``(B, N, 6)`` (``(B, N, 8)`` with the log-scales)."""
         B, N = check_clip(clip, min_frames=1)
         features = self.trunk(clip.flatten(0, 1))
         return self.head(global_pool(features)).unflatten(0, (B, N))

@@ -17,7 +17,8 @@ Conventions (docs/model.md gives the reasons for each choice):
   ``"residual"`` ``X_t + X'_t``, ``"concat"`` ``[X_t, X'_t]`` (``2C`` channels).
   ``content_augmentation=False`` is the paper's "basic" ablation: the estimator sees ``X_t``.
 - Estimator: two 3x3 conv-BN-ReLU (``C`` channels) -> GAP -> head -> ``[t, log q]`` per frame.
-- Heads: ``FC (2048 * width) -> ReLU -> dropout -> FC 3 + FC 3``.
+- Heads: ``FC (2048 * width) -> ReLU -> dropout -> FC 3 + FC 3``; ``uncertainty=True`` adds an
+  FC 2 of log-scales ``[s_t, s_r]`` to both the global and the VO head (raw outputs of 8).
 - Initialization: trunk from ``weights`` (see :mod:`geoloc.models.backbone`), everything else
   MSRA (:func:`geoloc.models.init.msra_init_`).
 
@@ -72,6 +73,7 @@ class SeqRelocNet(nn.Module):
         vo_blocks: int | None = None,
         fc_hidden: int = 2048,
         dropout: float = 0.0,
+        uncertainty: bool = False,
     ) -> None:
         super().__init__()
         if fusion not in ("augmented", "residual", "concat"):
@@ -86,7 +88,7 @@ class SeqRelocNet(nn.Module):
         blocks = BACKBONES[backbone][-1] if vo_blocks is None else vo_blocks
         self.vo_fusion = resnet_stage(2 * c, c, blocks)
         self.convlstm = ConvLSTM(c, c, lstm_kernel)
-        self.vo_head = PoseHead(c, hidden, dropout)
+        self.vo_head = PoseHead(c, hidden, dropout, uncertainty)
         self.attention = (
             ContentAugmentation(temporal_norm, spatial_norm, temperature)
             if content_augmentation
@@ -94,9 +96,12 @@ class SeqRelocNet(nn.Module):
         )
         concat = content_augmentation and fusion == "concat"
         self.estimator = EstimatorConvs(2 * c if concat else c, c)
-        self.global_head = PoseHead(c, hidden, dropout)
+        self.global_head = PoseHead(c, hidden, dropout, uncertainty)
         for part in (self.vo_fusion, self.convlstm, self.vo_head, self.estimator, self.global_head):
             msra_init_(part)
+        self.uncertainty = uncertainty
+        if uncertainty:
+            self.init_log_scales(-3.0, 0.0)
         self.fusion = fusion
         self.memory = memory
         self._config: dict[str, Any] = {
@@ -112,7 +117,13 @@ class SeqRelocNet(nn.Module):
             "vo_blocks": blocks,
             "fc_hidden": fc_hidden,
             "dropout": dropout,
+            **({"uncertainty": True} if uncertainty else {}),
         }
+
+    def init_log_scales(self, s_t: float, s_r: float) -> None:
+        """Start the global and VO heads' log-scales at ``(s_t, s_r)`` (the loss's beta, gamma)."""
+        self.global_head.init_log_scales(s_t, s_r)
+        self.vo_head.init_log_scales(s_t, s_r)
 
     def build_config(self) -> dict[str, Any]:
         """Keyword arguments of :func:`geoloc.models.build_model` that rebuild this network."""
@@ -139,7 +150,8 @@ class SeqRelocNet(nn.Module):
     def forward_logq(
         self, clip: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, AttentionWeights | None]:
-        """The raw head outputs ``(B, N, 6)``, ``(B, N-1, 6)`` and the attention (or ``None``)."""
+        """The raw head outputs ``(B, N, 6)``, ``(B, N-1, 6)`` (8 values each with the
+        log-scales) and the attention (or ``None``)."""
         B, N = check_clip(clip, min_frames=2)
         x = self.encode(clip.flatten(0, 1)).unflatten(0, (B, N))  # (B, N, C, h, w)
         fused = self.fuse_pair(x[:, :-1].flatten(0, 1), x[:, 1:].flatten(0, 1))

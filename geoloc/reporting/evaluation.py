@@ -9,7 +9,9 @@ metrics dict that ``metrics.json`` holds (:func:`geoloc.engine.evaluate` or
 ``metrics["translation_unit"]`` names, "model units" for a scene without a metric scale),
 rotation in degrees. 7-Scenes and Cambridge usually quote medians,
 RobotCar means: the report shows both. ``plots/`` receives ``trajectory_SEQUENCE.png``,
-``errors_SEQUENCE.png`` and ``cdf.png`` (with and without PGO when PGO ran).
+``errors_SEQUENCE.png`` and ``cdf.png`` (with and without PGO when PGO ran); for a model with
+per-frame uncertainty (``metrics["uncertainty"]``) also ``sparsification.png`` and
+``scale_vs_error.png`` (:mod:`geoloc.reporting.uncertainty`), and the report a table of it.
 
 Which function to use: :func:`write_evaluation_report` (plots and ``report.md``);
 :func:`render_report` for the Markdown text alone. Per-sequence inputs are
@@ -27,6 +29,11 @@ import numpy as np
 
 from geoloc.io import output_path, write_text
 from geoloc.reporting.plots import plot_cdf, plot_errors_over_time, plot_trajectory
+from geoloc.reporting.uncertainty import (
+    plot_scale_vs_error,
+    plot_sparsification,
+    uncertainty_lines,
+)
 
 __all__ = ["SequenceErrors", "render_report", "write_evaluation_report"]
 
@@ -39,7 +46,8 @@ class SequenceErrors:
     ``predicted`` and ``truth`` camera positions ``(M, 3)`` in metres (camera-to-world
     translations), ``translation_m`` and ``rotation_deg`` the frame errors ``(M,)``. NaN marks
     a frame that has no prediction (``geoloc score``): it is left out of the drawings, and the
-    error CDF never reaches 1.
+    error CDF never reaches 1. ``translation_scale_m`` and ``rotation_scale_deg`` ``(M,)`` are the
+    network's predicted scales of the frames (:mod:`geoloc.engine.calibration`), when it has them.
     """
 
     stamps: np.ndarray
@@ -47,6 +55,8 @@ class SequenceErrors:
     truth: np.ndarray
     translation_m: np.ndarray
     rotation_deg: np.ndarray
+    translation_scale_m: np.ndarray | None = None
+    rotation_scale_deg: np.ndarray | None = None
 
 
 def _row(name: str, m: dict[str, Any], recall_keys: list[str], max_cm_deg: bool) -> str:
@@ -139,6 +149,8 @@ def render_report(metrics: dict[str, Any], plots: list[str]) -> str:
     lines += _table(rows, "", unit)
     lines += ["", "## Per sequence", ""]
     lines += _table(sorted(metrics["sequences"].items()), "sequence", unit)
+    if metrics.get("uncertainty"):
+        lines += ["", *uncertainty_lines(metrics["uncertainty"], unit)]
     if metrics.get("pgo_sweep"):
         lines += ["", "## PGO alpha sweep", ""]
         lines += _table([(f"alpha = {s['alpha']:g}", s) for s in metrics["pgo_sweep"]], "", unit)
@@ -153,6 +165,35 @@ def _all_frames(sequences: dict[str, SequenceErrors]) -> tuple[np.ndarray, np.nd
         np.concatenate([s.translation_m for s in sequences.values()]),
         np.concatenate([s.rotation_deg for s in sequences.values()]),
     )
+
+
+def _uncertainty_plots(
+    out: Path, metrics: dict[str, Any], raw: dict[str, SequenceErrors], unit: str
+) -> list[str]:
+    summary = metrics.get("uncertainty")
+    if not summary:
+        return []
+    name = metrics["run"]["model"]
+    plot_sparsification(
+        out / "plots" / "sparsification.png", summary, f"{name}: sparsification", unit=unit
+    )
+    files = ["plots/sparsification.png"]
+    parts = list(raw.values())
+    if parts and all(
+        s.translation_scale_m is not None and s.rotation_scale_deg is not None for s in parts
+    ):
+        plot_scale_vs_error(
+            out / "plots" / "scale_vs_error.png",
+            (
+                np.concatenate([s.translation_scale_m for s in parts]),  # type: ignore[misc]
+                np.concatenate([s.rotation_scale_deg for s in parts]),  # type: ignore[misc]
+            ),
+            _all_frames(raw),
+            f"{name}: predicted scale and error per frame",
+            unit=unit,
+        )
+        files.append("plots/scale_vs_error.png")
+    return files
 
 
 def write_evaluation_report(
@@ -204,5 +245,6 @@ def write_evaluation_report(
             unit=unit,
         )
         files.append("plots/cdf.png")
+        files += _uncertainty_plots(out, metrics, without_pgo or sequences, unit)
     files += figures or []
     return write_text(out / "report.md", render_report(metrics, files))
