@@ -11,7 +11,13 @@ that are look-alike walks, and the frames that look into one of the two identica
 ``mean_error_ratios`` holds the same ratios of *mean* translation errors over all test
 frames (the paper's ablation table reports means).
 
-    .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
+``--uncertainty`` trains PoseNet and SeqRelocNet full without and with ``model.uncertainty``
+instead (``geoloc.demo.UNCERTAINTY_METHODS``) and adds ``uncertainty``: per method with
+per-frame scales and per seed, their calibration over all test frames (coverage within 1 and 2
+scales, Spearman, AUSE and the random ordering's) and the sparsification on the look-alike
+frames.
+
+    .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N] [--uncertainty]
     .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
 
 Each seed's numbers are those its demo wrote (``results.json``, ``subsets.json``).
@@ -27,11 +33,43 @@ import tempfile
 import time
 from pathlib import Path
 
-from geoloc.demo import SUBSETS, DemoBudget, ablation_summary, run_demo
+from geoloc.demo import (
+    DEMO_METHODS,
+    SUBSETS,
+    UNCERTAINTY_METHODS,
+    DemoBudget,
+    ablation_summary,
+    run_demo,
+)
 
 
 def _log(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
+
+
+def _calibration(metrics: dict, lookalike: dict | None) -> dict:
+    """One method's calibration figures of one seed (translation and rotation)."""
+    out = {}
+    for kind in ("translation", "rotation"):
+        c = metrics["uncertainty"][kind]
+        row = {
+            "coverage_1": c["coverage"]["1"],
+            "coverage_2": c["coverage"]["2"],
+            "spearman": c["spearman"],
+            "ause": c["sparsification"]["ause"],
+            "ause_random": c["sparsification"]["ause_random"],
+        }
+        if lookalike and "uncertainty" in lookalike:
+            u = lookalike["uncertainty"][kind]
+            row["lookalike"] = {
+                "spearman": u["spearman"],
+                "ause": u["sparsification"]["ause"],
+                "ause_random": u["sparsification"]["ause_random"],
+                "curve": u["sparsification"]["curve"],
+                "oracle": u["sparsification"]["oracle"],
+            }
+        out[kind] = row
+    return out
 
 
 def main() -> int:
@@ -41,6 +79,11 @@ def main() -> int:
     parser.add_argument("--steps", type=int, help="optimizer steps per method")
     parser.add_argument(
         "--summarize", type=Path, metavar="DIR", help="summarize DIR/seedN of an earlier run"
+    )
+    parser.add_argument(
+        "--uncertainty",
+        action="store_true",
+        help="PoseNet and SeqRelocNet full without and with model.uncertainty",
     )
     args = parser.parse_args()
 
@@ -56,7 +99,10 @@ def main() -> int:
             seed_results = json.loads((seed_dir / "results.json").read_text())
         else:
             _log(f"[ablation] seed {seed}")
-            seed_results = run_demo(seed_dir, seed=seed, budget=budget, progress=False, log=_log)
+            methods = UNCERTAINTY_METHODS if args.uncertainty else DEMO_METHODS
+            seed_results = run_demo(
+                seed_dir, seed=seed, budget=budget, methods=methods, progress=False, log=_log
+            )
         results.append(seed_results)
         subsets.append(json.loads((seed_dir / "subsets.json").read_text()))
     summary = ablation_summary(results, subsets)
@@ -70,6 +116,14 @@ def main() -> int:
         **{
             subset: {name: r["mean"] for name, r in summary["subset_ratios"][subset].items()}
             for subset in SUBSETS
+        },
+        "uncertainty": {
+            method: [
+                _calibration(r[method], s[method]["lookalike_frames"])
+                for r, s in zip(results, subsets, strict=True)
+            ]
+            for method in sorted(results[0])
+            if "uncertainty" in results[0][method]
         },
         "wall_s": time.perf_counter() - started,
         "out": str(out),

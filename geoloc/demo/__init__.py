@@ -8,6 +8,7 @@ from geoloc.demo.analysis import SUBSETS, ablation_summary, subset_summaries
 from geoloc.demo.pipeline import (
     DEMO_METHODS,
     DEMO_SCENE,
+    UNCERTAINTY_METHODS,
     DemoBudget,
     DemoMethod,
     demo_config,
@@ -18,6 +19,7 @@ __all__ = [
     "DEMO_METHODS",
     "DEMO_SCENE",
     "SUBSETS",
+    "UNCERTAINTY_METHODS",
     "DemoBudget",
     "DemoMethod",
     "ablation_summary",

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from geoloc.engine.calibration import sparsification, spearman
 from geoloc.geometry import error_summary
 from geoloc.reporting import SequenceErrors
 
@@ -37,8 +38,12 @@ RATIOS = {
     "full_over_basic": ("lsg-full", "lsg-basic"),
     "content_over_basic": ("lsg-content", "lsg-basic"),
     "pgo_over_nopgo": ("lsg-full", "lsg-full-nopgo"),
+    "unc_over_posenet": ("posenet-unc", "posenet"),
+    "unc_over_full": ("lsg-full-unc-nopgo", "lsg-full-nopgo"),
+    "unc_pgo_over_nopgo": ("lsg-full-unc", "lsg-full-unc-nopgo"),
 }
-"""Ratio name -> (numerator, denominator) methods, compared by median translation error."""
+"""Ratio name -> (numerator, denominator) methods, compared by median translation error (the
+``unc_`` ones when the methods with ``model.uncertainty`` ran)."""
 
 SUBSETS = {
     "tours": "tour sequences",
@@ -78,20 +83,39 @@ def subset_summaries(
 
     ``sequences`` are the method's test sequences; ``lookalike`` and ``plans`` are
     :func:`geoloc.data.synth.read_lookalike_frames` and
-    :func:`geoloc.data.synth.read_sequence_plans` of the scene.
+    :func:`geoloc.data.synth.read_sequence_plans` of the scene. When the sequences carry
+    predicted scales (``model.uncertainty``), each summary has ``uncertainty``: per kind the
+    sparsification curve of the subset's frames and the Spearman correlation of scale and error
+    (:mod:`geoloc.engine.calibration`).
     """
     t: dict[str, list[np.ndarray]] = {name: [] for name in SUBSETS}
     r: dict[str, list[np.ndarray]] = {name: [] for name in SUBSETS}
+    st: dict[str, list[np.ndarray]] = {name: [] for name in SUBSETS}
+    sr: dict[str, list[np.ndarray]] = {name: [] for name in SUBSETS}
+    scaled = all(e.translation_scale_m is not None for e in sequences.values())
     for seq, e in sequences.items():
         for name, mask in _subset_masks(seq, e.stamps, lookalike, plans).items():
             t[name].append(e.translation_m[mask])
             r[name].append(e.rotation_deg[mask])
+            if scaled:
+                assert e.translation_scale_m is not None and e.rotation_scale_deg is not None
+                st[name].append(e.translation_scale_m[mask])
+                sr[name].append(e.rotation_scale_deg[mask])
     out: dict[str, dict[str, Any] | None] = {}
     for name in SUBSETS:
         t_all, r_all = np.concatenate(t[name]), np.concatenate(r[name])
-        out[name] = (
+        summary = (
             error_summary(torch.from_numpy(t_all), torch.from_numpy(r_all)) if t_all.size else None
         )
+        if summary is not None and scaled:
+            summary["uncertainty"] = {
+                kind: {"sparsification": sparsification(s, err), "spearman": spearman(s, err)}
+                for kind, s, err in (
+                    ("translation", np.concatenate(st[name]), t_all),
+                    ("rotation", np.concatenate(sr[name]), r_all),
+                )
+            }
+        out[name] = summary
     return out
 
 

@@ -42,7 +42,15 @@ from geoloc.engine.config import Config, config_from_dict
 from geoloc.io import write_json
 from geoloc.reporting import write_demo_report
 
-__all__ = ["DEMO_METHODS", "DEMO_SCENE", "DemoBudget", "DemoMethod", "demo_config", "run_demo"]
+__all__ = [
+    "DEMO_METHODS",
+    "DEMO_SCENE",
+    "UNCERTAINTY_METHODS",
+    "DemoBudget",
+    "DemoMethod",
+    "demo_config",
+    "run_demo",
+]
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,7 @@ class DemoMethod:
     pgo: bool = False
     trains: bool = True  # False: evaluates the checkpoint of the method named by ``weights_of``
     weights_of: str | None = None
+    uncertainty: bool = False  # model.uncertainty: per-frame scales, calibrated in eval
 
 
 DEMO_METHODS: tuple[DemoMethod, ...] = (
@@ -65,6 +74,24 @@ DEMO_METHODS: tuple[DemoMethod, ...] = (
     DemoMethod("lsg-full", "lsg", "full", pgo=True),
     DemoMethod("lsg-full-nopgo", "lsg", "full", trains=False, weights_of="lsg-full"),
 )
+
+UNCERTAINTY_METHODS: tuple[DemoMethod, ...] = (
+    DemoMethod("posenet", "posenet", "full"),
+    DemoMethod("lsg-full", "lsg", "full", pgo=True),
+    DemoMethod("lsg-full-nopgo", "lsg", "full", trains=False, weights_of="lsg-full"),
+    DemoMethod("posenet-unc", "posenet", "full", uncertainty=True),
+    DemoMethod("lsg-full-unc", "lsg", "full", pgo=True, uncertainty=True),
+    DemoMethod(
+        "lsg-full-unc-nopgo",
+        "lsg",
+        "full",
+        trains=False,
+        weights_of="lsg-full-unc",
+        uncertainty=True,
+    ),
+)
+"""PoseNet and SeqRelocNet full without and with ``model.uncertainty``, side by side
+(``benchmarks/ablation.py --uncertainty``; too long for ``geoloc demo``'s budget)."""
 
 
 DEMO_SCENE: dict[str, Any] = {
@@ -146,6 +173,7 @@ def demo_config(
                 "backbone": budget.backbone,
                 "width": budget.width,
                 "weights": "random",
+                "uncertainty": method.uncertainty,
                 "options": {
                     "fc_hidden": budget.fc_hidden,
                     **({"dropout": budget.baseline_dropout} if method.model != "lsg" else {}),

@@ -137,9 +137,7 @@ def resolve_pgo(cfg: Config, pgo: bool | None) -> bool:
     return bool(use)
 
 
-def pgo_weights(
-    cfg: Config, loss_state: dict[str, Any]
-) -> tuple[Weights | None, Weights | None]:
+def pgo_weights(cfg: Config, loss_state: dict[str, Any]) -> tuple[Weights | None, Weights | None]:
     """``(prior_weights, edge_weights)`` of eq. (4) for a run (see the module doc);
     ``loss_state`` is a checkpoint's ``"loss"`` entry. ``None``: from the predicted scales."""
     edge_term = "joint_distance" if "joint_distance.beta" in loss_state else "vo_distance"

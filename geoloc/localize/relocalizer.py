@@ -14,7 +14,10 @@ Conventions:
   rule; one of another aspect ratio than the training frames (whose size the checkpoint's
   image statistics record) is refused with both sizes named. A model trained without image
   normalization records no size and takes any.
-- Poses come back in metres in the scene's world frame: SE3 camera-to-world, float64.
+- Poses come back in metres in the scene's world frame: SE3 camera-to-world, float64. A model
+  trained with ``model.uncertainty`` also gives each frame's predicted scales in metres and
+  degrees (``FramePose.translation_scale_m``, ``rotation_scale_deg``;
+  :func:`geoloc.engine.calibration.frame_scales`).
 - Offline (:meth:`Relocalizer.localize`) is ``geoloc eval`` without the ground truth: the same
   clip tiling (:func:`geoloc.data.eval_windows`), network pass
   (:func:`geoloc.engine.predict.predict_clips`) and test-time PGO per clip
@@ -45,6 +48,7 @@ from torch.utils.data import Dataset
 from geoloc._version import __version__
 from geoloc.data import ImageStatistics, eval_windows
 from geoloc.data.images import read_image, short_side_size
+from geoloc.engine.calibration import frame_scales
 from geoloc.engine.checkpoint import CheckpointError, load_checkpoint, load_state
 from geoloc.engine.config import Config, ConfigError, config_from_dict
 from geoloc.engine.evaluation import find_checkpoint
@@ -290,6 +294,12 @@ class Relocalizer:
         mean, std = self.translation_stats
         return affine_translation(x, std, mean)
 
+    def scales(self, log_scale: torch.Tensor) -> list[tuple[float, float]]:
+        """Log-scales ``(M, 2)`` of network poses -> ``(metres, degrees)`` per pose."""
+        std = None if self.translation_stats is None else self.translation_stats[1]
+        b_t, b_r = frame_scales(log_scale.reshape(-1, 2), std)
+        return list(zip(b_t.tolist(), b_r.tolist(), strict=True))
+
     def refine(self, clips: ClipPredictions) -> tuple[pp.LieTensor, PoseGraphResult]:
         """Eq. (4) on each clip's global poses with its VO edges fixed, as ``geoloc eval``."""
         assert self.pgo_weights is not None
@@ -352,6 +362,10 @@ class Relocalizer:
             refined, result = self.refine(predicted)
             poses, status = self.to_world(frame_poses(refined, rows)), list(result.status)
         per_frame_ms = 1000 * (time.perf_counter() - started) / count
+        scales: list[tuple[float | None, float | None]] = [(None, None)] * count
+        if predicted.global_log_scale is not None:
+            picked = predicted.global_log_scale[rows[:, 0], rows[:, 1]]
+            scales = list(self.scales(picked))
         out = [
             FramePose(
                 index=i,
@@ -363,6 +377,8 @@ class Relocalizer:
                 window=self.steps,
                 clip=int(c),
                 pgo=status[int(c)],
+                translation_scale_m=scales[i][0],
+                rotation_scale_deg=scales[i][1],
             )
             for i, c in enumerate(rows[:, 0].tolist())
         ]

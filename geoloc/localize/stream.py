@@ -29,6 +29,10 @@ a sequence into ``k`` interleaved subsequences, and its *window* is the last
 
 PoseNet and MapNet predict each frame from itself: the pose is ``model(frame)``.
 
+A model trained with ``model.uncertainty`` gives each frame the scales of its network pose
+(before PGO) in metres and degrees; fixed-lag PGO then weighs the window as offline PGO does
+(:func:`geoloc.engine.predict.refine_with_pgo`, from the window's predicted log-scales).
+
 Cost and memory: each frame goes through the trunk once, each pair through the VO fusion and
 the input half of the ConvLSTM's gates once. ``"carried"`` adds one hidden-state convolution
 per frame, ``"window"`` ``N - 2``. The session keeps the last ``(N - 1) k`` frames' features
@@ -50,6 +54,7 @@ import torch
 from geoloc.engine.predict import ClipPredictions
 from geoloc.geometry import logq_to_pose
 from geoloc.localize.trajectory import FramePose, frame_label
+from geoloc.models.heads import split_log_scales
 
 if TYPE_CHECKING:
     from geoloc.localize.relocalizer import Frame, Relocalizer
@@ -70,11 +75,26 @@ class _Past:
     state: tuple[torch.Tensor, torch.Tensor] | None  # "carried": (h, c) after that pair
     raw: torch.Tensor  # global pose (7,) float64, network frame, before PGO
     relative: torch.Tensor | None  # the pair's relative pose (7,) float64
+    scale: torch.Tensor | None  # log-scales (2,) of raw (model.uncertainty), else None
+    relative_scale: torch.Tensor | None  # log-scales (2,) of relative
+
+
+def _split(logq: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """A head's ``(6,)`` or ``(8,)`` output -> SE3 storage float64 and the log-scales (or None)."""
+    v, s = split_log_scales(logq)
+    return _pose(v), None if s is None else s.double()
 
 
 def _pose(logq: torch.Tensor) -> torch.Tensor:
     """``[t, log q]`` -> SE3 storage, float64, as the offline path makes it (float32 first)."""
     return logq_to_pose(logq.float()).tensor().double()
+
+
+def _stacked(scales: list[torch.Tensor | None]) -> torch.Tensor | None:
+    """Log-scales of a window's poses ``(1, K, 2)``, or None when the model predicts none."""
+    if any(s is None for s in scales):
+        return None
+    return torch.stack([s for s in scales if s is not None])[None]
 
 
 class StreamSession:
@@ -138,12 +158,13 @@ class StreamSession:
         with torch.inference_mode(), self.reloc.autocast():
             image = self.reloc.to_input([x]).to(self.reloc.device)
             if self.reloc.has_vo:
-                raw, window, refined, status = self._sequence_step(image)
+                raw, window, refined, status, log_scale = self._sequence_step(image)
             else:
                 single = cast("PoseNet", self.reloc.model)  # or MapNet, the same network
-                raw = _pose(single.forward_logq(image[None])[0, 0])
+                raw, log_scale = _split(single.forward_logq(image[None])[0, 0])
                 window, refined, status = 1, raw, "off"
         self.localized += 1
+        scale = (None, None) if log_scale is None else self.reloc.scales(log_scale)[0]
         return FramePose(
             index=index,
             stamp=key,
@@ -154,10 +175,15 @@ class StreamSession:
             window=window,
             partial=self.reloc.has_vo and window < self.reloc.steps,
             pgo=status,
+            translation_scale_m=scale[0],
+            rotation_scale_deg=scale[1],
         )
 
-    def _sequence_step(self, image: torch.Tensor) -> tuple[torch.Tensor, int, torch.Tensor, str]:
-        """SeqRelocNet on the next frame: ``(raw pose, window frames, pose, PGO status)``."""
+    def _sequence_step(
+        self, image: torch.Tensor
+    ) -> tuple[torch.Tensor, int, torch.Tensor, str, torch.Tensor | None]:
+        """SeqRelocNet on the next frame: ``(raw pose, window frames, pose, PGO status,
+        log-scales of the raw pose or None)``."""
         net = cast("SeqRelocNet", self.reloc.model)
         lstm = net.convlstm
         n, k = self.reloc.steps, self.reloc.skip
@@ -169,9 +195,9 @@ class StreamSession:
             gates = lstm.input_gates(net.fuse_pair(x, x))
             h, c = lstm.step(gates, None)
             logq, _ = net.global_logq(x[:, None], h[:, None], c[:, None])
-            raw = _pose(logq[0, 0])
-            past.append(_Past(x, None, None, raw, None))
-            return raw, 1, raw, "off" if not self.pgo else "skipped: one frame"
+            raw, scale = _split(logq[0, 0])
+            past.append(_Past(x, None, None, raw, None, scale, None))
+            return raw, 1, raw, "off" if not self.pgo else "skipped: one frame", scale
         gates = lstm.input_gates(net.fuse_pair(chain[-1].features, x))
         if self.mode == "window":
             state = None
@@ -190,17 +216,26 @@ class StreamSession:
             cells = [*(s[1] for s in earlier if s is not None), state[1]]
             own = (None, state)
         logq, _ = net.global_logq(x[:, None], torch.stack(outputs, 1), torch.stack(cells, 1))
-        raw = _pose(logq[0, 0])
-        relative = _pose(net.vo_logq(outputs[-1])[0])
-        past.append(_Past(x, own[0], own[1], raw, relative))
+        raw, scale = _split(logq[0, 0])
+        relative, relative_scale = _split(net.vo_logq(outputs[-1])[0])
+        past.append(_Past(x, own[0], own[1], raw, relative, scale, relative_scale))
         window = len(chain) + 1
         if not self.pgo:
-            return raw, window, raw, "off"
+            return raw, window, raw, "off", scale
         nodes = torch.stack([*(p.raw for p in chain), raw])
-        edges = [*(p.relative for p in chain[1:]), relative]
+        edges = [
+            (e, s)
+            for e, s in [
+                *((p.relative, p.relative_scale) for p in chain[1:]),
+                (relative, relative_scale),
+            ]
+            if e is not None
+        ]
         clip = ClipPredictions(
             global_poses=pp.SE3(nodes[None]),
-            relative_poses=pp.SE3(torch.stack([e for e in edges if e is not None])[None]),
+            relative_poses=pp.SE3(torch.stack([e for e, _ in edges])[None]),
+            global_log_scale=_stacked([*(p.scale for p in chain), scale]),
+            relative_log_scale=_stacked([s for _, s in edges]),
         )
         refined, result = self.reloc.refine(clip)
-        return raw, window, refined.tensor()[0, -1], result.status[0]
+        return raw, window, refined.tensor()[0, -1], result.status[0], scale

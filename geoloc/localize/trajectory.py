@@ -13,7 +13,10 @@ are int64 keys in the unit ``stamp_unit`` names (:mod:`geoloc.io.tum`).
   ``pose`` (the 7 numbers, or null), ``raw_pose`` (before PGO), ``latency_ms``, ``window``
   (frames of the clip that predicted it), ``partial`` (that clip was shorter than the model's),
   ``clip`` (offline: which clip of the tiling), ``pgo`` (``"off"``, ``"converged"`` or why
-  not) and ``error`` (why the frame failed, else null).
+  not), ``error`` (why the frame failed, else null), and for a model trained with
+  ``model.uncertainty`` ``translation_scale_m`` and ``rotation_scale_deg``: the network's
+  predicted scale of that frame's pose (before PGO) in metres and degrees
+  (:func:`geoloc.engine.calibration.frame_scales`; null without uncertainty).
 - ``trajectory.png``: a top view of the positions (:func:`geoloc.reporting.plot_top_view`).
 
 Which to use: :class:`Trajectory` (``Relocalizer.localize`` returns one; :meth:`Trajectory.write`);
@@ -64,6 +67,8 @@ class FramePose:
     clip: int | None = None
     pgo: str = "off"
     error: str | None = None
+    translation_scale_m: float | None = None
+    rotation_scale_deg: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -83,6 +88,8 @@ class FramePose:
             "clip": self.clip,
             "pgo": self.pgo,
             "error": self.error,
+            "translation_scale_m": self.translation_scale_m,
+            "rotation_scale_deg": self.rotation_scale_deg,
         }
 
 

@@ -66,3 +66,15 @@ def posenet_run(scene_root: Path, tmp_path_factory: pytest.TempPathFactory) -> P
         data={"steps": 1},
         train={"max_steps": 2, "validate_every": 2},
     )
+
+
+@pytest.fixture(scope="session")
+def uncertainty_run(scene_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """SeqRelocNet full with model.uncertainty, translations normalized (scale 2 m)."""
+    return _train(
+        scene_root,
+        tmp_path_factory.mktemp("uncertainty"),
+        model={"uncertainty": True},
+        data={"scene_options": {"translation_stats": [[0.5, 1.0, -0.2], [2.0, 2.0, 2.0]]}},
+        train={"max_steps": 2, "validate_every": 2},
+    )
