@@ -138,3 +138,22 @@ def test_subset_summaries_and_showcase():
         "seq-01",
         "seq-02",
     ]
+
+
+def test_uncertainty_methods_report_calibration_on_the_subsets(tmp_path):
+    from geoloc.demo import UNCERTAINTY_METHODS
+
+    results = run_demo(
+        tmp_path, seed=3, budget=TINY, methods=UNCERTAINTY_METHODS, progress=False, log=print
+    )
+    assert "uncertainty" in results["posenet-unc"] and "uncertainty" not in results["posenet"]
+    assert "uncertainty" in results["lsg-full-unc-nopgo"]
+    assert results["lsg-full-unc"]["pgo"]["enabled"] is True
+    subsets = json.loads((tmp_path / "subsets.json").read_text())
+    frames = subsets["posenet-unc"]["lookalike_frames"]
+    if frames is not None:  # the tiny scene may glance into no alcove
+        curve = frames["uncertainty"]["translation"]["sparsification"]["curve"]
+        assert len(curve) == 10
+    assert "uncertainty" not in (subsets["posenet"]["tours"] or {})
+    summary = ablation_summary([results], [subsets])
+    assert {"unc_over_posenet", "unc_over_full", "unc_pgo_over_nopgo"} <= set(summary["ratios"])

@@ -8,7 +8,7 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from geoloc.geometry import PoseDistance, logq_to_pose, pose_to_logq
+from geoloc.geometry import PoseDistance, heteroscedastic_distance, logq_to_pose, pose_to_logq
 from tests.geometry.strategies import poses
 
 
@@ -94,3 +94,42 @@ def test_logq_matches_pose_path():
     b = pp.randn_SE3(5, dtype=torch.float64)
     D = PoseDistance(reduction="none")
     torch.testing.assert_close(D(a, b), D.logq_distance(pose_to_logq(a), pose_to_logq(b)))
+
+
+@given(st.floats(-3, 3), st.floats(-3, 3))
+def test_per_sample_distance_with_one_pair_is_eq7(beta: float, gamma: float) -> None:
+    g = torch.Generator().manual_seed(0)
+    v_hat = torch.randn(4, 5, 6, generator=g, dtype=torch.float64)
+    v = torch.randn(4, 5, 6, generator=g, dtype=torch.float64)
+    D = PoseDistance(beta=beta, gamma=gamma, reduction="none").double()
+    scales = torch.stack([D.beta, D.gamma]).detach().expand(4, 5, 2)
+    torch.testing.assert_close(
+        heteroscedastic_distance(v_hat, v, scales), D.logq_distance(v_hat, v)
+    )
+
+
+def test_per_sample_distance_is_minimal_at_the_log_residual() -> None:
+    """r e^-s + s is least at s = log r: e^s learns the expected L1 residual of each sample."""
+    v = torch.zeros(3, 6, dtype=torch.float64)
+    v_hat = torch.tensor(
+        [[0.3, 0, 0, 0.02, 0, 0], [0, 0.1, 0, 0, 0.01, 0.01], [1, 1, 0, 0, 0, 0.5]]
+    )
+    s = torch.zeros(3, 2, dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.LBFGS([s], max_iter=200, line_search_fn="strong_wolfe")
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        loss = heteroscedastic_distance(v_hat.double(), v, s).sum()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    r = torch.stack([v_hat[:, :3].abs().sum(-1), v_hat[:, 3:].abs().sum(-1)], -1).double()
+    torch.testing.assert_close(s.detach(), r.log(), atol=1e-4, rtol=0)
+
+
+def test_per_sample_distance_checks_shapes() -> None:
+    with pytest.raises(ValueError, match="log_scale"):
+        heteroscedastic_distance(torch.zeros(2, 6), torch.zeros(2, 6), torch.zeros(2, 3))
+    with pytest.raises(ValueError, match="log_scale"):
+        heteroscedastic_distance(torch.zeros(2, 6), torch.zeros(2, 6), torch.zeros(3, 2))
