@@ -110,7 +110,9 @@ class Relocalizer:
 
     Build it with :meth:`from_checkpoint`; the constructor takes the parts themselves (a
     network with random weights is enough to time it). ``pgo``: test-time PGO, ``None`` as
-    ``geoloc eval`` decides (the config's ``pgo.enabled``; on for ``lsg`` ``full``).
+    ``geoloc eval`` decides (the config's ``pgo.enabled``; on for ``lsg`` ``full``);
+    ``pgo_weights`` ``(prior, edge)``, an entry ``None`` taking them from the predicted scales
+    (:func:`geoloc.engine.predict.resolve_weights`).
     ``precision="bf16"`` runs the network under bfloat16 autocast (for GPUs); poses and PGO
     stay in float32 / float64.
     """
@@ -123,7 +125,7 @@ class Relocalizer:
         image_stats: ImageStatistics | None,
         translation_stats: tuple[torch.Tensor, torch.Tensor] | None = None,
         pgo: bool | None = None,
-        pgo_weights: tuple[tuple[float, float], tuple[float, float]] | None = None,
+        pgo_weights: tuple[tuple[float, float] | None, tuple[float, float] | None] | None = None,
         device: str | torch.device = "cpu",
         precision: Precision = "fp32",
         source: str = "model",

@@ -185,8 +185,8 @@ def _uncertainty_plots(
         plot_scale_vs_error(
             out / "plots" / "scale_vs_error.png",
             (
-                np.concatenate([s.translation_scale_m for s in parts]),  # type: ignore[misc]
-                np.concatenate([s.rotation_scale_deg for s in parts]),  # type: ignore[misc]
+                np.concatenate([s.translation_scale_m for s in parts]),
+                np.concatenate([s.rotation_scale_deg for s in parts]),
             ),
             _all_frames(raw),
             f"{name}: predicted scale and error per frame",
