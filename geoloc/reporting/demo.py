@@ -74,6 +74,48 @@ def _plot_trajectories(
     return save_figure(fig, path, dpi=100)
 
 
+def _uncertainty_table(
+    results: dict[str, dict[str, Any]], subsets: dict[str, dict[str, Any]]
+) -> list[str]:
+    """Calibration of the methods with per-frame scales (none: no lines)."""
+    rows = []
+    for name, m in results.items():
+        u = m.get("uncertainty")
+        if not u:
+            continue
+        c = u["translation"]
+        look = (subsets[name].get("lookalike_frames") or {}).get("uncertainty")
+        ls = look["translation"] if look else None
+        rho = "n/a" if c["spearman"] is None else f"{c['spearman']:.2f}"
+        look_cells = (
+            "n/a | n/a"
+            if ls is None
+            else (
+                f"{'n/a' if ls['spearman'] is None else format(ls['spearman'], '.2f')} | "
+                f"{ls['sparsification']['ause']:.3f} / {ls['sparsification']['ause_random']:.3f} m"
+            )
+        )
+        rows.append(
+            f"| {name} | {100 * c['coverage']['1']:.1f}% | {100 * c['coverage']['2']:.1f}% | "
+            f"{rho} | {c['sparsification']['ause']:.3f} / "
+            f"{c['sparsification']['ause_random']:.3f} m | {look_cells} |"
+        )
+    if not rows:
+        return []
+    return [
+        "",
+        "## Per-frame uncertainty (translation; before PGO)",
+        "",
+        "Within 1 / 2 predicted scales (nominal 63.2% / 86.5%), Spearman of scale and error, "
+        "AUSE against the random ordering's, over all test frames and the look-alike frames.",
+        "",
+        "| method | within 1 | within 2 | Spearman | AUSE / random | look-alike Spearman "
+        "| look-alike AUSE / random |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
+    ]
+
+
 def write_demo_report(
     out: str | os.PathLike,
     *,
@@ -182,6 +224,7 @@ def write_demo_report(
             + "; ".join(parts)
             + f" (ratio of mean errors, all frames: {mean_error:.3f})"
         )
+    lines += _uncertainty_table(results, subsets)
     lines += ["", _PAPER, "", "## Plots", ""]
     lines += [f"![{p.stem}](plots/{p.name})" for p in plots]
     lines += [

@@ -157,3 +157,6 @@ def test_uncertainty_methods_report_calibration_on_the_subsets(tmp_path):
     assert "uncertainty" not in (subsets["posenet"]["tours"] or {})
     summary = ablation_summary([results], [subsets])
     assert {"unc_over_posenet", "unc_over_full", "unc_pgo_over_nopgo"} <= set(summary["ratios"])
+    report = (tmp_path / "report.md").read_text()
+    assert "## Per-frame uncertainty" in report and "| posenet-unc |" in report
+    assert "| posenet |" not in report.split("## Per-frame uncertainty")[1]
