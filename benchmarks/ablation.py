@@ -11,8 +11,9 @@ that are look-alike walks, and the frames that look into one of the two identica
 ``mean_error_ratios`` holds the same ratios of *mean* translation errors over all test
 frames (the paper's ablation table reports means).
 
-``--uncertainty`` trains PoseNet and SeqRelocNet full without and with ``model.uncertainty``
-instead (``geoloc.demo.UNCERTAINTY_METHODS``) and adds ``uncertainty``: per method with
+``--uncertainty`` trains PoseNet and SeqRelocNet full with ``model.uncertainty`` instead
+(``geoloc.demo.UNCERTAINTY_METHODS``; ``--uncertainty --with-baselines`` also the demo's own
+methods, for the ``unc_`` ratios) and adds ``uncertainty``: per method with
 per-frame scales and per seed, their calibration over all test frames (coverage within 1 and 2
 scales, Spearman, AUSE and the random ordering's) and the sparsification on the look-alike
 frames.
@@ -83,7 +84,12 @@ def main() -> int:
     parser.add_argument(
         "--uncertainty",
         action="store_true",
-        help="PoseNet and SeqRelocNet full without and with model.uncertainty",
+        help="PoseNet and SeqRelocNet full with model.uncertainty",
+    )
+    parser.add_argument(
+        "--with-baselines",
+        action="store_true",
+        help="with --uncertainty: the demo's methods too, side by side",
     )
     args = parser.parse_args()
 
@@ -99,7 +105,11 @@ def main() -> int:
             seed_results = json.loads((seed_dir / "results.json").read_text())
         else:
             _log(f"[ablation] seed {seed}")
-            methods = UNCERTAINTY_METHODS if args.uncertainty else DEMO_METHODS
+            methods = DEMO_METHODS
+            if args.uncertainty:
+                methods = UNCERTAINTY_METHODS
+                if args.with_baselines:
+                    methods = DEMO_METHODS + UNCERTAINTY_METHODS
             seed_results = run_demo(
                 seed_dir, seed=seed, budget=budget, methods=methods, progress=False, log=_log
             )

@@ -76,9 +76,6 @@ DEMO_METHODS: tuple[DemoMethod, ...] = (
 )
 
 UNCERTAINTY_METHODS: tuple[DemoMethod, ...] = (
-    DemoMethod("posenet", "posenet", "full"),
-    DemoMethod("lsg-full", "lsg", "full", pgo=True),
-    DemoMethod("lsg-full-nopgo", "lsg", "full", trains=False, weights_of="lsg-full"),
     DemoMethod("posenet-unc", "posenet", "full", uncertainty=True),
     DemoMethod("lsg-full-unc", "lsg", "full", pgo=True, uncertainty=True),
     DemoMethod(
@@ -90,8 +87,10 @@ UNCERTAINTY_METHODS: tuple[DemoMethod, ...] = (
         uncertainty=True,
     ),
 )
-"""PoseNet and SeqRelocNet full without and with ``model.uncertainty``, side by side
-(``benchmarks/ablation.py --uncertainty``; too long for ``geoloc demo``'s budget)."""
+"""PoseNet and SeqRelocNet full (with and without test-time PGO) with ``model.uncertainty``
+(``benchmarks/ablation.py --uncertainty``; too long for ``geoloc demo``'s budget). Run beside
+:data:`DEMO_METHODS` (``methods=DEMO_METHODS + UNCERTAINTY_METHODS``), the ``unc_`` ratios of
+:data:`geoloc.demo.analysis.RATIOS` compare them with the same methods without it."""
 
 
 DEMO_SCENE: dict[str, Any] = {

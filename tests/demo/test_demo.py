@@ -143,9 +143,8 @@ def test_subset_summaries_and_showcase():
 def test_uncertainty_methods_report_calibration_on_the_subsets(tmp_path):
     from geoloc.demo import UNCERTAINTY_METHODS
 
-    results = run_demo(
-        tmp_path, seed=3, budget=TINY, methods=UNCERTAINTY_METHODS, progress=False, log=print
-    )
+    methods = (DEMO_METHODS[0], *UNCERTAINTY_METHODS)
+    results = run_demo(tmp_path, seed=3, budget=TINY, methods=methods, progress=False, log=print)
     assert "uncertainty" in results["posenet-unc"] and "uncertainty" not in results["posenet"]
     assert "uncertainty" in results["lsg-full-unc-nopgo"]
     assert results["lsg-full-unc"]["pgo"]["enabled"] is True
@@ -156,7 +155,7 @@ def test_uncertainty_methods_report_calibration_on_the_subsets(tmp_path):
         assert len(curve) == 10
     assert "uncertainty" not in (subsets["posenet"]["tours"] or {})
     summary = ablation_summary([results], [subsets])
-    assert {"unc_over_posenet", "unc_over_full", "unc_pgo_over_nopgo"} <= set(summary["ratios"])
+    assert {"unc_over_posenet", "unc_pgo_over_nopgo"} <= set(summary["ratios"])
     report = (tmp_path / "report.md").read_text()
     assert "## Per-frame uncertainty" in report and "| posenet-unc |" in report
     assert "| posenet |" not in report.split("## Per-frame uncertainty")[1]

@@ -175,7 +175,9 @@ def test_config_saved_with_a_variant_name_still_loads() -> None:
         "options": {},
     }
     cfg = config_from_dict(saved, "checkpoint")
-    assert cfg.to_dict() == saved
+    resolved = cfg.to_dict()
+    assert resolved["model"].pop("uncertainty") is False  # a key added since: its default
+    assert resolved == saved
     assert cfg.model.switches == VARIANTS["basic"]
     old = SeqRelocNet(
         content_augmentation=False, backbone="resnet18", width=0.125, weights="random"

@@ -25,12 +25,19 @@ def _random_poses(b: int, n: int, seed: int) -> pp.LieTensor:
     return logq_to_pose(v)
 
 
-def _output(global_poses: pp.LieTensor, relative_poses: pp.LieTensor | None) -> SimpleNamespace:
+def _output(
+    global_poses: pp.LieTensor,
+    relative_poses: pp.LieTensor | None,
+    global_log_scale: torch.Tensor | None = None,
+    relative_log_scale: torch.Tensor | None = None,
+) -> SimpleNamespace:
     return SimpleNamespace(
         global_poses=global_poses,
         global_logq=pose_to_logq(global_poses),
         relative_poses=relative_poses,
         relative_logq=None if relative_poses is None else pose_to_logq(relative_poses),
+        global_log_scale=global_log_scale,
+        relative_log_scale=relative_log_scale,
     )
 
 
@@ -132,3 +139,29 @@ def test_build_loss_covers_every_model() -> None:
         build_loss("vidloc", joint=False, beta=0.0, gamma=0.0)
     with pytest.raises(ValueError, match="mapnet predicts none"):
         build_loss("mapnet", joint=True, beta=0.0, gamma=0.0)
+
+
+@pytest.mark.parametrize("model", MODEL_NAMES)
+def test_uncertainty_with_constant_scales_is_the_papers_loss(model: str) -> None:
+    """Per-sample scales all equal to the initial (beta, gamma): the same loss, term by term."""
+    beta, gamma = -1.5, 0.5
+    joint = model == "lsg"
+    pred, gt = _random_poses(2, 4, 0), _random_poses(2, 4, 1)
+    vo = _random_poses(2, 3, 2) if joint else None
+    pair = torch.tensor([beta, gamma], dtype=torch.float64)
+    out = _output(pred, vo, pair.expand(2, 4, 2), pair.expand(2, 3, 2) if joint else None)
+    paper = build_loss(model, joint=joint, beta=beta, gamma=gamma).double()(out, gt)
+    ours = build_loss(model, joint=joint, beta=beta, gamma=gamma, uncertainty=True).double()
+    terms = ours(out, gt)
+    assert set(terms.parts) == set(paper.parts)
+    for name, value in paper.parts.items():
+        torch.testing.assert_close(terms.parts[name], value)
+    # the per-sample terms own no weights; L_joint and MapNet's L_rel keep theirs
+    kept = {n.split(".")[0] for n, _ in ours.named_parameters()}
+    assert kept == {"lsg": {"joint_distance"}, "mapnet": {"relative_distance"}}.get(model, set())
+
+
+def test_uncertainty_loss_needs_scales() -> None:
+    loss = build_loss("posenet", joint=False, beta=0.0, gamma=0.0, uncertainty=True)
+    with pytest.raises(ValueError, match="predicts no log-scales"):
+        loss(_output(_random_poses(1, 2, 0), None), _random_poses(1, 2, 1))
