@@ -164,29 +164,7 @@ class SeqRelocLoss(nn.Module):
 class PoseNetLoss(nn.Module):
     """``D(P_hat, P)`` averaged over every frame (PoseNet with learnt weights)."""
 
-    def __init__(
-        self,
-        beta: float = 0.0,
-        gamma: float = -3.0,
-        learnable: bool = True,
-        uncertainty: bool = False,
-    ) -> None:
-        super().__init__()
-        self.global_distance = _term(beta, gamma, learnable, uncertainty)
-
-    def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
-        d = _logq_term(
-            self.global_distance,
-            _pred_logq(out.global_poses, out.global_logq),
-            pose_to_logq(target),
-            out.global_log_scale,
-        )
-        l_abs = d.mean()
-        return LossTerms(total=l_abs, parts={"L_abs": l_abs})
-
-
-class MapNetLoss(nn.Module):
-    """MapNet: absolute ``D`` plus ``D`` of consecutive relative poses, each averaged."""
+    relative = False  # MapNet's relative term, with a learnt pair of its own
 
     def __init__(
         self,
@@ -197,15 +175,30 @@ class MapNetLoss(nn.Module):
     ) -> None:
         super().__init__()
         self.global_distance = _term(beta, gamma, learnable, uncertainty)
-        self.relative_distance = _distance(beta, gamma, learnable)
+        if self.relative:
+            self.relative_distance = _distance(beta, gamma, learnable)
 
-    def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
-        l_abs = _logq_term(
+    def absolute_term(self, out: PoseOutput, target: pp.LieTensor) -> torch.Tensor:
+        """``D`` of every frame's global pose against the ground truth, averaged."""
+        return _logq_term(
             self.global_distance,
             _pred_logq(out.global_poses, out.global_logq),
             pose_to_logq(target),
             out.global_log_scale,
         ).mean()
+
+    def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
+        l_abs = self.absolute_term(out, target)
+        return LossTerms(total=l_abs, parts={"L_abs": l_abs})
+
+
+class MapNetLoss(PoseNetLoss):
+    """MapNet: absolute ``D`` plus ``D`` of consecutive relative poses, each averaged."""
+
+    relative = True
+
+    def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
+        l_abs = self.absolute_term(out, target)
         l_rel = self.relative_distance(
             consecutive_relative_poses(out.global_poses), consecutive_relative_poses(target)
         ).mean()
