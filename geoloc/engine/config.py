@@ -156,6 +156,9 @@ class PGOConfig:
     model: Literal["paper", "se3"] = "paper"
     prior_weights: list[float] | None = None
     edge_weights: list[float] | None = None
+    # A model.uncertainty model's eq. (4) weights: each frame's prior and each VO edge by its
+    # own predicted scales (null: on for such models; false: one pair from their mean).
+    per_frame_weights: bool | None = None
     max_iterations: int = 50
     tol: float | None = None
 
@@ -329,6 +332,12 @@ def _check_ranges(cfg: Config, source: str) -> None:
             "null (learnt) or [w_t, w_r] > 0",
             w,
         )
+    need(
+        not p.per_frame_weights or m.uncertainty,
+        "pgo.per_frame_weights",
+        "false or null without model.uncertainty (no predicted scales to weigh by)",
+        p.per_frame_weights,
+    )
     need(p.max_iterations >= 1, "pgo.max_iterations", ">= 1", p.max_iterations)
     need(cfg.eval.batch_size >= 1, "eval.batch_size", ">= 1", cfg.eval.batch_size)
 

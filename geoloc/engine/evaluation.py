@@ -8,7 +8,9 @@ Every test frame is predicted exactly once (``ClipDataset(mode="eval")`` and its
 ``eval_assignment``); with test-time PGO (eq. 4) each clip's global poses are refined with its
 own VO edges fixed before frames are picked. Weights of eq. (4): ``pgo.prior_weights`` and
 ``pgo.edge_weights`` when the config gives them, else the learnt ones: ``(e^-beta, e^-gamma)``
-of ``L_g`` for the priors and of ``L_joint`` (or ``L_vo`` without it) for the edges. Poses are
+of ``L_g`` for the priors and of ``L_joint`` (or ``L_vo`` without it) for the edges; for a
+``model.uncertainty`` model each frame's and edge's own ``(e^-s_t, e^-s_r)``
+(:mod:`geoloc.engine.predict`; ``pgo.prior_weights`` then reads ``"per frame"``). Poses are
 denormalized (``scene.denormalize``) before errors are measured and files written.
 
 ``OUT/`` receives:
@@ -66,6 +68,7 @@ from geoloc.engine.network import model_from_config
 from geoloc.engine.predict import (
     SequencePrediction,
     assemble,
+    per_frame_weights,
     predict_clips,
     refine_with_pgo,
     resolve_pgo,
@@ -192,6 +195,11 @@ def _summaries(
         p.ground_truth = scene.denormalize(p.ground_truth)
         out[name] = frame_errors(p.poses, p.ground_truth)
     return preds, out
+
+
+def _weights_record(w: tuple[float, float] | torch.Tensor) -> list[float] | str:
+    """Eq. (4) weights as metrics.json records them: the pair, or per frame (from the scales)."""
+    return "per frame" if isinstance(w, torch.Tensor) else [float(v) for v in w]
 
 
 def _trained_on(ckpt: dict[str, Any]) -> dict[str, Any]:
@@ -347,7 +355,8 @@ def evaluate(
     pgo_info: dict[str, Any] = {"enabled": bool(use_pgo)}
     preds, errors = raw_preds, raw_errors
     if use_pgo:
-        prior_w, edge_w = resolve_weights(clips, *_pgo_weights(cfg, ckpt["loss"]))
+        per_frame = per_frame_weights(cfg)
+        prior_w, edge_w = resolve_weights(clips, *_pgo_weights(cfg, ckpt["loss"]), per_frame)
         alphas = list(pgo_alpha) if pgo_alpha else [cfg.pgo.alpha]
         sweep = []
         for i, alpha in enumerate(alphas):
@@ -368,8 +377,9 @@ def evaluate(
                 pgo_info.update(
                     alpha=alpha,
                     model=cfg.pgo.model,
-                    prior_weights=list(prior_w),
-                    edge_weights=list(edge_w),
+                    prior_weights=_weights_record(prior_w),
+                    edge_weights=_weights_record(edge_w),
+                    per_frame_weights=per_frame,
                     windows=windows,
                     converged_windows=converged,
                     mean_iterations=float(result.iterations.double().mean()),

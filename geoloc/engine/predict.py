@@ -10,16 +10,20 @@ global poses with its own VO edges fixed (:class:`geoloc.geometry.PoseGraph`, mo
 Weights of eq. (4) (:func:`pgo_weights`): ``pgo.prior_weights`` and ``pgo.edge_weights`` when the
 config gives them, else the learnt ones: ``(e^-beta, e^-gamma)`` of ``L_g`` for the priors and of
 ``L_joint`` (or ``L_vo`` without it) for the edges. A model trained with ``model.uncertainty``
-has no learnt pair for ``L_g`` (nor for ``L_vo``): :func:`pgo_weights` gives ``None`` for such a
-term and :func:`refine_with_pgo` uses ``(e^-mean s_t, e^-mean s_r)`` over the predicted
-log-scales of the poses it refines (:func:`scale_weights`), one pair for all of them.
+weighs by its predicted scales instead (:func:`per_frame_weights`, ``pgo.per_frame_weights``,
+on by default for such a model): each frame's prior by ``(e^-s_t, e^-s_r)`` of its global pose
+and each VO edge by those of the VO head's relative pose; :func:`pgo_weights` gives ``None``
+for such a term and :func:`resolve_weights` the ``(K, N, 2)`` and ``(K, N-1, 2)`` tensors. With
+``pgo.per_frame_weights: false`` a term without a learnt pair (``L_g``, ``L_vo``) gets one
+pair, ``(e^-mean s_t, e^-mean s_r)`` over the poses refined (:func:`scale_weights`).
 
 Uncertainty: with ``model.uncertainty`` the clips carry each pose's log-scales
 ``[s_t, s_r]`` (``ClipPredictions.global_log_scale``, ``relative_log_scale``) and every
 :class:`SequencePrediction` its frames' (``log_scale``), picked as the poses are.
 
 Which function to use: :func:`predict_clips` (raw per-clip outputs); :func:`resolve_pgo` (on or
-off), :func:`pgo_weights`, :func:`resolve_weights` and :func:`refine_with_pgo`; :func:`assemble` (per-sequence poses;
+off), :func:`pgo_weights`, :func:`per_frame_weights`, :func:`resolve_weights` and
+:func:`refine_with_pgo`; :func:`assemble` (per-sequence poses;
 :func:`frame_poses` for one assignment); :func:`predict_sequences` does it all without PGO.
 """
 
@@ -44,6 +48,7 @@ __all__ = [
     "SequencePrediction",
     "assemble",
     "frame_poses",
+    "per_frame_weights",
     "pgo_weights",
     "predict_clips",
     "predict_sequences",
@@ -54,6 +59,8 @@ __all__ = [
 ]
 
 Weights = tuple[float, float]
+#: what PoseGraph takes: one pair, or a tensor of pairs per window and frame (or edge)
+GraphWeights = tuple[float, float] | torch.Tensor
 
 
 @dataclass
@@ -137,13 +144,25 @@ def resolve_pgo(cfg: Config, pgo: bool | None) -> bool:
     return bool(use)
 
 
+def per_frame_weights(cfg: Config) -> bool:
+    """Whether eq. (4) weighs each frame and edge by its own predicted scales: the config's
+    ``pgo.per_frame_weights``, by default on for a ``model.uncertainty`` model."""
+    chosen = cfg.pgo.per_frame_weights
+    return cfg.model.uncertainty if chosen is None else bool(chosen and cfg.model.uncertainty)
+
+
 def pgo_weights(cfg: Config, loss_state: dict[str, Any]) -> tuple[Weights | None, Weights | None]:
     """``(prior_weights, edge_weights)`` of eq. (4) for a run (see the module doc);
     ``loss_state`` is a checkpoint's ``"loss"`` entry. ``None``: from the predicted scales."""
     edge_term = "joint_distance" if "joint_distance.beta" in loss_state else "vo_distance"
     p, e = cfg.pgo.prior_weights, cfg.pgo.edge_weights
-    prior = (float(p[0]), float(p[1])) if p else _learnt_weights(loss_state, "global_distance")
-    edge = (float(e[0]), float(e[1])) if e else _learnt_weights(loss_state, edge_term)
+    per_frame = per_frame_weights(cfg)
+
+    def learnt(name: str) -> Weights | None:
+        return None if per_frame else _learnt_weights(loss_state, name)
+
+    prior = (float(p[0]), float(p[1])) if p else learnt("global_distance")
+    edge = (float(e[0]), float(e[1])) if e else learnt(edge_term)
     return prior, edge
 
 
@@ -151,24 +170,25 @@ def refine_with_pgo(
     clips: ClipPredictions,
     *,
     alpha: float,
-    prior_weights: Weights | None,
-    edge_weights: Weights | None,
+    prior_weights: GraphWeights | None,
+    edge_weights: GraphWeights | None,
     model: str = "paper",
     max_iterations: int = 50,
     tol: float | None = None,
+    per_frame: bool = False,
 ) -> tuple[pp.LieTensor, PoseGraphResult]:
     """Eq. (4) over every clip at once (a batch of graphs): SE3 ``(K, N)`` and the LM result.
 
     Windows that stop at ``max_iterations`` are counted in the result (and the report)
     rather than warned about one by one. Weights given as ``None`` come from the clips'
-    predicted log-scales (:func:`resolve_weights`).
+    predicted log-scales (:func:`resolve_weights`; per frame and edge with ``per_frame``).
     """
     if clips.relative_poses is None:
         raise ValueError(
             "test-time PGO needs relative poses from a VO head; this model predicts none "
             "(use --no-pgo)"
         )
-    prior, edge = resolve_weights(clips, prior_weights, edge_weights)
+    prior, edge = resolve_weights(clips, prior_weights, edge_weights, per_frame)
     graph = PoseGraph(
         clips.global_poses,
         clips.relative_poses,
@@ -182,12 +202,16 @@ def refine_with_pgo(
 
 
 def resolve_weights(
-    clips: ClipPredictions, prior_weights: Weights | None, edge_weights: Weights | None
-) -> tuple[Weights, Weights]:
-    """The eq. (4) weights used for ``clips``: those given, else :func:`scale_weights` of the
-    clips' global (priors) or relative (edges) log-scales."""
+    clips: ClipPredictions,
+    prior_weights: GraphWeights | None,
+    edge_weights: GraphWeights | None,
+    per_frame: bool = False,
+) -> tuple[GraphWeights, GraphWeights]:
+    """The eq. (4) weights used for ``clips``: those given, else from the clips' global (priors)
+    or relative (edges) log-scales: ``e^-s`` per frame and edge with ``per_frame`` (tensors
+    ``(K, N, 2)``, ``(K, N-1, 2)``), else one pair (:func:`scale_weights`)."""
 
-    def pick(given: Weights | None, scales: torch.Tensor | None, what: str) -> Weights:
+    def pick(given: GraphWeights | None, scales: torch.Tensor | None, what: str) -> GraphWeights:
         if given is not None:
             return given
         if scales is None:
@@ -195,7 +219,7 @@ def resolve_weights(
                 f"test-time PGO: no learnt {what} weights and no predicted log-scales to take "
                 "them from; set pgo.prior_weights / pgo.edge_weights"
             )
-        return scale_weights(scales)
+        return torch.exp(-scales.double()) if per_frame else scale_weights(scales)
 
     return (
         pick(prior_weights, clips.global_log_scale, "prior"),

@@ -57,6 +57,7 @@ from geoloc.engine.network import model_from_config
 from geoloc.engine.predict import (
     ClipPredictions,
     frame_poses,
+    per_frame_weights,
     pgo_weights,
     predict_clips,
     refine_with_pgo,
@@ -314,6 +315,7 @@ class Relocalizer:
             model=p.model,
             max_iterations=p.max_iterations,
             tol=p.tol,
+            per_frame=per_frame_weights(self.config),
         )
 
     # offline

@@ -58,8 +58,9 @@ def test_every_model_trains_and_reports_calibration(
     report = (out / "report.md").read_text()
     assert "## Uncertainty" in report and "plots/sparsification.png" in report
     assert (out / "plots" / "scale_vs_error.png").stat().st_size > 0
-    if model == "lsg":  # PGO on (full): priors weighted from the predicted scales
-        assert m["pgo"]["enabled"] and len(m["pgo"]["prior_weights"]) == 2
+    if model == "lsg":  # PGO on (full): every frame and edge weighed by its own scales
+        assert m["pgo"]["enabled"] and m["pgo"]["per_frame_weights"] is True
+        assert m["pgo"]["prior_weights"] == m["pgo"]["edge_weights"] == "per frame"
 
 
 def test_scales_match_the_log_scales(scene_root: Path, tmp_path: Path) -> None:
