@@ -14,8 +14,16 @@ frames (the paper's ablation table reports means). Rotation stands beside transl
 ``rotation``, each subset's ratios of median rotation errors; ``methods`` lists each method's
 median and mean errors, translation and rotation, per seed.
 
+``--uncertainty`` trains PoseNet and SeqRelocNet full with ``model.uncertainty`` instead
+(``geoloc.demo.UNCERTAINTY_METHODS``; ``--uncertainty --with-baselines`` also the demo's own
+methods, for the ``unc_`` ratios) and adds ``uncertainty``: per method with
+per-frame scales and per seed, their calibration over all test frames (coverage within 1 and 2
+scales, Spearman, AUSE and the random ordering's) and the sparsification on the look-alike
+frames.
+
     .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
         [--methods posenet lsg-full ...] [--novel-views P MAX_T_M MAX_R_DEG] [--train-gap]
+        [--uncertainty [--with-baselines]]
     .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
 
 ``--novel-views`` trains every method with ``data.novel_views`` (probability, largest offset
@@ -35,7 +43,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from geoloc.demo import DEMO_METHODS, SUBSETS, DemoBudget, ablation_summary, run_demo
+from geoloc.demo import (
+    DEMO_METHODS,
+    SUBSETS,
+    UNCERTAINTY_METHODS,
+    DemoBudget,
+    ablation_summary,
+    run_demo,
+)
 from geoloc.engine import evaluate
 
 
@@ -77,6 +92,31 @@ def _per_method(per_seed: list[dict[str, dict]]) -> dict[str, dict[str, list[flo
     }
 
 
+def _calibration(metrics: dict, lookalike: dict | None) -> dict:
+    """One method's calibration figures of one seed (translation and rotation)."""
+    out = {}
+    for kind in ("translation", "rotation"):
+        c = metrics["uncertainty"][kind]
+        row = {
+            "coverage_1": c["coverage"]["1"],
+            "coverage_2": c["coverage"]["2"],
+            "spearman": c["spearman"],
+            "ause": c["sparsification"]["ause"],
+            "ause_random": c["sparsification"]["ause_random"],
+        }
+        if lookalike and "uncertainty" in lookalike:
+            u = lookalike["uncertainty"][kind]
+            row["lookalike"] = {
+                "spearman": u["spearman"],
+                "ause": u["sparsification"]["ause"],
+                "ause_random": u["sparsification"]["ause_random"],
+                "curve": u["sparsification"]["curve"],
+                "oracle": u["sparsification"]["oracle"],
+            }
+        out[kind] = row
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -91,8 +131,20 @@ def main() -> int:
         "--novel-views", type=float, nargs=3, metavar=("P", "MAX_T_M", "MAX_R_DEG"), default=None
     )
     parser.add_argument("--train-gap", action="store_true", help="also evaluate on train")
+    parser.add_argument(
+        "--uncertainty",
+        action="store_true",
+        help="PoseNet and SeqRelocNet full with model.uncertainty",
+    )
+    parser.add_argument(
+        "--with-baselines",
+        action="store_true",
+        help="with --uncertainty: the demo's methods too, side by side",
+    )
     args = parser.parse_args()
     methods = tuple(m for m in DEMO_METHODS if m.name in args.methods)
+    if args.uncertainty:
+        methods = (methods if args.with_baselines else ()) + UNCERTAINTY_METHODS
     missing = {m.weights_of for m in methods if m.weights_of} - {m.name for m in methods}
     if missing:
         parser.error(f"--methods: {', '.join(sorted(missing))} trains the weights it evaluates")
@@ -144,6 +196,14 @@ def main() -> int:
         },
         **({"train_medians": _per_method(train_medians)} if args.train_gap else {}),
         "novel_views": budget.novel_views or None,
+        "uncertainty": {
+            method: [
+                _calibration(r[method], s[method]["lookalike_frames"])
+                for r, s in zip(results, subsets, strict=True)
+            ]
+            for method in sorted(results[0])
+            if "uncertainty" in results[0][method]
+        },
         "wall_s": time.perf_counter() - started,
         "out": str(out),
     }

@@ -77,6 +77,9 @@ class ModelConfig:
     width: float = 1.0
     weights: str | None = None
     freeze_bn: bool = False
+    # Per-frame log-scales (s_t, s_r) from the pose heads, trained with the per-sample form of
+    # D (docs/model.md, "Per-frame uncertainty"); off keeps the paper's models as published.
+    uncertainty: bool = False
     options: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -174,6 +177,9 @@ class PGOConfig:
     model: Literal["paper", "se3"] = "paper"
     prior_weights: list[float] | None = None
     edge_weights: list[float] | None = None
+    # A model.uncertainty model's eq. (4) weights: each frame's prior and each VO edge by its
+    # own predicted scales (null: on for such models; false: one pair from their mean).
+    per_frame_weights: bool | None = None
     max_iterations: int = 50
     tol: float | None = None
 
@@ -300,6 +306,12 @@ def _check_ranges(cfg: Config, source: str) -> None:
         "without content_augmentation (model.variant switches it)",
         m.options,
     )
+    need(
+        "uncertainty" not in m.options,
+        "model.options",
+        "without uncertainty (model.uncertainty switches it)",
+        m.options,
+    )
     need(m.width > 0, "model.width", "> 0", m.width)
     need(d.steps >= 2 or m.name == "posenet", "data.steps", ">= 2 for sequence models", d.steps)
     need(d.steps >= 1, "data.steps", ">= 1", d.steps)
@@ -362,6 +374,12 @@ def _check_ranges(cfg: Config, source: str) -> None:
             "null (learnt) or [w_t, w_r] > 0",
             w,
         )
+    need(
+        not p.per_frame_weights or m.uncertainty,
+        "pgo.per_frame_weights",
+        "false or null without model.uncertainty (no predicted scales to weigh by)",
+        p.per_frame_weights,
+    )
     need(p.max_iterations >= 1, "pgo.max_iterations", ">= 1", p.max_iterations)
     need(cfg.eval.batch_size >= 1, "eval.batch_size", ">= 1", cfg.eval.batch_size)
 

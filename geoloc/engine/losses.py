@@ -17,6 +17,12 @@ the frames (or frame pairs) of a clip, as the paper's equations do, and averages
 - :class:`MapNetLoss`: the absolute term plus ``D`` between true SE(3) relative poses of
   consecutive ground-truth and predicted frames (Brahmbhatt et al. 2018), each averaged.
 
+With ``uncertainty=True`` (the model predicts log-scales ``[s_t, s_r]`` per pose) the terms on
+the network's own outputs take their weights from those scales instead of one learnt pair,
+:func:`geoloc.geometry.heteroscedastic_distance` per sample: ``L_g`` and ``L_vo`` for ``lsg``,
+``L_abs`` for PoseNet and MapNet. ``L_joint`` and MapNet's ``L_rel`` compare poses derived from
+two predictions, with no scale of their own, and keep their learnt ``beta``/``gamma``.
+
 Which function to use: :func:`build_loss` from a model name, the variant's ``joint_loss``
 switch and a :class:`LossConfig`; every loss returns a :class:`LossTerms` (``total`` plus
 named parts).
@@ -34,6 +40,7 @@ from geoloc.geometry import (
     PoseDistance,
     compose,
     consecutive_relative_poses,
+    heteroscedastic_distance,
     pose_to_logq,
     relative_pose,
 )
@@ -72,6 +79,36 @@ def _distance(beta: float, gamma: float, learnable: bool) -> PoseDistance:
     return PoseDistance(beta=beta, gamma=gamma, learnable=learnable, reduction="none")
 
 
+class PerSampleDistance(nn.Module):
+    """``D`` weighted by the log-scales the network predicts for each pose (no parameters)."""
+
+    def forward(
+        self, v_hat: torch.Tensor, v: torch.Tensor, log_scale: torch.Tensor | None
+    ) -> torch.Tensor:
+        if log_scale is None:
+            raise ValueError(
+                "the loss was built with uncertainty=True but the model predicts no log-scales "
+                "(build it with uncertainty=True too)"
+            )
+        return heteroscedastic_distance(v_hat, v, log_scale)
+
+
+def _term(
+    beta: float, gamma: float, learnable: bool, uncertainty: bool
+) -> PoseDistance | PerSampleDistance:
+    return PerSampleDistance() if uncertainty else _distance(beta, gamma, learnable)
+
+
+def _logq_term(
+    distance: nn.Module, v_hat: torch.Tensor, v: torch.Tensor, log_scale: torch.Tensor | None
+) -> torch.Tensor:
+    """``D`` per sample of a term on the network's own outputs (learnt pair or per-sample)."""
+    if isinstance(distance, PerSampleDistance):
+        return distance(v_hat, v, log_scale)
+    assert isinstance(distance, PoseDistance)
+    return distance.logq_distance(v_hat, v)
+
+
 class SeqRelocLoss(nn.Module):
     """The paper's total loss (eq. 8); ``joint=False`` for the basic and content variants."""
 
@@ -84,6 +121,7 @@ class SeqRelocLoss(nn.Module):
         joint_beta: float | None = None,
         joint_gamma: float | None = None,
         joint_rotation: str = "logq",
+        uncertainty: bool = False,
     ) -> None:
         super().__init__()
         if joint_rotation not in ("logq", "relative"):
@@ -91,8 +129,8 @@ class SeqRelocLoss(nn.Module):
                 f"joint_rotation: expected 'logq' or 'relative', got {joint_rotation!r}"
             )
         self.joint_rotation = joint_rotation
-        self.global_distance = _distance(beta, gamma, learnable)  # L_g, eq. (5)
-        self.vo_distance = _distance(beta, gamma, learnable)  # L_vo, eq. (6)
+        self.global_distance = _term(beta, gamma, learnable, uncertainty)  # L_g, eq. (5)
+        self.vo_distance = _term(beta, gamma, learnable, uncertainty)  # L_vo, eq. (6)
         self.joint_distance = (  # L_joint, eq. (3)
             _distance(
                 beta if joint_beta is None else joint_beta,
@@ -108,14 +146,20 @@ class SeqRelocLoss(nn.Module):
         if out.relative_poses is None:
             raise ValueError("SeqRelocLoss needs relative poses (a VO head); this model has none")
         l_g = _clip_sum(
-            self.global_distance.logq_distance(
-                _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
+            _logq_term(
+                self.global_distance,
+                _pred_logq(out.global_poses, out.global_logq),
+                pose_to_logq(target),
+                out.global_log_scale,
             )
         )
         target_rel = consecutive_relative_poses(target)
         l_vo = _clip_sum(
-            self.vo_distance.logq_distance(
-                _pred_logq(out.relative_poses, out.relative_logq), pose_to_logq(target_rel)
+            _logq_term(
+                self.vo_distance,
+                _pred_logq(out.relative_poses, out.relative_logq),
+                pose_to_logq(target_rel),
+                out.relative_log_scale,
             )
         )
         parts = {"L_g": l_g, "L_vo": l_vo}
@@ -141,30 +185,41 @@ class SeqRelocLoss(nn.Module):
 class PoseNetLoss(nn.Module):
     """``D(P_hat, P)`` averaged over every frame (PoseNet with learnt weights)."""
 
-    def __init__(self, beta: float = 0.0, gamma: float = -3.0, learnable: bool = True) -> None:
+    relative = False  # MapNet's relative term, with a learnt pair of its own
+
+    def __init__(
+        self,
+        beta: float = 0.0,
+        gamma: float = -3.0,
+        learnable: bool = True,
+        uncertainty: bool = False,
+    ) -> None:
         super().__init__()
-        self.global_distance = _distance(beta, gamma, learnable)
+        self.global_distance = _term(beta, gamma, learnable, uncertainty)
+        if self.relative:
+            self.relative_distance = _distance(beta, gamma, learnable)
+
+    def absolute_term(self, out: PoseOutput, target: pp.LieTensor) -> torch.Tensor:
+        """``D`` of every frame's global pose against the ground truth, averaged."""
+        return _logq_term(
+            self.global_distance,
+            _pred_logq(out.global_poses, out.global_logq),
+            pose_to_logq(target),
+            out.global_log_scale,
+        ).mean()
 
     def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
-        d = self.global_distance.logq_distance(
-            _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
-        )
-        l_abs = d.mean()
+        l_abs = self.absolute_term(out, target)
         return LossTerms(total=l_abs, parts={"L_abs": l_abs})
 
 
-class MapNetLoss(nn.Module):
+class MapNetLoss(PoseNetLoss):
     """MapNet: absolute ``D`` plus ``D`` of consecutive relative poses, each averaged."""
 
-    def __init__(self, beta: float = 0.0, gamma: float = -3.0, learnable: bool = True) -> None:
-        super().__init__()
-        self.global_distance = _distance(beta, gamma, learnable)
-        self.relative_distance = _distance(beta, gamma, learnable)
+    relative = True
 
     def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
-        l_abs = self.global_distance.logq_distance(
-            _pred_logq(out.global_poses, out.global_logq), pose_to_logq(target)
-        ).mean()
+        l_abs = self.absolute_term(out, target)
         l_rel = self.relative_distance(
             consecutive_relative_poses(out.global_poses), consecutive_relative_poses(target)
         ).mean()
@@ -187,13 +242,15 @@ def build_loss(
     joint_beta: float | None = None,
     joint_gamma: float | None = None,
     joint_rotation: str = "logq",
+    uncertainty: bool = False,
 ) -> nn.Module:
     """The loss for ``model`` (``"lsg"``, ``"posenet"`` or ``"mapnet"``).
 
     ``joint`` (the variant's ``joint_loss`` switch; ``lsg`` only) adds ``L_joint``. ``beta``
     and ``gamma`` initialise every ``D`` of the loss, except ``L_joint``'s when
     ``joint_beta`` / ``joint_gamma`` are given; ``joint_rotation`` (``"logq"``, the paper's, or
-    ``"relative"``) is how ``L_joint`` compares rotations.
+    ``"relative"``) is how ``L_joint`` compares rotations. ``uncertainty``: the terms on the
+    network's outputs are weighted per sample by its predicted log-scales (see the module doc).
     """
     if model == "lsg":
         return SeqRelocLoss(
@@ -204,12 +261,13 @@ def build_loss(
             joint_beta=joint_beta,
             joint_gamma=joint_gamma,
             joint_rotation=joint_rotation,
+            uncertainty=uncertainty,
         )
     if model not in _BASELINE_LOSSES:
         raise ValueError(f"model: expected one of {['lsg', *_BASELINE_LOSSES]}, got {model!r}")
     if joint:
         raise ValueError(f"joint=True: L_joint needs relative poses; {model} predicts none")
-    return _BASELINE_LOSSES[model](beta, gamma, learnable)
+    return _BASELINE_LOSSES[model](beta, gamma, learnable, uncertainty)
 
 
 def loss_weights(loss: nn.Module) -> dict[str, dict[str, float]]:

@@ -14,7 +14,10 @@ Conventions:
   rule; one of another aspect ratio than the training frames (whose size the checkpoint's
   image statistics record) is refused with both sizes named. A model trained without image
   normalization records no size and takes any.
-- Poses come back in metres in the scene's world frame: SE3 camera-to-world, float64.
+- Poses come back in metres in the scene's world frame: SE3 camera-to-world, float64. A model
+  trained with ``model.uncertainty`` also gives each frame's predicted scales in metres and
+  degrees (``FramePose.translation_scale_m``, ``rotation_scale_deg``;
+  :func:`geoloc.engine.calibration.frame_scales`).
 - Offline (:meth:`Relocalizer.localize`) is ``geoloc eval`` without the ground truth: the same
   clip tiling (:func:`geoloc.data.eval_windows`), network pass
   (:func:`geoloc.engine.predict.predict_clips`) and test-time PGO per clip
@@ -45,6 +48,7 @@ from torch.utils.data import Dataset
 from geoloc._version import __version__
 from geoloc.data import ImageStatistics, eval_windows
 from geoloc.data.images import read_image, short_side_size
+from geoloc.engine.calibration import frame_scales
 from geoloc.engine.checkpoint import CheckpointError, load_checkpoint, load_state
 from geoloc.engine.config import Config, ConfigError, config_from_dict
 from geoloc.engine.evaluation import find_checkpoint
@@ -53,6 +57,7 @@ from geoloc.engine.network import model_from_config
 from geoloc.engine.predict import (
     ClipPredictions,
     frame_poses,
+    per_frame_weights,
     pgo_weights,
     predict_clips,
     refine_with_pgo,
@@ -106,7 +111,9 @@ class Relocalizer:
 
     Build it with :meth:`from_checkpoint`; the constructor takes the parts themselves (a
     network with random weights is enough to time it). ``pgo``: test-time PGO, ``None`` as
-    ``geoloc eval`` decides (the config's ``pgo.enabled``; on for ``lsg`` ``full``).
+    ``geoloc eval`` decides (the config's ``pgo.enabled``; on for ``lsg`` ``full``);
+    ``pgo_weights`` ``(prior, edge)``, an entry ``None`` taking them from the predicted scales
+    (:func:`geoloc.engine.predict.resolve_weights`).
     ``precision="bf16"`` runs the network under bfloat16 autocast (for GPUs); poses and PGO
     stay in float32 / float64.
     """
@@ -119,7 +126,7 @@ class Relocalizer:
         image_stats: ImageStatistics | None,
         translation_stats: tuple[torch.Tensor, torch.Tensor] | None = None,
         pgo: bool | None = None,
-        pgo_weights: tuple[tuple[float, float], tuple[float, float]] | None = None,
+        pgo_weights: tuple[tuple[float, float] | None, tuple[float, float] | None] | None = None,
         device: str | torch.device = "cpu",
         precision: Precision = "fp32",
         source: str = "model",
@@ -290,6 +297,12 @@ class Relocalizer:
         mean, std = self.translation_stats
         return affine_translation(x, std, mean)
 
+    def scales(self, log_scale: torch.Tensor) -> list[tuple[float, float]]:
+        """Log-scales ``(M, 2)`` of network poses -> ``(metres, degrees)`` per pose."""
+        std = None if self.translation_stats is None else self.translation_stats[1]
+        b_t, b_r = frame_scales(log_scale.reshape(-1, 2), std)
+        return list(zip(b_t.tolist(), b_r.tolist(), strict=True))
+
     def refine(self, clips: ClipPredictions) -> tuple[pp.LieTensor, PoseGraphResult]:
         """Eq. (4) on each clip's global poses with its VO edges fixed, as ``geoloc eval``."""
         assert self.pgo_weights is not None
@@ -302,6 +315,7 @@ class Relocalizer:
             model=p.model,
             max_iterations=p.max_iterations,
             tol=p.tol,
+            per_frame=per_frame_weights(self.config),
         )
 
     # offline
@@ -352,6 +366,10 @@ class Relocalizer:
             refined, result = self.refine(predicted)
             poses, status = self.to_world(frame_poses(refined, rows)), list(result.status)
         per_frame_ms = 1000 * (time.perf_counter() - started) / count
+        scales: list[tuple[float | None, float | None]] = [(None, None)] * count
+        if predicted.global_log_scale is not None:
+            picked = predicted.global_log_scale[rows[:, 0], rows[:, 1]]
+            scales = list(self.scales(picked))
         out = [
             FramePose(
                 index=i,
@@ -363,6 +381,8 @@ class Relocalizer:
                 window=self.steps,
                 clip=int(c),
                 pgo=status[int(c)],
+                translation_scale_m=scales[i][0],
+                rotation_scale_deg=scales[i][1],
             )
             for i, c in enumerate(rows[:, 0].tolist())
         ]
