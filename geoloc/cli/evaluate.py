@@ -29,6 +29,23 @@ def add(sub: Subparsers) -> None:
         metavar="A",
         help="alpha of eq. (4); several values are swept",
     )
+    p.add_argument(
+        "--pgo-scope",
+        choices=["clip", "sequence"],
+        help="solve eq. (4) per clip (the config's default) or over each whole sequence",
+    )
+    p.add_argument(
+        "--pgo-robust",
+        choices=["huber", "cauchy"],
+        help="robust kernel on the PGO priors (needs --pgo-robust-scale)",
+    )
+    p.add_argument(
+        "--pgo-robust-scale",
+        type=float,
+        metavar="K",
+        help="the kernel's scale: the weighted prior distance beyond which a prior is "
+        "down-weighted (docs/posegraph.md)",
+    )
     p.add_argument("--attention", action="store_true", help="save attention maps of sample frames")
     p.add_argument(
         "--split",
@@ -56,6 +73,15 @@ def run(args: argparse.Namespace) -> int:
         checkpoint=args.checkpoint,
         pgo=args.pgo,
         pgo_alpha=args.pgo_alpha,
+        pgo_options={
+            key: value
+            for key, value in (
+                ("scope", args.pgo_scope),
+                ("robust", args.pgo_robust),
+                ("robust_scale", args.pgo_robust_scale),
+            )
+            if value is not None
+        },
         attention=args.attention,
         split=args.split,
     ).metrics

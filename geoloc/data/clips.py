@@ -33,6 +33,7 @@ Which function to use: :class:`ClipDataset`; the index arithmetic alone:
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from typing import Literal
 
@@ -211,6 +212,18 @@ class ClipDataset(Dataset):
                 f"({sorted(shapes)}): {[seq.image_paths[i].name for i in indices]}",
             )
         return np.stack(frames)
+
+    def with_windows(self, windows: list[tuple[int, list[int]]]) -> ClipDataset:
+        """An evaluation dataset of the same sequences, cache and transform whose clips are
+        ``windows`` (``(sequence position, frame indices)`` each); it has no assignment."""
+        if self.mode != "eval":
+            raise ValueError("with_windows: only for mode='eval'")
+        for q, w in windows:
+            if not 0 <= q < len(self.sequences) or len(w) != self.steps:
+                raise ValueError(f"with_windows: bad window {(q, w)} for this dataset")
+        view = copy.copy(self)
+        view._windows, view._assignment = list(windows), {}
+        return view
 
     def eval_assignment(self) -> dict[str, torch.Tensor]:
         """For each sequence (in order), an int64 ``(M, 2)`` tensor: row ``i`` is

@@ -155,6 +155,9 @@ class PGOConfig:
     edge_weights: list[float] | None = None
     max_iterations: int = 50
     tol: float | None = None
+    robust: Literal["huber", "cauchy"] | None = None
+    robust_scale: float | None = None
+    scope: Literal["clip", "sequence"] = "clip"
 
 
 @dataclass
@@ -321,6 +324,18 @@ def _check_ranges(cfg: Config, source: str) -> None:
             w,
         )
     need(p.max_iterations >= 1, "pgo.max_iterations", ">= 1", p.max_iterations)
+    need(
+        (p.robust is None) == (p.robust_scale is None),
+        "pgo.robust_scale",
+        "given exactly when pgo.robust is (huber or cauchy)",
+        p.robust_scale,
+    )
+    need(
+        p.robust_scale is None or 0 < p.robust_scale < float("inf"),
+        "pgo.robust_scale",
+        "finite and > 0",
+        p.robust_scale,
+    )
     need(cfg.eval.batch_size >= 1, "eval.batch_size", ">= 1", cfg.eval.batch_size)
 
 

@@ -6,7 +6,8 @@ that ``out`` can be written. Every output file is built from a plain sequence na
 ``out`` (:func:`geoloc.io.output_path`), so predictions and ground truth never share a file.
 Every test frame is predicted exactly once (``ClipDataset(mode="eval")`` and its
 ``eval_assignment``); with test-time PGO (eq. 4) each clip's global poses are refined with its
-own VO edges fixed before frames are picked. Weights of eq. (4): ``pgo.prior_weights`` and
+own VO edges fixed before frames are picked (``pgo.scope: clip``), or each sequence is solved as
+one chain (``pgo.scope: sequence``, :mod:`geoloc.engine.sequence_pgo`). Weights of eq. (4): ``pgo.prior_weights`` and
 ``pgo.edge_weights`` when the config gives them, else the learnt ones: ``(e^-beta, e^-gamma)``
 of ``L_g`` for the priors and of ``L_joint`` (or ``L_vo`` without it) for the edges. Poses are
 denormalized (``scene.denormalize``) before errors are measured and files written.
@@ -52,7 +53,7 @@ from geoloc.data import Scene
 from geoloc.data.importing import translation_unit
 from geoloc.engine.attention import attention_maps
 from geoloc.engine.checkpoint import load_checkpoint, load_state
-from geoloc.engine.config import Config, saved_config
+from geoloc.engine.config import Config, config_from_dict, merge_overrides, saved_config
 from geoloc.engine.inputs import eval_dataset, open_run_scene, split_train_val, stats_from_state
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
@@ -60,11 +61,11 @@ from geoloc.engine.predict import (
     SequencePrediction,
     assemble,
     predict_clips,
-    refine_with_pgo,
     resolve_pgo,
 )
 from geoloc.engine.predict import pgo_weights as _pgo_weights
 from geoloc.engine.rundir import check_run_identity
+from geoloc.engine.sequence_pgo import predict_bridges, refine_scoped
 from geoloc.io import ensure_writable_folder, output_path, write_json, write_tum
 from geoloc.reporting import SequenceErrors, plot_attention, write_evaluation_report
 
@@ -224,6 +225,7 @@ def evaluate(
     checkpoint: str | os.PathLike | None = None,
     pgo: bool | None = None,
     pgo_alpha: list[float] | None = None,
+    pgo_options: dict[str, Any] | None = None,
     attention: bool = False,
     device: str = "auto",
     plots: bool = True,
@@ -238,12 +240,15 @@ def evaluate(
 
     ``pgo=None`` follows the config (``pgo.enabled``), whose default is on for ``lsg``
     ``full`` and off otherwise. ``pgo_alpha``: the first value is the headline alpha; with
-    several, each gets a summary under ``pgo_sweep``.
+    several, each gets a summary under ``pgo_sweep``. ``pgo_options``: keys of the config's
+    ``pgo`` section (``scope``, ``robust``, ``robust_scale``, ...) over the run's own.
     """
     path = find_checkpoint(run, checkpoint)
     ckpt = load_checkpoint(path)
     check_run_identity(path.parent, {path.name: ckpt.get("run_id")})
     cfg = saved_config(ckpt["config"], f"checkpoint {path}")
+    if pgo_options:
+        cfg = config_from_dict(merge_overrides(cfg.to_dict(), {"pgo": pgo_options}), "--pgo-*")
     m = cfg.model
     if pgo_alpha is not None and (not pgo_alpha or min(pgo_alpha) < 0):
         raise ValueError(f"--pgo-alpha: need one or more values >= 0, got {pgo_alpha}")
@@ -286,16 +291,13 @@ def evaluate(
     if use_pgo:
         prior_w, edge_w = _pgo_weights(cfg, ckpt["loss"])
         alphas = list(pgo_alpha) if pgo_alpha else [cfg.pgo.alpha]
+        bridges = None
+        if cfg.pgo.scope == "sequence":
+            bridges = predict_bridges(model, ds, batch_size=cfg.eval.batch_size, device=dev)
         sweep = []
         for i, alpha in enumerate(alphas):
-            refined, result = refine_with_pgo(
-                clips,
-                alpha=alpha,
-                prior_weights=prior_w,
-                edge_weights=edge_w,
-                model=cfg.pgo.model,
-                max_iterations=cfg.pgo.max_iterations,
-                tol=cfg.pgo.tol,
+            refined, result = refine_scoped(
+                cfg.pgo, ds, clips, bridges, alpha=alpha, prior_weights=prior_w, edge_weights=edge_w
             )
             p, e = _summaries(the_scene, ds, refined)
             windows, converged = int(result.converged.numel()), int(result.converged.sum())
@@ -305,6 +307,9 @@ def evaluate(
                 pgo_info.update(
                     alpha=alpha,
                     model=cfg.pgo.model,
+                    scope=cfg.pgo.scope,
+                    robust=cfg.pgo.robust,
+                    robust_scale=cfg.pgo.robust_scale,
                     prior_weights=list(prior_w),
                     edge_weights=list(edge_w),
                     windows=windows,

@@ -128,8 +128,11 @@ def refine_with_pgo(
     model: str = "paper",
     max_iterations: int = 50,
     tol: float | None = None,
+    robust: str | None = None,
+    robust_scale: float | None = None,
 ) -> tuple[pp.LieTensor, PoseGraphResult]:
     """Eq. (4) over every clip at once (a batch of graphs): SE3 ``(K, N)`` and the LM result.
+    ``robust``, ``robust_scale``: a kernel on the priors (:class:`~geoloc.geometry.PoseGraph`).
 
     Windows that stop at ``max_iterations`` are counted in the result (and the report)
     rather than warned about one by one.
@@ -146,6 +149,8 @@ def refine_with_pgo(
         model=model,
         prior_weights=prior_weights,
         edge_weights=edge_weights,
+        robust=robust,
+        robust_scale=robust_scale,
     )
     poses, result = graph.optimize(max_iterations=max_iterations, tol=tol, warn=False)
     return pp.SE3(poses.tensor().detach()), result
