@@ -18,7 +18,8 @@ Conventions:
 - Offline (:meth:`Relocalizer.localize`) is ``geoloc eval`` without the ground truth: the same
   clip tiling (:func:`geoloc.data.eval_windows`), network pass
   (:func:`geoloc.engine.predict.predict_clips`) and test-time PGO per clip
-  (:func:`~geoloc.engine.predict.refine_with_pgo`), so the poses of a scene's test sequence
+  (:func:`~geoloc.engine.predict.refine_with_pgo`; with ``pgo.scope: sequence`` one chain per
+  subsequence, :mod:`geoloc.engine.sequence_pgo`), so the poses of a scene's test sequence
   are ``geoloc eval``'s predictions for it.
 - A stream (:meth:`Relocalizer.stream`) is causal, frame by frame; its semantics are
   :mod:`geoloc.localize.stream`'s.
@@ -46,7 +47,7 @@ from geoloc._version import __version__
 from geoloc.data import ImageStatistics, eval_windows
 from geoloc.data.images import read_image, short_side_size
 from geoloc.engine.checkpoint import CheckpointError, load_checkpoint, load_state
-from geoloc.engine.config import Config, ConfigError, config_from_dict
+from geoloc.engine.config import Config, ConfigError, config_from_dict, merge_overrides
 from geoloc.engine.evaluation import find_checkpoint
 from geoloc.engine.inputs import eval_transform, stats_from_state, translation_from_checkpoint
 from geoloc.engine.network import model_from_config
@@ -58,6 +59,7 @@ from geoloc.engine.predict import (
     refine_with_pgo,
     resolve_pgo,
 )
+from geoloc.engine.sequence_pgo import bridge_windows, refine_sequence
 from geoloc.geometry import PoseGraphResult, affine_translation
 from geoloc.io import StampUnit
 from geoloc.localize.trajectory import FramePose, Trajectory, frame_label
@@ -156,8 +158,12 @@ class Relocalizer:
         device: str | torch.device = "cpu",
         pgo: bool | None = None,
         precision: Precision = "fp32",
+        pgo_options: dict[str, Any] | None = None,
     ) -> Relocalizer:
         """Load a run folder (``best.pt``, else ``last.pt``) or a checkpoint file.
+
+        ``pgo_options``: keys of the config's ``pgo`` section (``scope``, ``robust``,
+        ``robust_scale``, ...) over the run's own, as ``geoloc eval``'s.
 
         ``CheckpointError`` names the file when it is not a geoloc checkpoint, comes from an
         incompatible geoloc version (another format version, a config or network this version
@@ -173,6 +179,10 @@ class Relocalizer:
                 f"{where}: its config does not fit geoloc {__version__} (written by another "
                 f"version?): {err}"
             ) from None
+        if pgo_options:
+            cfg = config_from_dict(
+                merge_overrides(cfg.to_dict(), {"pgo": pgo_options}), "pgo_options"
+            )
         try:
             stats = stats_from_state(ckpt.get("stats"))
         except TypeError as err:
@@ -290,19 +300,51 @@ class Relocalizer:
         mean, std = self.translation_stats
         return affine_translation(x, std, mean)
 
-    def refine(self, clips: ClipPredictions) -> tuple[pp.LieTensor, PoseGraphResult]:
-        """Eq. (4) on each clip's global poses with its VO edges fixed, as ``geoloc eval``."""
+    def _pgo_options(self) -> dict[str, Any]:
         assert self.pgo_weights is not None
         p = self.config.pgo
-        return refine_with_pgo(
-            clips,
-            alpha=p.alpha,
-            prior_weights=self.pgo_weights[0],
-            edge_weights=self.pgo_weights[1],
-            model=p.model,
-            max_iterations=p.max_iterations,
-            tol=p.tol,
+        return {
+            "alpha": p.alpha,
+            "prior_weights": self.pgo_weights[0],
+            "edge_weights": self.pgo_weights[1],
+            "model": p.model,
+            "max_iterations": p.max_iterations,
+            "tol": p.tol,
+            "robust": p.robust,
+            "robust_scale": p.robust_scale,
+        }
+
+    def refine(self, clips: ClipPredictions) -> tuple[pp.LieTensor, PoseGraphResult]:
+        """Eq. (4) on each clip's global poses with its VO edges fixed, as ``geoloc eval``
+        with ``pgo.scope: clip`` (the stream's fixed-lag PGO uses it at either scope)."""
+        return refine_with_pgo(clips, **self._pgo_options())
+
+    def _refine_sequence(
+        self, items: list[Any], windows: list[list[int]], predicted: ClipPredictions, bs: int
+    ) -> tuple[pp.LieTensor, list[str]]:
+        """``pgo.scope: sequence``: per-frame poses ``(M,)`` and each frame's chain status."""
+        assert predicted.relative_poses is not None
+        count = len(items)
+        bridges = bridge_windows(windows, count, self.skip)
+        glob, rel = predicted.global_poses.tensor(), predicted.relative_poses.tensor()
+        if bridges:
+            with self.autocast():
+                extra = predict_clips(
+                    self.model, _Clips(self, items, bridges), batch_size=bs, device=self.device
+                )
+            assert extra.relative_poses is not None
+            glob = torch.cat([glob, extra.global_poses.tensor()])
+            rel = torch.cat([rel, extra.relative_poses.tensor()])
+        _, assignment = eval_windows(count, self.steps, self.skip)
+        poses, result = refine_sequence(
+            pp.SE3(glob),
+            pp.SE3(rel),
+            windows + bridges,
+            torch.from_numpy(assignment),
+            self.skip,
+            **self._pgo_options(),
         )
+        return poses, [result.status[i % self.skip] for i in range(count)]
 
     # offline
 
@@ -347,10 +389,16 @@ class Relocalizer:
             )
         rows = torch.from_numpy(assignment)
         raw = self.to_world(frame_poses(predicted.global_poses, rows))
-        poses, status = raw, ["off"] * len(windows)
-        if self.pgo:
+        poses, status = raw, ["off"] * count
+        if self.pgo and self.config.pgo.scope == "sequence":
+            refined_frames, status = self._refine_sequence(
+                items, windows, predicted, batch_size or self.config.eval.batch_size
+            )
+            poses = self.to_world(refined_frames)
+        elif self.pgo:
             refined, result = self.refine(predicted)
-            poses, status = self.to_world(frame_poses(refined, rows)), list(result.status)
+            poses = self.to_world(frame_poses(refined, rows))
+            status = [result.status[c] for c in rows[:, 0].tolist()]
         per_frame_ms = 1000 * (time.perf_counter() - started) / count
         out = [
             FramePose(
@@ -362,7 +410,7 @@ class Relocalizer:
                 latency_ms=per_frame_ms,
                 window=self.steps,
                 clip=int(c),
-                pgo=status[int(c)],
+                pgo=status[i],
             )
             for i, c in enumerate(rows[:, 0].tolist())
         ]
