@@ -1,0 +1,44 @@
+"""Relocalizer offline with ``pgo.scope: sequence`` (and a robust kernel) gives eval's poses."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from geoloc import Relocalizer
+from geoloc.engine.evaluation import evaluate
+from geoloc.io import read_tum
+from geoloc.localize.frames import list_images
+from tests.engine.conftest import SCENE
+from tests.localize.conftest import TEST_SEQUENCE
+from tests.localize.test_offline import assert_same_poses
+
+OPTIONS = {"scope": "sequence", "robust": "cauchy", "robust_scale": 6.0, "max_iterations": 300}
+
+
+@pytest.mark.parametrize("run_name", ["lsg_run", "skip_run"])
+def test_sequence_scope_offline_equals_eval(
+    run_name: str, request, scene_root: Path, sequence_dir: Path, tmp_path: Path
+) -> None:
+    run = request.getfixturevalue(run_name)
+    m = evaluate(
+        dataset="7scenes",
+        root=scene_root,
+        scene=SCENE,
+        out=tmp_path,
+        run=run,
+        pgo=True,
+        pgo_options=OPTIONS,
+        plots=False,
+    ).metrics
+    stamps, want = read_tum(tmp_path / "predictions" / f"{TEST_SEQUENCE}.txt", stamp_unit="frame")
+    reloc = Relocalizer.from_checkpoint(run, pgo=True, pgo_options=OPTIONS)
+    got = reloc.localize(list_images(sequence_dir), stamps)
+    assert torch.equal(got.stamps, stamps) and len(got.frames) == m["frames"]
+    assert_same_poses(got.poses, want)
+    assert m["pgo"]["windows"] == reloc.skip  # one chain per interleaved subsequence
+    assert all(f.pgo == "converged" for f in got.frames)
+    clip = Relocalizer.from_checkpoint(run, pgo=True).localize(list_images(sequence_dir), stamps)
+    assert not torch.allclose(clip.poses.tensor(), got.poses.tensor())
