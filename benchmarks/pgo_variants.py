@@ -1,40 +1,50 @@
 """Test-time PGO variants on one trained ``lsg`` run: how much each improves on no PGO.
 
-Evaluates the run (``geoloc.engine.evaluate``, the same as ``geoloc eval``) once per variant:
-``clip`` (the config's default: eq. (4) per clip), ``clip-huber``, ``clip-cauchy``,
-``sequence`` (one chain per sequence, bridge clips for the cross-clip VO edges), and
-``sequence-huber`` / ``sequence-cauchy``. Each variant's ratios are errors with PGO over errors
-without (``pgo_over_nopgo``): median and mean translation, median and mean rotation.
+Runs the network once over the test split (and once over the bridge clips that sequence scope
+needs), then solves eq. (4) for each variant with the same functions as ``geoloc eval``
+(:func:`geoloc.engine.sequence_pgo.refine_scoped`): ``clip`` (the config's default: eq. (4)
+per clip), ``clip-huber``, ``clip-cauchy``, ``sequence`` (one chain per sequence, bridge clips
+for the cross-clip VO edges), ``sequence-huber`` and ``sequence-cauchy``. Each variant's
+ratios are errors with PGO over errors without (``pgo_over_nopgo``): median and mean
+translation, median and mean rotation.
 
 Why PGO can or cannot help is measured beside it on the predictions without PGO:
 ``shared_error_fraction`` is the share of the squared translation error that is common to all
 frames of a clip (the clip-mean error vector; VO edges fix relative poses only, so no
-weighting of eq. (4) can remove that part), and ``relative_error_m`` the median error of the
-motion between consecutive frames (of each interleaved subsequence) without and with PGO.
+weighting of eq. (4) can remove that part); ``relative_error_m`` is the median error of the
+motion between consecutive frames (of each interleaved subsequence), without PGO, with each
+variant, and of the VO edges themselves (``vo``).
 
     .venv/bin/python benchmarks/pgo_variants.py --run RUN --root ROOT --scene NAME
         [--dataset 7scenes] [--robust-scale K] [--sequence-iterations N]
 
 The last line printed is one JSON object: ``{"run": ..., "variants": {name: {ratios...,
-"converged_windows", "windows"}}, "shared_error_fraction": f, "relative_error_m": {...}}``.
+"converged_windows", "windows"}, "without_pgo": {...}}, "shared_error_fraction": f,
+"relative_error_m": {...}}``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+import pypose as pp
 import torch
 
 from geoloc.data import eval_windows
-from geoloc.engine import evaluate
-from geoloc.engine.config import load_config
-from geoloc.engine.evaluation import Evaluation
+from geoloc.engine.checkpoint import load_checkpoint, load_state
+from geoloc.engine.config import saved_config
+from geoloc.engine.evaluation import find_checkpoint
+from geoloc.engine.inputs import eval_dataset, open_run_scene, stats_from_state
+from geoloc.engine.metrics import frame_errors, summarize
+from geoloc.engine.network import model_from_config
+from geoloc.engine.predict import SequencePrediction, assemble, pgo_weights, predict_clips
+from geoloc.engine.sequence_pgo import predict_bridges, refine_scoped
 
 KEYS = {
     "median_translation": "median_translation_m",
@@ -56,11 +66,14 @@ def _variants(scale: float, iterations: int) -> dict[str, dict[str, Any]]:
     }
 
 
-def _shared_fraction(ev: Evaluation, steps: int, skip: int) -> float:
+Predictions = dict[str, SequencePrediction]
+
+
+def _shared_fraction(preds: Predictions, steps: int, skip: int) -> float:
     """Share of the squared error that the clip-mean error vector holds (clips as eval tiles)."""
     shared = total = 0.0
-    for p in ev.predictions.values():
-        err = (p.poses.tensor()[:, :3] - p.ground_truth.tensor()[:, :3]).double()
+    for p in preds.values():
+        err = p.poses.tensor()[:, :3] - p.ground_truth.tensor()[:, :3]
         windows, _ = eval_windows(len(err), steps, skip)
         for w in windows:
             e = err[w]
@@ -69,13 +82,20 @@ def _shared_fraction(ev: Evaluation, steps: int, skip: int) -> float:
     return shared / total
 
 
-def _relative_error(ev: Evaluation, skip: int) -> float:
-    """Median |(t_{i+k} - t_i) - (gt_{i+k} - gt_i)| over all consecutive pairs, metres."""
+def _relative_error(preds: Predictions, skip: int) -> float:
+    """Median |(t_{i+k} - t_i) - (gt_{i+k} - gt_i)| over all consecutive pairs."""
     out = []
-    for p in ev.predictions.values():
+    for p in preds.values():
         t, g = p.poses.tensor()[:, :3], p.ground_truth.tensor()[:, :3]
         out.append(((t[skip:] - t[:-skip]) - (g[skip:] - g[:-skip])).norm(dim=1))
     return float(torch.cat(out).median())
+
+
+def _errors(scene: Any, dataset: Any, clip_poses: pp.LieTensor) -> tuple[Predictions, dict]:
+    preds = assemble(dataset, clip_poses)
+    for p in preds.values():
+        p.poses, p.ground_truth = scene.denormalize(p.poses), scene.denormalize(p.ground_truth)
+    return preds, summarize({n: frame_errors(p.poses, p.ground_truth) for n, p in preds.items()})
 
 
 def main() -> int:
@@ -89,45 +109,49 @@ def main() -> int:
     args = parser.parse_args()
 
     started = time.perf_counter()
-    cfg = load_config(args.run / "config.yaml")
+    path = find_checkpoint(args.run, None)
+    ckpt = load_checkpoint(path)
+    cfg = saved_config(ckpt["config"], f"checkpoint {path}")
+    scene = open_run_scene(args.dataset, args.root, args.scene, cfg)
+    model = model_from_config(cfg.model, "random")
+    load_state(model, ckpt["model"], "model", path)
+    ds = eval_dataset(scene.sequences("test"), cfg, stats_from_state(ckpt.get("stats")), scene)
+    bs = cfg.eval.batch_size
+    print("[pgo_variants] network", file=sys.stderr, flush=True)
+    clips = predict_clips(model, ds, batch_size=bs)
+    bridges = predict_bridges(model, ds, batch_size=bs)
+    network_s = time.perf_counter() - started
+    prior_w, edge_w = pgo_weights(cfg, ckpt["loss"])
     steps, skip = cfg.data.steps, cfg.data.skip
-    variants: dict[str, Any] = {}
-    with tempfile.TemporaryDirectory(prefix="geoloc-pgo-variants-") as tmp:
 
-        def run(name: str, pgo: bool, options: dict[str, Any]) -> Evaluation:
-            print(f"[pgo_variants] {name}", file=sys.stderr, flush=True)
-            return evaluate(
-                dataset=args.dataset,
-                root=args.root,
-                scene=args.scene,
-                out=Path(tmp) / name,
-                run=args.run,
-                pgo=pgo,
-                pgo_options=options,
-                plots=False,
-            )
-
-        raw = run("without_pgo", False, {})
-        shared = _shared_fraction(raw, steps, skip)
-        relative = {"without_pgo": _relative_error(raw, skip)}
-        for name, options in _variants(args.robust_scale, args.sequence_iterations).items():
-            ev = run(name, True, options)
-            m = ev.metrics
-            variants[name] = {k: m[key] / raw.metrics[key] for k, key in KEYS.items()} | {
-                "converged_windows": m["pgo"]["converged_windows"],
-                "windows": m["pgo"]["windows"],
-                "mean_iterations": m["pgo"]["mean_iterations"],
-            }
-            relative[name] = _relative_error(ev, skip)
-    variants["without_pgo"] = {key: raw.metrics[key] for key in KEYS.values()}
+    raw_preds, raw = _errors(scene, ds, clips.global_poses)
+    relative = {"without_pgo": _relative_error(raw_preds, skip)}
+    variants: dict[str, Any] = {"without_pgo": {key: raw[key] for key in KEYS.values()}}
+    for name, options in _variants(args.robust_scale, args.sequence_iterations).items():
+        print(f"[pgo_variants] {name}", file=sys.stderr, flush=True)
+        pgo = dataclasses.replace(cfg.pgo, **options)
+        refined, result = refine_scoped(
+            pgo, ds, clips, bridges, alpha=pgo.alpha, prior_weights=prior_w, edge_weights=edge_w
+        )
+        preds, m = _errors(scene, ds, refined)
+        variants[name] = {k: m[key] / raw[key] for k, key in KEYS.items()} | {
+            "converged_windows": int(result.converged.sum()),
+            "windows": int(result.converged.numel()),
+            "mean_iterations": float(result.iterations.double().mean()),
+        }
+        relative[name] = _relative_error(preds, skip)
     print(
         json.dumps(
             {
                 "run": str(args.run),
                 "robust_scale": args.robust_scale,
+                "alpha": cfg.pgo.alpha,
+                "prior_weights": list(prior_w),
+                "edge_weights": list(edge_w),
                 "variants": variants,
-                "shared_error_fraction": shared,
+                "shared_error_fraction": _shared_fraction(raw_preds, steps, skip),
                 "relative_error_m": relative,
+                "network_s": network_s,
                 "wall_s": time.perf_counter() - started,
             }
         )
