@@ -113,20 +113,17 @@ def refine_sequence(
     assignment: torch.Tensor,
     skip: int,
     *,
-    alpha: float,
-    prior_weights: tuple[float, float],
-    edge_weights: tuple[float, float],
-    model: str = "paper",
     max_iterations: int = 50,
     tol: float | None = None,
-    robust: str | None = None,
-    robust_scale: float | None = None,
+    **graph_options: Any,
 ) -> tuple[pp.LieTensor, ChainResults]:
     """Eq. (4) over each subsequence of one sequence: SE3 ``(M,)``, one pose per frame.
 
     ``global_poses`` ``(K, N)`` and ``relative_poses`` ``(K, N-1)`` are the network's
     outputs on ``windows`` (the tiling's clips, then any bridges); ``assignment`` ``(M, 2)``
-    gives each frame's prior as ``(clip, slot)`` (the tiling's, as without PGO).
+    gives each frame's prior as ``(clip, slot)`` (the tiling's, as without PGO). ``graph_options``:
+    :class:`~geoloc.geometry.PoseGraph`'s keywords (``alpha``, ``model``, ``prior_weights``
+    and ``edge_weights`` as pairs, ``robust``, ``robust_scale``), shared by every chain.
     """
     glob, rel = global_poses.tensor(), relative_poses.tensor()
     length = int(assignment.shape[0])
@@ -139,12 +136,7 @@ def refine_sequence(
         graph = PoseGraph(
             pp.SE3(glob[rows[:, 0], rows[:, 1]][None]),
             pp.SE3(rel[edges[:, 0], edges[:, 1]][None]),
-            alpha=alpha,
-            model=model,
-            prior_weights=prior_weights,
-            edge_weights=edge_weights,
-            robust=robust,
-            robust_scale=robust_scale,
+            **graph_options,
         )
         poses, result = graph.optimize(max_iterations=max_iterations, tol=tol, warn=False)
         out[idx] = poses.tensor().detach()[0]
