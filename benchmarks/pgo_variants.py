@@ -16,7 +16,7 @@ motion between consecutive frames (of each interleaved subsequence), without PGO
 variant, and of the VO edges themselves (``vo``).
 
     .venv/bin/python benchmarks/pgo_variants.py --run RUN --root ROOT --scene NAME
-        [--dataset 7scenes] [--robust-scale K] [--sequence-iterations N]
+        [--dataset 7scenes] [--robust-scale K] [--sequence-iterations N] [--cache FILE]
 
 The last line printed is one JSON object: ``{"run": ..., "variants": {name: {ratios...,
 "converged_windows", "windows"}, "without_pgo": {...}}, "shared_error_fraction": f,
@@ -106,6 +106,9 @@ def main() -> int:
     parser.add_argument("--dataset", default="7scenes")
     parser.add_argument("--robust-scale", type=float, default=6.0)
     parser.add_argument("--sequence-iterations", type=int, default=500)
+    parser.add_argument(
+        "--cache", type=Path, help="keep the network's outputs in this file (reused if there)"
+    )
     args = parser.parse_args()
 
     started = time.perf_counter()
@@ -117,9 +120,15 @@ def main() -> int:
     load_state(model, ckpt["model"], "model", path)
     ds = eval_dataset(scene.sequences("test"), cfg, stats_from_state(ckpt.get("stats")), scene)
     bs = cfg.eval.batch_size
-    print("[pgo_variants] network", file=sys.stderr, flush=True)
-    clips = predict_clips(model, ds, batch_size=bs)
-    bridges = predict_bridges(model, ds, batch_size=bs)
+    if args.cache is not None and args.cache.is_file():
+        saved = torch.load(args.cache, weights_only=False)
+        clips, bridges = saved["clips"], saved["bridges"]
+    else:
+        print("[pgo_variants] network", file=sys.stderr, flush=True)
+        clips = predict_clips(model, ds, batch_size=bs)
+        bridges = predict_bridges(model, ds, batch_size=bs)
+        if args.cache is not None:
+            torch.save({"clips": clips, "bridges": bridges}, args.cache)
     network_s = time.perf_counter() - started
     prior_w, edge_w = pgo_weights(cfg, ckpt["loss"])
     steps, skip = cfg.data.steps, cfg.data.skip

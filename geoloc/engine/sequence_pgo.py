@@ -200,7 +200,8 @@ def refine_dataset(
         windows = [dataset.clip_indices(k)[1] for k in ks]
         extra_windows = bridge_windows(windows, len(seq), dataset.skip)
         extra = len(extra_windows)
-        rows = assignment[seq.name] - ks[0]
+        rows = assignment[seq.name].clone()
+        rows[:, 0] -= ks[0]  # clip indices within this sequence's windows
         g = torch.cat([glob[ks], bridges.global_poses.tensor()[b : b + extra]])
         r = torch.cat(
             [clips.relative_poses.tensor()[ks], bridges.relative_poses.tensor()[b : b + extra]]
