@@ -175,3 +175,72 @@ def test_eval_sequence_scope_and_robust_kernels(
     assert robust["pgo"]["robust"] == "cauchy" and robust["pgo"]["robust_scale"] == 1.0
     rc = main(eval_argv(run_dir, scene_root, tmp_path / "bad", "--pgo", "--pgo-robust", "huber"))
     assert rc != 0
+
+
+def test_refine_dataset_solves_each_sequence_of_a_split_on_its_own() -> None:
+    """Two sequences in one dataset: each frame gets its own sequence's chain pose."""
+    from geoloc.data import ClipDataset
+    from geoloc.engine.predict import ClipPredictions, assemble
+    from geoloc.engine.sequence_pgo import refine_dataset
+    from tests.data.test_clips import _fake_sequence
+
+    steps, skip = 3, 2
+    ds = ClipDataset(
+        [_fake_sequence("a", 11), _fake_sequence("b", 14)], steps=steps, skip=skip, mode="eval"
+    )
+    bridge_ds = ds.with_windows(
+        [
+            (q, w)
+            for q, seq in enumerate(ds.sequences)
+            for w in bridge_windows(
+                [ds.clip_indices(k)[1] for k in range(len(ds)) if ds.clip_indices(k)[0] == q],
+                len(seq),
+                skip,
+            )
+        ]
+    )
+
+    def outputs(d: ClipDataset, seed: int) -> ClipPredictions:
+        g = torch.Generator().manual_seed(seed)
+        n = len(d)
+        glob = pp.se3(torch.randn(n, steps, 6, generator=g, dtype=torch.float64)).Exp()
+        rel = pp.se3(torch.randn(n, steps - 1, 6, generator=g, dtype=torch.float64) * 0.1).Exp()
+        return ClipPredictions(pp.SE3(glob), pp.SE3(rel))
+
+    clips, bridges = outputs(ds, 0), outputs(bridge_ds, 1)
+    refined, result = refine_dataset(ds, clips, bridges, **KW, **ITERS)
+    assert len(result.status) == 2 * skip  # one chain per subsequence of each sequence
+    got = assemble(ds, refined)
+    start = 0
+    for q, seq in enumerate(ds.sequences):
+        ks = [k for k in range(len(ds)) if ds.clip_indices(k)[0] == q]
+        windows = [ds.clip_indices(k)[1] for k in ks]
+        extra = bridge_windows(windows, len(seq), skip)
+        rows = ds.eval_assignment()[seq.name].clone()
+        rows[:, 0] -= ks[0]
+        want, _ = refine_sequence(
+            pp.SE3(
+                torch.cat(
+                    [
+                        clips.global_poses.tensor()[ks],
+                        bridges.global_poses.tensor()[start : start + len(extra)],
+                    ]
+                )
+            ),
+            pp.SE3(
+                torch.cat(
+                    [
+                        clips.relative_poses.tensor()[ks],
+                        bridges.relative_poses.tensor()[start : start + len(extra)],
+                    ]
+                )
+            ),
+            windows + extra,
+            rows,
+            skip,
+            **KW,
+            **ITERS,
+        )
+        start += len(extra)
+        assert got[seq.name].poses.shape == (len(seq), 7)
+        torch.testing.assert_close(got[seq.name].poses.tensor(), want.tensor(), rtol=0, atol=0)
