@@ -16,7 +16,8 @@ motion between consecutive frames (of each interleaved subsequence), without PGO
 variant, and of the VO edges themselves (``vo``).
 
     .venv/bin/python benchmarks/pgo_variants.py --run RUN --root ROOT --scene NAME
-        [--dataset 7scenes] [--robust-scale K] [--sequence-iterations N] [--cache FILE]
+        [--dataset 7scenes] [--robust-scale K] [--sequence-iterations N] [--alpha A]
+        [--cache FILE]
 
 The last line printed is one JSON object: ``{"run": ..., "variants": {name: {ratios...,
 "converged_windows", "windows"}, "without_pgo": {...}}, "shared_error_fraction": f,
@@ -106,6 +107,7 @@ def main() -> int:
     parser.add_argument("--dataset", default="7scenes")
     parser.add_argument("--robust-scale", type=float, default=6.0)
     parser.add_argument("--sequence-iterations", type=int, default=500)
+    parser.add_argument("--alpha", type=float, help="alpha of eq. (4) (default: the run's)")
     parser.add_argument(
         "--cache", type=Path, help="keep the network's outputs in this file (reused if there)"
     )
@@ -139,6 +141,8 @@ def main() -> int:
     for name, options in _variants(args.robust_scale, args.sequence_iterations).items():
         print(f"[pgo_variants] {name}", file=sys.stderr, flush=True)
         pgo = dataclasses.replace(cfg.pgo, **options)
+        if args.alpha is not None:
+            pgo = dataclasses.replace(pgo, alpha=args.alpha)
         refined, result = refine_scoped(
             pgo, ds, clips, bridges, alpha=pgo.alpha, prior_weights=prior_w, edge_weights=edge_w
         )
@@ -154,7 +158,7 @@ def main() -> int:
             {
                 "run": str(args.run),
                 "robust_scale": args.robust_scale,
-                "alpha": cfg.pgo.alpha,
+                "alpha": cfg.pgo.alpha if args.alpha is None else args.alpha,
                 "prior_weights": list(prior_w),
                 "edge_weights": list(edge_w),
                 "variants": variants,
