@@ -44,7 +44,13 @@ from geoloc.engine.evaluation import find_checkpoint
 from geoloc.engine.inputs import eval_dataset, open_run_scene, stats_from_state
 from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.engine.network import model_from_config
-from geoloc.engine.predict import SequencePrediction, assemble, pgo_weights, predict_clips
+from geoloc.engine.predict import (
+    ClipPredictions,
+    SequencePrediction,
+    assemble,
+    pgo_weights,
+    predict_clips,
+)
 from geoloc.engine.sequence_pgo import predict_bridges, refine_scoped
 
 KEYS = {
@@ -123,14 +129,24 @@ def main() -> int:
     ds = eval_dataset(scene.sequences("test"), cfg, stats_from_state(ckpt.get("stats")), scene)
     bs = cfg.eval.batch_size
     if args.cache is not None and args.cache.is_file():
-        saved = torch.load(args.cache, weights_only=False)
-        clips, bridges = saved["clips"], saved["bridges"]
+        saved = torch.load(args.cache)  # plain tensors: pickled LieTensors lose their type
+        clips, bridges = (
+            ClipPredictions(pp.SE3(saved[f"{k}.global"]), pp.SE3(saved[f"{k}.relative"]))
+            for k in ("clips", "bridges")
+        )
     else:
         print("[pgo_variants] network", file=sys.stderr, flush=True)
         clips = predict_clips(model, ds, batch_size=bs)
         bridges = predict_bridges(model, ds, batch_size=bs)
         if args.cache is not None:
-            torch.save({"clips": clips, "bridges": bridges}, args.cache)
+            torch.save(
+                {
+                    f"{k}.{part}": getattr(p, f"{part}_poses").tensor()
+                    for k, p in (("clips", clips), ("bridges", bridges))
+                    for part in ("global", "relative")
+                },
+                args.cache,
+            )
     network_s = time.perf_counter() - started
     prior_w, edge_w = pgo_weights(cfg, ckpt["loss"])
     steps, skip = cfg.data.steps, cfg.data.skip
