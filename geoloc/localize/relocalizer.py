@@ -21,7 +21,8 @@ Conventions:
 - Offline (:meth:`Relocalizer.localize`) is ``geoloc eval`` without the ground truth: the same
   clip tiling (:func:`geoloc.data.eval_windows`), network pass
   (:func:`geoloc.engine.predict.predict_clips`) and test-time PGO per clip
-  (:func:`~geoloc.engine.predict.refine_with_pgo`), so the poses of a scene's test sequence
+  (:func:`~geoloc.engine.predict.refine_with_pgo`; with ``pgo.scope: sequence`` one chain per
+  subsequence, :mod:`geoloc.engine.sequence_pgo`), so the poses of a scene's test sequence
   are ``geoloc eval``'s predictions for it.
 - A stream (:meth:`Relocalizer.stream`) is causal, frame by frame; its semantics are
   :mod:`geoloc.localize.stream`'s.
@@ -50,7 +51,7 @@ from geoloc.data import ImageStatistics, eval_windows
 from geoloc.data.images import read_image, short_side_size
 from geoloc.engine.calibration import frame_scales
 from geoloc.engine.checkpoint import CheckpointError, load_checkpoint, load_state
-from geoloc.engine.config import Config, ConfigError, config_from_dict
+from geoloc.engine.config import Config, ConfigError, config_from_dict, merge_overrides
 from geoloc.engine.evaluation import find_checkpoint
 from geoloc.engine.inputs import eval_transform, stats_from_state, translation_from_checkpoint
 from geoloc.engine.network import model_from_config
@@ -62,7 +63,9 @@ from geoloc.engine.predict import (
     predict_clips,
     refine_with_pgo,
     resolve_pgo,
+    resolve_weights,
 )
+from geoloc.engine.sequence_pgo import bridge_windows, refine_sequence
 from geoloc.geometry import PoseGraphResult, affine_translation
 from geoloc.io import StampUnit
 from geoloc.localize.trajectory import FramePose, Trajectory, frame_label
@@ -163,8 +166,12 @@ class Relocalizer:
         device: str | torch.device = "cpu",
         pgo: bool | None = None,
         precision: Precision = "fp32",
+        pgo_options: dict[str, Any] | None = None,
     ) -> Relocalizer:
         """Load a run folder (``best.pt``, else ``last.pt``) or a checkpoint file.
+
+        ``pgo_options``: keys of the config's ``pgo`` section (``scope``, ``robust``,
+        ``robust_scale``, ...) over the run's own, as ``geoloc eval``'s.
 
         ``CheckpointError`` names the file when it is not a geoloc checkpoint, comes from an
         incompatible geoloc version (another format version, a config or network this version
@@ -180,6 +187,10 @@ class Relocalizer:
                 f"{where}: its config does not fit geoloc {__version__} (written by another "
                 f"version?): {err}"
             ) from None
+        if pgo_options:
+            cfg = config_from_dict(
+                merge_overrides(cfg.to_dict(), {"pgo": pgo_options}), "pgo_options"
+            )
         try:
             stats = stats_from_state(ckpt.get("stats"))
         except TypeError as err:
@@ -303,20 +314,59 @@ class Relocalizer:
         b_t, b_r = frame_scales(log_scale.reshape(-1, 2), std)
         return list(zip(b_t.tolist(), b_r.tolist(), strict=True))
 
-    def refine(self, clips: ClipPredictions) -> tuple[pp.LieTensor, PoseGraphResult]:
-        """Eq. (4) on each clip's global poses with its VO edges fixed, as ``geoloc eval``."""
+    def _pgo_options(self) -> dict[str, Any]:
         assert self.pgo_weights is not None
         p = self.config.pgo
+        return {
+            "alpha": p.alpha,
+            "prior_weights": self.pgo_weights[0],
+            "edge_weights": self.pgo_weights[1],
+            "model": p.model,
+            "max_iterations": p.max_iterations,
+            "tol": p.tol,
+            "robust": p.robust,
+            "robust_scale": p.robust_scale,
+        }
+
+    def refine(self, clips: ClipPredictions) -> tuple[pp.LieTensor, PoseGraphResult]:
+        """Eq. (4) on each clip's global poses with its VO edges fixed, as ``geoloc eval``
+        with ``pgo.scope: clip`` (the stream's fixed-lag PGO uses it at either scope)."""
         return refine_with_pgo(
-            clips,
-            alpha=p.alpha,
-            prior_weights=self.pgo_weights[0],
-            edge_weights=self.pgo_weights[1],
-            model=p.model,
-            max_iterations=p.max_iterations,
-            tol=p.tol,
-            per_frame=per_frame_weights(self.config),
+            clips, **self._pgo_options(), per_frame=per_frame_weights(self.config)
         )
+
+    def _refine_sequence(
+        self, items: list[Any], windows: list[list[int]], predicted: ClipPredictions, bs: int
+    ) -> tuple[pp.LieTensor, list[str]]:
+        """``pgo.scope: sequence``: per-frame poses ``(M,)`` and each frame's chain status."""
+        assert predicted.relative_poses is not None
+        count = len(items)
+        bridges = bridge_windows(windows, count, self.skip)
+        glob, rel = predicted.global_poses.tensor(), predicted.relative_poses.tensor()
+        if bridges:
+            with self.autocast():
+                extra = predict_clips(
+                    self.model, _Clips(self, items, bridges), batch_size=bs, device=self.device
+                )
+            assert extra.relative_poses is not None
+            glob = torch.cat([glob, extra.global_poses.tensor()])
+            rel = torch.cat([rel, extra.relative_poses.tensor()])
+        _, assignment = eval_windows(count, self.steps, self.skip)
+        options = self._pgo_options()
+        assert self.pgo_weights is not None
+        prior, edge = self.pgo_weights
+        options["prior_weights"], options["edge_weights"] = resolve_weights(
+            predicted, prior, edge, per_frame_weights(self.config)
+        )
+        poses, result = refine_sequence(
+            pp.SE3(glob),
+            pp.SE3(rel),
+            windows + bridges,
+            torch.from_numpy(assignment),
+            self.skip,
+            **options,
+        )
+        return poses, [result.status[i % self.skip] for i in range(count)]
 
     # offline
 
@@ -361,10 +411,16 @@ class Relocalizer:
             )
         rows = torch.from_numpy(assignment)
         raw = self.to_world(frame_poses(predicted.global_poses, rows))
-        poses, status = raw, ["off"] * len(windows)
-        if self.pgo:
+        poses, status = raw, ["off"] * count
+        if self.pgo and self.config.pgo.scope == "sequence":
+            refined_frames, status = self._refine_sequence(
+                items, windows, predicted, batch_size or self.config.eval.batch_size
+            )
+            poses = self.to_world(refined_frames)
+        elif self.pgo:
             refined, result = self.refine(predicted)
-            poses, status = self.to_world(frame_poses(refined, rows)), list(result.status)
+            poses = self.to_world(frame_poses(refined, rows))
+            status = [result.status[c] for c in rows[:, 0].tolist()]
         per_frame_ms = 1000 * (time.perf_counter() - started) / count
         scales: list[tuple[float | None, float | None]] = [(None, None)] * count
         if predicted.global_log_scale is not None:
@@ -380,7 +436,7 @@ class Relocalizer:
                 latency_ms=per_frame_ms,
                 window=self.steps,
                 clip=int(c),
-                pgo=status[int(c)],
+                pgo=status[i],
                 translation_scale_m=scales[i][0],
                 rotation_scale_deg=scales[i][1],
             )
