@@ -94,7 +94,7 @@ def test_sequence_solve_is_the_posegraph_chain(model: str, skip: int) -> None:
 def test_per_frame_weights_are_refused_at_sequence_scope() -> None:
     windows, assignment, glob, rel = _predictions(14, 4, 1)
     per_frame = torch.ones(len(windows), 4, 2, dtype=torch.float64)
-    with pytest.raises(ValueError, match="prior_weights must be one .* pair"):
+    with pytest.raises(ValueError, match=r"prior_weights must be one .* pair"):
         refine_sequence(glob, rel, windows, assignment, 1, **{**KW, "prior_weights": per_frame})
 
 
