@@ -13,10 +13,10 @@ import importlib
 import warnings
 from typing import Any
 
-from geoloc._openmp import prefer_passive_waiting
+from geoloc._openmp import bound_spin_waiting
 from geoloc._version import __version__
 
-prefer_passive_waiting()  # before pypose imports torch (see geoloc/_openmp.py)
+bound_spin_waiting()  # before pypose imports torch (see geoloc/_openmp.py)
 
 with warnings.catch_warnings():
     # pypose 0.9 calls the deprecated torch.jit.script at import time; users cannot act on it.

@@ -1,4 +1,4 @@
-"""``import geoloc`` makes OpenMP threads sleep while they wait, unless told otherwise."""
+"""``import geoloc`` bounds how long OpenMP threads spin while they wait, unless told otherwise."""
 
 from __future__ import annotations
 
@@ -8,21 +8,24 @@ import sys
 
 import pytest
 
-PRINT = "import os; {imports}; print(os.environ.get('OMP_WAIT_POLICY'))"
+PRINT = (
+    "import os; {imports}; "
+    "print(os.environ.get('GOMP_SPINCOUNT'), os.environ.get('OMP_WAIT_POLICY'))"
+)
+WAIT = ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")
 
 
 @pytest.mark.parametrize(
     ("imports", "given", "seen"),
     [
-        ("import geoloc", None, "PASSIVE"),
-        ("import geoloc", "ACTIVE", "ACTIVE"),  # the user's choice stands
-        ("import torch; import geoloc", None, "None"),  # too late to matter: left alone
+        ("import geoloc", {}, "10000 None"),
+        ("import geoloc", {"OMP_WAIT_POLICY": "ACTIVE"}, "None ACTIVE"),  # the user's choice
+        ("import geoloc", {"GOMP_SPINCOUNT": "5"}, "5 None"),
+        ("import torch; import geoloc", {}, "None None"),  # too late to matter: left alone
     ],
 )
-def test_wait_policy(imports: str, given: str | None, seen: str) -> None:
-    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
-    if given is not None:
-        env["OMP_WAIT_POLICY"] = given
+def test_spin_count(imports: str, given: dict[str, str], seen: str) -> None:
+    env = {k: v for k, v in os.environ.items() if k not in WAIT} | given
     out = subprocess.run(
         [sys.executable, "-c", PRINT.format(imports=imports)],
         env=env,
@@ -34,12 +37,12 @@ def test_wait_policy(imports: str, given: str | None, seen: str) -> None:
 
 
 def test_given_environment_leaves_out_what_geoloc_set() -> None:
-    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    env = {k: v for k, v in os.environ.items() if k not in WAIT}
     code = (
         "import os, geoloc; from geoloc._openmp import given_environment; "
-        "print(os.environ['OMP_WAIT_POLICY'], given_environment().get('OMP_WAIT_POLICY'))"
+        "print(os.environ['GOMP_SPINCOUNT'], given_environment().get('GOMP_SPINCOUNT'))"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
     )
-    assert out.stdout.split() == ["PASSIVE", "None"]
+    assert out.stdout.split() == ["10000", "None"]
