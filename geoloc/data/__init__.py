@@ -19,7 +19,8 @@ Which function to use:
   :class:`BatchTransform`
 - frames decoded and resized once (``geoloc prepare``): :func:`prepare_frames`, read back by
   :func:`open_frame_cache` as a :class:`FrameStore` for :class:`ClipDataset`; held in
-  memory for one run instead (nothing written, nothing rounded): :func:`preload_frames`
+  memory for one run instead (nothing written, nothing rounded): :func:`preload_frames`, and
+  kept for the next runs of the process in a :class:`FramePool`
 - validate and summarize a scene: :func:`inspect_scene`; RobotCar preprocessing:
   :func:`prepare_robotcar`
 """
@@ -28,7 +29,7 @@ from geoloc.data.clips import ClipDataset, eval_windows, train_starts
 from geoloc.data.errors import DatasetError
 from geoloc.data.framecache import FrameStore, open_frame_cache, prepare_frames
 from geoloc.data.inspection import inspect_scene
-from geoloc.data.memframes import MemoryFrames, preload_frames
+from geoloc.data.memframes import FramePool, MemoryFrames, preload_frames
 from geoloc.data.registry import DATASETS, open_scene
 from geoloc.data.robotcar_prepare import prepare_robotcar
 from geoloc.data.scene import Scene, isotropic_std
@@ -43,6 +44,7 @@ __all__ = [
     "ClipDataset",
     "ClipTransform",
     "DatasetError",
+    "FramePool",
     "FrameStore",
     "ImageStatistics",
     "MemoryFrames",

@@ -16,13 +16,19 @@ numbers whether its frames were preloaded or decoded clip by clip. The cost is m
 ``4 * 3 * h * w`` bytes a frame (about 65 kB at 64x85, 1 MB at 256x341), so the run's
 config bounds it (``data.preload_mib``) and a larger split is decoded clip by clip.
 
-Which function to use: :func:`preload_frames` (returns ``None`` when the frames do not fit);
-:func:`resized_bytes` for what they would take; :class:`MemoryFrames` is what a
-:class:`~geoloc.data.ClipDataset` reads from.
+A :class:`FramePool` keeps the decoded frames for later runs of the same process: the demo
+trains five methods and evaluates six on one scene, and with one pool each frame is decoded
+once instead of at every run. A pool trusts the files it has read: it reuses a sequence's
+frames only while every image file has the size and modification time it had when decoded.
+
+Which function to use: :func:`preload_frames` (returns ``None`` when the frames do not fit;
+``pool`` to share them between runs); :func:`resized_bytes` for what they would take;
+:class:`MemoryFrames` is what a :class:`~geoloc.data.ClipDataset` reads from.
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +39,7 @@ from geoloc.data.images import read_image
 from geoloc.data.sequence import Sequence
 from geoloc.data.transforms import resize_short_side
 
-__all__ = ["MemoryFrames", "preload_frames", "resized_bytes"]
+__all__ = ["FramePool", "MemoryFrames", "preload_frames", "resized_bytes"]
 
 # Frames decoded and resized per batch while loading: bounds the float copy of full-size frames.
 _CHUNK = 64
@@ -90,11 +96,75 @@ def _load(seq: Sequence, size: int) -> torch.Tensor:
     return torch.cat(chunks)
 
 
+_FileState = tuple[tuple[int, int], ...]
+
+
+def _file_state(seq: Sequence) -> _FileState:
+    """Size and modification time of every image of ``seq``: what a pool checks before reuse."""
+    states = []
+    for path in seq.image_paths:
+        try:
+            st = os.stat(path)
+        except FileNotFoundError:
+            raise DatasetError(path, "image file is missing") from None
+        states.append((st.st_size, st.st_mtime_ns))
+    return tuple(states)
+
+
+class FramePool:
+    """Resized frames kept between runs of one process, per sequence and shorter side.
+
+    A sequence is known by its image paths; its frames are reused only while every file has
+    the size and modification time it had when decoded (else they are decoded again). The
+    pool holds what it was given until it is dropped: its owner bounds its memory.
+    """
+
+    def __init__(self) -> None:
+        self._held: dict[tuple[int, tuple[str, ...]], tuple[_FileState, torch.Tensor]] = {}
+        self.decoded = 0  # sequences decoded (not reused), for tests and benchmarks
+
+    def _key(self, seq: Sequence, size: int) -> tuple[int, tuple[str, ...]]:
+        return size, tuple(str(p) for p in seq.image_paths)
+
+    def held(self, seq: Sequence, size: int) -> torch.Tensor | None:
+        """``seq``'s frames at ``size`` if the pool holds them and their files are unchanged."""
+        entry = self._held.get(self._key(seq, size))
+        if entry is None or entry[0] != _file_state(seq):
+            return None
+        return entry[1]
+
+    def load(self, seq: Sequence, size: int) -> torch.Tensor:
+        """``seq``'s frames at ``size``, decoded now unless held."""
+        frames = self.held(seq, size)
+        if frames is None:
+            state = _file_state(seq)
+            frames = _load(seq, size)
+            self._held[self._key(seq, size)] = (state, frames)
+            self.decoded += 1
+        return frames
+
+    @property
+    def nbytes(self) -> int:
+        return sum(t.numel() * t.element_size() for _, t in self._held.values())
+
+
 def preload_frames(
-    sequences: list[Sequence], size: int, *, limit_bytes: int
+    sequences: list[Sequence],
+    size: int,
+    *,
+    limit_bytes: int,
+    pool: FramePool | None = None,
 ) -> MemoryFrames | None:
     """The frames of ``sequences`` at shorter side ``size``, or ``None`` when they would take
-    more than ``limit_bytes`` (or there are none)."""
-    if not sequences or limit_bytes <= 0 or resized_bytes(sequences, size) > limit_bytes:
+    more than ``limit_bytes`` (or there are none). With ``pool``, frames it holds are reused
+    and those decoded now are kept in it."""
+    if not sequences or limit_bytes <= 0:
         return None
-    return MemoryFrames({seq.name: _load(seq, size) for seq in sequences})
+    held = {seq.name: pool.held(seq, size) for seq in sequences} if pool is not None else {}
+    known = sum(t.numel() * t.element_size() for t in held.values() if t is not None)
+    missing = [seq for seq in sequences if held.get(seq.name) is None]
+    if known + resized_bytes(missing, size) > limit_bytes:
+        return None
+    if pool is None:
+        return MemoryFrames({seq.name: _load(seq, size) for seq in sequences})
+    return MemoryFrames({seq.name: pool.load(seq, size) for seq in sequences})

@@ -28,7 +28,7 @@ from typing import Any
 
 import torch
 
-from geoloc.data import isotropic_std, open_scene
+from geoloc.data import FramePool, isotropic_std, open_scene
 from geoloc.data.synth import read_lookalike_frames, read_sequence_plans, synthesize_scene
 from geoloc.demo.analysis import (
     RATIOS,
@@ -241,6 +241,7 @@ def run_demo(
 
     results: dict[str, Any] = {}
     sequences = {}
+    pool = FramePool()  # every method trains and is evaluated on the same frames: decode once
     for k, method in enumerate(methods, 1):
         run_dir = out / "runs" / (method.weights_of or method.name)
         train_s = 0.0
@@ -254,6 +255,7 @@ def run_demo(
                 scene=scene,
                 out=run_dir,
                 progress=progress,
+                frame_pool=pool,
             )
             train_s = time.perf_counter() - t0
         log(f"[demo] {k}/{len(methods)} evaluating {method.name}")
@@ -265,6 +267,7 @@ def run_demo(
             out=out / "eval" / method.name,
             run=run_dir,
             pgo=method.pgo,
+            frame_pool=pool,
         )
         timings[method.name] = {"train_s": train_s, "eval_s": time.perf_counter() - t0}
         metrics = results[method.name] = evaluation.metrics

@@ -57,7 +57,7 @@ import numpy as np
 import pypose as pp
 import torch
 
-from geoloc.data import Scene
+from geoloc.data import FramePool, Scene
 from geoloc.data.importing import translation_unit
 from geoloc.engine.attention import attention_maps
 from geoloc.engine.calibration import frame_scales, l1_residuals, uncertainty_summary
@@ -300,6 +300,7 @@ def evaluate(
     device: str = "auto",
     plots: bool = True,
     split: str = "test",
+    frame_pool: FramePool | None = None,
 ) -> Evaluation:
     """Evaluate a trained model on the scene's test split; writes ``out`` (see module doc).
 
@@ -312,6 +313,8 @@ def evaluate(
     ``full`` and off otherwise. ``pgo_alpha``: the first value is the headline alpha; with
     several, each gets a summary under ``pgo_sweep``. ``pgo_options``: keys of the config's
     ``pgo`` section (``scope``, ``robust``, ``robust_scale``, ...) over the run's own.
+    ``frame_pool``: the frames are held in memory (within ``data.preload_mib``), taken from
+    the pool where it has them (training with the same pool put them there) and kept in it.
     """
     path = find_checkpoint(run, checkpoint)
     ckpt = load_checkpoint(path)
@@ -351,7 +354,7 @@ def evaluate(
             else ""
         )
         raise ValueError(f"--split {split}: scene {scene} has no such sequences{why}")
-    ds = eval_dataset(test, cfg, stats_from_state(ckpt.get("stats")), the_scene)
+    ds = eval_dataset(test, cfg, stats_from_state(ckpt.get("stats")), the_scene, pool=frame_pool)
     clips = predict_clips(model, ds, batch_size=cfg.eval.batch_size, device=dev)
 
     raw_preds, raw_errors = _summaries(the_scene, ds, clips.global_poses, clips.global_log_scale)

@@ -42,6 +42,7 @@ from geoloc.data import (
     BatchTransform,
     ClipDataset,
     ClipTransform,
+    FramePool,
     FrameStore,
     ImageStatistics,
     MemoryFrames,
@@ -182,11 +183,14 @@ def _frames(scene: Scene | None, sequences: list[Sequence], cfg: Config) -> Fram
     return open_frame_cache(scene, sequences, cfg.data.shorter_side, cfg.data.frame_cache)
 
 
-def _preloaded(sequences: list[Sequence], cfg: Config, used: int = 0) -> MemoryFrames | None:
+def _preloaded(
+    sequences: list[Sequence], cfg: Config, used: int = 0, pool: FramePool | None = None
+) -> MemoryFrames | None:
     """The frames held in memory for a run, within ``data.preload_mib`` less the ``used``
-    bytes already held; None: decode each clip's frames."""
+    bytes already held (reused from ``pool`` where it has them); None: decode each clip's
+    frames."""
     limit = cfg.data.preload_mib * 2**20 - used
-    return preload_frames(sequences, cfg.data.shorter_side, limit_bytes=limit)
+    return preload_frames(sequences, cfg.data.shorter_side, limit_bytes=limit, pool=pool)
 
 
 def translation_to_state(scene: Scene) -> dict[str, list[float]] | None:
@@ -232,8 +236,14 @@ def translation_from_checkpoint(
     )
 
 
-def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = None) -> RunData:
-    """Train and validation clip datasets; ``stats`` from a checkpoint, else computed."""
+def build_datasets(
+    scene: Scene,
+    cfg: Config,
+    stats: ImageStatistics | None = None,
+    pool: FramePool | None = None,
+) -> RunData:
+    """Train and validation clip datasets; ``stats`` from a checkpoint, else computed. Frames
+    held in memory come from ``pool`` when it has them, and stay in it."""
     train, val = split_train_val(scene, cfg)
     frames = _frames(scene, train, cfg)
     if stats is None and cfg.data.normalization != "none":
@@ -242,7 +252,7 @@ def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = No
         )
     d = cfg.data
     train_transform = _transform(stats, cfg, train=True)
-    held = _preloaded(train, cfg) if frames is None else None
+    held = _preloaded(train, cfg, pool=pool) if frames is None else None
     nv = d.novel_views
     hook = (
         novel_views_for(
@@ -272,7 +282,7 @@ def build_datasets(scene: Scene, cfg: Config, stats: ImageStatistics | None = No
     return RunData(
         scene=scene,
         train=train_ds,
-        val=eval_dataset(val, cfg, stats, scene, preload_used=val_held) if val else None,
+        val=eval_dataset(val, cfg, stats, scene, preload_used=val_held, pool=pool) if val else None,
         train_names=[s.name for s in train],
         val_names=[s.name for s in val],
         stats=stats,
@@ -287,15 +297,17 @@ def eval_dataset(
     scene: Scene | None = None,
     *,
     preload_used: int | None = None,
+    pool: FramePool | None = None,
 ) -> ClipDataset:
     """Clips covering every frame of ``sequences`` (``mode="eval"``), transformed as in training;
     read from ``scene``'s frame cache when ``data.frame_cache`` allows it. With
     ``preload_used`` (bytes already held) and no frame cache, the frames are held in memory
     when they fit in what ``data.preload_mib`` leaves (worth it for validation, which reads
-    the same frames again and again; a test set is read once)."""
+    the same frames again and again; a test set is read once), and with a ``pool`` (frames
+    shared with other runs of the process) too."""
     frames: FrameStore | MemoryFrames | None = _frames(scene, sequences, cfg)
-    if frames is None and preload_used is not None:
-        frames = _preloaded(sequences, cfg, preload_used)
+    if frames is None and (preload_used is not None or pool is not None):
+        frames = _preloaded(sequences, cfg, preload_used or 0, pool)
     return ClipDataset(
         sequences,
         steps=cfg.data.steps,

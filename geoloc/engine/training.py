@@ -56,7 +56,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from geoloc._version import __version__
-from geoloc.data import MemoryFrames
+from geoloc.data import FramePool, MemoryFrames
 from geoloc.engine.checkpoint import (
     CheckpointError,
     load_checkpoint,
@@ -253,17 +253,20 @@ def train(
     epochs: int | None = None,
     resume: bool = False,
     progress: bool = True,
+    frame_pool: FramePool | None = None,
 ) -> RunResult:
     """Train ``model`` on ``dataset``/``scene`` under ``root``; checkpoints go to ``out``.
 
     ``config`` is a :class:`Config`, a YAML file or ``None`` (defaults); ``model``, ``variant``,
     ``max_steps`` and ``epochs`` override it. Everything that can be checked (config, run
-    folder, dataset, model construction) is checked before the first step.
+    folder, dataset, model construction) is checked before the first step. ``frame_pool``:
+    the frames held in memory (``data.preload_mib``) are taken from it where it has them and
+    kept in it for later runs and evaluations of the process.
     """
     cfg = resolve_config(config, model=model, variant=variant, max_steps=max_steps, epochs=epochs)
     dist = setup(cfg.train.device)
     try:
-        return _train(cfg, dist, dataset, root, scene, Path(out), resume, progress)
+        return _train(cfg, dist, dataset, root, scene, Path(out), resume, progress, frame_pool)
     finally:
         teardown(dist)
 
@@ -307,6 +310,7 @@ def _train(
     out: Path,
     resume: bool,
     progress: bool,
+    frame_pool: FramePool | None = None,
 ) -> RunResult:
     """Check, build, restore, then open the run folder and loop.
 
@@ -319,7 +323,7 @@ def _train(
     with folder:
         dist.barrier()
         saved = _read_resume(out, cfg, dist, dataset, scene) if resume else None
-        data = _run_data(dataset, root, scene, cfg, saved)
+        data = _run_data(dataset, root, scene, cfg, saved, frame_pool)
         steps_per_epoch = _steps_per_epoch(data, cfg.train, dist)
         if saved is not None:
             _check_position(saved, data, steps_per_epoch, out / "last.pt")
@@ -412,12 +416,12 @@ def _run_data(
     scene: str,
     cfg: Config,
     saved: dict[str, Any] | None,
+    pool: FramePool | None = None,
 ) -> RunData:
     """The run's datasets; a resumed run normalizes with its checkpoint's statistics."""
     opened = open_run_scene(dataset, root, scene, cfg)
-    return build_datasets(
-        opened, cfg, stats=None if saved is None else stats_from_state(saved["stats"])
-    )
+    stats = None if saved is None else stats_from_state(saved["stats"])
+    return build_datasets(opened, cfg, stats=stats, pool=pool)
 
 
 def _steps_per_epoch(data: RunData, t: TrainConfig, dist: Dist) -> int:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import torch
 
-from geoloc.data import open_scene, prepare_frames
+from geoloc.data import FramePool, open_scene, prepare_frames
 from geoloc.data.synth import SynthConfig, synthesize_scene
 from geoloc.engine import checkpoint as ck
 from geoloc.engine import evaluate
@@ -72,3 +72,29 @@ def test_frames_held_in_memory_train_the_same_weights(scene_root: Path, tmp_path
     a, b = (ck.load_checkpoint(r.last_checkpoint)["model"] for r in runs.values())
     assert all(torch.equal(v, b[k]) for k, v in a.items())
     assert runs["memory"].best == runs["image files"].best
+
+
+def test_runs_sharing_a_frame_pool_decode_once_and_train_the_same(
+    scene_root: Path, tmp_path: Path
+) -> None:
+    kw = {"dataset": "7scenes", "root": scene_root, "scene": SCENE}
+    cfg = write_config(tmp_path / "c.yaml", train={"max_steps": 2, "validate_every": 1})
+    pool = FramePool()
+    shared = [
+        train(cfg, out=tmp_path / f"pooled{k}", frame_pool=pool, progress=False, **kw)
+        for k in range(2)
+    ]
+    trained_on = pool.decoded
+    alone = train(cfg, out=tmp_path / "alone", progress=False, **kw)
+    for run in shared:
+        a, b = (ck.load_checkpoint(r.last_checkpoint)["model"] for r in (run, alone))
+        assert all(torch.equal(v, b[k]) for k, v in a.items())
+    ev = {
+        name: evaluate(**kw, out=tmp_path / f"ev-{name}", run=tmp_path / "alone", frame_pool=p)
+        for name, p in (("pooled", pool), ("alone", None))
+    }
+    assert ev["pooled"].metrics == ev["alone"].metrics
+    scene = open_scene("7scenes", scene_root, SCENE)
+    splits = ("train", "val", "test")
+    assert trained_on == sum(len(scene.sequences(s)) for s in splits[:2] if scene.has_split(s))
+    assert pool.decoded == trained_on + len(scene.sequences("test"))
