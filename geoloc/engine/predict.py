@@ -73,6 +73,26 @@ class ClipPredictions:
     global_log_scale: torch.Tensor | None = None
     relative_log_scale: torch.Tensor | None = None
 
+    def then(self, more: ClipPredictions) -> ClipPredictions:
+        """These clips followed by ``more`` (what one has, the other must have too)."""
+
+        def cat(a: torch.Tensor | None, b: torch.Tensor | None, what: str) -> torch.Tensor | None:
+            if (a is None) != (b is None):
+                raise ValueError(f"clip predictions to join: {what} in one and not the other")
+            return None if a is None or b is None else torch.cat([a, b])
+
+        rel = cat(
+            None if self.relative_poses is None else self.relative_poses.tensor(),
+            None if more.relative_poses is None else more.relative_poses.tensor(),
+            "relative poses",
+        )
+        return ClipPredictions(
+            pp.SE3(torch.cat([self.global_poses.tensor(), more.global_poses.tensor()])),
+            None if rel is None else pp.SE3(rel),
+            cat(self.global_log_scale, more.global_log_scale, "global log-scales"),
+            cat(self.relative_log_scale, more.relative_log_scale, "relative log-scales"),
+        )
+
 
 @dataclass
 class SequencePrediction:
@@ -129,6 +149,11 @@ def scale_weights(log_scale: torch.Tensor) -> Weights:
     """``(e^-mean s_t, e^-mean s_r)`` over log-scales ``(..., 2)``: one pair of eq. (4) weights."""
     mean = log_scale.reshape(-1, 2).double().mean(0)
     return (math.exp(-float(mean[0])), math.exp(-float(mean[1])))
+
+
+def frame_weights(log_scale: torch.Tensor) -> torch.Tensor:
+    """``e^-s`` for every pose of log-scales ``(..., 2)``: eq. (4) weights per frame or edge."""
+    return torch.exp(-log_scale.double())
 
 
 def resolve_pgo(cfg: Config, pgo: bool | None) -> bool:
@@ -224,7 +249,7 @@ def resolve_weights(
                 f"test-time PGO: no learnt {what} weights and no predicted log-scales to take "
                 "them from; set pgo.prior_weights / pgo.edge_weights"
             )
-        return torch.exp(-scales.double()) if per_frame else scale_weights(scales)
+        return frame_weights(scales) if per_frame else scale_weights(scales)
 
     return (
         pick(prior_weights, clips.global_log_scale, "prior"),

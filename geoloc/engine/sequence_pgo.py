@@ -35,6 +35,7 @@ from geoloc.engine.config import PGOConfig
 from geoloc.engine.predict import (
     ClipPredictions,
     GraphWeights,
+    frame_weights,
     predict_clips,
     refine_with_pgo,
 )
@@ -127,15 +128,21 @@ def refine_sequence(
     ``global_poses`` ``(K, N)`` and ``relative_poses`` ``(K, N-1)`` are the network's
     outputs on ``windows`` (the tiling's clips, then any bridges); ``assignment`` ``(M, 2)``
     gives each frame's prior as ``(clip, slot)`` (the tiling's, as without PGO). ``graph_options``:
-    :class:`~geoloc.geometry.PoseGraph`'s keywords (``alpha``, ``model``, ``prior_weights``
-    and ``edge_weights`` as pairs, ``robust``, ``robust_scale``), shared by every chain.
+    :class:`~geoloc.geometry.PoseGraph`'s keywords (``alpha``, ``model``, ``robust``,
+    ``robust_scale``, ``prior_weights`` and ``edge_weights``), shared by every chain; the
+    weights are one ``(w_t, w_r)`` pair or one per pose of the clips, ``(K, N, 2)`` and
+    ``(K, N-1, 2)``, picked for each prior and edge as the poses are.
     """
-    for name in ("prior_weights", "edge_weights"):
-        if isinstance(graph_options.get(name), torch.Tensor):
+    weights = {name: graph_options.pop(name, None) for name in ("prior_weights", "edge_weights")}
+    for name, shape in (
+        ("prior_weights", global_poses.shape[:2]),
+        ("edge_weights", relative_poses.shape[:2]),
+    ):
+        w = weights[name]
+        if isinstance(w, torch.Tensor) and tuple(w.shape) != (*shape, 2):
             raise ValueError(
-                f"pgo.scope 'sequence': {name} must be one (w_t, w_r) pair; the per-frame "
-                "weights of a model.uncertainty model are not supported at this scope yet "
-                "(set pgo.per_frame_weights: false, or pgo.scope: clip)"
+                f"pgo.scope 'sequence': per-pose {name} must have one (w_t, w_r) pair per pose "
+                f"of the clips, shape {(*shape, 2)}; got {tuple(w.shape)}"
             )
     glob, rel = global_poses.tensor(), relative_poses.tensor()
     length = int(assignment.shape[0])
@@ -145,9 +152,12 @@ def refine_sequence(
         idx = torch.tensor(chain, dtype=torch.int64)
         rows = assignment[idx]
         edges = _edge_rows(windows, chain)
+        pw, ew = weights["prior_weights"], weights["edge_weights"]
         graph = PoseGraph(
             pp.SE3(glob[rows[:, 0], rows[:, 1]][None]),
             pp.SE3(rel[edges[:, 0], edges[:, 1]][None]),
+            prior_weights=pw[rows[:, 0], rows[:, 1]][None] if isinstance(pw, torch.Tensor) else pw,
+            edge_weights=ew[edges[:, 0], edges[:, 1]][None] if isinstance(ew, torch.Tensor) else ew,
             **graph_options,
         )
         poses, result = graph.optimize(max_iterations=max_iterations, tol=tol, warn=False)
@@ -187,6 +197,24 @@ def predict_bridges(
     return predict_clips(model, dataset.with_windows(bridges), batch_size=batch_size, device=device)
 
 
+def _with_bridges(
+    weights: GraphWeights,
+    clips: list[int],
+    bridge_log_scale: torch.Tensor | None,
+    bridges: slice,
+    name: str,
+) -> GraphWeights:
+    """One sequence's weights over its clips then its bridges: a pair as it is; per-pose
+    weights of the tiling's ``clips``, then the bridges' own from their log-scales."""
+    if not isinstance(weights, torch.Tensor):
+        return weights
+    if bridges.start == bridges.stop:
+        return weights[clips]
+    if bridge_log_scale is None:
+        raise ValueError(f"per-pose {name} need the bridge clips' predicted log-scales")
+    return torch.cat([weights[clips], frame_weights(bridge_log_scale[bridges])])
+
+
 def refine_dataset(
     dataset: ClipDataset,
     clips: ClipPredictions,
@@ -196,7 +224,9 @@ def refine_dataset(
     """:func:`refine_sequence` for every sequence of ``dataset``: clip-shaped SE3 ``(K, N)``
     whose assigned entries hold the refined poses (the others keep the network's), so that
     :func:`geoloc.engine.predict.assemble` gives each frame its chain's pose. ``options`` are
-    :func:`refine_sequence`'s keywords; ``bridges`` comes from :func:`predict_bridges`."""
+    :func:`refine_sequence`'s keywords, with per-pose weights (if any) for the poses of
+    ``clips``: the bridges' come from their own predicted log-scales. ``bridges`` comes from
+    :func:`predict_bridges`."""
     if clips.relative_poses is None or bridges.relative_poses is None:
         raise ValueError(
             "test-time PGO needs relative poses from a VO head; this model predicts none "
@@ -218,13 +248,21 @@ def refine_dataset(
         r = torch.cat(
             [clips.relative_poses.tensor()[ks], bridges.relative_poses.tensor()[b : b + extra]]
         )
+        weights = {
+            name: _with_bridges(options[name], ks, scale, slice(b, b + extra), name)
+            for name, scale in (
+                ("prior_weights", bridges.global_log_scale),
+                ("edge_weights", bridges.relative_log_scale),
+            )
+            if name in options
+        }
         poses, result = refine_sequence(
             pp.SE3(g),
             pp.SE3(r),
             windows + extra_windows,
             rows,
             dataset.skip,
-            **options,
+            **(options | weights),
         )
         b += extra
         full = assignment[seq.name]

@@ -342,25 +342,26 @@ class Relocalizer:
         assert predicted.relative_poses is not None
         count = len(items)
         bridges = bridge_windows(windows, count, self.skip)
-        glob, rel = predicted.global_poses.tensor(), predicted.relative_poses.tensor()
+        everything = predicted
         if bridges:
             with self.autocast():
                 extra = predict_clips(
                     self.model, _Clips(self, items, bridges), batch_size=bs, device=self.device
                 )
-            assert extra.relative_poses is not None
-            glob = torch.cat([glob, extra.global_poses.tensor()])
-            rel = torch.cat([rel, extra.relative_poses.tensor()])
+            everything = predicted.then(extra)
+        assert everything.relative_poses is not None
         _, assignment = eval_windows(count, self.steps, self.skip)
         options = self._pgo_options()
         assert self.pgo_weights is not None
         prior, edge = self.pgo_weights
+        per_frame = per_frame_weights(self.config)
+        # one pair: the tiling's mean, as geoloc eval takes it; per pose: the bridges' too
         options["prior_weights"], options["edge_weights"] = resolve_weights(
-            predicted, prior, edge, per_frame_weights(self.config)
+            everything if per_frame else predicted, prior, edge, per_frame
         )
         poses, result = refine_sequence(
-            pp.SE3(glob),
-            pp.SE3(rel),
+            everything.global_poses,
+            everything.relative_poses,
             windows + bridges,
             torch.from_numpy(assignment),
             self.skip,

@@ -55,18 +55,27 @@ def _predictions(length: int, steps: int, skip: int, seed: int = 0):
     return windows, torch.from_numpy(assignment), pp.SE3(glob), pp.SE3(exact * noise)
 
 
-def _chain(windows, assignment, glob, rel, chain):
-    """The chain built by hand: tiling's prior of each frame, first clip's VO of each pair."""
-    prior = torch.stack([glob.tensor()[tuple(assignment[i].tolist())] for i in chain])
-    edges = []
-    for i, j in itertools.pairwise(chain):
-        c, s = next(
+def _chain_rows(windows, assignment, chain):
+    """``(clip, slot)`` of each frame's prior (the tiling's) and of each pair's first VO."""
+    priors = [tuple(assignment[i].tolist()) for i in chain]
+    edges = [
+        next(
             (c, w.index(i))
             for c, w in enumerate(windows)
             if i in w and j in w and w.index(j) == w.index(i) + 1
         )
-        edges.append(rel.tensor()[c, s])
-    return pp.SE3(prior[None]), pp.SE3(torch.stack(edges)[None])
+        for i, j in itertools.pairwise(chain)
+    ]
+    return priors, edges
+
+
+def _chain(windows, assignment, glob, rel, chain):
+    """The chain built by hand: tiling's prior of each frame, first clip's VO of each pair."""
+    priors, edges = _chain_rows(windows, assignment, chain)
+    return (
+        pp.SE3(torch.stack([glob.tensor()[p] for p in priors])[None]),
+        pp.SE3(torch.stack([rel.tensor()[e] for e in edges])[None]),
+    )
 
 
 KW = {"alpha": 1.5, "prior_weights": (2.0, 5.0), "edge_weights": (3.0, 7.0)}
@@ -91,10 +100,49 @@ def test_sequence_solve_is_the_posegraph_chain(model: str, skip: int) -> None:
         torch.testing.assert_close(poses.tensor()[chain], expected.tensor()[0], rtol=0, atol=0)
 
 
-def test_per_frame_weights_are_refused_at_sequence_scope() -> None:
+@pytest.mark.parametrize("skip", [1, 2])
+def test_per_pose_weights_are_picked_as_the_poses_are(skip: int) -> None:
+    length, steps = 17, 4
+    windows, assignment, glob, rel = _predictions(length, steps, skip, seed=5)
+    g = torch.Generator().manual_seed(9)
+    pw = torch.rand(len(windows), steps, 2, generator=g, dtype=torch.float64) * 5 + 0.1
+    ew = torch.rand(len(windows), steps - 1, 2, generator=g, dtype=torch.float64) * 5 + 0.1
+    poses, result = refine_sequence(
+        glob, rel, windows, assignment, skip, alpha=1.5, prior_weights=pw, edge_weights=ew, **ITERS
+    )
+    assert bool(result.converged.all())
+    for r in range(skip):
+        chain = list(range(r, length, skip))
+        priors, edges = _chain_rows(windows, assignment, chain)
+        graph = PoseGraph(
+            pp.SE3(torch.stack([glob.tensor()[p] for p in priors])[None]),
+            pp.SE3(torch.stack([rel.tensor()[e] for e in edges])[None]),
+            alpha=1.5,
+            prior_weights=torch.stack([pw[p] for p in priors])[None],
+            edge_weights=torch.stack([ew[e] for e in edges])[None],
+        )
+        expected, _ = graph.optimize(warn=False, **ITERS)
+        torch.testing.assert_close(poses.tensor()[chain], expected.tensor()[0], rtol=0, atol=0)
+    # the same weight everywhere is the pair
+    pair, _ = refine_sequence(glob, rel, windows, assignment, skip, **KW, **ITERS)
+    same, _ = refine_sequence(
+        glob,
+        rel,
+        windows,
+        assignment,
+        skip,
+        alpha=KW["alpha"],
+        prior_weights=torch.tensor(KW["prior_weights"], dtype=torch.float64).expand_as(pw),
+        edge_weights=torch.tensor(KW["edge_weights"], dtype=torch.float64).expand_as(ew),
+        **ITERS,
+    )
+    torch.testing.assert_close(same.tensor(), pair.tensor(), rtol=0, atol=1e-12)
+
+
+def test_per_pose_weights_of_the_wrong_shape_are_refused() -> None:
     windows, assignment, glob, rel = _predictions(14, 4, 1)
-    per_frame = torch.ones(len(windows), 4, 2, dtype=torch.float64)
-    with pytest.raises(ValueError, match=r"prior_weights must be one .* pair"):
+    per_frame = torch.ones(len(windows) - 1, 4, 2, dtype=torch.float64)  # the bridges' missing
+    with pytest.raises(ValueError, match=r"per-pose prior_weights must have one .* pair per pose"):
         refine_sequence(glob, rel, windows, assignment, 1, **{**KW, "prior_weights": per_frame})
 
 
@@ -184,10 +232,12 @@ def test_eval_sequence_scope_and_robust_kernels(
     assert rc != 0
 
 
-def test_refine_dataset_solves_each_sequence_of_a_split_on_its_own() -> None:
-    """Two sequences in one dataset: each frame gets its own sequence's chain pose."""
+@pytest.mark.parametrize("per_pose", [False, True])
+def test_refine_dataset_solves_each_sequence_of_a_split_on_its_own(per_pose: bool) -> None:
+    """Two sequences in one dataset: each frame gets its own sequence's chain pose; per-pose
+    weights come from the tiling's clips and the bridges' own log-scales."""
     from geoloc.data import ClipDataset
-    from geoloc.engine.predict import ClipPredictions, assemble
+    from geoloc.engine.predict import ClipPredictions, assemble, frame_weights
     from geoloc.engine.sequence_pgo import refine_dataset
     from tests.data.test_clips import _fake_sequence
 
@@ -212,10 +262,31 @@ def test_refine_dataset_solves_each_sequence_of_a_split_on_its_own() -> None:
         n = len(d)
         glob = pp.se3(torch.randn(n, steps, 6, generator=g, dtype=torch.float64)).Exp()
         rel = pp.se3(torch.randn(n, steps - 1, 6, generator=g, dtype=torch.float64) * 0.1).Exp()
-        return ClipPredictions(pp.SE3(glob), pp.SE3(rel))
+        scales = [
+            torch.randn(n, m, 2, generator=g, dtype=torch.float64) for m in (steps, steps - 1)
+        ]
+        return ClipPredictions(pp.SE3(glob), pp.SE3(rel), *scales)
+
+    def take(p: ClipPredictions, idx: list[int] | slice) -> ClipPredictions:
+        assert p.relative_poses is not None
+        return ClipPredictions(
+            pp.SE3(p.global_poses.tensor()[idx]),
+            pp.SE3(p.relative_poses.tensor()[idx]),
+            None if p.global_log_scale is None else p.global_log_scale[idx],
+            None if p.relative_log_scale is None else p.relative_log_scale[idx],
+        )
 
     clips, bridges = outputs(ds, 0), outputs(bridge_ds, 1)
-    refined, result = refine_dataset(ds, clips, bridges, **KW, **ITERS)
+    weights = (
+        {
+            "alpha": KW["alpha"],
+            "prior_weights": frame_weights(clips.global_log_scale),
+            "edge_weights": frame_weights(clips.relative_log_scale),
+        }
+        if per_pose
+        else KW
+    )
+    refined, result = refine_dataset(ds, clips, bridges, **weights, **ITERS)
     assert len(result.status) == 2 * skip  # one chain per subsequence of each sequence
     got = assemble(ds, refined)
     start = 0
@@ -225,28 +296,19 @@ def test_refine_dataset_solves_each_sequence_of_a_split_on_its_own() -> None:
         extra = bridge_windows(windows, len(seq), skip)
         rows = ds.eval_assignment()[seq.name].clone()
         rows[:, 0] -= ks[0]
+        both = take(clips, ks).then(take(bridges, slice(start, start + len(extra))))
+        assert both.relative_poses is not None
+        own = (
+            {
+                "alpha": KW["alpha"],
+                "prior_weights": frame_weights(both.global_log_scale),
+                "edge_weights": frame_weights(both.relative_log_scale),
+            }
+            if per_pose
+            else KW
+        )
         want, _ = refine_sequence(
-            pp.SE3(
-                torch.cat(
-                    [
-                        clips.global_poses.tensor()[ks],
-                        bridges.global_poses.tensor()[start : start + len(extra)],
-                    ]
-                )
-            ),
-            pp.SE3(
-                torch.cat(
-                    [
-                        clips.relative_poses.tensor()[ks],
-                        bridges.relative_poses.tensor()[start : start + len(extra)],
-                    ]
-                )
-            ),
-            windows + extra,
-            rows,
-            skip,
-            **KW,
-            **ITERS,
+            both.global_poses, both.relative_poses, windows + extra, rows, skip, **own, **ITERS
         )
         start += len(extra)
         assert got[seq.name].poses.shape == (len(seq), 7)

@@ -1,4 +1,5 @@
-"""Relocalizer offline with ``pgo.scope: sequence`` (and a robust kernel) gives eval's poses."""
+"""Relocalizer offline with ``pgo.scope: sequence`` (and a robust kernel) gives eval's poses,
+with one pair of weights or (a model with uncertainty) per-frame weights."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from tests.localize.test_offline import assert_same_poses
 OPTIONS = {"scope": "sequence", "robust": "cauchy", "robust_scale": 6.0, "max_iterations": 300}
 
 
-@pytest.mark.parametrize("run_name", ["lsg_run", "skip_run"])
+@pytest.mark.parametrize("run_name", ["lsg_run", "skip_run", "uncertainty_run"])
 def test_sequence_scope_offline_equals_eval(
     run_name: str, request, scene_root: Path, sequence_dir: Path, tmp_path: Path
 ) -> None:
@@ -39,6 +40,7 @@ def test_sequence_scope_offline_equals_eval(
     assert torch.equal(got.stamps, stamps) and len(got.frames) == m["frames"]
     assert_same_poses(got.poses, want)
     assert m["pgo"]["windows"] == reloc.skip  # one chain per interleaved subsequence
+    assert m["pgo"]["per_frame_weights"] == (run_name == "uncertainty_run")
     assert all(f.pgo == "converged" for f in got.frames)
     clip = Relocalizer.from_checkpoint(run, pgo=True).localize(list_images(sequence_dir), stamps)
     assert not torch.allclose(clip.poses.tensor(), got.poses.tensor())
