@@ -23,12 +23,16 @@ frames.
 
     .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
         [--methods posenet lsg-full ...] [--novel-views P MAX_T_M MAX_R_DEG] [--train-gap]
+        [--rotation logq|relative]
         [--uncertainty [--with-baselines]]
     .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
 
 ``--novel-views`` trains every method with ``data.novel_views`` (probability, largest offset
 in metres and degrees; the fewest valid pixels 0.6); ``--train-gap`` also evaluates each
 trained method on its training sequences (``train_medians``: the generalization gap).
+``--rotation relative`` trains every method with ``loss.absolute_rotation`` and
+``loss.joint_rotation`` ``relative`` (rotations compared through the rotation between them,
+no half-turn seam).
 
 Each seed's numbers are those its demo wrote (``results.json``, ``subsets.json``).
 """
@@ -132,6 +136,12 @@ def main() -> int:
     )
     parser.add_argument("--train-gap", action="store_true", help="also evaluate on train")
     parser.add_argument(
+        "--rotation",
+        choices=["logq", "relative"],
+        default="logq",
+        help="how the losses compare rotations (loss.absolute_rotation, loss.joint_rotation)",
+    )
+    parser.add_argument(
         "--uncertainty",
         action="store_true",
         help="PoseNet and SeqRelocNet full with model.uncertainty",
@@ -153,6 +163,7 @@ def main() -> int:
     budget = DemoBudget()
     if args.steps is not None:
         budget = dataclasses.replace(budget, steps=args.steps)
+    budget = dataclasses.replace(budget, rotation=args.rotation)
     if args.novel_views is not None:
         p, max_t, max_r = args.novel_views
         nv = {"probability": p, "max_translation_m": max_t, "max_rotation_deg": max_r}
@@ -196,6 +207,7 @@ def main() -> int:
         },
         **({"train_medians": _per_method(train_medians)} if args.train_gap else {}),
         "novel_views": budget.novel_views or None,
+        "rotation_comparison": budget.rotation,
         "uncertainty": {
             method: [
                 _calibration(r[method], s[method]["lookalike_frames"])

@@ -8,6 +8,11 @@ for the cross-clip VO edges), ``sequence-huber`` and ``sequence-cauchy``. Each v
 ratios are errors with PGO over errors without (``pgo_over_nopgo``): median and mean
 translation, median and mean rotation.
 
+For a run with ``model.uncertainty`` every variant weighs each prior and edge by its own
+predicted scales (``pgo.per_frame_weights``, at either scope), and ``clip-one-pair`` solves
+with one pair of weights instead (the mean of the predicted scales), which isolates what the
+per-frame weighting does.
+
 Why PGO can or cannot help is measured beside it on the predictions without PGO:
 ``shared_error_fraction`` is the share of the squared translation error that is common to all
 frames of a clip (the clip-mean error vector; VO edges fix relative poses only, so no
@@ -48,8 +53,10 @@ from geoloc.engine.predict import (
     ClipPredictions,
     SequencePrediction,
     assemble,
+    per_frame_weights,
     pgo_weights,
     predict_clips,
+    resolve_weights,
 )
 from geoloc.engine.sequence_pgo import predict_bridges, refine_scoped
 
@@ -105,6 +112,19 @@ def _errors(scene: Any, dataset: Any, clip_poses: pp.LieTensor) -> tuple[Predict
     return preds, summarize({n: frame_errors(p.poses, p.ground_truth) for n, p in preds.items()})
 
 
+def _record(weights: tuple[float, float] | torch.Tensor) -> list[float] | dict[str, Any]:
+    """A pair as it is; per-pose weights as their median and spread (per axis)."""
+    if not isinstance(weights, torch.Tensor):
+        return list(weights)
+    w = weights.reshape(-1, 2)
+    return {
+        "per_frame": True,
+        "median": w.median(0).values.tolist(),
+        "p10": w.quantile(0.1, dim=0).tolist(),
+        "p90": w.quantile(0.9, dim=0).tolist(),
+    }
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", type=Path, required=True)
@@ -131,7 +151,12 @@ def main() -> int:
     if args.cache is not None and args.cache.is_file():
         saved = torch.load(args.cache)  # plain tensors: pickled LieTensors lose their type
         clips, bridges = (
-            ClipPredictions(pp.SE3(saved[f"{k}.global"]), pp.SE3(saved[f"{k}.relative"]))
+            ClipPredictions(
+                pp.SE3(saved[f"{k}.global"]),
+                pp.SE3(saved[f"{k}.relative"]),
+                saved.get(f"{k}.global_log_scale"),
+                saved.get(f"{k}.relative_log_scale"),
+            )
             for k in ("clips", "bridges")
         )
     else:
@@ -139,28 +164,44 @@ def main() -> int:
         clips = predict_clips(model, ds, batch_size=bs)
         bridges = predict_bridges(model, ds, batch_size=bs)
         if args.cache is not None:
-            torch.save(
-                {
-                    f"{k}.{part}": getattr(p, f"{part}_poses").tensor()
-                    for k, p in (("clips", clips), ("bridges", bridges))
-                    for part in ("global", "relative")
-                },
-                args.cache,
-            )
+            saving = {}
+            for k, p in (("clips", clips), ("bridges", bridges)):
+                if p.relative_poses is None:
+                    raise SystemExit(f"--run {args.run}: the model predicts no VO: no PGO")
+                saving[f"{k}.global"] = p.global_poses.tensor()
+                saving[f"{k}.relative"] = p.relative_poses.tensor()
+                for part in ("global_log_scale", "relative_log_scale"):
+                    if getattr(p, part) is not None:
+                        saving[f"{k}.{part}"] = getattr(p, part)
+            torch.save(saving, args.cache)
     network_s = time.perf_counter() - started
-    prior_w, edge_w = pgo_weights(cfg, ckpt["loss"])
+    learnt = pgo_weights(cfg, ckpt["loss"])
+    per_frame = per_frame_weights(cfg)
+    prior_w, edge_w = resolve_weights(clips, *learnt, per_frame)
     steps, skip = cfg.data.steps, cfg.data.skip
 
     raw_preds, raw = _errors(scene, ds, clips.global_poses)
     relative = {"without_pgo": _relative_error(raw_preds, skip)}
     variants: dict[str, Any] = {"without_pgo": {key: raw[key] for key in KEYS.values()}}
-    for name, options in _variants(args.robust_scale, args.sequence_iterations).items():
+    variant_options = _variants(args.robust_scale, args.sequence_iterations)
+    if per_frame:
+        variant_options["clip-one-pair"] = {"per_frame_weights": False}
+    for name, options in variant_options.items():
         print(f"[pgo_variants] {name}", file=sys.stderr, flush=True)
         pgo = dataclasses.replace(cfg.pgo, **options)
         if args.alpha is not None:
             pgo = dataclasses.replace(pgo, alpha=args.alpha)
+        weights = (prior_w, edge_w)
+        if per_frame and pgo.per_frame_weights is False:
+            weights = resolve_weights(clips, *learnt, per_frame=False)
         refined, result = refine_scoped(
-            pgo, ds, clips, bridges, alpha=pgo.alpha, prior_weights=prior_w, edge_weights=edge_w
+            pgo,
+            ds,
+            clips,
+            bridges,
+            alpha=pgo.alpha,
+            prior_weights=weights[0],
+            edge_weights=weights[1],
         )
         preds, m = _errors(scene, ds, refined)
         variants[name] = {k: m[key] / raw[key] for k, key in KEYS.items()} | {
@@ -175,8 +216,8 @@ def main() -> int:
                 "run": str(args.run),
                 "robust_scale": args.robust_scale,
                 "alpha": cfg.pgo.alpha if args.alpha is None else args.alpha,
-                "prior_weights": list(prior_w),
-                "edge_weights": list(edge_w),
+                "prior_weights": _record(prior_w),
+                "edge_weights": _record(edge_w),
                 "variants": variants,
                 "shared_error_fraction": _shared_fraction(raw_preds, steps, skip),
                 "relative_error_m": relative,

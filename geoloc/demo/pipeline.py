@@ -140,6 +140,9 @@ class DemoBudget:
     synth: dict[str, Any] = field(default_factory=lambda: dict(DEMO_SCENE))
     # data.novel_views for every method (views rendered from depth); empty: off.
     novel_views: dict[str, float] = field(default_factory=dict)
+    # How every rotation is compared with its target (loss.absolute_rotation and, for lsg,
+    # loss.joint_rotation): "logq", the paper's, or "relative" (no half-turn seam).
+    rotation: str = "logq"
 
 
 def isotropic_translation_stats(root: Path, scene: str) -> list[list[float]]:
@@ -196,6 +199,8 @@ def demo_config(
                 "gamma": budget.gamma,
                 "joint_beta": budget.joint_beta,
                 "joint_gamma": budget.joint_gamma,
+                "absolute_rotation": budget.rotation,
+                "joint_rotation": budget.rotation,
             },
             "optim": {"lr": budget.lr, "weight_decay": 5e-4},
             "train": {

@@ -138,6 +138,10 @@ class LossConfig:
     # rotations on either side of the half-turn seam of the w >= 0 hemisphere), or
     # "relative", |log q of the rotation between them|_1 (no seam; the same to first order).
     joint_rotation: Literal["logq", "relative"] = "logq"
+    # The same for the global poses against the ground truth (L_g; PoseNet's and MapNet's
+    # L_abs): "logq", the paper's |w_hat - w|_1, whose targets jump by about pi at the seam
+    # (a camera turned about 180 deg from the world frame), or "relative" (no seam).
+    absolute_rotation: Literal["logq", "relative"] = "logq"
 
 
 @dataclass

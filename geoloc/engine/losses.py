@@ -13,6 +13,9 @@ the frames (or frame pairs) of a clip, as the paper's equations do, and averages
   "relative"`` compares its rotations through the rotation between them, ``|log(q_b^-1 q_a)|_1``,
   instead of ``|log q_a - log q_b|_1``: two absolute rotations a hair apart on either side of
   the ``w >= 0`` hemisphere's half-turn seam have log quaternions about ``pi`` apart.
+  ``absolute_rotation="relative"`` does the same for the global poses' term against the
+  ground truth (``L_g``; ``L_abs`` of PoseNet and MapNet): a camera turned about 180 deg from
+  the world frame then has one target, not two about ``pi`` apart on either side of the seam.
 - :class:`PoseNetLoss`: ``D(P_hat, P)`` per frame, averaged (Kendall et al. 2017, learnt weights).
 - :class:`MapNetLoss`: the absolute term plus ``D`` between true SE(3) relative poses of
   consecutive ground-truth and predicted frames (Brahmbhatt et al. 2018), each averaged.
@@ -75,6 +78,31 @@ def _pred_logq(poses: pp.LieTensor, logq: torch.Tensor | None) -> torch.Tensor:
     return logq if logq is not None else pose_to_logq(poses)
 
 
+ROTATIONS = ("logq", "relative")
+
+
+def _check_rotation(name: str, rotation: str) -> None:
+    if rotation not in ROTATIONS:
+        raise ValueError(f"{name}: expected 'logq' or 'relative', got {rotation!r}")
+
+
+def _compared(
+    rotation: str, v_hat: torch.Tensor, pred: pp.LieTensor, target: pp.LieTensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ``[t, w]`` vectors ``D`` compares for a prediction (vector ``v_hat``, pose ``pred``)
+    and its ``target``: ``"logq"``, the log quaternions themselves (the paper's); ``"relative"``,
+    ``[t_hat, log(q^-1 q_hat)]`` against ``[t, 0]``, whose rotation part is the rotation between
+    the two and so has no half-turn seam."""
+    v = pose_to_logq(target)
+    if rotation == "logq":
+        return v_hat, v
+    between = pose_to_logq(relative_pose(target, pred))[..., 3:]  # 0 when they agree
+    return (
+        torch.cat([v_hat[..., :3], between], -1),
+        torch.cat([v[..., :3], torch.zeros_like(between)], -1),
+    )
+
+
 def _distance(beta: float, gamma: float, learnable: bool) -> PoseDistance:
     return PoseDistance(beta=beta, gamma=gamma, learnable=learnable, reduction="none")
 
@@ -122,13 +150,13 @@ class SeqRelocLoss(nn.Module):
         joint_gamma: float | None = None,
         joint_rotation: str = "logq",
         uncertainty: bool = False,
+        absolute_rotation: str = "logq",
     ) -> None:
         super().__init__()
-        if joint_rotation not in ("logq", "relative"):
-            raise ValueError(
-                f"joint_rotation: expected 'logq' or 'relative', got {joint_rotation!r}"
-            )
+        _check_rotation("joint_rotation", joint_rotation)
+        _check_rotation("absolute_rotation", absolute_rotation)
         self.joint_rotation = joint_rotation
+        self.absolute_rotation = absolute_rotation
         self.global_distance = _term(beta, gamma, learnable, uncertainty)  # L_g, eq. (5)
         self.vo_distance = _term(beta, gamma, learnable, uncertainty)  # L_vo, eq. (6)
         self.joint_distance = (  # L_joint, eq. (3)
@@ -148,8 +176,12 @@ class SeqRelocLoss(nn.Module):
         l_g = _clip_sum(
             _logq_term(
                 self.global_distance,
-                _pred_logq(out.global_poses, out.global_logq),
-                pose_to_logq(target),
+                *_compared(
+                    self.absolute_rotation,
+                    _pred_logq(out.global_poses, out.global_logq),
+                    out.global_poses,
+                    target,
+                ),
                 out.global_log_scale,
             )
         )
@@ -174,11 +206,8 @@ class SeqRelocLoss(nn.Module):
         assert self.joint_distance is not None
         if self.joint_rotation == "logq":
             return self.joint_distance(P, chained)
-        a, b = pose_to_logq(P), pose_to_logq(chained)
-        between = pose_to_logq(relative_pose(chained, P))[..., 3:]  # 0 when they agree
         return self.joint_distance.logq_distance(
-            torch.cat([a[..., :3], between], -1),
-            torch.cat([b[..., :3], torch.zeros_like(between)], -1),
+            *_compared(self.joint_rotation, pose_to_logq(P), P, chained)
         )
 
 
@@ -193,8 +222,11 @@ class PoseNetLoss(nn.Module):
         gamma: float = -3.0,
         learnable: bool = True,
         uncertainty: bool = False,
+        absolute_rotation: str = "logq",
     ) -> None:
         super().__init__()
+        _check_rotation("absolute_rotation", absolute_rotation)
+        self.absolute_rotation = absolute_rotation
         self.global_distance = _term(beta, gamma, learnable, uncertainty)
         if self.relative:
             self.relative_distance = _distance(beta, gamma, learnable)
@@ -203,8 +235,12 @@ class PoseNetLoss(nn.Module):
         """``D`` of every frame's global pose against the ground truth, averaged."""
         return _logq_term(
             self.global_distance,
-            _pred_logq(out.global_poses, out.global_logq),
-            pose_to_logq(target),
+            *_compared(
+                self.absolute_rotation,
+                _pred_logq(out.global_poses, out.global_logq),
+                out.global_poses,
+                target,
+            ),
             out.global_log_scale,
         ).mean()
 
@@ -243,14 +279,17 @@ def build_loss(
     joint_gamma: float | None = None,
     joint_rotation: str = "logq",
     uncertainty: bool = False,
+    absolute_rotation: str = "logq",
 ) -> nn.Module:
     """The loss for ``model`` (``"lsg"``, ``"posenet"`` or ``"mapnet"``).
 
     ``joint`` (the variant's ``joint_loss`` switch; ``lsg`` only) adds ``L_joint``. ``beta``
     and ``gamma`` initialise every ``D`` of the loss, except ``L_joint``'s when
     ``joint_beta`` / ``joint_gamma`` are given; ``joint_rotation`` (``"logq"``, the paper's, or
-    ``"relative"``) is how ``L_joint`` compares rotations. ``uncertainty``: the terms on the
-    network's outputs are weighted per sample by its predicted log-scales (see the module doc).
+    ``"relative"``) is how ``L_joint`` compares rotations, ``absolute_rotation`` how the
+    global poses' term (``L_g``, ``L_abs``) compares them with the ground truth.
+    ``uncertainty``: the terms on the network's outputs are weighted per sample by its
+    predicted log-scales (see the module doc).
     """
     if model == "lsg":
         return SeqRelocLoss(
@@ -262,12 +301,13 @@ def build_loss(
             joint_gamma=joint_gamma,
             joint_rotation=joint_rotation,
             uncertainty=uncertainty,
+            absolute_rotation=absolute_rotation,
         )
     if model not in _BASELINE_LOSSES:
         raise ValueError(f"model: expected one of {['lsg', *_BASELINE_LOSSES]}, got {model!r}")
     if joint:
         raise ValueError(f"joint=True: L_joint needs relative poses; {model} predicts none")
-    return _BASELINE_LOSSES[model](beta, gamma, learnable, uncertainty)
+    return _BASELINE_LOSSES[model](beta, gamma, learnable, uncertainty, absolute_rotation)
 
 
 def loss_weights(loss: nn.Module) -> dict[str, dict[str, float]]:

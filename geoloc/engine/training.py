@@ -211,6 +211,7 @@ def _build(cfg: Config, dist: Dist) -> tuple[nn.Module, nn.Module]:
         joint_gamma=c.joint_gamma,
         joint_rotation=c.joint_rotation,
         uncertainty=m.uncertainty,
+        absolute_rotation=c.absolute_rotation,
     )
     if m.uncertainty:  # the per-frame scales start where the paper's learnt pair starts
         init_log_scales(model, c.beta, c.gamma)

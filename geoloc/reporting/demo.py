@@ -182,7 +182,14 @@ def write_demo_report(
         f"shorter side {budget['shorter_side']} px, lr {budget['lr']}, initial beta "
         f"{budget['beta']} / gamma {budget['gamma']} for every loss term but L_joint "
         f"(SeqRelocNet full: {budget['joint_beta']} / {budget['joint_gamma']}). "
-        f"Total wall time {total_s / 60:.1f} min (scene rendering {timings['scene']['render_s']:.0f} s).",
+        + (f"Novel views: {budget['novel_views']}. " if budget.get("novel_views") else "")
+        + (
+            f"Rotations compared as {budget['rotation']!r} (loss.absolute_rotation, "
+            "loss.joint_rotation). "
+            if budget.get("rotation", "logq") != "logq"
+            else ""
+        )
+        + f"Total wall time {total_s / 60:.1f} min (scene rendering {timings['scene']['render_s']:.0f} s).",
         "",
         "## Comparison (median and mean over all test frames; median over each subset)",
         "",

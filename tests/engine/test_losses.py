@@ -174,11 +174,63 @@ def test_relative_joint_loss_matches_the_paper_away_from_the_seam() -> None:
     torch.testing.assert_close(b.parts["L_joint"], a, rtol=0.2, atol=1e-4)
 
 
-def test_joint_rotation_is_a_config_key() -> None:
-    cfg = config_from_dict({"loss": {"joint_rotation": "relative"}})
-    assert cfg.loss.joint_rotation == "relative"
-    with pytest.raises(ValueError, match="joint_rotation"):
-        config_from_dict({"loss": {"joint_rotation": "geodesic"}})
+@pytest.mark.parametrize("key", ["joint_rotation", "absolute_rotation"])
+def test_rotation_comparisons_are_config_keys(key: str) -> None:
+    cfg = config_from_dict({"loss": {key: "relative"}})
+    assert getattr(cfg.loss, key) == "relative"
+    with pytest.raises(ValueError, match=key):
+        config_from_dict({"loss": {key: "geodesic"}})
+    with pytest.raises(ValueError, match=key):
+        SeqRelocLoss(**{key: "geodesic"})
+
+
+def _absolute_term(model: str, rotation: str, pred: pp.LieTensor, gt: pp.LieTensor, **kw):
+    loss = build_loss(
+        model, joint=False, beta=0.0, gamma=0.0, absolute_rotation=rotation, **kw
+    ).double()
+    vo = consecutive_relative_poses(pred) if model == "lsg" else None
+    scales = {
+        "global_log_scale": torch.zeros(*pred.lshape, 2, dtype=torch.float64),
+        "relative_log_scale": None
+        if vo is None
+        else torch.zeros(*vo.lshape, 2, dtype=torch.float64),
+    }
+    out = _output(pred, vo, **(scales if kw.get("uncertainty") else {}))
+    return loss(out, gt).parts["L_g" if model == "lsg" else "L_abs"]
+
+
+@pytest.mark.parametrize("model", MODEL_NAMES)
+@pytest.mark.parametrize("uncertainty", [False, True])
+def test_relative_absolute_rotation_has_no_seam(model: str, uncertainty: bool) -> None:
+    a, b = _half_turn_pair(1.0)  # the prediction 2 degrees from the target, across the seam
+    pred, gt = (pp.SE3(p.tensor()[None].expand(1, 2, 7)) for p in (a, b))
+    kw = {"uncertainty": uncertainty}
+    logq = float(_absolute_term(model, "logq", pred, gt, **kw).detach())
+    relative = float(_absolute_term(model, "relative", pred, gt, **kw).detach())
+    per_frame = 2 if model == "lsg" else 1  # L_g sums a clip's frames, L_abs averages them
+    assert logq > 3.0 * per_frame
+    assert relative == pytest.approx(per_frame * torch.deg2rad(torch.tensor(1.0)).item(), rel=1e-6)
+
+
+@pytest.mark.parametrize("model", MODEL_NAMES)
+def test_relative_absolute_rotation_matches_the_paper_away_from_the_seam(model: str) -> None:
+    gt = _random_poses(2, 4, 3)
+    pred = compose(gt, logq_to_pose(torch.full((2, 4, 6), 2e-3, dtype=torch.float64)))
+    a = _absolute_term(model, "logq", pred, gt)
+    b = _absolute_term(model, "relative", pred, gt)
+    torch.testing.assert_close(b, a, rtol=0.2, atol=1e-4)
+
+
+@pytest.mark.parametrize("model", MODEL_NAMES)
+def test_relative_absolute_rotation_has_finite_gradients_at_the_target(model: str) -> None:
+    gt = _random_poses(1, 3, 4)
+    for offset in (0.0, 1e-4):  # at the target, and a hair off it
+        v = pose_to_logq(gt).clone().requires_grad_(True)
+        step = logq_to_pose(torch.full((1, 3, 6), offset, dtype=torch.float64))
+        (g,) = torch.autograd.grad(
+            _absolute_term(model, "relative", compose(logq_to_pose(v), step), gt), v
+        )
+        assert torch.isfinite(g).all() and g[..., 3:].abs().sum() > 0
 
 
 @pytest.mark.parametrize("model", MODEL_NAMES)
