@@ -14,9 +14,10 @@ frames (the paper's ablation table reports means). Rotation stands beside transl
 ``rotation``, each subset's ratios of median rotation errors; ``methods`` lists each method's
 median and mean errors, translation and rotation, per seed.
 
-``--uncertainty`` trains PoseNet and SeqRelocNet full with ``model.uncertainty`` instead
-(``geoloc.demo.UNCERTAINTY_METHODS``; ``--uncertainty --with-baselines`` also the demo's own
-methods, for the ``unc_`` ratios) and adds ``uncertainty``: per method with
+``--uncertainty`` trains PoseNet and SeqRelocNet basic and full with ``model.uncertainty``
+instead (``geoloc.demo.UNCERTAINTY_METHODS``, or those of them ``--methods`` names;
+``--uncertainty --with-baselines`` also the demo's own methods, or those ``--methods`` names,
+for the ``unc_`` ratios; ``--methods`` alone may name either kind) and adds ``uncertainty``: per method with
 per-frame scales and per seed, their calibration over all test frames (coverage within 1 and 2
 scales, Spearman, AUSE and the random ordering's) and the sparsification on the look-alike
 frames.
@@ -129,8 +130,13 @@ def main() -> int:
     parser.add_argument(
         "--summarize", type=Path, metavar="DIR", help="summarize DIR/seedN of an earlier run"
     )
-    names = [m.name for m in DEMO_METHODS]
-    parser.add_argument("--methods", nargs="+", choices=names, default=names)
+    names = [m.name for m in DEMO_METHODS + UNCERTAINTY_METHODS]
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        choices=names,
+        help="the methods to run (default: the demo's; with --uncertainty, those with it)",
+    )
     parser.add_argument(
         "--novel-views", type=float, nargs=3, metavar=("P", "MAX_T_M", "MAX_R_DEG"), default=None
     )
@@ -152,9 +158,20 @@ def main() -> int:
         help="with --uncertainty: the demo's methods too, side by side",
     )
     args = parser.parse_args()
-    methods = tuple(m for m in DEMO_METHODS if m.name in args.methods)
+    chosen = set(args.methods or [])
+    demo = tuple(m for m in DEMO_METHODS if not chosen or m.name in chosen)
+    with_unc = tuple(m for m in UNCERTAINTY_METHODS if m.name in chosen)
     if args.uncertainty:
-        methods = (methods if args.with_baselines else ()) + UNCERTAINTY_METHODS
+        with_unc = with_unc or UNCERTAINTY_METHODS
+        if not args.with_baselines:
+            demo = ()
+        elif chosen and not any(m.name in chosen for m in DEMO_METHODS):
+            demo = DEMO_METHODS
+    elif chosen and not any(m.name in chosen for m in DEMO_METHODS):
+        demo = ()
+    methods = demo + with_unc
+    if not methods:
+        parser.error("--methods: no method to run")
     missing = {m.weights_of for m in methods if m.weights_of} - {m.name for m in methods}
     if missing:
         parser.error(f"--methods: {', '.join(sorted(missing))} trains the weights it evaluates")

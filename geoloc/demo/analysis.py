@@ -39,6 +39,7 @@ RATIOS = {
     "content_over_basic": ("lsg-content", "lsg-basic"),
     "pgo_over_nopgo": ("lsg-full", "lsg-full-nopgo"),
     "unc_over_posenet": ("posenet-unc", "posenet"),
+    "unc_over_basic": ("lsg-basic-unc", "lsg-basic"),
     "unc_over_full": ("lsg-full-unc-nopgo", "lsg-full-nopgo"),
     "unc_pgo_over_nopgo": ("lsg-full-unc", "lsg-full-unc-nopgo"),
 }

@@ -77,6 +77,7 @@ DEMO_METHODS: tuple[DemoMethod, ...] = (
 
 UNCERTAINTY_METHODS: tuple[DemoMethod, ...] = (
     DemoMethod("posenet-unc", "posenet", "full", uncertainty=True),
+    DemoMethod("lsg-basic-unc", "lsg", "basic", uncertainty=True),
     DemoMethod("lsg-full-unc", "lsg", "full", pgo=True, uncertainty=True),
     DemoMethod(
         "lsg-full-unc-nopgo",
@@ -87,7 +88,7 @@ UNCERTAINTY_METHODS: tuple[DemoMethod, ...] = (
         uncertainty=True,
     ),
 )
-"""PoseNet and SeqRelocNet full (with and without test-time PGO) with ``model.uncertainty``
+"""PoseNet, SeqRelocNet basic and full (full with and without test-time PGO) with ``model.uncertainty``
 (``benchmarks/ablation.py --uncertainty``; too long for ``geoloc demo``'s budget). Run beside
 :data:`DEMO_METHODS` (``methods=DEMO_METHODS + UNCERTAINTY_METHODS``), the ``unc_`` ratios of
 :data:`geoloc.demo.analysis.RATIOS` compare them with the same methods without it."""
