@@ -9,9 +9,9 @@ ratios are errors with PGO over errors without (``pgo_over_nopgo``): median and 
 translation, median and mean rotation.
 
 For a run with ``model.uncertainty`` every variant weighs each prior and edge by its own
-predicted scales (``pgo.per_frame_weights``, at either scope), and ``clip-one-pair`` solves
-with one pair of weights instead (the mean of the predicted scales), which isolates what the
-per-frame weighting does.
+predicted scales (``pgo.per_frame_weights``, at either scope), and ``clip-one-pair`` and
+``sequence-one-pair`` solve with one pair of weights instead (the mean of the predicted
+scales), which isolates what the per-frame weighting does.
 
 Why PGO can or cannot help is measured beside it on the predictions without PGO:
 ``shared_error_fraction`` is the share of the squared translation error that is common to all
@@ -186,6 +186,9 @@ def main() -> int:
     variant_options = _variants(args.robust_scale, args.sequence_iterations)
     if per_frame:
         variant_options["clip-one-pair"] = {"per_frame_weights": False}
+        variant_options["sequence-one-pair"] = variant_options["sequence"] | {
+            "per_frame_weights": False
+        }
     for name, options in variant_options.items():
         print(f"[pgo_variants] {name}", file=sys.stderr, flush=True)
         pgo = dataclasses.replace(cfg.pgo, **options)
