@@ -24,7 +24,7 @@ frames.
 
     .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
         [--methods posenet lsg-full ...] [--novel-views P MAX_T_M MAX_R_DEG] [--train-gap]
-        [--rotation logq|relative]
+        [--rotation logq|relative] [--gamma G]
         [--uncertainty [--with-baselines]]
     .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
 
@@ -33,7 +33,8 @@ in metres and degrees; the fewest valid pixels 0.6); ``--train-gap`` also evalua
 trained method on its training sequences (``train_medians``: the generalization gap).
 ``--rotation relative`` trains every method with ``loss.absolute_rotation`` and
 ``loss.joint_rotation`` ``relative`` (rotations compared through the rotation between them,
-no half-turn seam).
+no half-turn seam); ``--gamma`` sets the initial rotation weight of every term but
+``L_joint``.
 
 Each seed's numbers are those its demo wrote (``results.json``, ``subsets.json``).
 """
@@ -142,6 +143,11 @@ def main() -> int:
     )
     parser.add_argument("--train-gap", action="store_true", help="also evaluate on train")
     parser.add_argument(
+        "--gamma",
+        type=float,
+        help="initial rotation weight gamma of every loss term but L_joint (default: the demo's)",
+    )
+    parser.add_argument(
         "--rotation",
         choices=["logq", "relative"],
         default="logq",
@@ -181,6 +187,8 @@ def main() -> int:
     if args.steps is not None:
         budget = dataclasses.replace(budget, steps=args.steps)
     budget = dataclasses.replace(budget, rotation=args.rotation)
+    if args.gamma is not None:
+        budget = dataclasses.replace(budget, gamma=args.gamma)
     if args.novel_views is not None:
         p, max_t, max_r = args.novel_views
         nv = {"probability": p, "max_translation_m": max_t, "max_rotation_deg": max_r}
@@ -225,6 +233,7 @@ def main() -> int:
         **({"train_medians": _per_method(train_medians)} if args.train_gap else {}),
         "novel_views": budget.novel_views or None,
         "rotation_comparison": budget.rotation,
+        "gamma": budget.gamma,
         "uncertainty": {
             method: [
                 _calibration(r[method], s[method]["lookalike_frames"])
