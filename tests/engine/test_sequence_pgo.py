@@ -276,17 +276,18 @@ def test_refine_dataset_solves_each_sequence_of_a_split_on_its_own(per_pose: boo
             None if p.relative_log_scale is None else p.relative_log_scale[idx],
         )
 
-    clips, bridges = outputs(ds, 0), outputs(bridge_ds, 1)
-    weights = (
-        {
+    def weights(p: ClipPredictions) -> dict:
+        if not per_pose:
+            return KW
+        assert p.global_log_scale is not None and p.relative_log_scale is not None
+        return {
             "alpha": KW["alpha"],
-            "prior_weights": frame_weights(clips.global_log_scale),
-            "edge_weights": frame_weights(clips.relative_log_scale),
+            "prior_weights": frame_weights(p.global_log_scale),
+            "edge_weights": frame_weights(p.relative_log_scale),
         }
-        if per_pose
-        else KW
-    )
-    refined, result = refine_dataset(ds, clips, bridges, **weights, **ITERS)
+
+    clips, bridges = outputs(ds, 0), outputs(bridge_ds, 1)
+    refined, result = refine_dataset(ds, clips, bridges, **weights(clips), **ITERS)
     assert len(result.status) == 2 * skip  # one chain per subsequence of each sequence
     got = assemble(ds, refined)
     start = 0
@@ -298,17 +299,14 @@ def test_refine_dataset_solves_each_sequence_of_a_split_on_its_own(per_pose: boo
         rows[:, 0] -= ks[0]
         both = take(clips, ks).then(take(bridges, slice(start, start + len(extra))))
         assert both.relative_poses is not None
-        own = (
-            {
-                "alpha": KW["alpha"],
-                "prior_weights": frame_weights(both.global_log_scale),
-                "edge_weights": frame_weights(both.relative_log_scale),
-            }
-            if per_pose
-            else KW
-        )
         want, _ = refine_sequence(
-            both.global_poses, both.relative_poses, windows + extra, rows, skip, **own, **ITERS
+            both.global_poses,
+            both.relative_poses,
+            windows + extra,
+            rows,
+            skip,
+            **weights(both),
+            **ITERS,
         )
         start += len(extra)
         assert got[seq.name].poses.shape == (len(seq), 7)
