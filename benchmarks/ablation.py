@@ -24,7 +24,7 @@ frames.
 
     .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
         [--methods posenet lsg-full ...] [--novel-views P MAX_T_M MAX_R_DEG] [--train-gap]
-        [--rotation logq|relative] [--gamma G]
+        [--rotation logq|relative] [--gamma G] [--lsg-option KEY=JSON ...]
         [--uncertainty [--with-baselines]]
     .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
 
@@ -34,7 +34,8 @@ trained method on its training sequences (``train_medians``: the generalization 
 ``--rotation relative`` trains every method with ``loss.absolute_rotation`` and
 ``loss.joint_rotation`` ``relative`` (rotations compared through the rotation between them,
 no half-turn seam); ``--gamma`` sets the initial rotation weight of every term but
-``L_joint``.
+``L_joint``; ``--lsg-option vo_trunk_gradient=false`` passes a constructor option to every
+SeqRelocNet (``model.options``).
 
 Each seed's numbers are those its demo wrote (``results.json``, ``subsets.json``).
 """
@@ -143,6 +144,13 @@ def main() -> int:
     )
     parser.add_argument("--train-gap", action="store_true", help="also evaluate on train")
     parser.add_argument(
+        "--lsg-option",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="a SeqRelocNet constructor option for the lsg methods (model.options), repeatable",
+    )
+    parser.add_argument(
         "--gamma",
         type=float,
         help="initial rotation weight gamma of every loss term but L_joint (default: the demo's)",
@@ -189,6 +197,17 @@ def main() -> int:
     budget = dataclasses.replace(budget, rotation=args.rotation)
     if args.gamma is not None:
         budget = dataclasses.replace(budget, gamma=args.gamma)
+    if args.lsg_option:
+        options = {}
+        for item in args.lsg_option:
+            key, sep, value = item.partition("=")
+            if not sep:
+                parser.error(f"--lsg-option {item}: expected KEY=JSON")
+            try:
+                options[key] = json.loads(value)
+            except json.JSONDecodeError:
+                parser.error(f'--lsg-option {item}: the value must be JSON (true, 0.5, "cell")')
+        budget = dataclasses.replace(budget, lsg_options=options)
     if args.novel_views is not None:
         p, max_t, max_r = args.novel_views
         nv = {"probability": p, "max_translation_m": max_t, "max_rotation_deg": max_r}
@@ -234,6 +253,7 @@ def main() -> int:
         "novel_views": budget.novel_views or None,
         "rotation_comparison": budget.rotation,
         "gamma": budget.gamma,
+        "lsg_options": budget.lsg_options or None,
         "uncertainty": {
             method: [
                 _calibration(r[method], s[method]["lookalike_frames"])

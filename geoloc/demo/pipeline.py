@@ -144,6 +144,8 @@ class DemoBudget:
     # How every rotation is compared with its target (loss.absolute_rotation and, for lsg,
     # loss.joint_rotation): "logq", the paper's, or "relative" (no half-turn seam).
     rotation: str = "logq"
+    # Extra SeqRelocNet constructor options (model.options) for the lsg methods; empty: none.
+    lsg_options: dict[str, Any] = field(default_factory=dict)
 
 
 def isotropic_translation_stats(root: Path, scene: str) -> list[list[float]]:
@@ -182,6 +184,7 @@ def demo_config(
                 "options": {
                     "fc_hidden": budget.fc_hidden,
                     **({"dropout": budget.baseline_dropout} if method.model != "lsg" else {}),
+                    **(dict(budget.lsg_options) if method.model == "lsg" else {}),
                 },
             },
             "data": {

@@ -183,6 +183,7 @@ def write_demo_report(
         f"{budget['beta']} / gamma {budget['gamma']} for every loss term but L_joint "
         f"(SeqRelocNet full: {budget['joint_beta']} / {budget['joint_gamma']}). "
         + (f"Novel views: {budget['novel_views']}. " if budget.get("novel_views") else "")
+        + (f"SeqRelocNet options: {budget['lsg_options']}. " if budget.get("lsg_options") else "")
         + (
             f"Rotations compared as {budget['rotation']!r} (loss.absolute_rotation, "
             "loss.joint_rotation). "
