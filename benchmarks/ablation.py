@@ -164,7 +164,7 @@ def main() -> int:
     parser.add_argument(
         "--uncertainty",
         action="store_true",
-        help="PoseNet and SeqRelocNet full with model.uncertainty",
+        help="PoseNet and SeqRelocNet basic and full with model.uncertainty",
     )
     parser.add_argument(
         "--with-baselines",
