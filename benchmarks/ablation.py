@@ -1,7 +1,7 @@
 """The demo's comparison over several seeds: per-method median errors and the paper's ratios.
 
 Each seed renders its own synthetic scene and trains every method with the same budget
-(``geoloc.demo.DemoBudget``), into ``OUT/seedN`` (a ``geoloc demo`` folder each). The last
+(``geoloc.paper.demo.DemoBudget``), into ``OUT/seedN`` (a ``geoloc demo`` folder each). The last
 line printed is one JSON object: ``{"seeds": [...], "methods": {name: {"median_translation_m":
 [...], ...}}, "full_over_posenet": r, "full_over_basic": r, "content_over_basic": r, ...,
 "tours": {ratio: r, ...}, "walks": {...}, "lookalike_frames": {...}}``; each ratio is the
@@ -15,7 +15,7 @@ frames (the paper's ablation table reports means). Rotation stands beside transl
 median and mean errors, translation and rotation, per seed.
 
 ``--uncertainty`` trains PoseNet and SeqRelocNet basic and full with ``model.uncertainty``
-instead (``geoloc.demo.UNCERTAINTY_METHODS``, or those of them ``--methods`` names;
+instead (``geoloc.paper.demo.UNCERTAINTY_METHODS``, or those of them ``--methods`` names;
 ``--uncertainty --with-baselines`` also the demo's own methods, or those ``--methods`` names,
 for the ``unc_`` ratios; ``--methods`` alone may name either kind) and adds ``uncertainty``: per method with
 per-frame scales and per seed, their calibration over all test frames (coverage within 1 and 2
@@ -50,7 +50,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from geoloc.demo import (
+from geoloc.evaluation import evaluate
+from geoloc.paper.demo import (
     DEMO_METHODS,
     SUBSETS,
     UNCERTAINTY_METHODS,
@@ -58,7 +59,6 @@ from geoloc.demo import (
     ablation_summary,
     run_demo,
 )
-from geoloc.engine import evaluate
 
 
 def _log(line: str) -> None:

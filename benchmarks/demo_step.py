@@ -3,8 +3,8 @@
 Run by ``benchmarks/train_throughput.py`` (its ``demo`` part), once per method and code
 revision, with the ``geoloc`` to time on ``PYTHONPATH`` (this file adds nothing to
 ``sys.path``, so a checkout of another revision can be timed with the same script). It
-builds the run exactly as :func:`geoloc.engine.train` does (the demo's config from
-:func:`geoloc.demo.pipeline.demo_config`, its datasets, learner and batch order), then takes
+builds the run exactly as :func:`geoloc.training.train` does (the demo's config from
+:func:`geoloc.paper.demo.pipeline.demo_config`, its datasets, learner and batch order), then takes
 ``--warmup`` steps and times ``--steps`` more: the wait for each batch (the loader: reading,
 decoding, transforming) apart from the step itself (forward, loss, backward, Adam). FLOPs
 of one step are counted as ``benchmarks/model_throughput.py`` counts them
@@ -27,9 +27,14 @@ from typing import Any
 
 # geoloc first: it chooses OpenMP's wait policy before torch loads (geoloc/_openmp.py)
 import geoloc  # noqa: F401
-from geoloc.demo.pipeline import DEMO_METHODS, DemoBudget, demo_config, isotropic_translation_stats
-from geoloc.engine import training as T
-from geoloc.engine.distributed import setup
+from geoloc.paper.demo.pipeline import (
+    DEMO_METHODS,
+    DemoBudget,
+    demo_config,
+    isotropic_translation_stats,
+)
+from geoloc.training import loop as T
+from geoloc.training.distributed import setup
 
 
 def matmul_gflops() -> float:

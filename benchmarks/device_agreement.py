@@ -26,8 +26,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from geoloc.data.synth import SynthConfig, synthesize_scene
-from geoloc.engine import train
-from geoloc.engine.config import load_config
+from geoloc.runtime.config import load_config
+from geoloc.training import train
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -49,9 +49,9 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from geoloc.data import ImageStatistics
-from geoloc.engine.config import Config, config_from_dict
-from geoloc.engine.network import model_from_config
 from geoloc.localize import Relocalizer
+from geoloc.runtime.config import Config, config_from_dict
+from geoloc.runtime.network import model_from_config
 
 BARS = {"stream_over_offline": 1.3, "memory_growth_mb": 50.0}
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from geoloc.engine import evaluate
+from geoloc.evaluation import evaluate
 from geoloc.models.heads import LOG_SCALE_MIN
 
 

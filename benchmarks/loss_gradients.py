@@ -27,12 +27,13 @@ import pypose as pp
 import torch
 from torch.utils.data import DataLoader
 
-from geoloc.engine.checkpoint import load_checkpoint, load_state
-from geoloc.engine.config import saved_config
-from geoloc.engine.inputs import build_datasets, open_run_scene, stats_from_state
-from geoloc.engine.losses import build_loss, loss_weights
-from geoloc.engine.network import model_from_config
 from geoloc.geometry import compose, consecutive_relative_poses, pose_to_logq
+from geoloc.runtime.checkpoint import load_checkpoint, load_state
+from geoloc.runtime.config import saved_config
+from geoloc.runtime.inputs import open_run_scene, stats_from_state
+from geoloc.runtime.network import model_from_config
+from geoloc.training.datasets import build_datasets
+from geoloc.training.losses import build_loss, loss_weights
 
 
 def _parts(loss, out, target: pp.LieTensor) -> dict[str, torch.Tensor]:

@@ -2,7 +2,7 @@
 
 Runs the network once over the test split (and once over the bridge clips that sequence scope
 needs), then solves eq. (4) for each variant with the same functions as ``geoloc eval``
-(:func:`geoloc.engine.sequence_pgo.refine_scoped`): ``clip`` (the config's default: eq. (4)
+(:func:`geoloc.runtime.sequence_pgo.refine_scoped`): ``clip`` (the config's default: eq. (4)
 per clip), ``clip-huber``, ``clip-cauchy``, ``sequence`` (one chain per sequence, bridge clips
 for the cross-clip VO edges), ``sequence-huber`` and ``sequence-cauchy``. Each variant's
 ratios are errors with PGO over errors without (``pgo_over_nopgo``): median and mean
@@ -43,13 +43,13 @@ import pypose as pp
 import torch
 
 from geoloc.data import eval_windows
-from geoloc.engine.checkpoint import load_checkpoint, load_state
-from geoloc.engine.config import saved_config
-from geoloc.engine.evaluation import find_checkpoint
-from geoloc.engine.inputs import eval_dataset, open_run_scene, stats_from_state
-from geoloc.engine.metrics import frame_errors, summarize
-from geoloc.engine.network import model_from_config
-from geoloc.engine.predict import (
+from geoloc.evaluation.evaluator import find_checkpoint
+from geoloc.evaluation.metrics import frame_errors, summarize
+from geoloc.runtime.checkpoint import load_checkpoint, load_state
+from geoloc.runtime.config import saved_config
+from geoloc.runtime.inputs import eval_dataset, open_run_scene, stats_from_state
+from geoloc.runtime.network import model_from_config
+from geoloc.runtime.predict import (
     ClipPredictions,
     SequencePrediction,
     assemble,
@@ -58,7 +58,7 @@ from geoloc.engine.predict import (
     predict_clips,
     resolve_weights,
 )
-from geoloc.engine.sequence_pgo import predict_bridges, refine_scoped
+from geoloc.runtime.sequence_pgo import predict_bridges, refine_scoped
 
 KEYS = {
     "median_translation": "median_translation_m",

@@ -31,9 +31,9 @@ import numpy as np
 import torch
 
 from geoloc.data import open_scene
-from geoloc.demo import DemoBudget
 from geoloc.geometry import pose_to_logq, rotation_angle_deg
 from geoloc.io import read_tum
+from geoloc.paper.demo import DemoBudget
 
 SEAM_DEG = 150.0
 IDENTITY = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64)

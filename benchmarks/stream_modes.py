@@ -25,7 +25,7 @@ import torch
 
 from geoloc import Relocalizer
 from geoloc.data import open_scene
-from geoloc.engine.metrics import frame_errors, summarize
+from geoloc.evaluation.metrics import frame_errors, summarize
 from geoloc.geometry import pose_errors
 
 

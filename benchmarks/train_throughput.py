@@ -16,10 +16,10 @@ at the paper's size timed in this process: ResNet34 at width 1, ``--batch`` clip
 ``--steps`` frames at ``--size``, random clips (no data wait), fp32.
 
 ``train``, ``inference``, ``compile`` (the default with a GPU): the training step
-(:func:`geoloc.engine.trainstep.train_step`; channels_last on CUDA, as ``geoloc train``
+(:func:`geoloc.training.step.train_step`; channels_last on CUDA, as ``geoloc train``
 builds it) at each of ``--precisions`` at the paper's size, its peak memory on CUDA; bf16
 inference in eval mode; the bf16 step under ``train.compile``'s
-:func:`~geoloc.engine.trainstep.compile_network` (its first step, which compiles, apart).
+:func:`~geoloc.training.step.compile_network` (its first step, which compiles, apart).
 
     python benchmarks/train_throughput.py --baseline ../base [--scene DIR] [--rounds 2]
     python benchmarks/train_throughput.py --device cuda [--precisions fp32 bf16] [--parts ...]
@@ -55,13 +55,13 @@ from demo_step import matmul_gflops, step_flops
 
 from geoloc._openmp import given_environment
 from geoloc.data.synth import synthesize_scene
-from geoloc.demo.pipeline import DEMO_METHODS, DEMO_SCENE, DemoBudget
-from geoloc.engine.config import load_config
-from geoloc.engine.distributed import Dist
-from geoloc.engine.losses import build_loss
-from geoloc.engine.network import model_from_config
-from geoloc.engine.trainstate import TrainState
-from geoloc.engine.trainstep import (
+from geoloc.paper.demo.pipeline import DEMO_METHODS, DEMO_SCENE, DemoBudget
+from geoloc.runtime.config import load_config
+from geoloc.runtime.network import model_from_config
+from geoloc.training.distributed import Dist
+from geoloc.training.losses import build_loss
+from geoloc.training.state import TrainState
+from geoloc.training.step import (
     Learner,
     ModelAndLoss,
     autocast,

@@ -16,3 +16,6 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", category=FutureWarning)
     import pypose  # noqa: F401  (pypose warns about torch.jit at import)
+
+# the runtime, training, evaluation and paper tests' tiny scene and config (tests/workflow.py)
+from tests.workflow import config_file, scene_root  # noqa: E402, F401

@@ -13,9 +13,9 @@ import geoloc
 from geoloc._version import __version__
 from geoloc.cli import build_parser, main
 from geoloc.data import DATASETS
-from geoloc.engine.config import MODEL_NAMES
-from geoloc.engine.variants import VARIANTS
 from geoloc.models import MODELS
+from geoloc.runtime.config import MODEL_NAMES
+from geoloc.runtime.variants import VARIANTS
 
 
 def _choices(command: str) -> dict[str, list[str]]:

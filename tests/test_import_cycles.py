@@ -120,11 +120,42 @@ def test_find_cycles_reports_each_cycle() -> None:
 def test_the_graph_sees_deferred_and_package_imports() -> None:
     graph = import_graph()
     assert "geoloc.data.seven_scenes" in graph["geoloc.data.registry"]
-    # ``from geoloc.engine import train`` inside ``run``
-    assert "geoloc.engine" in graph["geoloc.cli.train"]
+    # ``from geoloc.training import train`` inside ``run``
+    assert "geoloc.training" in graph["geoloc.cli.train"]
     assert "geoloc.data.synth.textures" in graph["geoloc.data.synth.scene"]
 
 
 def test_no_import_cycles() -> None:
     cycles = find_cycles(import_graph())
     assert not cycles, "import cycles in geoloc/:\n  " + "\n  ".join(cycles)
+
+
+# package -> the packages it must never import (deferred imports count): each job's code sees
+# only the layers below it (docs/conventions.md, "Layers")
+_UPPER = ("runtime", "training", "evaluation", "paper", "localize", "cli")
+FORBIDDEN = {
+    **{low: (*_UPPER, "mapping") for low in ("geometry", "io", "models", "data", "reporting")},
+    "mapping": _UPPER,
+    "runtime": ("training", "evaluation", "paper", "localize", "cli"),
+    "localize": ("training", "evaluation", "paper", "cli"),
+    "evaluation": ("training", "paper", "localize", "cli"),
+    "training": ("paper", "localize", "cli", "evaluation.evaluator", "evaluation.scoring"),
+    "paper": ("localize", "cli"),
+}
+
+
+def _within(module: str, package: str) -> bool:
+    name = f"geoloc.{package}"
+    return module == name or module.startswith(name + ".")
+
+
+def test_layers_import_only_downwards() -> None:
+    wrong = [
+        f"{module} imports {target}"
+        for module, targets in import_graph().items()
+        for package, banned in FORBIDDEN.items()
+        if _within(module, package)
+        for target in sorted(targets)
+        if any(_within(target, b) for b in banned)
+    ]
+    assert not wrong, "imports against the layers:\n  " + "\n  ".join(wrong)

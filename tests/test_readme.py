@@ -30,9 +30,9 @@ def test_localize_example(tmp_path, monkeypatch):
     # the tour's run folder, from a few steps on a tiny scene, and frames of its test sequence
     from geoloc.data.images import read_image
     from geoloc.data.synth import SynthConfig, synthesize_scene
-    from geoloc.engine.training import train
     from geoloc.localize.frames import list_images
-    from tests.engine.conftest import write_config
+    from geoloc.training.loop import train
+    from tests.workflow import write_config
 
     room = synthesize_scene(
         tmp_path / "scenes",

@@ -7,7 +7,7 @@ arguments and sets ``func`` to ``run(args) -> int``, which imports its layer laz
 ``geoloc --help`` stays fast) and calls one library function. The choices of ``--dataset``,
 ``--model`` and ``--variant`` are the registries' names: :data:`geoloc.data.DATASETS`, the
 config's ``MODEL_NAMES`` (those of :data:`geoloc.models.MODELS`, without importing the
-networks) and :data:`geoloc.engine.variants.VARIANTS`.
+networks) and :data:`geoloc.runtime.variants.VARIANTS`.
 """
 
 from __future__ import annotations

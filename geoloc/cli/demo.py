@@ -1,4 +1,4 @@
-"""``geoloc demo``: the whole comparison on a synthetic scene (:func:`geoloc.demo.run_demo`)."""
+"""``geoloc demo``: the whole comparison on a synthetic scene (:func:`geoloc.paper.demo.run_demo`)."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def add(sub: Subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from geoloc.demo import DemoBudget, run_demo
+    from geoloc.paper.demo import DemoBudget, run_demo
 
     budget = DemoBudget()
     if args.steps is not None:

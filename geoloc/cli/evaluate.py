@@ -1,4 +1,4 @@
-"""``geoloc eval``: evaluate a trained model on a scene (:func:`geoloc.engine.evaluate`)."""
+"""``geoloc eval``: evaluate a trained model on a scene (:func:`geoloc.evaluation.evaluate`)."""
 
 from __future__ import annotations
 
@@ -62,7 +62,7 @@ def add(sub: Subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from geoloc.engine import evaluate
+    from geoloc.evaluation import evaluate
 
     m = evaluate(
         dataset=args.dataset,

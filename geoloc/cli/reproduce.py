@@ -1,13 +1,13 @@
-"""``geoloc reproduce``: the paper's table from a dataset folder (:func:`geoloc.engine.reproduce.reproduce`)."""
+"""``geoloc reproduce``: the paper's table from a dataset folder (:func:`geoloc.paper.reproduce.reproduce`)."""
 
 from __future__ import annotations
 
 import argparse
 
 from geoloc.cli.common import Subparsers
-from geoloc.engine.config import MODEL_NAMES
+from geoloc.runtime.config import MODEL_NAMES
 
-BENCHMARKS = ("7scenes", "cambridge", "robotcar")  # geoloc.engine.reproduce.BENCHMARKS
+BENCHMARKS = ("7scenes", "cambridge", "robotcar")  # geoloc.paper.reproduce.BENCHMARKS
 
 
 def _names(text: str) -> list[str]:
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     import json
     import sys
 
-    from geoloc.engine.reproduce import reproduce
+    from geoloc.paper.reproduce import reproduce
 
     table = reproduce(
         args.benchmark,

@@ -1,4 +1,4 @@
-"""``geoloc score``: score any method's poses against ground truth (:func:`geoloc.engine.score`)."""
+"""``geoloc score``: score any method's poses against ground truth (:func:`geoloc.evaluation.score`)."""
 
 from __future__ import annotations
 
@@ -55,7 +55,7 @@ def add(sub: Subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from geoloc.engine.scoring import score
+    from geoloc.evaluation.scoring import score
 
     m = score(
         estimates=args.estimates,

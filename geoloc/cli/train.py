@@ -1,4 +1,4 @@
-"""``geoloc train``: train a model into a run folder (:func:`geoloc.engine.train`)."""
+"""``geoloc train``: train a model into a run folder (:func:`geoloc.training.train`)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import argparse
 
 from geoloc.cli.common import Subparsers, UsageError
 from geoloc.data.registry import DATASETS
-from geoloc.engine.config import MODEL_NAMES
-from geoloc.engine.variants import VARIANTS
+from geoloc.runtime.config import MODEL_NAMES
+from geoloc.runtime.variants import VARIANTS
 
 
 def add(sub: Subparsers) -> None:
@@ -29,7 +29,7 @@ def add(sub: Subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from geoloc.engine import NonFiniteLossError, train
+    from geoloc.training import NonFiniteLossError, train
 
     try:
         r = train(

@@ -9,7 +9,7 @@ Conventions:
 - A frame is an image file's path, an RGB ``uint8 (H, W, 3)`` numpy array (OpenCV's images
   after ``cv2.cvtColor(image, cv2.COLOR_BGR2RGB)``) or a ``(3, H, W)`` tensor, ``uint8`` or
   float in ``[0, 1]``. Frames get the evaluation transform of training
-  (:func:`geoloc.engine.inputs.eval_transform`: shorter side resized to ``data.shorter_side``,
+  (:func:`geoloc.runtime.inputs.eval_transform`: shorter side resized to ``data.shorter_side``,
   normalized, centre-cropped to multiples of 32). A frame of another size is resized by that
   rule; one of another aspect ratio than the training frames (whose size the checkpoint's
   image statistics record) is refused with both sizes named. A model trained without image
@@ -17,12 +17,12 @@ Conventions:
 - Poses come back in metres in the scene's world frame: SE3 camera-to-world, float64. A model
   trained with ``model.uncertainty`` also gives each frame's predicted scales in metres and
   degrees (``FramePose.translation_scale_m``, ``rotation_scale_deg``;
-  :func:`geoloc.engine.calibration.frame_scales`).
+  :func:`geoloc.evaluation.calibration.frame_scales`).
 - Offline (:meth:`Relocalizer.localize`) is ``geoloc eval`` without the ground truth: the same
   clip tiling (:func:`geoloc.data.eval_windows`), network pass
-  (:func:`geoloc.engine.predict.predict_clips`) and test-time PGO per clip
-  (:func:`~geoloc.engine.predict.refine_with_pgo`; with ``pgo.scope: sequence`` one chain per
-  subsequence, :mod:`geoloc.engine.sequence_pgo`), so the poses of a scene's test sequence
+  (:func:`geoloc.runtime.predict.predict_clips`) and test-time PGO per clip
+  (:func:`~geoloc.runtime.predict.refine_with_pgo`; with ``pgo.scope: sequence`` one chain per
+  subsequence, :mod:`geoloc.runtime.sequence_pgo`), so the poses of a scene's test sequence
   are ``geoloc eval``'s predictions for it.
 - A stream (:meth:`Relocalizer.stream`) is causal, frame by frame; its semantics are
   :mod:`geoloc.localize.stream`'s.
@@ -46,29 +46,25 @@ import torch
 from torch import nn
 from torch.utils.data import Dataset
 
-from geoloc._version import __version__
 from geoloc.data import ImageStatistics, eval_windows
 from geoloc.data.images import read_image, short_side_size
-from geoloc.engine.calibration import frame_scales
-from geoloc.engine.checkpoint import CheckpointError, load_checkpoint, load_state
-from geoloc.engine.config import Config, ConfigError, config_from_dict, merge_overrides
-from geoloc.engine.evaluation import find_checkpoint
-from geoloc.engine.inputs import eval_transform, stats_from_state, translation_from_checkpoint
-from geoloc.engine.network import model_from_config
-from geoloc.engine.predict import (
+from geoloc.geometry import PoseGraphResult, affine_translation
+from geoloc.io import StampUnit
+from geoloc.localize.trajectory import FramePose, Trajectory, frame_label
+from geoloc.runtime.config import Config
+from geoloc.runtime.inputs import eval_transform
+from geoloc.runtime.predict import (
     ClipPredictions,
     frame_poses,
     per_frame_weights,
-    pgo_weights,
     predict_clips,
     refine_with_pgo,
     resolve_pgo,
     resolve_weights,
 )
-from geoloc.engine.sequence_pgo import bridge_windows, refine_sequence
-from geoloc.geometry import PoseGraphResult, affine_translation
-from geoloc.io import StampUnit
-from geoloc.localize.trajectory import FramePose, Trajectory, frame_label
+from geoloc.runtime.scales import frame_scales
+from geoloc.runtime.sequence_pgo import bridge_windows, refine_sequence
+from geoloc.runtime.trained import TrainedModel
 
 if TYPE_CHECKING:
     from geoloc.localize.stream import StreamSession
@@ -90,25 +86,6 @@ def _device(device: str | torch.device) -> torch.device:
     return dev
 
 
-def _checkpoint_file(path: Path) -> Path:
-    """``path`` itself, or a run folder's ``best.pt`` (else ``last.pt``), as ``geoloc eval --run``."""
-    if path.is_dir():
-        try:
-            return find_checkpoint(path, None)
-        except FileNotFoundError:
-            raise FileNotFoundError(
-                f"--checkpoint {path}: a folder without best.pt or last.pt (not a run folder)"
-            ) from None
-    if not path.exists():
-        raise FileNotFoundError(f"--checkpoint {path}: no such file or run folder")
-    return path
-
-
-def frameframe_label(frame: object, index: int) -> str | int:
-    """How a frame is named in errors and ``frames.jsonl``: its path, else its index."""
-    return str(frame) if isinstance(frame, str | os.PathLike) else index
-
-
 class Relocalizer:
     """A trained network with what it needs to localize frames (see the module doc).
 
@@ -116,7 +93,7 @@ class Relocalizer:
     network with random weights is enough to time it). ``pgo``: test-time PGO, ``None`` as
     ``geoloc eval`` decides (the config's ``pgo.enabled``; on for ``lsg`` ``full``);
     ``pgo_weights`` ``(prior, edge)``, an entry ``None`` taking them from the predicted scales
-    (:func:`geoloc.engine.predict.resolve_weights`).
+    (:func:`geoloc.runtime.predict.resolve_weights`).
     ``precision="bf16"`` runs the network under bfloat16 autocast (for GPUs); poses and PGO
     stay in float32 / float64.
     """
@@ -177,53 +154,17 @@ class Relocalizer:
         incompatible geoloc version (another format version, a config or network this version
         does not build), or lacks what inference needs.
         """
-        file = _checkpoint_file(Path(path))
-        ckpt = load_checkpoint(file)
-        where = f"checkpoint {file}"
-        try:
-            cfg = config_from_dict(ckpt["config"], where)
-        except ConfigError as err:
-            raise CheckpointError(
-                f"{where}: its config does not fit geoloc {__version__} (written by another "
-                f"version?): {err}"
-            ) from None
-        if pgo_options:
-            cfg = config_from_dict(
-                merge_overrides(cfg.to_dict(), {"pgo": pgo_options}), "pgo_options"
-            )
-        try:
-            stats = stats_from_state(ckpt.get("stats"))
-        except TypeError as err:
-            raise CheckpointError(f"{where}: image statistics of another format: {err}") from None
-        if stats is None and cfg.data.normalization != "none":
-            raise CheckpointError(
-                f"{where}: holds no image statistics, but its model normalizes frames with them "
-                f"(data.normalization: {cfg.data.normalization})"
-            )
-        translation = translation_from_checkpoint(ckpt, cfg, where)
-        try:
-            model = model_from_config(cfg.model, "random")
-        except (ValueError, TypeError) as err:
-            raise CheckpointError(
-                f"{where}: geoloc {__version__} cannot build its network: {err}"
-            ) from None
-        load_state(model, ckpt["model"], "model", file)
-        weights = None
-        if cfg.model.name == "lsg":
-            try:
-                weights = pgo_weights(cfg, ckpt["loss"])
-            except (KeyError, TypeError) as err:
-                raise CheckpointError(f"{where}: no learnt loss weight {err} for PGO") from None
+        trained = TrainedModel.load(path, overrides={"pgo": pgo_options} if pgo_options else None)
         return cls(
-            model,
-            cfg,
-            image_stats=stats,
-            translation_stats=translation,
+            trained.network,
+            trained.config,
+            image_stats=trained.image_stats,
+            translation_stats=trained.translation_stats,
             pgo=pgo,
-            pgo_weights=weights,
+            pgo_weights=trained.pgo_weights,
             device=device,
             precision=precision,
-            source=str(file),
+            source=str(trained.checkpoint),
         )
 
     @property

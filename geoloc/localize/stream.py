@@ -31,7 +31,7 @@ PoseNet and MapNet predict each frame from itself: the pose is ``model(frame)``.
 
 A model trained with ``model.uncertainty`` gives each frame the scales of its network pose
 (before PGO) in metres and degrees; fixed-lag PGO then weighs the window as offline PGO does
-(:func:`geoloc.engine.predict.refine_with_pgo`, from the window's predicted log-scales).
+(:func:`geoloc.runtime.predict.refine_with_pgo`, from the window's predicted log-scales).
 
 Cost and memory: each frame goes through the trunk once, each pair through the VO fusion and
 the input half of the ConvLSTM's gates once. ``"carried"`` adds one hidden-state convolution
@@ -51,10 +51,10 @@ from typing import TYPE_CHECKING, Literal, cast
 import pypose as pp
 import torch
 
-from geoloc.engine.predict import ClipPredictions
 from geoloc.geometry import logq_to_pose
 from geoloc.localize.trajectory import FramePose, frame_label
 from geoloc.models.heads import split_log_scales
+from geoloc.runtime.predict import ClipPredictions
 
 if TYPE_CHECKING:
     from geoloc.localize.relocalizer import Frame, Relocalizer

@@ -16,7 +16,7 @@ are int64 keys in the unit ``stamp_unit`` names (:mod:`geoloc.io.tum`).
   not), ``error`` (why the frame failed, else null), and for a model trained with
   ``model.uncertainty`` ``translation_scale_m`` and ``rotation_scale_deg``: the network's
   predicted scale of that frame's pose (before PGO) in metres and degrees
-  (:func:`geoloc.engine.calibration.frame_scales`; null without uncertainty).
+  (:func:`geoloc.evaluation.calibration.frame_scales`; null without uncertainty).
 - ``trajectory.png``: a top view of the positions (:func:`geoloc.reporting.plot_top_view`).
 
 Which to use: :class:`Trajectory` (``Relocalizer.localize`` returns one; :meth:`Trajectory.write`);

@@ -2,8 +2,8 @@
 
 It draws and writes; it computes no metric and runs no model. Its inputs are plain data:
 metrics dicts as ``metrics.json`` holds them, numpy arrays, and :class:`SequenceErrors` (one
-sequence's positions and per-frame errors). The engine (:func:`geoloc.engine.evaluate`) and
-the demo (:func:`geoloc.demo.run_demo`) compute those and call it, so it imports neither:
+sequence's positions and per-frame errors). The engine (:func:`geoloc.evaluation.evaluate`) and
+the demo (:func:`geoloc.paper.demo.run_demo`) compute those and call it, so it imports neither:
 only :mod:`geoloc.io` (every file is written atomically) and matplotlib, whose bare
 ``Figure`` renders with Agg (no display, no pyplot state).
 

@@ -1,6 +1,6 @@
 """The figure of where a network looks at one frame (the paper's Fig. 12).
 
-The maps come from :func:`geoloc.engine.attention.attention_maps` (content attention or
+The maps come from :func:`geoloc.evaluation.attention.attention_maps` (content attention or
 gradient saliency, scaled to ``[0, 1]`` per frame); this module only draws them.
 
 Which function to use: :func:`plot_attention`.

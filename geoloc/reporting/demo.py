@@ -1,9 +1,9 @@
 """The demo's report: paper-style tables, side-by-side plots and the ratios between methods.
 
-It draws what :mod:`geoloc.demo` hands it, all in memory: each method's metrics, the frames of
+It draws what :mod:`geoloc.paper.demo` hands it, all in memory: each method's metrics, the frames of
 each test sequence (:class:`~geoloc.reporting.SequenceErrors`), the summaries on the subsets
 of the test frames (tours, look-alike walks, look-alike frames) and the ratios between methods
-(:func:`geoloc.demo.ablation_summary`). Which subsets and ratios there are, and what they are
+(:func:`geoloc.paper.demo.ablation_summary`). Which subsets and ratios there are, and what they are
 called, comes with them (``subset_labels``, ``ratio_methods``).
 
 ``OUT/`` receives ``plots/trajectories_SEQUENCE.png`` (every method's predicted positions
@@ -137,11 +137,11 @@ def write_demo_report(
 
     Per method (in table order): ``results`` its metrics, ``sequences`` its frames per test
     sequence, ``subsets`` its summary per subset (``None`` for an empty one). ``summary`` is
-    :func:`geoloc.demo.ablation_summary` of this seed; ``subset_labels`` names each subset,
+    :func:`geoloc.paper.demo.ablation_summary` of this seed; ``subset_labels`` names each subset,
     ``ratio_methods`` gives each ratio's ``(numerator, denominator)`` methods. ``showcase``
     lists the sequences to draw side by side. ``timings`` (per method ``train_s``, ``eval_s``;
     ``scene.render_s``), ``scene_meta`` (``scene.json``), ``plans`` (sequence -> ``tour`` or
-    ``walk``), ``budget`` (:class:`geoloc.demo.DemoBudget` fields), ``seed`` and ``total_s``
+    ``walk``), ``budget`` (:class:`geoloc.paper.demo.DemoBudget` fields), ``seed`` and ``total_s``
     describe the run.
     """
     out = Path(out)

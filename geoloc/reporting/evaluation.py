@@ -4,8 +4,8 @@
 evaluation first (another scene than trained on, PGO windows that did not converge), the
 headline numbers, per-sequence tables, the PGO comparison (with how many windows converged,
 and the alpha sweep) when there is one, and shows the plots. Numbers come from the
-metrics dict that ``metrics.json`` holds (:func:`geoloc.engine.evaluate` or
-:func:`geoloc.engine.scoring.score` computes it); translation in metres (or in the unit
+metrics dict that ``metrics.json`` holds (:func:`geoloc.evaluation.evaluate` or
+:func:`geoloc.evaluation.scoring.score` computes it); translation in metres (or in the unit
 ``metrics["translation_unit"]`` names, "model units" for a scene without a metric scale),
 rotation in degrees. 7-Scenes and Cambridge usually quote medians,
 RobotCar means: the report shows both. ``plots/`` receives ``trajectory_SEQUENCE.png``,
@@ -47,7 +47,7 @@ class SequenceErrors:
     translations), ``translation_m`` and ``rotation_deg`` the frame errors ``(M,)``. NaN marks
     a frame that has no prediction (``geoloc score``): it is left out of the drawings, and the
     error CDF never reaches 1. ``translation_scale_m`` and ``rotation_scale_deg`` ``(M,)`` are the
-    network's predicted scales of the frames (:mod:`geoloc.engine.calibration`), when it has them.
+    network's predicted scales of the frames (:mod:`geoloc.evaluation.calibration`), when it has them.
     """
 
     stamps: np.ndarray

@@ -1,6 +1,6 @@
 """The table of ``geoloc reproduce``: our errors beside the paper's, as Markdown.
 
-Input: the dict ``table.json`` holds (:func:`geoloc.engine.reproduce.reproduce` builds it):
+Input: the dict ``table.json`` holds (:func:`geoloc.paper.reproduce.reproduce` builds it):
 ``benchmark``, ``statistic`` (``"median"`` or ``"mean"``), ``tiny``, ``methods``, ``rows``
 (each ``{"row", "ours": {method: {translation_m, rotation_deg}}, "paper": {method:
 {translation_m, rotation_deg, source}}}``) and ``units`` (steps and seconds per scene and

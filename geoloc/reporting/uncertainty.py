@@ -6,7 +6,7 @@
   the line error = scale.
 - :func:`uncertainty_lines`: the report's table of coverage, Spearman and sparsification areas.
 
-Inputs are the calibration dicts :func:`geoloc.engine.calibration.calibration` returns and
+Inputs are the calibration dicts :func:`geoloc.evaluation.calibration.calibration` returns and
 numpy arrays; translation in metres (or the scene's ``unit``), rotation in degrees.
 
 Which function to use: :func:`geoloc.reporting.write_evaluation_report` calls them all.

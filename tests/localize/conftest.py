@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from geoloc.engine.training import train
-from tests.engine.conftest import SCENE, scene_root, write_config
+from geoloc.training.loop import train
+from tests.workflow import SCENE, scene_root, write_config
 
 __all__ = ["scene_root"]  # the engine tests' scene: two training sequences, one test sequence
 

@@ -16,13 +16,13 @@ import geoloc.localize.command
 from geoloc.cli import main
 from geoloc.cli.localize import STREAM_MODES
 from geoloc.data.images import read_image
-from geoloc.engine.evaluation import evaluate
+from geoloc.evaluation.evaluator import evaluate
 from geoloc.io import read_tum
 from geoloc.localize import MODES, Relocalizer
 from geoloc.localize.frames import list_images, video_frames
-from tests.engine.conftest import SCENE
 from tests.localize.conftest import TEST_SEQUENCE
 from tests.localize.test_offline import assert_same_poses
+from tests.workflow import SCENE
 
 # FFV1 is lossless: the video's poses are the image folder's. MJPG (a JPEG per frame) changes
 # these 64x48 frames by 4 grey levels on average (up to 113 at edges); with the tiny test model

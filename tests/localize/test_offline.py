@@ -12,13 +12,13 @@ import torch
 import geoloc.data.registry
 from geoloc import Relocalizer
 from geoloc.data.images import read_image
-from geoloc.engine import checkpoint as ck
-from geoloc.engine.evaluation import evaluate
+from geoloc.evaluation.evaluator import evaluate
 from geoloc.geometry import pose_errors
 from geoloc.io import read_tum
 from geoloc.localize.frames import list_images
-from tests.engine.conftest import SCENE
+from geoloc.runtime import checkpoint as ck
 from tests.localize.conftest import TEST_SEQUENCE
+from tests.workflow import SCENE
 
 TOL_M, TOL_DEG = 1e-5, 1e-4
 

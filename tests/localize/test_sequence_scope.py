@@ -9,12 +9,12 @@ import pytest
 import torch
 
 from geoloc import Relocalizer
-from geoloc.engine.evaluation import evaluate
+from geoloc.evaluation.evaluator import evaluate
 from geoloc.io import read_tum
 from geoloc.localize.frames import list_images
-from tests.engine.conftest import SCENE
 from tests.localize.conftest import TEST_SEQUENCE
 from tests.localize.test_offline import assert_same_poses
+from tests.workflow import SCENE
 
 OPTIONS = {"scope": "sequence", "robust": "cauchy", "robust_scale": 6.0, "max_iterations": 300}
 

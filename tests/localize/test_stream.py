@@ -11,8 +11,8 @@ import torch
 
 from geoloc import Relocalizer
 from geoloc.data.images import read_image
-from geoloc.engine.predict import ClipPredictions
 from geoloc.localize.frames import list_images
+from geoloc.runtime.predict import ClipPredictions
 from tests.localize.test_offline import assert_same_poses
 
 

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from geoloc import Relocalizer
-from geoloc.engine.evaluation import evaluate
+from geoloc.evaluation.evaluator import evaluate
 from geoloc.localize.frames import list_images
-from tests.engine.conftest import SCENE
 from tests.localize.conftest import TEST_SEQUENCE
+from tests.workflow import SCENE
 
 
 def test_offline_scales_are_evals(
