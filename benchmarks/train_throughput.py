@@ -84,7 +84,7 @@ def _learner(device: torch.device, precision: str, width: float, compile_: bool)
     if device.type == "cuda":
         net = net.to(memory_format=torch.channels_last)
     net = net.to(device)
-    loss = build_loss("lsg", joint=True, beta=-3.0, gamma=0.0).to(device)
+    loss = build_loss("lsg", cfg.loss, joint=True).to(device)
     optimizer = torch.optim.Adam([*net.parameters(), *loss.parameters()], lr=1e-4)
     if compile_:
         compile_network(net)

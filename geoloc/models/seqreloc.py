@@ -19,9 +19,6 @@ Conventions (docs/model.md gives the reasons for each choice):
 - Estimator: two 3x3 conv-BN-ReLU (``C`` channels) -> GAP -> head -> ``[t, log q]`` per frame.
 - Heads: ``FC (2048 * width) -> ReLU -> dropout -> FC 3 + FC 3``; ``uncertainty=True`` adds an
   FC 2 of log-scales ``[s_t, s_r]`` to both the global and the VO head (raw outputs of 8).
-- ``vo_trunk_gradient=False`` (not the paper's) stops the VO branch's gradients at the
-  trunk's features: the trunk then learns from the global poses' path alone, the VO branch
-  still from every term. The forward pass is the same.
 - Initialization: trunk from ``weights`` (see :mod:`geoloc.models.backbone`), everything else
   MSRA (:func:`geoloc.models.init.msra_init_`).
 
@@ -77,7 +74,6 @@ class SeqRelocNet(nn.Module):
         fc_hidden: int = 2048,
         dropout: float = 0.0,
         uncertainty: bool = False,
-        vo_trunk_gradient: bool = True,
     ) -> None:
         super().__init__()
         if fusion not in ("augmented", "residual", "concat"):
@@ -108,7 +104,6 @@ class SeqRelocNet(nn.Module):
             self.init_log_scales(-3.0, 0.0)
         self.fusion = fusion
         self.memory = memory
-        self.vo_trunk_gradient = vo_trunk_gradient
         self._config: dict[str, Any] = {
             "backbone": backbone,
             "width": width,
@@ -123,7 +118,6 @@ class SeqRelocNet(nn.Module):
             "fc_hidden": fc_hidden,
             "dropout": dropout,
             **({"uncertainty": True} if uncertainty else {}),
-            **({} if vo_trunk_gradient else {"vo_trunk_gradient": False}),
         }
 
     def init_log_scales(self, s_t: float, s_r: float) -> None:
@@ -160,8 +154,7 @@ class SeqRelocNet(nn.Module):
         log-scales) and the attention (or ``None``)."""
         B, N = check_clip(clip, min_frames=2)
         x = self.encode(clip.flatten(0, 1)).unflatten(0, (B, N))  # (B, N, C, h, w)
-        vo_in = x if self.vo_trunk_gradient else x.detach()
-        fused = self.fuse_pair(vo_in[:, :-1].flatten(0, 1), vo_in[:, 1:].flatten(0, 1))
+        fused = self.fuse_pair(x[:, :-1].flatten(0, 1), x[:, 1:].flatten(0, 1))
         outputs, cells = self.convlstm(fused.unflatten(0, (B, N - 1)))
         global_logq, weights = self.global_logq(x, outputs, cells)
         return global_logq, self.vo_logq(outputs), weights

@@ -184,12 +184,6 @@ def write_demo_report(
         f"(SeqRelocNet full: {budget['joint_beta']} / {budget['joint_gamma']}). "
         + (f"Novel views: {budget['novel_views']}. " if budget.get("novel_views") else "")
         + (f"SeqRelocNet options: {budget['lsg_options']}. " if budget.get("lsg_options") else "")
-        + (
-            f"Rotations compared as {budget['rotation']!r} (loss.absolute_rotation, "
-            "loss.joint_rotation). "
-            if budget.get("rotation", "logq") != "logq"
-            else ""
-        )
         + f"Total wall time {total_s / 60:.1f} min (scene rendering {timings['scene']['render_s']:.0f} s).",
         "",
         "## Comparison (median and mean over all test frames; median over each subset)",

@@ -133,15 +133,6 @@ class LossConfig:
     # Initial beta/gamma of L_joint (eq. 3) alone; null: beta/gamma, as the paper.
     joint_beta: float | None = None
     joint_gamma: float | None = None
-    # How L_joint compares the rotations of P_{i+1} and P_i T_{i,i+1}: "logq", the paper's
-    # |w_hat - w|_1 of their log quaternions (which jumps by about pi for two nearly equal
-    # rotations on either side of the half-turn seam of the w >= 0 hemisphere), or
-    # "relative", |log q of the rotation between them|_1 (no seam; the same to first order).
-    joint_rotation: Literal["logq", "relative"] = "logq"
-    # The same for the global poses against the ground truth (L_g; PoseNet's and MapNet's
-    # L_abs): "logq", the paper's |w_hat - w|_1, whose targets jump by about pi at the seam
-    # (a camera turned about 180 deg from the world frame), or "relative" (no seam).
-    absolute_rotation: Literal["logq", "relative"] = "logq"
 
 
 @dataclass
@@ -486,17 +477,35 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> Config:
 # today's default, because that value is what those runs did.
 _SAVED_BEFORE_KEY: dict[tuple[str, str], Any] = {("data", "validation"): "holdout"}
 
+# Keys that configs saved in checkpoints may hold but geoloc no longer has, with the one value
+# whose behaviour remains (the switches measured worse than the paper's and were removed).
+_REMOVED_KEYS: dict[tuple[str, str], Any] = {
+    ("loss", "absolute_rotation"): "logq",
+    ("loss", "joint_rotation"): "logq",
+}
+
 
 def saved_config(data: dict[str, Any], source: str = "checkpoint") -> Config:
     """The :class:`Config` of a run from its saved dict (a checkpoint's ``config`` entry).
 
     A key added since the run was saved reads as the default, except where that would change
-    what the run did (``data.validation``: such runs held a sequence out, ``"holdout"``).
+    what the run did (``data.validation``: such runs held a sequence out, ``"holdout"``). A
+    removed key is dropped when it holds the behaviour that remains, and refused otherwise.
     """
     data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
     for (section, key), value in _SAVED_BEFORE_KEY.items():
         if isinstance(data.get(section), dict):
             data[section].setdefault(key, value)
+    for (section, key), kept in _REMOVED_KEYS.items():
+        saved = data.get(section)
+        if not isinstance(saved, dict) or key not in saved:
+            continue
+        if saved[key] != kept:
+            raise ConfigError(
+                f"{source}: the run was trained with {section}.{key}={saved[key]!r}, which "
+                f"this version of geoloc no longer has (only {kept!r}, the paper's, remains)"
+            )
+        del saved[key]
     return config_from_dict(data, source)
 
 

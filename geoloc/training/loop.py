@@ -200,21 +200,9 @@ def _check_resume_config(saved: dict[str, Any], cfg: Config, path: Path) -> None
 def _build(cfg: Config, dist: Dist) -> tuple[nn.Module, nn.Module]:
     m = cfg.model
     model = model_from_config(m, m.weights)
-    c = cfg.loss
-    loss = build_loss(
-        m.name,
-        joint=m.switches.joint_loss,
-        beta=c.beta,
-        gamma=c.gamma,
-        learnable=c.learnable,
-        joint_beta=c.joint_beta,
-        joint_gamma=c.joint_gamma,
-        joint_rotation=c.joint_rotation,
-        uncertainty=m.uncertainty,
-        absolute_rotation=c.absolute_rotation,
-    )
+    loss = build_loss(m.name, cfg.loss, joint=m.switches.joint_loss, uncertainty=m.uncertainty)
     if m.uncertainty:  # the per-frame scales start where the paper's learnt pair starts
-        init_log_scales(model, c.beta, c.gamma)
+        init_log_scales(model, cfg.loss.beta, cfg.loss.gamma)
     if dist.enabled and dist.device.type == "cuda" and cfg.train.sync_bn:
         model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
     if dist.device.type == "cuda":  # the layout cuDNN's convolutions are fastest in

@@ -9,13 +9,7 @@ the frames (or frame pairs) of a clip, as the paper's equations do, and averages
   eq. (5) ``L_g = sum_i D(P_hat_i, P_i)``, eq. (6) ``L_vo = sum_i D(T_hat_{i,i+1}, T_{i,i+1})`` and
   eq. (3) ``L_joint = sum_i D(P_{i+1}, P_i T_{i,i+1})`` on the predictions alone (the paper's
   ``P^vo_{i+1,i} P_i`` in world-to-camera notation is ``P_i T_{i,i+1}`` here). ``joint=False``
-  (the ``basic`` and ``content`` ablation variants) drops ``L_joint``. ``joint_rotation=
-  "relative"`` compares its rotations through the rotation between them, ``|log(q_b^-1 q_a)|_1``,
-  instead of ``|log q_a - log q_b|_1``: two absolute rotations a hair apart on either side of
-  the ``w >= 0`` hemisphere's half-turn seam have log quaternions about ``pi`` apart.
-  ``absolute_rotation="relative"`` does the same for the global poses' term against the
-  ground truth (``L_g``; ``L_abs`` of PoseNet and MapNet): a camera turned about 180 deg from
-  the world frame then has one target, not two about ``pi`` apart on either side of the seam.
+  (the ``basic`` and ``content`` ablation variants) drops ``L_joint``.
 - :class:`PoseNetLoss`: ``D(P_hat, P)`` per frame, averaged (Kendall et al. 2017, learnt weights).
 - :class:`MapNetLoss`: the absolute term plus ``D`` between true SE(3) relative poses of
   consecutive ground-truth and predicted frames (Brahmbhatt et al. 2018), each averaged.
@@ -26,8 +20,9 @@ the network's own outputs take their weights from those scales instead of one le
 ``L_abs`` for PoseNet and MapNet. ``L_joint`` and MapNet's ``L_rel`` compare poses derived from
 two predictions, with no scale of their own, and keep their learnt ``beta``/``gamma``.
 
-Which function to use: :func:`build_loss` from a model name, the variant's ``joint_loss``
-switch and a :class:`LossConfig`; every loss returns a :class:`LossTerms` (``total`` plus
+Which function to use: :func:`build_loss` from a model name and the config's ``loss`` section
+(:class:`geoloc.runtime.config.LossConfig`), the variant's ``joint_loss`` switch and whether the
+model predicts uncertainty; every loss returns a :class:`LossTerms` (``total`` plus
 named parts).
 """
 
@@ -45,9 +40,9 @@ from geoloc.geometry import (
     consecutive_relative_poses,
     heteroscedastic_distance,
     pose_to_logq,
-    relative_pose,
 )
 from geoloc.models.output import PoseOutput
+from geoloc.runtime.config import LossConfig
 
 __all__ = [
     "LossTerms",
@@ -76,31 +71,6 @@ def _pred_logq(poses: pp.LieTensor, logq: torch.Tensor | None) -> torch.Tensor:
     # The raw head output is what is regressed; falling back to the pose keeps losses usable
     # for models that return poses only.
     return logq if logq is not None else pose_to_logq(poses)
-
-
-ROTATIONS = ("logq", "relative")
-
-
-def _check_rotation(name: str, rotation: str) -> None:
-    if rotation not in ROTATIONS:
-        raise ValueError(f"{name}: expected 'logq' or 'relative', got {rotation!r}")
-
-
-def _compared(
-    rotation: str, v_hat: torch.Tensor, pred: pp.LieTensor, target: pp.LieTensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The ``[t, w]`` vectors ``D`` compares for a prediction (vector ``v_hat``, pose ``pred``)
-    and its ``target``: ``"logq"``, the log quaternions themselves (the paper's); ``"relative"``,
-    ``[t_hat, log(q^-1 q_hat)]`` against ``[t, 0]``, whose rotation part is the rotation between
-    the two and so has no half-turn seam."""
-    v = pose_to_logq(target)
-    if rotation == "logq":
-        return v_hat, v
-    between = pose_to_logq(relative_pose(target, pred))[..., 3:]  # 0 when they agree
-    return (
-        torch.cat([v_hat[..., :3], between], -1),
-        torch.cat([v[..., :3], torch.zeros_like(between)], -1),
-    )
 
 
 def _distance(beta: float, gamma: float, learnable: bool) -> PoseDistance:
@@ -148,15 +118,9 @@ class SeqRelocLoss(nn.Module):
         joint: bool = True,
         joint_beta: float | None = None,
         joint_gamma: float | None = None,
-        joint_rotation: str = "logq",
         uncertainty: bool = False,
-        absolute_rotation: str = "logq",
     ) -> None:
         super().__init__()
-        _check_rotation("joint_rotation", joint_rotation)
-        _check_rotation("absolute_rotation", absolute_rotation)
-        self.joint_rotation = joint_rotation
-        self.absolute_rotation = absolute_rotation
         self.global_distance = _term(beta, gamma, learnable, uncertainty)  # L_g, eq. (5)
         self.vo_distance = _term(beta, gamma, learnable, uncertainty)  # L_vo, eq. (6)
         self.joint_distance = (  # L_joint, eq. (3)
@@ -176,12 +140,8 @@ class SeqRelocLoss(nn.Module):
         l_g = _clip_sum(
             _logq_term(
                 self.global_distance,
-                *_compared(
-                    self.absolute_rotation,
-                    _pred_logq(out.global_poses, out.global_logq),
-                    out.global_poses,
-                    target,
-                ),
+                _pred_logq(out.global_poses, out.global_logq),
+                pose_to_logq(target),
                 out.global_log_scale,
             )
         )
@@ -198,17 +158,9 @@ class SeqRelocLoss(nn.Module):
         total = l_g + l_vo
         if self.joint_distance is not None:
             chained = compose(out.global_poses[:, :-1], out.relative_poses)
-            parts["L_joint"] = _clip_sum(self._joint(out.global_poses[:, 1:], chained))
+            parts["L_joint"] = _clip_sum(self.joint_distance(out.global_poses[:, 1:], chained))
             total = total + parts["L_joint"]
         return LossTerms(total=total, parts=parts)
-
-    def _joint(self, P: pp.LieTensor, chained: pp.LieTensor) -> torch.Tensor:
-        assert self.joint_distance is not None
-        if self.joint_rotation == "logq":
-            return self.joint_distance(P, chained)
-        return self.joint_distance.logq_distance(
-            *_compared(self.joint_rotation, pose_to_logq(P), P, chained)
-        )
 
 
 class PoseNetLoss(nn.Module):
@@ -222,11 +174,8 @@ class PoseNetLoss(nn.Module):
         gamma: float = -3.0,
         learnable: bool = True,
         uncertainty: bool = False,
-        absolute_rotation: str = "logq",
     ) -> None:
         super().__init__()
-        _check_rotation("absolute_rotation", absolute_rotation)
-        self.absolute_rotation = absolute_rotation
         self.global_distance = _term(beta, gamma, learnable, uncertainty)
         if self.relative:
             self.relative_distance = _distance(beta, gamma, learnable)
@@ -235,12 +184,8 @@ class PoseNetLoss(nn.Module):
         """``D`` of every frame's global pose against the ground truth, averaged."""
         return _logq_term(
             self.global_distance,
-            *_compared(
-                self.absolute_rotation,
-                _pred_logq(out.global_poses, out.global_logq),
-                out.global_poses,
-                target,
-            ),
+            _pred_logq(out.global_poses, out.global_logq),
+            pose_to_logq(target),
             out.global_log_scale,
         ).mean()
 
@@ -269,45 +214,33 @@ _BASELINE_LOSSES: dict[str, type[PoseNetLoss | MapNetLoss]] = {
 
 
 def build_loss(
-    model: str,
-    *,
-    joint: bool,
-    beta: float,
-    gamma: float,
-    learnable: bool = True,
-    joint_beta: float | None = None,
-    joint_gamma: float | None = None,
-    joint_rotation: str = "logq",
-    uncertainty: bool = False,
-    absolute_rotation: str = "logq",
+    model: str, loss: LossConfig, *, joint: bool, uncertainty: bool = False
 ) -> nn.Module:
-    """The loss for ``model`` (``"lsg"``, ``"posenet"`` or ``"mapnet"``).
+    """The loss for ``model`` (``"lsg"``, ``"posenet"`` or ``"mapnet"``) from the config's
+    ``loss`` section.
 
-    ``joint`` (the variant's ``joint_loss`` switch; ``lsg`` only) adds ``L_joint``. ``beta``
-    and ``gamma`` initialise every ``D`` of the loss, except ``L_joint``'s when
-    ``joint_beta`` / ``joint_gamma`` are given; ``joint_rotation`` (``"logq"``, the paper's, or
-    ``"relative"``) is how ``L_joint`` compares rotations, ``absolute_rotation`` how the
-    global poses' term (``L_g``, ``L_abs``) compares them with the ground truth.
-    ``uncertainty``: the terms on the network's outputs are weighted per sample by its
-    predicted log-scales (see the module doc).
+    ``joint`` (the variant's ``joint_loss`` switch; ``lsg`` only) adds ``L_joint``.
+    ``loss.beta`` and ``loss.gamma`` initialise every ``D`` of the loss, except ``L_joint``'s
+    when ``loss.joint_beta`` / ``loss.joint_gamma`` are given. ``uncertainty``: the terms on
+    the network's outputs are weighted per sample by its predicted log-scales (see the module
+    doc).
     """
+    c = loss
     if model == "lsg":
         return SeqRelocLoss(
-            beta,
-            gamma,
-            learnable,
+            c.beta,
+            c.gamma,
+            c.learnable,
             joint=joint,
-            joint_beta=joint_beta,
-            joint_gamma=joint_gamma,
-            joint_rotation=joint_rotation,
+            joint_beta=c.joint_beta,
+            joint_gamma=c.joint_gamma,
             uncertainty=uncertainty,
-            absolute_rotation=absolute_rotation,
         )
     if model not in _BASELINE_LOSSES:
         raise ValueError(f"model: expected one of {['lsg', *_BASELINE_LOSSES]}, got {model!r}")
     if joint:
         raise ValueError(f"joint=True: L_joint needs relative poses; {model} predicts none")
-    return _BASELINE_LOSSES[model](beta, gamma, learnable, uncertainty, absolute_rotation)
+    return _BASELINE_LOSSES[model](c.beta, c.gamma, c.learnable, uncertainty)
 
 
 def loss_weights(loss: nn.Module) -> dict[str, dict[str, float]]:

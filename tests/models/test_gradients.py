@@ -31,22 +31,3 @@ def test_global_loss_reaches_the_vo_branch_through_attention(tiny_lsg):
     out = tiny_lsg(make_clip(1, 3))
     out.global_logq.sum().backward()
     assert tiny_lsg.convlstm.hidden_conv.weight.grad.abs().sum() > 0
-
-
-def test_vo_trunk_gradient_off_stops_only_the_vo_branch_at_the_trunk():
-    torch.manual_seed(0)
-    on = build_model("lsg", **TINY).train()
-    torch.manual_seed(0)
-    off = build_model("lsg", **TINY, vo_trunk_gradient=False).train()
-    clip = make_clip(1, 3)
-    a, b = on(clip), off(clip)
-    assert torch.equal(a.global_logq, b.global_logq)  # the same network, the same forward pass
-    assert torch.equal(a.relative_logq, b.relative_logq)
-    b.relative_logq.square().sum().backward()  # the VO term alone
-    trunk = [p.grad for p in off.trunk.parameters()]
-    assert all(g is None or not g.abs().sum() > 0 for g in trunk)
-    assert off.vo_fusion[0].conv1.weight.grad.abs().sum() > 0
-    off.zero_grad()
-    off(clip).global_logq.sum().backward()  # the global term still trains the trunk
-    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in off.trunk.parameters())
-    assert build_model(**off.build_config(), weights="random").vo_trunk_gradient is False

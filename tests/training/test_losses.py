@@ -15,7 +15,13 @@ from geoloc.geometry import (
     logq_to_pose,
     pose_to_logq,
 )
-from geoloc.runtime.config import MODEL_NAMES, config_from_dict
+from geoloc.runtime.config import (
+    MODEL_NAMES,
+    ConfigError,
+    LossConfig,
+    config_from_dict,
+    saved_config,
+)
 from geoloc.training.losses import MapNetLoss, PoseNetLoss, SeqRelocLoss, build_loss, loss_weights
 
 
@@ -76,7 +82,7 @@ def test_joint_loss_vanishes_for_consistent_predictions() -> None:
 
 
 def test_without_joint_switch_there_is_no_joint_loss() -> None:
-    loss = build_loss("lsg", joint=False, beta=-3.0, gamma=0.0)
+    loss = build_loss("lsg", LossConfig(beta=-3.0, gamma=0.0), joint=False)
     assert loss.joint_distance is None
     terms = loss.double()(
         _output(_random_poses(1, 3, 0), _random_poses(1, 2, 1)), _random_poses(1, 3, 2)
@@ -86,7 +92,7 @@ def test_without_joint_switch_there_is_no_joint_loss() -> None:
 
 
 def test_each_term_learns_its_own_weights() -> None:
-    loss = build_loss("lsg", joint=True, beta=-3.0, gamma=0.0).double()
+    loss = build_loss("lsg", LossConfig(beta=-3.0, gamma=0.0), joint=True).double()
     pred = _random_poses(2, 4, 0).tensor().requires_grad_(True)
     vo = _random_poses(2, 3, 1).tensor().requires_grad_(True)
     terms = loss(_output(pp.SE3(pred), pp.SE3(vo)), _random_poses(2, 4, 2))
@@ -100,7 +106,9 @@ def test_each_term_learns_its_own_weights() -> None:
 
 
 def test_joint_term_can_start_from_its_own_weights() -> None:
-    loss = build_loss("lsg", joint=True, beta=-3.0, gamma=0.0, joint_beta=0.0, joint_gamma=3.0)
+    loss = build_loss(
+        "lsg", LossConfig(beta=-3.0, gamma=0.0, joint_beta=0.0, joint_gamma=3.0), joint=True
+    )
     w = loss_weights(loss)
     assert w["joint_distance"] == {"beta": 0.0, "gamma": 3.0}
     assert w["global_distance"] == w["vo_distance"] == {"beta": -3.0, "gamma": 0.0}
@@ -134,103 +142,21 @@ def test_mapnet_relative_term_uses_true_se3_relative_poses() -> None:
 
 def test_build_loss_covers_every_model() -> None:
     for name in MODEL_NAMES:
-        assert isinstance(build_loss(name, joint=False, beta=0.0, gamma=0.0), nn.Module)
+        assert isinstance(build_loss(name, LossConfig(beta=0.0, gamma=0.0), joint=False), nn.Module)
     with pytest.raises(ValueError, match="model: expected one of"):
-        build_loss("vidloc", joint=False, beta=0.0, gamma=0.0)
+        build_loss("vidloc", LossConfig(beta=0.0, gamma=0.0), joint=False)
     with pytest.raises(ValueError, match="mapnet predicts none"):
-        build_loss("mapnet", joint=True, beta=0.0, gamma=0.0)
+        build_loss("mapnet", LossConfig(beta=0.0, gamma=0.0), joint=True)
 
 
-def _half_turn_pair(eps: float) -> tuple[pp.LieTensor, pp.LieTensor]:
-    """Two cameras at the same place, turned 180 -/+ eps degrees about the vertical: a hair
-    apart, on either side of the w >= 0 hemisphere's seam."""
-    half = torch.tensor([(180.0 - eps) / 2, (-180.0 + eps) / 2], dtype=torch.float64)
-    v = torch.zeros(2, 6, dtype=torch.float64)
-    v[:, 4] = torch.deg2rad(half)  # log q: half the angle, about y
-    P = logq_to_pose(v)
-    return P[:1], P[1:]
-
-
-def test_logq_joint_loss_sees_a_seam_that_the_relative_one_does_not() -> None:
-    a, b = _half_turn_pair(1.0)  # 2 degrees apart
-    P = pp.SE3(torch.stack([a.tensor()[0], b.tensor()[0]])[None])  # a clip of two frames
-    vo = pp.identity_SE3(1, 1, dtype=torch.float64)  # the VO claims no motion
-    terms = {}
-    for mode in ("logq", "relative"):
-        loss = SeqRelocLoss(beta=0.0, gamma=0.0, joint_rotation=mode).double()
-        terms[mode] = float(loss(_output(P, vo), P).parts["L_joint"].detach())
-    assert terms["logq"] > 3.0  # |w_a - w_b|_1 close to pi for a 2 degree difference
-    assert terms["relative"] == pytest.approx(torch.deg2rad(torch.tensor(1.0)).item(), rel=1e-6)
-
-
-def test_relative_joint_loss_matches_the_paper_away_from_the_seam() -> None:
-    pred = _random_poses(2, 6, 7)
-    vo = consecutive_relative_poses(pred)
-    small = logq_to_pose(torch.full((2, 5, 6), 1e-3, dtype=torch.float64))
-    vo = compose(vo, small)  # slightly off
-    out = _output(pred, vo)
-    a = SeqRelocLoss(beta=0.0, gamma=0.0).double()(out, pred).parts["L_joint"]
-    b = SeqRelocLoss(beta=0.0, gamma=0.0, joint_rotation="relative").double()(out, pred)
-    torch.testing.assert_close(b.parts["L_joint"], a, rtol=0.2, atol=1e-4)
-
-
-@pytest.mark.parametrize("key", ["joint_rotation", "absolute_rotation"])
-def test_rotation_comparisons_are_config_keys(key: str) -> None:
-    cfg = config_from_dict({"loss": {key: "relative"}})
-    assert getattr(cfg.loss, key) == "relative"
-    with pytest.raises(ValueError, match=key):
-        config_from_dict({"loss": {key: "geodesic"}})
-    with pytest.raises(ValueError, match=key):
-        SeqRelocLoss(**{key: "geodesic"})
-
-
-def _absolute_term(model: str, rotation: str, pred: pp.LieTensor, gt: pp.LieTensor, **kw):
-    loss = build_loss(
-        model, joint=False, beta=0.0, gamma=0.0, absolute_rotation=rotation, **kw
-    ).double()
-    vo = consecutive_relative_poses(pred) if model == "lsg" else None
-    scales = {
-        "global_log_scale": torch.zeros(*pred.lshape, 2, dtype=torch.float64),
-        "relative_log_scale": None
-        if vo is None
-        else torch.zeros(*vo.lshape, 2, dtype=torch.float64),
-    }
-    out = _output(pred, vo, **(scales if kw.get("uncertainty") else {}))
-    return loss(out, gt).parts["L_g" if model == "lsg" else "L_abs"]
-
-
-@pytest.mark.parametrize("model", MODEL_NAMES)
-@pytest.mark.parametrize("uncertainty", [False, True])
-def test_relative_absolute_rotation_has_no_seam(model: str, uncertainty: bool) -> None:
-    a, b = _half_turn_pair(1.0)  # the prediction 2 degrees from the target, across the seam
-    pred, gt = (pp.SE3(p.tensor()[None].expand(1, 2, 7)) for p in (a, b))
-    kw = {"uncertainty": uncertainty}
-    logq = float(_absolute_term(model, "logq", pred, gt, **kw).detach())
-    relative = float(_absolute_term(model, "relative", pred, gt, **kw).detach())
-    per_frame = 2 if model == "lsg" else 1  # L_g sums a clip's frames, L_abs averages them
-    assert logq > 3.0 * per_frame
-    assert relative == pytest.approx(per_frame * torch.deg2rad(torch.tensor(1.0)).item(), rel=1e-6)
-
-
-@pytest.mark.parametrize("model", MODEL_NAMES)
-def test_relative_absolute_rotation_matches_the_paper_away_from_the_seam(model: str) -> None:
-    gt = _random_poses(2, 4, 3)
-    pred = compose(gt, logq_to_pose(torch.full((2, 4, 6), 2e-3, dtype=torch.float64)))
-    a = _absolute_term(model, "logq", pred, gt)
-    b = _absolute_term(model, "relative", pred, gt)
-    torch.testing.assert_close(b, a, rtol=0.2, atol=1e-4)
-
-
-@pytest.mark.parametrize("model", MODEL_NAMES)
-def test_relative_absolute_rotation_has_finite_gradients_at_the_target(model: str) -> None:
-    gt = _random_poses(1, 3, 4)
-    for offset in (0.0, 1e-4):  # at the target, and a hair off it
-        v = pose_to_logq(gt).clone().requires_grad_(True)
-        step = logq_to_pose(torch.full((1, 3, 6), offset, dtype=torch.float64))
-        (g,) = torch.autograd.grad(
-            _absolute_term(model, "relative", compose(logq_to_pose(v), step), gt), v
-        )
-        assert torch.isfinite(g).all() and g[..., 3:].abs().sum() > 0
+def test_removed_rotation_switches_are_refused_in_configs_and_read_from_old_runs() -> None:
+    for key in ("joint_rotation", "absolute_rotation"):
+        with pytest.raises(ConfigError, match=f"unknown key 'loss.{key}'"):
+            config_from_dict({"loss": {key: "logq"}})
+        old = {"loss": {key: "logq"}}  # a run saved before the switch was removed
+        assert saved_config(old).loss == config_from_dict({}).loss
+        with pytest.raises(ConfigError, match=f"trained with loss.{key}='relative'"):
+            saved_config({"loss": {key: "relative"}}, "checkpoint old.pt")
 
 
 @pytest.mark.parametrize("model", MODEL_NAMES)
@@ -242,8 +168,10 @@ def test_uncertainty_with_constant_scales_is_the_papers_loss(model: str) -> None
     vo = _random_poses(2, 3, 2) if joint else None
     pair = torch.tensor([beta, gamma], dtype=torch.float64)
     out = _output(pred, vo, pair.expand(2, 4, 2), pair.expand(2, 3, 2) if joint else None)
-    paper = build_loss(model, joint=joint, beta=beta, gamma=gamma).double()(out, gt)
-    ours = build_loss(model, joint=joint, beta=beta, gamma=gamma, uncertainty=True).double()
+    paper = build_loss(model, LossConfig(beta=beta, gamma=gamma), joint=joint).double()(out, gt)
+    ours = build_loss(
+        model, LossConfig(beta=beta, gamma=gamma), joint=joint, uncertainty=True
+    ).double()
     terms = ours(out, gt)
     assert set(terms.parts) == set(paper.parts)
     for name, value in paper.parts.items():
@@ -254,6 +182,6 @@ def test_uncertainty_with_constant_scales_is_the_papers_loss(model: str) -> None
 
 
 def test_uncertainty_loss_needs_scales() -> None:
-    loss = build_loss("posenet", joint=False, beta=0.0, gamma=0.0, uncertainty=True)
+    loss = build_loss("posenet", LossConfig(beta=0.0, gamma=0.0), joint=False, uncertainty=True)
     with pytest.raises(ValueError, match="predicts no log-scales"):
         loss(_output(_random_poses(1, 2, 0), None), _random_poses(1, 2, 1))

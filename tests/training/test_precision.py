@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from geoloc.runtime import checkpoint as ck
-from geoloc.runtime.config import ConfigError, load_config
+from geoloc.runtime.config import ConfigError, LossConfig, load_config
 from geoloc.runtime.network import model_from_config
 from geoloc.training.loop import train
 from geoloc.training.losses import build_loss
@@ -57,7 +57,7 @@ def test_fp16_resume_needs_the_scaler_state(scene_root: Path, tmp_path: Path) ->
 def test_heads_attention_and_loss_stay_float32_under_autocast() -> None:
     cfg = load_config("configs/tiny.yaml")
     net = model_from_config(cfg.model, "random")
-    loss = build_loss("lsg", joint=True, beta=-3.0, gamma=0.0)
+    loss = build_loss("lsg", LossConfig(beta=-3.0, gamma=0.0), joint=True)
     module = ModelAndLoss(net, loss)
     clip = torch.rand(2, 3, 3, 64, 96)
     poses = torch.tensor([0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 1.0]).repeat(2, 3, 1)

@@ -142,9 +142,6 @@ class DemoBudget:
     synth: dict[str, Any] = field(default_factory=lambda: dict(DEMO_SCENE))
     # data.novel_views for every method (views rendered from depth); empty: off.
     novel_views: dict[str, float] = field(default_factory=dict)
-    # How every rotation is compared with its target (loss.absolute_rotation and, for lsg,
-    # loss.joint_rotation): "logq", the paper's, or "relative" (no half-turn seam).
-    rotation: str = "logq"
     # Extra SeqRelocNet constructor options (model.options) for the lsg methods; empty: none.
     lsg_options: dict[str, Any] = field(default_factory=dict)
 
@@ -204,8 +201,6 @@ def demo_config(
                 "gamma": budget.gamma,
                 "joint_beta": budget.joint_beta,
                 "joint_gamma": budget.joint_gamma,
-                "absolute_rotation": budget.rotation,
-                "joint_rotation": budget.rotation,
             },
             "optim": {"lr": budget.lr, "weight_decay": 5e-4},
             "train": {
