@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-# geoloc first: it chooses OpenMP's wait policy before torch loads (geoloc/_openmp.py)
+# geoloc first: it chooses OpenMP's wait policy before torch loads (geoloc.openmp)
 import geoloc  # noqa: F401
 from geoloc.paper.demo.pipeline import (
     DEMO_METHODS,

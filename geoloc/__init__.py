@@ -2,9 +2,10 @@
 
 ``from geoloc import PoseGraph, Relocalizer, SeqRelocNet``. The layers, bottom to top:
 ``geometry`` (pose algebra, PoseGraph), ``io`` (atomic writes, TUM files), ``models``,
-``data`` and ``reporting`` (figures and reports), ``engine``, ``localize`` (Relocalizer) and
-``demo``, ``cli``.
-Heavy submodules are imported on first use so that ``import geoloc.geometry`` stays light.
+``data`` and ``reporting`` (figures and reports), ``runtime`` (a trained model in use),
+``training``, ``evaluation``, ``localize`` (Relocalizer), ``paper`` (reproduction, the demo),
+``cli``. Heavy submodules are imported on first use: ``import geoloc`` loads no torch and
+changes nothing in the process (the ``geoloc`` command tunes OpenMP: :mod:`geoloc.openmp`).
 """
 
 from __future__ import annotations
@@ -13,15 +14,16 @@ import importlib
 import warnings
 from typing import Any
 
-from geoloc._openmp import bound_spin_waiting
 from geoloc._version import __version__
 
-bound_spin_waiting()  # before pypose imports torch (see geoloc/_openmp.py)
-
-with warnings.catch_warnings():
-    # pypose 0.9 calls the deprecated torch.jit.script at import time; users cannot act on it.
-    warnings.filterwarnings("ignore", category=FutureWarning, module="torch.jit")
-    import pypose  # noqa: F401
+# pypose 0.9 calls the deprecated torch.jit.script when it is imported; users cannot act on it.
+# Only that one message is hidden; importing geoloc loads neither torch nor pypose.
+warnings.filterwarnings(
+    "ignore",
+    message=r"`torch\.jit\.script` is deprecated",
+    category=FutureWarning,
+    module=r"torch\.jit",
+)
 
 _LAZY = {
     "PoseGraph": "geoloc.geometry",

@@ -1,7 +1,7 @@
 """geoloc.paper.demo: the comparison of the paper on a synthetic scene (``geoloc demo``).
 
 Which function to use: :func:`run_demo` (one seed, writes a report);
-:func:`ablation_summary` (ratios between methods, as ``benchmarks/ablation.py`` prints).
+:func:`ablation_summary` (ratios between methods, as ``experiments/ablation.py`` prints).
 """
 
 from geoloc.paper.demo.analysis import SUBSETS, ablation_summary, subset_summaries

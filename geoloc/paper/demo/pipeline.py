@@ -12,7 +12,7 @@ test-time PGO) and writes ``OUT/report.md`` and ``OUT/results.json``.
 ``subsets.json`` (method name -> errors on the tours, the look-alike walks and the look-alike
 frames) and ``report.md``.
 
-Which function to use: :func:`run_demo`; ``geoloc demo`` calls it, ``benchmarks/ablation.py``
+Which function to use: :func:`run_demo`; ``geoloc demo`` calls it, ``experiments/ablation.py``
 runs it over several seeds.
 """
 
@@ -90,7 +90,7 @@ UNCERTAINTY_METHODS: tuple[DemoMethod, ...] = (
     ),
 )
 """PoseNet, SeqRelocNet basic and full (full with and without test-time PGO) with ``model.uncertainty``
-(``benchmarks/ablation.py --uncertainty``; too long for ``geoloc demo``'s budget). Run beside
+(``experiments/ablation.py --uncertainty``; too long for ``geoloc demo``'s budget). Run beside
 :data:`DEMO_METHODS` (``methods=DEMO_METHODS + UNCERTAINTY_METHODS``), the ``unc_`` ratios of
 :data:`geoloc.paper.demo.analysis.RATIOS` compare them with the same methods without it."""
 

@@ -6,7 +6,7 @@ percentiles and the fraction of frames within 0.5 of :data:`geoloc.models.heads.
 (a collapse would pile the training frames up there). The last line printed is one JSON
 object ``{"floor": -6.0, "runs": {RUN: {"train": {"s_t": {...}, "s_r": {...}}, "test": ...}}}``.
 
-    .venv/bin/python benchmarks/log_scale_floor.py --root SCENE_ROOT --scene NAME RUN [RUN ...]
+    .venv/bin/python experiments/log_scale_floor.py --root SCENE_ROOT --scene NAME RUN [RUN ...]
 
 The demo's runs: ``--root OUT/seedN/scene --scene synth OUT/seedN/runs/posenet-unc ...``.
 """

@@ -7,7 +7,7 @@ over all frames and per quarter of each sequence, to see whether carrying the Co
 over a long stream drifts away from what training's zero-state clips saw), plus the largest
 difference between the two stream modes and the time per frame of each.
 
-    .venv/bin/python benchmarks/stream_modes.py --run RUN_DIR --dataset 7scenes --root ROOT \\
+    .venv/bin/python experiments/stream_modes.py --run RUN_DIR --dataset 7scenes --root ROOT \\
         --scene NAME
 
 The last line of the output is one JSON object.

@@ -8,9 +8,9 @@ translation part and rotation part, ``L_vo`` and ``L_joint``. It reports their n
 cosine between the global rotation gradient and each other one (negative: that term pulls
 the trunk against the rotation of the global poses), averaged over the batches, plus the
 learnt weights and how much of ``L_joint``'s rotation part comes from frame pairs across the
-log-quaternion's half-turn seam (see ``benchmarks/rotation_gap.py``).
+log-quaternion's half-turn seam (see ``experiments/rotation_gap.py``).
 
-    .venv/bin/python benchmarks/loss_gradients.py DEMO_DIR [--batches 8]
+    .venv/bin/python experiments/loss_gradients.py DEMO_DIR [--batches 8]
 
 The last line printed is one JSON object.
 """
@@ -28,10 +28,9 @@ import torch
 from torch.utils.data import DataLoader
 
 from geoloc.geometry import compose, consecutive_relative_poses, pose_to_logq
-from geoloc.runtime.checkpoint import load_checkpoint, load_state
-from geoloc.runtime.config import saved_config
-from geoloc.runtime.inputs import open_run_scene, stats_from_state
-from geoloc.runtime.network import model_from_config
+from geoloc.runtime import TrainedModel
+from geoloc.runtime.checkpoint import load_state
+from geoloc.runtime.inputs import open_run_scene
 from geoloc.training.datasets import build_datasets
 from geoloc.training.losses import build_loss, loss_weights
 
@@ -70,23 +69,17 @@ def main() -> int:
     parser.add_argument("--batches", type=int, default=8)
     args = parser.parse_args()
     run = args.demo / "runs" / args.method
-    ckpt_path = run / "last.pt"
-    ckpt = load_checkpoint(ckpt_path)
-    cfg = saved_config(ckpt["config"])
-    model = model_from_config(cfg.model, "random")
-    load_state(model, ckpt["model"], "model", ckpt_path)
+    trained = TrainedModel.load(run / "last.pt")
+    cfg, model = trained.config, trained.network
     loss = build_loss(
         cfg.model.name,
+        cfg.loss,
         joint=cfg.model.switches.joint_loss,
-        beta=cfg.loss.beta,
-        gamma=cfg.loss.gamma,
-        learnable=cfg.loss.learnable,
-        joint_beta=cfg.loss.joint_beta,
-        joint_gamma=cfg.loss.joint_gamma,
+        uncertainty=cfg.model.uncertainty,
     )
-    load_state(loss, ckpt["loss"], "loss weights", ckpt_path)
+    load_state(loss, trained.state["loss"], "loss weights", trained.checkpoint)
     scene = open_run_scene("7scenes", args.demo / "scene", "synth", cfg)
-    data = build_datasets(scene, cfg, stats_from_state(ckpt["stats"]))
+    data = build_datasets(scene, cfg, trained.image_stats)
     torch.manual_seed(0)
     loader = DataLoader(data.train, batch_size=cfg.train.batch_size, shuffle=True)
     trunk = [p for p in model.trunk.parameters() if p.requires_grad]

@@ -20,7 +20,7 @@ weighting of eq. (4) can remove that part); ``relative_error_m`` is the median e
 motion between consecutive frames (of each interleaved subsequence), without PGO, with each
 variant, and of the VO edges themselves (``vo``).
 
-    .venv/bin/python benchmarks/pgo_variants.py --run RUN --root ROOT --scene NAME
+    .venv/bin/python experiments/pgo_variants.py --run RUN --root ROOT --scene NAME
         [--dataset 7scenes] [--robust-scale K] [--sequence-iterations N] [--alpha A]
         [--cache FILE]
 
@@ -43,18 +43,14 @@ import pypose as pp
 import torch
 
 from geoloc.data import eval_windows
-from geoloc.evaluation.evaluator import find_checkpoint
 from geoloc.evaluation.metrics import frame_errors, summarize
-from geoloc.runtime.checkpoint import load_checkpoint, load_state
-from geoloc.runtime.config import saved_config
-from geoloc.runtime.inputs import eval_dataset, open_run_scene, stats_from_state
-from geoloc.runtime.network import model_from_config
+from geoloc.runtime import TrainedModel
+from geoloc.runtime.inputs import eval_dataset, open_run_scene
 from geoloc.runtime.predict import (
     ClipPredictions,
     SequencePrediction,
     assemble,
     per_frame_weights,
-    pgo_weights,
     predict_clips,
     resolve_weights,
 )
@@ -140,13 +136,10 @@ def main() -> int:
     args = parser.parse_args()
 
     started = time.perf_counter()
-    path = find_checkpoint(args.run, None)
-    ckpt = load_checkpoint(path)
-    cfg = saved_config(ckpt["config"], f"checkpoint {path}")
+    trained = TrainedModel.load(args.run)
+    cfg, model = trained.config, trained.network
     scene = open_run_scene(args.dataset, args.root, args.scene, cfg)
-    model = model_from_config(cfg.model, "random")
-    load_state(model, ckpt["model"], "model", path)
-    ds = eval_dataset(scene.sequences("test"), cfg, stats_from_state(ckpt.get("stats")), scene)
+    ds = eval_dataset(scene.sequences("test"), cfg, trained.image_stats, scene)
     bs = cfg.eval.batch_size
     if args.cache is not None and args.cache.is_file():
         saved = torch.load(args.cache)  # plain tensors: pickled LieTensors lose their type
@@ -175,7 +168,9 @@ def main() -> int:
                         saving[f"{k}.{part}"] = getattr(p, part)
             torch.save(saving, args.cache)
     network_s = time.perf_counter() - started
-    learnt = pgo_weights(cfg, ckpt["loss"])
+    learnt = trained.pgo_weights
+    if learnt is None:
+        raise SystemExit(f"--run {args.run}: not an lsg run, so no test-time PGO")
     per_frame = per_frame_weights(cfg)
     prior_w, edge_w = resolve_weights(clips, *learnt, per_frame)
     steps, skip = cfg.data.steps, cfg.data.skip

@@ -14,7 +14,7 @@ degrees from the world frame (in the demo's room: one that faces the near wall) 
   near the seam and over the rest, the share of errors above 90 degrees, and the share of
   those that are near the seam.
 
-    .venv/bin/python benchmarks/rotation_gap.py DEMO_DIR [DEMO_DIR ...]
+    .venv/bin/python experiments/rotation_gap.py DEMO_DIR [DEMO_DIR ...]
 
 The last line printed is one JSON object ``{"folders": [...], "targets": [...], "methods":
 {name: {...: [per folder]}}}``.

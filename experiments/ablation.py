@@ -22,20 +22,18 @@ per-frame scales and per seed, their calibration over all test frames (coverage 
 scales, Spearman, AUSE and the random ordering's) and the sparsification on the look-alike
 frames.
 
-    .venv/bin/python benchmarks/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
+    .venv/bin/python experiments/ablation.py [--seeds 0 1 2] [--out DIR] [--steps N]
         [--methods posenet lsg-full ...] [--novel-views P MAX_T_M MAX_R_DEG] [--train-gap]
-        [--rotation logq|relative] [--gamma G] [--lsg-option KEY=JSON ...]
+        [--gamma G] [--lsg-option KEY=JSON ...]
         [--uncertainty [--with-baselines]]
-    .venv/bin/python benchmarks/ablation.py --summarize DIR   # re-read a finished run
+    .venv/bin/python experiments/ablation.py --summarize DIR   # re-read a finished run
 
 ``--novel-views`` trains every method with ``data.novel_views`` (probability, largest offset
 in metres and degrees; the fewest valid pixels 0.6); ``--train-gap`` also evaluates each
 trained method on its training sequences (``train_medians``: the generalization gap).
-``--rotation relative`` trains every method with ``loss.absolute_rotation`` and
-``loss.joint_rotation`` ``relative`` (rotations compared through the rotation between them,
-no half-turn seam); ``--gamma`` sets the initial rotation weight of every term but
-``L_joint``; ``--lsg-option vo_trunk_gradient=false`` passes a constructor option to every
-SeqRelocNet (``model.options``).
+``--gamma`` sets the initial rotation weight of every term but ``L_joint``;
+``--lsg-option memory='"cell"'`` passes a constructor option to every SeqRelocNet
+(``model.options``).
 
 Each seed's numbers are those its demo wrote (``results.json``, ``subsets.json``).
 """
@@ -156,12 +154,6 @@ def main() -> int:
         help="initial rotation weight gamma of every loss term but L_joint (default: the demo's)",
     )
     parser.add_argument(
-        "--rotation",
-        choices=["logq", "relative"],
-        default="logq",
-        help="how the losses compare rotations (loss.absolute_rotation, loss.joint_rotation)",
-    )
-    parser.add_argument(
         "--uncertainty",
         action="store_true",
         help="PoseNet and SeqRelocNet basic and full with model.uncertainty",
@@ -194,7 +186,6 @@ def main() -> int:
     budget = DemoBudget()
     if args.steps is not None:
         budget = dataclasses.replace(budget, steps=args.steps)
-    budget = dataclasses.replace(budget, rotation=args.rotation)
     if args.gamma is not None:
         budget = dataclasses.replace(budget, gamma=args.gamma)
     if args.lsg_option:
@@ -251,7 +242,6 @@ def main() -> int:
         },
         **({"train_medians": _per_method(train_medians)} if args.train_gap else {}),
         "novel_views": budget.novel_views or None,
-        "rotation_comparison": budget.rotation,
         "gamma": budget.gamma,
         "lsg_options": budget.lsg_options or None,
         "uncertainty": {

@@ -13,13 +13,16 @@ without end (``ACTIVE``), 195 passive; at load 6-8 a step took 0.48-0.52 s with 
 0.41-0.47 s passive and 4.7-8.3 s with the default spinning. 10,000 spins keeps most of both.
 
 How threads wait does not change how the work is split among them: results are the same
-bit for bit. The setting must be in the environment before the OpenMP runtime is loaded
-(when ``torch`` is first imported), so ``import geoloc`` sets it, unless the environment
-already sets ``GOMP_SPINCOUNT`` or ``OMP_WAIT_POLICY`` (the user's choice stands) or
-``torch`` was imported first (then it has no effect, and nothing is changed).
+bit for bit. The setting must be in the environment before the OpenMP runtime is loaded (when
+``torch`` is first imported). ``import geoloc`` changes nothing in the process: the programs
+geoloc owns set it, the ``geoloc`` command (and ``python -m geoloc``, the demo with it) and the
+scripts in ``benchmarks/``, unless the environment already sets ``GOMP_SPINCOUNT`` or
+``OMP_WAIT_POLICY`` (the user's choice stands). A program of your own that imports geoloc gets
+the same by calling :func:`bound_spin_waiting` before it imports torch, or by starting with
+``GOMP_SPINCOUNT=10000`` in its environment.
 
-Which function to use: :func:`bound_spin_waiting` (called by ``geoloc/__init__.py``);
-:func:`given_environment` for a child process that should start as this one was started.
+Which function to use: :func:`bound_spin_waiting`; :func:`given_environment` for a child
+process that should start as this one was started.
 """
 
 from __future__ import annotations
