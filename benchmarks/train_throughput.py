@@ -53,8 +53,8 @@ import geoloc  # noqa: F401  (first: it chooses OpenMP's wait policy before torc
 import torch
 from demo_step import matmul_gflops, step_flops
 
-from geoloc.openmp import given_environment
 from geoloc.data.synth import synthesize_scene
+from geoloc.openmp import given_environment
 from geoloc.paper.demo.pipeline import DEMO_METHODS, DEMO_SCENE, DemoBudget
 from geoloc.runtime.config import load_config
 from geoloc.runtime.network import model_from_config
