@@ -197,7 +197,6 @@ def main() -> int:
             ds,
             clips,
             bridges,
-            alpha=pgo.alpha,
             prior_weights=weights[0],
             edge_weights=weights[1],
         )

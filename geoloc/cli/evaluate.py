@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers
+from geoloc.cli.common import Subparsers, add_pgo_arguments, pgo_overrides
 from geoloc.data.registry import DATASETS
 
 
@@ -16,36 +16,7 @@ def add(sub: Subparsers) -> None:
     p.add_argument("--dataset", required=True, choices=list(DATASETS))
     p.add_argument("--root", required=True, help="dataset root folder")
     p.add_argument("--scene", required=True, help="scene name")
-    p.add_argument(
-        "--pgo",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="test-time PGO (default: on for lsg full, off otherwise)",
-    )
-    p.add_argument(
-        "--pgo-alpha",
-        type=float,
-        nargs="+",
-        metavar="A",
-        help="alpha of eq. (4); several values are swept",
-    )
-    p.add_argument(
-        "--pgo-scope",
-        choices=["clip", "sequence"],
-        help="solve eq. (4) per clip (the config's default) or over each whole sequence",
-    )
-    p.add_argument(
-        "--pgo-robust",
-        choices=["huber", "cauchy"],
-        help="robust kernel on the PGO priors (needs --pgo-robust-scale)",
-    )
-    p.add_argument(
-        "--pgo-robust-scale",
-        type=float,
-        metavar="K",
-        help="the kernel's scale: the weighted prior distance beyond which a prior is "
-        "down-weighted (docs/posegraph.md)",
-    )
+    add_pgo_arguments(p, sweep=True)
     p.add_argument("--attention", action="store_true", help="save attention maps of sample frames")
     p.add_argument(
         "--split",
@@ -72,16 +43,8 @@ def run(args: argparse.Namespace) -> int:
         run=args.run,
         checkpoint=args.checkpoint,
         pgo=args.pgo,
-        pgo_alpha=args.pgo_alpha,
-        pgo_options={
-            key: value
-            for key, value in (
-                ("scope", args.pgo_scope),
-                ("robust", args.pgo_robust),
-                ("robust_scale", args.pgo_robust_scale),
-            )
-            if value is not None
-        },
+        overrides=pgo_overrides(args),
+        pgo_sweep=args.pgo_alpha if args.pgo_alpha and len(args.pgo_alpha) > 1 else None,
         attention=args.attention,
         split=args.split,
     ).metrics

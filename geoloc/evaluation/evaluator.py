@@ -47,6 +47,7 @@ demo) as :meth:`Evaluation.sequence_errors`.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 from dataclasses import dataclass
@@ -261,8 +262,8 @@ def evaluate(
     run: str | os.PathLike | None = None,
     checkpoint: str | os.PathLike | None = None,
     pgo: bool | None = None,
-    pgo_alpha: list[float] | None = None,
-    pgo_options: dict[str, Any] | None = None,
+    overrides: dict[str, Any] | None = None,
+    pgo_sweep: list[float] | None = None,
     attention: bool = False,
     device: str = "auto",
     plots: bool = True,
@@ -277,21 +278,20 @@ def evaluate(
     trained on, to measure the generalization gap.
 
     ``pgo=None`` follows the config (``pgo.enabled``), whose default is on for ``lsg``
-    ``full`` and off otherwise. ``pgo_alpha``: the first value is the headline alpha; with
-    several, each gets a summary under ``pgo_sweep``. ``pgo_options``: keys of the config's
-    ``pgo`` section (``scope``, ``robust``, ``robust_scale``, ...) over the run's own.
+    ``full`` and off otherwise. ``overrides``: config sections over the run's own, merged once
+    before anything runs (``{"pgo": {"alpha": 2.0, "scope": "sequence"}}``).
+    ``pgo_sweep``: alphas of eq. (4) that each get a summary under ``pgo_sweep`` beside the
+    headline figures (``pgo.alpha``'s).
     ``frame_pool``: the frames are held in memory (within ``data.preload_mib``), taken from
     the pool where it has them (training with the same pool put them there) and kept in it.
     """
-    trained = TrainedModel.load(
-        find_checkpoint(run, checkpoint), overrides={"pgo": pgo_options} if pgo_options else None
-    )
+    trained = TrainedModel.load(find_checkpoint(run, checkpoint), overrides=overrides)
     path, cfg = trained.checkpoint, trained.config
     m = cfg.model
-    if pgo_alpha is not None and (not pgo_alpha or min(pgo_alpha) < 0):
-        raise ValueError(f"--pgo-alpha: need one or more values >= 0, got {pgo_alpha}")
+    if pgo_sweep is not None and (not pgo_sweep or min(pgo_sweep) < 0):
+        raise ValueError(f"--pgo-alpha: need one or more values >= 0, got {pgo_sweep}")
     use_pgo = resolve_pgo(cfg, pgo)
-    if pgo_alpha is not None and not use_pgo:
+    if pgo_sweep is not None and not use_pgo:
         raise ValueError("--pgo-alpha needs PGO on (--pgo)")
     if split not in ("test", "val", "train"):
         raise ValueError(f"--split: must be 'test', 'val' or 'train', got {split!r}")
@@ -329,14 +329,19 @@ def evaluate(
         per_frame = per_frame_weights(cfg)
         assert trained.pgo_weights is not None  # PGO is for lsg, whose checkpoints hold them
         prior_w, edge_w = resolve_weights(clips, *trained.pgo_weights, per_frame)
-        alphas = list(pgo_alpha) if pgo_alpha else [cfg.pgo.alpha]
+        alphas = [cfg.pgo.alpha, *(a for a in pgo_sweep or [] if a != cfg.pgo.alpha)]
         bridges = None
         if cfg.pgo.scope == "sequence":
             bridges = predict_bridges(model, ds, batch_size=cfg.eval.batch_size, device=dev)
-        sweep = []
+        sweep: dict[float, dict[str, Any]] = {}
         for i, alpha in enumerate(alphas):
             refined, result = refine_scoped(
-                cfg.pgo, ds, clips, bridges, alpha=alpha, prior_weights=prior_w, edge_weights=edge_w
+                dataclasses.replace(cfg.pgo, alpha=alpha),
+                ds,
+                clips,
+                bridges,
+                prior_weights=prior_w,
+                edge_weights=edge_w,
             )
             p, e = _summaries(the_scene, ds, refined)
             windows, converged = int(result.converged.numel()), int(result.converged.sum())
@@ -356,15 +361,15 @@ def evaluate(
                     converged_windows=converged,
                     mean_iterations=float(result.iterations.double().mean()),
                 )
-            if len(alphas) > 1:
-                sweep.append(
-                    {"alpha": alpha, "windows": windows, "converged_windows": converged}
-                    | summarize(e)
-                )
+            sweep[alpha] = {
+                "alpha": alpha,
+                "windows": windows,
+                "converged_windows": converged,
+            } | summarize(e)
         metrics = summarize(errors)
         metrics["without_pgo"] = summarize(raw_errors)
-        if sweep:
-            metrics["pgo_sweep"] = sweep
+        if pgo_sweep:  # in the order asked for
+            metrics["pgo_sweep"] = [sweep[alpha] for alpha in pgo_sweep]
     else:
         metrics = summarize(errors)
     metrics["pgo"] = pgo_info

@@ -143,18 +143,18 @@ class Relocalizer:
         device: str | torch.device = "cpu",
         pgo: bool | None = None,
         precision: Precision = "fp32",
-        pgo_options: dict[str, Any] | None = None,
+        overrides: dict[str, Any] | None = None,
     ) -> Relocalizer:
         """Load a run folder (``best.pt``, else ``last.pt``) or a checkpoint file.
 
-        ``pgo_options``: keys of the config's ``pgo`` section (``scope``, ``robust``,
-        ``robust_scale``, ...) over the run's own, as ``geoloc eval``'s.
+        ``overrides``: config sections over the run's own, merged once before anything runs,
+        as ``geoloc eval``'s (``{"pgo": {"scope": "sequence", "robust": "huber", ...}}``).
 
         ``CheckpointError`` names the file when it is not a geoloc checkpoint, comes from an
         incompatible geoloc version (another format version, a config or network this version
         does not build), or lacks what inference needs.
         """
-        trained = TrainedModel.load(path, overrides={"pgo": pgo_options} if pgo_options else None)
+        trained = TrainedModel.load(path, overrides=overrides)
         return cls(
             trained.network,
             trained.config,
@@ -255,25 +255,17 @@ class Relocalizer:
         b_t, b_r = frame_scales(log_scale.reshape(-1, 2), std)
         return list(zip(b_t.tolist(), b_r.tolist(), strict=True))
 
-    def _pgo_options(self) -> dict[str, Any]:
-        assert self.pgo_weights is not None
-        p = self.config.pgo
-        return {
-            "alpha": p.alpha,
-            "prior_weights": self.pgo_weights[0],
-            "edge_weights": self.pgo_weights[1],
-            "model": p.model,
-            "max_iterations": p.max_iterations,
-            "tol": p.tol,
-            "robust": p.robust,
-            "robust_scale": p.robust_scale,
-        }
-
     def refine(self, clips: ClipPredictions) -> tuple[pp.LieTensor, PoseGraphResult]:
         """Eq. (4) on each clip's global poses with its VO edges fixed, as ``geoloc eval``
         with ``pgo.scope: clip`` (the stream's fixed-lag PGO uses it at either scope)."""
+        assert self.pgo_weights is not None
+        prior, edge = self.pgo_weights
         return refine_with_pgo(
-            clips, **self._pgo_options(), per_frame=per_frame_weights(self.config)
+            clips,
+            self.config.pgo,
+            prior_weights=prior,
+            edge_weights=edge,
+            per_frame=per_frame_weights(self.config),
         )
 
     def _refine_sequence(
@@ -292,13 +284,11 @@ class Relocalizer:
             everything = predicted.then(extra)
         assert everything.relative_poses is not None
         _, assignment = eval_windows(count, self.steps, self.skip)
-        options = self._pgo_options()
         assert self.pgo_weights is not None
-        prior, edge = self.pgo_weights
         per_frame = per_frame_weights(self.config)
         # one pair: the tiling's mean, as geoloc eval takes it; per pose: the bridges' too
-        options["prior_weights"], options["edge_weights"] = resolve_weights(
-            everything if per_frame else predicted, prior, edge, per_frame
+        prior, edge = resolve_weights(
+            everything if per_frame else predicted, *self.pgo_weights, per_frame
         )
         poses, result = refine_sequence(
             everything.global_poses,
@@ -306,7 +296,9 @@ class Relocalizer:
             windows + bridges,
             torch.from_numpy(assignment),
             self.skip,
-            **options,
+            self.config.pgo,
+            prior_weights=prior,
+            edge_weights=edge,
         )
         return poses, [result.status[i % self.skip] for i in range(count)]
 

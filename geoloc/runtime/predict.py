@@ -41,7 +41,7 @@ from torch.utils.data import DataLoader, Dataset
 from geoloc.data import ClipDataset
 from geoloc.geometry import PoseGraph, PoseGraphResult
 from geoloc.io import StampUnit
-from geoloc.runtime.config import Config
+from geoloc.runtime.config import Config, PGOConfig
 
 __all__ = [
     "ClipPredictions",
@@ -50,6 +50,7 @@ __all__ = [
     "frame_poses",
     "per_frame_weights",
     "pgo_weights",
+    "pose_graph_options",
     "predict_clips",
     "predict_sequences",
     "refine_with_pgo",
@@ -193,19 +194,14 @@ def pgo_weights(cfg: Config, loss_state: dict[str, Any]) -> tuple[Weights | None
 
 def refine_with_pgo(
     clips: ClipPredictions,
+    pgo: PGOConfig,
     *,
-    alpha: float,
     prior_weights: GraphWeights | None,
     edge_weights: GraphWeights | None,
-    model: str = "paper",
-    max_iterations: int = 50,
-    tol: float | None = None,
     per_frame: bool = False,
-    robust: str | None = None,
-    robust_scale: float | None = None,
 ) -> tuple[pp.LieTensor, PoseGraphResult]:
-    """Eq. (4) over every clip at once (a batch of graphs): SE3 ``(K, N)`` and the LM result.
-    ``robust``, ``robust_scale``: a kernel on the priors (:class:`~geoloc.geometry.PoseGraph`).
+    """Eq. (4) over every clip at once (a batch of graphs): SE3 ``(K, N)`` and the LM result,
+    with the config's ``pgo`` section (:func:`pose_graph_options`, ``max_iterations``, ``tol``).
 
     Windows that stop at ``max_iterations`` are counted in the result (and the report)
     rather than warned about one by one. Weights given as ``None`` come from the clips'
@@ -220,15 +216,23 @@ def refine_with_pgo(
     graph = PoseGraph(
         clips.global_poses,
         clips.relative_poses,
-        alpha=alpha,
-        model=model,
         prior_weights=prior,
         edge_weights=edge,
-        robust=robust,
-        robust_scale=robust_scale,
+        **pose_graph_options(pgo),
     )
-    poses, result = graph.optimize(max_iterations=max_iterations, tol=tol, warn=False)
+    poses, result = graph.optimize(max_iterations=pgo.max_iterations, tol=pgo.tol, warn=False)
     return pp.SE3(poses.tensor().detach()), result
+
+
+def pose_graph_options(pgo: PGOConfig) -> dict[str, Any]:
+    """The :class:`~geoloc.geometry.PoseGraph` keywords a ``pgo`` section sets (the weights
+    and the solver's ``max_iterations`` / ``tol`` apart)."""
+    return {
+        "alpha": pgo.alpha,
+        "model": pgo.model,
+        "robust": pgo.robust,
+        "robust_scale": pgo.robust_scale,
+    }
 
 
 def resolve_weights(

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Any
 
 import pypose as pp
 import torch
@@ -37,6 +36,7 @@ from geoloc.runtime.predict import (
     ClipPredictions,
     GraphWeights,
     frame_weights,
+    pose_graph_options,
     predict_clips,
     refine_with_pgo,
 )
@@ -118,22 +118,21 @@ def refine_sequence(
     windows: list[list[int]],
     assignment: torch.Tensor,
     skip: int,
+    pgo: PGOConfig,
     *,
-    max_iterations: int = 50,
-    tol: float | None = None,
-    **graph_options: Any,
+    prior_weights: GraphWeights,
+    edge_weights: GraphWeights,
 ) -> tuple[pp.LieTensor, ChainResults]:
     """Eq. (4) over each subsequence of one sequence: SE3 ``(M,)``, one pose per frame.
 
     ``global_poses`` ``(K, N)`` and ``relative_poses`` ``(K, N-1)`` are the network's
     outputs on ``windows`` (the tiling's clips, then any bridges); ``assignment`` ``(M, 2)``
-    gives each frame's prior as ``(clip, slot)`` (the tiling's, as without PGO). ``graph_options``:
-    :class:`~geoloc.geometry.PoseGraph`'s keywords (``alpha``, ``model``, ``robust``,
-    ``robust_scale``, ``prior_weights`` and ``edge_weights``), shared by every chain; the
-    weights are one ``(w_t, w_r)`` pair or one per pose of the clips, ``(K, N, 2)`` and
-    ``(K, N-1, 2)``, picked for each prior and edge as the poses are.
+    gives each frame's prior as ``(clip, slot)`` (the tiling's, as without PGO). ``pgo``: the
+    config's section, shared by every chain; the weights are one ``(w_t, w_r)`` pair or one per
+    pose of the clips, ``(K, N, 2)`` and ``(K, N-1, 2)``, picked for each prior and edge as the
+    poses are.
     """
-    weights = {name: graph_options.pop(name, None) for name in ("prior_weights", "edge_weights")}
+    weights = {"prior_weights": prior_weights, "edge_weights": edge_weights}
     for name, shape in (
         ("prior_weights", global_poses.shape[:2]),
         ("edge_weights", relative_poses.shape[:2]),
@@ -158,9 +157,9 @@ def refine_sequence(
             pp.SE3(rel[edges[:, 0], edges[:, 1]][None]),
             prior_weights=pw[rows[:, 0], rows[:, 1]][None] if isinstance(pw, torch.Tensor) else pw,
             edge_weights=ew[edges[:, 0], edges[:, 1]][None] if isinstance(ew, torch.Tensor) else ew,
-            **graph_options,
+            **pose_graph_options(pgo),
         )
-        poses, result = graph.optimize(max_iterations=max_iterations, tol=tol, warn=False)
+        poses, result = graph.optimize(max_iterations=pgo.max_iterations, tol=pgo.tol, warn=False)
         out[idx] = poses.tensor().detach()[0]
         parts.append(
             ChainResults(result.iterations, result.cost, result.converged, list(result.status))
@@ -219,12 +218,15 @@ def refine_dataset(
     dataset: ClipDataset,
     clips: ClipPredictions,
     bridges: ClipPredictions,
-    **options: Any,
+    pgo: PGOConfig,
+    *,
+    prior_weights: GraphWeights,
+    edge_weights: GraphWeights,
 ) -> tuple[pp.LieTensor, ChainResults]:
     """:func:`refine_sequence` for every sequence of ``dataset``: clip-shaped SE3 ``(K, N)``
     whose assigned entries hold the refined poses (the others keep the network's), so that
-    :func:`geoloc.runtime.predict.assemble` gives each frame its chain's pose. ``options`` are
-    :func:`refine_sequence`'s keywords, with per-pose weights (if any) for the poses of
+    :func:`geoloc.runtime.predict.assemble` gives each frame its chain's pose. ``pgo`` and the
+    weights as :func:`refine_sequence`'s, per-pose weights (if any) for the poses of
     ``clips``: the bridges' come from their own predicted log-scales. ``bridges`` comes from
     :func:`predict_bridges`."""
     if clips.relative_poses is None or bridges.relative_poses is None:
@@ -248,13 +250,14 @@ def refine_dataset(
         r = torch.cat(
             [clips.relative_poses.tensor()[ks], bridges.relative_poses.tensor()[b : b + extra]]
         )
+        span = slice(b, b + extra)
         weights = {
-            name: _with_bridges(options[name], ks, scale, slice(b, b + extra), name)
-            for name, scale in (
-                ("prior_weights", bridges.global_log_scale),
-                ("edge_weights", bridges.relative_log_scale),
-            )
-            if name in options
+            "prior_weights": _with_bridges(
+                prior_weights, ks, bridges.global_log_scale, span, "prior_weights"
+            ),
+            "edge_weights": _with_bridges(
+                edge_weights, ks, bridges.relative_log_scale, span, "edge_weights"
+            ),
         }
         poses, result = refine_sequence(
             pp.SE3(g),
@@ -262,7 +265,8 @@ def refine_dataset(
             windows + extra_windows,
             rows,
             dataset.skip,
-            **(options | weights),
+            pgo,
+            **weights,
         )
         b += extra
         full = assignment[seq.name]
@@ -277,25 +281,16 @@ def refine_scoped(
     clips: ClipPredictions,
     bridges: ClipPredictions | None,
     *,
-    alpha: float,
     prior_weights: GraphWeights,
     edge_weights: GraphWeights,
 ) -> tuple[pp.LieTensor, PoseGraphResult | ChainResults]:
     """Clip-shaped refined poses ``(K, N)`` and the solver's per-window (clip or chain) record:
     :func:`~geoloc.runtime.predict.refine_with_pgo` for ``pgo.scope == "clip"``, else
     :func:`refine_dataset` (``bridges`` required)."""
-    options: dict[str, Any] = {
-        "alpha": alpha,
-        "prior_weights": prior_weights,
-        "edge_weights": edge_weights,
-        "model": pgo.model,
-        "max_iterations": pgo.max_iterations,
-        "tol": pgo.tol,
-        "robust": pgo.robust,
-        "robust_scale": pgo.robust_scale,
-    }
     if pgo.scope == "clip":
-        return refine_with_pgo(clips, **options)
+        return refine_with_pgo(clips, pgo, prior_weights=prior_weights, edge_weights=edge_weights)
     if bridges is None:
         raise ValueError("pgo.scope 'sequence' needs the bridge clips' predictions")
-    return refine_dataset(dataset, clips, bridges, **options)
+    return refine_dataset(
+        dataset, clips, bridges, pgo, prior_weights=prior_weights, edge_weights=edge_weights
+    )

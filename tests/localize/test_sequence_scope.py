@@ -31,11 +31,11 @@ def test_sequence_scope_offline_equals_eval(
         out=tmp_path,
         run=run,
         pgo=True,
-        pgo_options=OPTIONS,
+        overrides={"pgo": OPTIONS},
         plots=False,
     ).metrics
     stamps, want = read_tum(tmp_path / "predictions" / f"{TEST_SEQUENCE}.txt", stamp_unit="frame")
-    reloc = Relocalizer.from_checkpoint(run, pgo=True, pgo_options=OPTIONS)
+    reloc = Relocalizer.from_checkpoint(run, pgo=True, overrides={"pgo": OPTIONS})
     got = reloc.localize(list_images(sequence_dir), stamps)
     assert torch.equal(got.stamps, stamps) and len(got.frames) == m["frames"]
     assert_same_poses(got.poses, want)

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from geoloc.geometry import consecutive_relative_poses, logq_to_pose
-from geoloc.runtime.config import ConfigError, config_from_dict
+from geoloc.runtime.config import ConfigError, PGOConfig, config_from_dict
 from geoloc.runtime.predict import (
     ClipPredictions,
     per_frame_weights,
@@ -50,16 +50,19 @@ def test_per_frame_weights_are_the_predicted_ones() -> None:
     )
 
 
+ITERATIONS = PGOConfig(alpha=1.0, max_iterations=100)
+
+
 def test_an_unsure_frame_follows_its_neighbours() -> None:
     clips, gt = _clips(unsure=2.0)  # frame 2: weight e^-2 against e^3 for the others
     refined, _ = refine_with_pgo(
-        clips, alpha=1.0, prior_weights=None, edge_weights=None, per_frame=True, max_iterations=100
+        clips, ITERATIONS, prior_weights=None, edge_weights=None, per_frame=True
     )
     off = (refined.tensor()[0, :, :3] - gt.tensor()[0, :, :3]).norm(dim=-1)
     assert float(off[2]) < 0.05  # pulled back onto the chain from about 1 m
     # one pair for every frame (their mean) leaves it far off, and drags the others
     flat, _ = refine_with_pgo(
-        clips, alpha=1.0, prior_weights=None, edge_weights=None, per_frame=False, max_iterations=100
+        clips, ITERATIONS, prior_weights=None, edge_weights=None, per_frame=False
     )
     flat_off = (flat.tensor()[0, :, :3] - gt.tensor()[0, :, :3]).norm(dim=-1)
     assert float(flat_off.max()) > 5 * float(off.max())

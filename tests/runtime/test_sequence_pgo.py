@@ -16,6 +16,7 @@ from geoloc.cli import main
 from geoloc.data import eval_windows
 from geoloc.geometry import PoseGraph, pose_to_matrix
 from geoloc.io import read_tum
+from geoloc.runtime.config import PGOConfig
 from geoloc.runtime.sequence_pgo import bridge_windows, refine_sequence
 from geoloc.training.loop import train
 from tests.workflow import SCENE, eval_argv, write_config
@@ -83,14 +84,19 @@ KW = {"alpha": 1.5, "prior_weights": (2.0, 5.0), "edge_weights": (3.0, 7.0)}
 ITERS = {"max_iterations": 300}
 
 
+def _refine(*args, prior_weights, edge_weights, **pgo):
+    """:func:`refine_sequence` with the ``pgo`` section's keys given as keywords."""
+    return refine_sequence(
+        *args, PGOConfig(**pgo), prior_weights=prior_weights, edge_weights=edge_weights
+    )
+
+
 @pytest.mark.parametrize("model", ["paper", "se3"])
 @pytest.mark.parametrize("skip", [1, 2])
 def test_sequence_solve_is_the_posegraph_chain(model: str, skip: int) -> None:
     length, steps = 23, 4
     windows, assignment, glob, rel = _predictions(length, steps, skip)
-    poses, result = refine_sequence(
-        glob, rel, windows, assignment, skip, model=model, **KW, **ITERS
-    )
+    poses, result = _refine(glob, rel, windows, assignment, skip, model=model, **KW, **ITERS)
     assert poses.shape == (length, 7) and len(result.status) == skip
     assert bool(result.converged.all())
     for r in range(skip):
@@ -107,7 +113,7 @@ def test_per_pose_weights_are_picked_as_the_poses_are(skip: int) -> None:
     g = torch.Generator().manual_seed(9)
     pw = torch.rand(len(windows), steps, 2, generator=g, dtype=torch.float64) * 5 + 0.1
     ew = torch.rand(len(windows), steps - 1, 2, generator=g, dtype=torch.float64) * 5 + 0.1
-    poses, result = refine_sequence(
+    poses, result = _refine(
         glob, rel, windows, assignment, skip, alpha=1.5, prior_weights=pw, edge_weights=ew, **ITERS
     )
     assert bool(result.converged.all())
@@ -124,8 +130,8 @@ def test_per_pose_weights_are_picked_as_the_poses_are(skip: int) -> None:
         expected, _ = graph.optimize(warn=False, **ITERS)
         torch.testing.assert_close(poses.tensor()[chain], expected.tensor()[0], rtol=0, atol=0)
     # the same weight everywhere is the pair
-    pair, _ = refine_sequence(glob, rel, windows, assignment, skip, **KW, **ITERS)
-    same, _ = refine_sequence(
+    pair, _ = _refine(glob, rel, windows, assignment, skip, **KW, **ITERS)
+    same, _ = _refine(
         glob,
         rel,
         windows,
@@ -143,7 +149,7 @@ def test_per_pose_weights_of_the_wrong_shape_are_refused() -> None:
     windows, assignment, glob, rel = _predictions(14, 4, 1)
     per_frame = torch.ones(len(windows) - 1, 4, 2, dtype=torch.float64)  # the bridges' missing
     with pytest.raises(ValueError, match=r"per-pose prior_weights must have one .* pair per pose"):
-        refine_sequence(glob, rel, windows, assignment, 1, **{**KW, "prior_weights": per_frame})
+        _refine(glob, rel, windows, assignment, 1, **{**KW, "prior_weights": per_frame})
 
 
 def test_sequence_solve_matches_gtsam_with_a_robust_prior() -> None:
@@ -152,7 +158,7 @@ def test_sequence_solve_matches_gtsam_with_a_robust_prior() -> None:
     g = glob.tensor().clone()
     g[tuple(assignment[9].tolist())][:3] += 3.0  # one confused frame
     glob = pp.SE3(g)
-    poses, _ = refine_sequence(
+    poses, _ = _refine(
         glob,
         rel,
         windows,
@@ -287,7 +293,15 @@ def test_refine_dataset_solves_each_sequence_of_a_split_on_its_own(per_pose: boo
         }
 
     clips, bridges = outputs(ds, 0), outputs(bridge_ds, 1)
-    refined, result = refine_dataset(ds, clips, bridges, **weights(clips), **ITERS)
+    w = weights(clips)
+    refined, result = refine_dataset(
+        ds,
+        clips,
+        bridges,
+        PGOConfig(alpha=w["alpha"], **ITERS),
+        prior_weights=w["prior_weights"],
+        edge_weights=w["edge_weights"],
+    )
     assert len(result.status) == 2 * skip  # one chain per subsequence of each sequence
     got = assemble(ds, refined)
     start = 0
@@ -299,7 +313,7 @@ def test_refine_dataset_solves_each_sequence_of_a_split_on_its_own(per_pose: boo
         rows[:, 0] -= ks[0]
         both = take(clips, ks).then(take(bridges, slice(start, start + len(extra))))
         assert both.relative_poses is not None
-        want, _ = refine_sequence(
+        want, _ = _refine(
             both.global_poses,
             both.relative_poses,
             windows + extra,
