@@ -520,3 +520,138 @@ def test_binary_and_text_models_give_identical_scenes(export: Export, tmp_path: 
     for pose in (tmp_path / "out" / "text").glob("seq-*/*.pose.txt"):
         twin = tmp_path / "out" / "binary" / pose.relative_to(tmp_path / "out" / "text")
         assert pose.read_text() == twin.read_text()
+
+
+def test_overwrite_replaces_only_a_scene_geoloc_import_wrote(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    model = _colmap(export, tmp_path / "sparse", "text")
+    thesis = tmp_path / "out" / "s" / "thesis.tex"
+    thesis.parent.mkdir(parents=True)
+    thesis.write_text("six years of work")
+    rc = _colmap_cli(
+        model, export.images, tmp_path / "out", "s", "--test-seqs", "seq3", "--overwrite"
+    )
+    err = capsys.readouterr().err
+    assert rc == 1 and "not a scene geoloc import wrote" in err and "scene.json" in err, err
+    assert thesis.read_text() == "six years of work"
+    # A scene.json of another origin is not enough either.
+    (thesis.parent / "scene.json").write_text(json.dumps({"generator": "someone else"}))
+    assert (
+        _colmap_cli(
+            model, export.images, tmp_path / "out", "s", "--test-seqs", "seq3", "--overwrite"
+        )
+        == 1
+    )
+    assert thesis.is_file()
+
+
+@pytest.mark.parametrize("where", ["holds the images", "inside the images", "holds the model"])
+def test_a_scene_that_holds_or_lies_in_its_sources_is_refused(
+    export: Export, tmp_path: Path, where: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    images = tmp_path / "images"
+    shutil.copytree(export.images, images)
+    model = _colmap(export, tmp_path / "sparse", "text")
+    # An earlier import's scene.json planted where the sources are: --overwrite must still refuse.
+    if where == "holds the images":
+        out, name = images, "seq1"
+    elif where == "inside the images":
+        out, name = images / "seq2", "scene"
+    else:
+        out, name = tmp_path, "sparse"
+    before = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
+    rc = _colmap_cli(model, images, out, name, "--test-seqs", "seq3", "--overwrite")
+    err = capsys.readouterr().err
+    assert rc == 1 and "--out" in err and "source" in err, err
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == before
+
+
+def test_overwrite_refuses_a_scene_holding_its_own_sources(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The images live inside a folder that an earlier import wrote (scene.json says so).
+    model = _colmap(export, tmp_path / "sparse", "text")
+    import_colmap(model, export.images, tmp_path / "out", "s", ImportOptions(test_seqs=("seq3",)))
+    images = tmp_path / "out" / "s" / "raw"
+    shutil.copytree(export.images, images)
+    rc = _colmap_cli(model, images, tmp_path / "out", "s", "--test-seqs", "seq3", "--overwrite")
+    assert rc == 1 and "source" in capsys.readouterr().err
+    assert (images / export.names[0]).is_file()
+
+
+@pytest.mark.parametrize("case", ["a file", "under a file", "read-only"])
+def test_an_out_that_cannot_hold_the_scene_is_one_clear_error(
+    export: Export,
+    tmp_path: Path,
+    case: str,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import errno
+
+    import geoloc.io.atomic as atomic
+
+    model = _colmap(export, tmp_path / "sparse", "text")
+    out = tmp_path / "out"
+    if case == "a file":
+        out.write_text("not a folder")
+    elif case == "under a file":
+        (tmp_path / "file").write_text("not a folder")
+        out = tmp_path / "file" / "out"
+    else:
+        out.mkdir()
+        real = atomic.tempfile.TemporaryFile
+
+        def read_only(*args, dir=None, **kwargs):
+            if dir is not None and Path(dir) == out:
+                raise PermissionError(errno.EACCES, "Permission denied")
+            return real(*args, dir=dir, **kwargs)
+
+        monkeypatch.setattr(atomic.tempfile, "TemporaryFile", read_only)
+    before = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
+    rc = _colmap_cli(model, export.images, out, "s", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    assert rc == 1 and err.startswith(f"geoloc import: error: --out {out}: "), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == before
+
+
+def test_the_staging_folder_of_a_killed_import_is_removed_next_time(
+    export: Export, tmp_path: Path
+) -> None:
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    from geoloc.data.importing.build import STAGING_OWNER
+
+    model = _colmap(export, tmp_path / "sparse", "text")
+    out = tmp_path / "out"
+    out.mkdir()
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    pid = int(dead.stdout)
+    stale = out / ".s.0123456789ab.tmp"
+    (stale / "seq-01").mkdir(parents=True)
+    (stale / "seq-01" / "frame-000000.color.png").write_bytes(b"half")
+    host = socket.gethostname()
+    (stale / STAGING_OWNER).write_text(json.dumps({"pid": pid, "host": host}))
+    live = out / ".s.ba9876543210.tmp"  # another import, still running: kept
+    live.mkdir()
+    (live / STAGING_OWNER).write_text(json.dumps({"pid": os.getpid(), "host": host}))
+    elsewhere = out / ".s.aaaaaaaaaaaa.tmp"  # another machine's: cannot be told, kept
+    elsewhere.mkdir()
+    (elsewhere / STAGING_OWNER).write_text(json.dumps({"pid": pid, "host": host + "-other"}))
+    other = out / ".t.0123456789ab.tmp"  # another scene's: not this import's business
+    other.mkdir()
+    (other / STAGING_OWNER).write_text(json.dumps({"pid": pid, "host": host}))
+    with pytest.warns(UserWarning, match=rf"removed the staging folder {stale} .*pid {pid}"):
+        import_colmap(model, export.images, out, "s", ImportOptions(test_seqs=("seq3",)))
+    assert not stale.exists() and live.is_dir() and elsewhere.is_dir() and other.is_dir()
+    assert not (out / "s" / STAGING_OWNER).exists()

@@ -21,9 +21,20 @@ inspect``, ``train``, ``eval`` and ``localize`` take it unchanged):
   (:mod:`geoloc.data.importing.record` reads it back).
 
 Every image is checked before anything is written (present, complete, of the size the source
-says and of one size across the scene). The scene is written into a temporary folder and
-swapped into place at the end (:func:`geoloc.io.atomic_directory`): a failed import leaves
-nothing behind, and an existing scene is replaced only with ``overwrite``.
+says and of one size across the scene), and ``OUT`` is proven writable. The scene is written
+into a hidden staging folder beside it, ``OUT/.NAME.RANDOM.tmp``, and swapped into place at
+the end (:func:`geoloc.io.atomic_directory`): a failed import leaves nothing behind (an ``OUT``
+it created is removed again). The staging folder holds :data:`STAGING_OWNER` (``pid``,
+``host``, ``started``) while it fills; one left by an import that was killed (its pid no longer
+runs on this host) is removed by the next import of the same ``NAME``, with a warning. A
+staging folder of another host, or without that file, is left alone: it cannot be told from
+one in progress.
+
+What may be replaced: an existing ``OUT/NAME`` only with ``overwrite``, and only when it is a
+folder whose ``scene.json`` says ``geoloc import`` wrote it (a folder of anything else is
+refused, never deleted). The scene may neither hold nor lie inside its sources
+(:attr:`Capture.sources`: COLMAP's model and images folders, the folder of
+``transforms.json``; the ``--scale-from`` file), so an import cannot overwrite what it reads.
 
 Which function to use: :func:`build_scene`, with an :class:`ImportOptions` and a
 :class:`Capture` from :mod:`~geoloc.data.importing.colmap` or
@@ -33,10 +44,16 @@ Which function to use: :func:`build_scene`, with an :class:`ImportOptions` and a
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
+import re
 import shutil
+import socket
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Literal
 
@@ -56,12 +73,34 @@ from geoloc.data.importing.grouping import (
     split_by_blocks,
     split_by_sequence,
 )
-from geoloc.data.importing.record import GENERATOR, MODEL_UNITS, to_scene_frame
+from geoloc.data.importing.record import (
+    GENERATOR,
+    MODEL_UNITS,
+    read_import_record,
+    to_scene_frame,
+)
 from geoloc.data.importing.scale import scale_from_known_distances
 from geoloc.geometry import gravity_alignment, identity_pose, mean_camera_up, pose_to_matrix
-from geoloc.io import FormatError, atomic_directory, write_json, write_text
+from geoloc.io import (
+    FormatError,
+    OutputError,
+    atomic_directory,
+    output_folder,
+    write_json,
+    write_text,
+)
 
-__all__ = ["GRAVITY_CHOICES", "Capture", "ImportOptions", "ImportResult", "build_scene"]
+__all__ = [
+    "GRAVITY_CHOICES",
+    "STAGING_OWNER",
+    "Capture",
+    "ImportOptions",
+    "ImportResult",
+    "build_scene",
+]
+
+STAGING_OWNER = ".geoloc-import-staging.json"
+"""The file in a staging folder that names the import filling it (``pid``, ``host``)."""
 
 GRAVITY_CHOICES = ("none", "+x", "-x", "+y", "-y", "+z", "-z", "cameras")
 """``--gravity``: keep the source's world, name its up axis, or estimate up from the cameras."""
@@ -107,6 +146,8 @@ class Capture:
     ``"pinhole"`` (``fx, fy, cx, cy`` with OpenCV pixel centres, for the source image size;
     None when the source does not give them). ``source`` and ``conversion`` describe where the
     poses came from; ``left_out`` lists source images that have no pose, by reason.
+    ``sources`` are the folders (and files) the capture was read from: the scene may neither
+    hold nor lie inside them.
     """
 
     frames: list[CaptureFrame]
@@ -115,6 +156,7 @@ class Capture:
     source: dict[str, Any]
     conversion: dict[str, Any]
     left_out: dict[str, list[str]] = field(default_factory=dict)
+    sources: tuple[Path, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -328,6 +370,86 @@ def _sequence_records(numbered: list[tuple[str, int, OutputSequence]]) -> dict[s
     return out
 
 
+def _within(path: Path, folder: Path) -> bool:
+    return path == folder or path.is_relative_to(folder)
+
+
+def _check_target(capture: Capture, o: ImportOptions, out: Path, name: str) -> None:
+    """Refuse a scene folder that would hold or lie in the sources, or that may not be replaced."""
+    target = out / name
+    where = f"--out {out} --name {name}"
+    resolved = target.resolve()
+    sources = [*capture.sources, *([o.scale_from] if o.scale_from is not None else [])]
+    for source in sources:
+        src = source.resolve()
+        if _within(src, resolved):
+            raise OutputError(
+                f"{where}: the scene {target} would hold the import's source {source}: write "
+                "the scene elsewhere"
+            )
+        if src.is_dir() and _within(resolved, src):
+            raise OutputError(
+                f"{where}: the scene {target} would lie inside the import's source folder "
+                f"{source}: write the scene elsewhere"
+            )
+    if not (target.exists() or target.is_symlink()):
+        return
+    if target.is_symlink() or not target.is_dir():
+        kind = "a symbolic link" if target.is_symlink() else "not a folder"
+        raise OutputError(f"{where}: {target} exists and is {kind}; it is not replaced")
+    if not o.overwrite:
+        raise ValueError(f"{target}: already exists (pass --overwrite to replace it)")
+    if read_import_record(target) is None:
+        raise OutputError(
+            f"{where}: {target} is not a scene geoloc import wrote (no scene.json with "
+            f'"generator": "{GENERATOR}"); --overwrite replaces only such scenes: remove it '
+            "yourself or choose another --name"
+        )
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def _remove_stale_staging(out: Path, name: str) -> None:
+    """Delete the staging folders of ``OUT/NAME`` left by imports killed on this host."""
+    pattern = re.compile(rf"\.{re.escape(name)}\.[0-9a-f]{{12}}\.tmp")
+    host = socket.gethostname()
+    for folder in sorted(out.iterdir()):
+        if not (pattern.fullmatch(folder.name) and folder.is_dir() and not folder.is_symlink()):
+            continue
+        try:
+            owner = json.loads((folder / STAGING_OWNER).read_text(encoding="utf-8"))
+            pid, owner_host = int(owner["pid"]), str(owner["host"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # no owner recorded: it cannot be told from an import in progress
+        if owner_host != host or _alive(pid):
+            continue
+        shutil.rmtree(folder)
+        warnings.warn(
+            f"removed the staging folder {folder} of an import that was killed (pid {pid} on "
+            f"{host}, started {owner.get('started', '?')})",
+            stacklevel=3,
+        )
+
+
+def _write_owner(staging: Path) -> None:
+    write_json(
+        staging / STAGING_OWNER,
+        {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        },
+    )
+
+
 def build_scene(
     capture: Capture, out: str | Path, name: str, options: ImportOptions | None = None
 ) -> ImportResult:
@@ -336,10 +458,15 @@ def build_scene(
     _check_options(o)
     if not name or Path(name).name != name or name in (".", ".."):
         raise ValueError(f"--name: expected a folder name, got {name!r}")
-    target = Path(out) / name
-    if target.exists() and not o.overwrite:
-        raise ValueError(f"{target}: already exists (pass --overwrite to replace it)")
+    out = Path(out)
+    _check_target(capture, o, out, name)
+    with output_folder(out, "--out"):
+        return _build(capture, out, name, o)
 
+
+def _build(capture: Capture, out: Path, name: str, o: ImportOptions) -> ImportResult:
+    target = out / name
+    _remove_stale_staging(out, name)
     scale, scale_record, rotation, up = _world(capture, o)
     poses = to_scene_frame(capture.poses, 1.0 if scale is None else scale, rotation)
     splits = _splits(capture, o)
@@ -393,9 +520,11 @@ def build_scene(
         "left_out": left_out,
     }
     with atomic_directory(target) as tmp:
+        _write_owner(tmp)
         _write_frames(tmp, numbered, pose_to_matrix(poses).tolist(), resize, o.workers)
         _write_split_files(tmp, numbered)
         write_json(tmp / "scene.json", record)
+        (tmp / STAGING_OWNER).unlink()
 
     frames = {
         split: sum(len(s.frames) for s in kept if s.split == split)

@@ -107,6 +107,7 @@ def read_capture(
         source=source,
         conversion=conversion,
         left_out={"unregistered": unregistered} if unregistered else {},
+        sources=(Path(model), images),
     )
 
 

@@ -117,7 +117,7 @@ def read_capture(file: str | Path, *, orthonormalize: bool = False) -> Capture:
         "intrinsics": "pinhole cx, cy with OpenCV pixel centres: the file's cx, cy less 0.5",
         "orthonormalize": orthonormalize,
     }
-    return Capture(frames, poses, cameras, source, conversion)
+    return Capture(frames, poses, cameras, source, conversion, sources=(capture.path.parent,))
 
 
 def import_transforms(
