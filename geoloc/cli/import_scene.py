@@ -41,7 +41,13 @@ def _shared(p: argparse.ArgumentParser) -> None:
         help="test split: the sequences named by --test-seqs (default), or contiguous blocks "
         "of a single capture",
     )
-    g.add_argument("--test-seqs", type=_names, default=(), metavar="A,B", help="test sequences")
+    g.add_argument(
+        "--test-seqs",
+        type=_names,
+        default=(),
+        metavar="A,B",
+        help="test sequences: full names (images/seq3) or, where unique, their last part (seq3)",
+    )
     g.add_argument(
         "--val-seqs", type=_names, default=(), metavar="A,B", help="validation sequences"
     )
@@ -147,6 +153,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         result = import_transforms(
             args.file, args.out, args.name, options, orthonormalize=args.orthonormalize
+        )
+    for folder, seq in result.summary["sequences"].items():
+        print(
+            f"geoloc import: {folder}: {seq['source']} ({seq['split']}, {seq['frames']} frames)",
+            file=sys.stderr,
         )
     for reason, count in result.summary["left_out"].items():
         print(

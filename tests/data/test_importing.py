@@ -655,3 +655,70 @@ def test_the_staging_folder_of_a_killed_import_is_removed_next_time(
         import_colmap(model, export.images, out, "s", ImportOptions(test_seqs=("seq3",)))
     assert not stale.exists() and live.is_dir() and elsewhere.is_dir() and other.is_dir()
     assert not (out / "s" / STAGING_OWNER).exists()
+
+
+@pytest.mark.parametrize("bad", ["../outside.png", "seq1/../../outside.png", "ABSOLUTE"])
+def test_colmap_image_names_outside_the_images_folder_are_refused(
+    export: Export, tmp_path: Path, bad: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    images = tmp_path / "capture" / "images"
+    shutil.copytree(export.images, images)
+    outside = tmp_path / "capture" / "outside.png"
+    shutil.copyfile(export.images / export.names[0], outside)
+    name = str(outside) if bad == "ABSOLUTE" else bad
+    names = [name, *export.names[1:]]
+    model = _colmap(export, tmp_path / "sparse", "text", export.names)
+    text = (model / "images.txt").read_text().replace(f" {export.names[0]}\n", f" {name}\n")
+    (model / "images.txt").write_text(text)
+    assert names[0] in text
+    rc = _colmap_cli(model, images, tmp_path / "out", "x", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    line = _line_of(model, "images.txt", f" {name}")
+    assert rc == 1 and f"images.txt: line {line}: image {name}: " in err, err
+    assert "outside --images" in err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("bad", ["../outside.png", "images/../../outside.png", "ABSOLUTE"])
+def test_transforms_file_paths_outside_the_capture_folder_are_refused(
+    export: Export, tmp_path: Path, bad: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capture = tmp_path / "capture"
+    shutil.copytree(export.images, capture / "images")
+    outside = tmp_path / "outside.png"
+    shutil.copyfile(export.images / export.names[0], outside)
+    paths = [f"images/{n}" for n in export.names]
+    paths[4] = str(outside) if bad == "ABSOLUTE" else bad
+    file = write_transforms(capture / "transforms.json", paths, export.poses, export.size)
+    rc = _transforms_cli(file, tmp_path / "out", "x", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    assert rc == 1 and f"{file}: frames[4] (line " in err and "outside the folder" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_transforms_sequences_take_their_short_names(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capture = tmp_path / "capture"
+    shutil.copytree(export.images, capture / "images")
+    paths = [f"images/{n}" for n in export.names]
+    file = write_transforms(capture / "transforms.json", paths, export.poses, export.size)
+    rc = _transforms_cli(file, tmp_path / "out", "a", "--test-seqs", "seq3", "--val-seqs", "seq2")
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    summary = json.loads(out)
+    assert [(v["split"], v["source"]) for v in summary["sequences"].values()] == [
+        ("train", "images/seq1"),
+        ("val", "images/seq2"),
+        ("test", "images/seq3"),
+    ]
+    # The names are printed, so the next command can use them.
+    assert "seq-03: images/seq3 (test, 14 frames)" in err, err
+    # A short name that fits two sequences is refused, naming both.
+    shutil.copytree(capture / "images" / "seq3", capture / "more" / "seq3")
+    paths += [f"more/{n}" for n in export.names if n.startswith("seq3/")]
+    poses = np.concatenate([export.poses, export.poses[-14:]])
+    write_transforms(capture / "transforms.json", paths, poses, export.size)
+    assert _transforms_cli(file, tmp_path / "out", "b", "--test-seqs", "seq3") == 1
+    err = capsys.readouterr().err
+    assert "--test-seqs: 'seq3' fits 2 sequences: images/seq3, more/seq3" in err, err

@@ -10,8 +10,9 @@ must have the camera's size.
 The images folder is listed (``.jpg``, ``.jpeg``, ``.png`` in any case, in sub-folders too):
 images that COLMAP did not register have no pose; they are left out and listed under
 ``left_out -> unregistered`` in ``scene.json`` and counted in the summary, never dropped
-silently. A registered image missing from the folder is an error naming the model file and
-the line (or record) that lists it.
+silently. A registered image missing from the folder, or named by a path that leads outside
+it (absolute, or with ``..``), is an error naming the model file and the line (or record) that
+lists it.
 
 Which function to use: :func:`import_colmap` (``geoloc import colmap``); :func:`read_capture`
 for the :class:`Capture` alone.
@@ -19,7 +20,7 @@ for the :class:`Capture` alone.
 
 from __future__ import annotations
 
-from pathlib import Path
+from pathlib import Path, PurePosixPath, PureWindowsPath
 
 from geoloc.data.importing.build import Capture, ImportOptions, ImportResult, build_scene
 from geoloc.data.importing.grouping import CaptureFrame
@@ -40,6 +41,12 @@ def list_images(folder: Path) -> list[str]:
     )
 
 
+def _leaves_folder(name: str) -> bool:
+    """Whether the relative name ``name`` is absolute or climbs out with ``..``."""
+    posix, windows = PurePosixPath(name), PureWindowsPath(name)
+    return posix.is_absolute() or bool(windows.drive or windows.root) or ".." in posix.parts
+
+
 def read_capture(
     model: str | Path, images: str | Path, *, format: ModelFormat | None = None
 ) -> Capture:
@@ -54,6 +61,12 @@ def read_capture(
     frames = []
     for k, im in enumerate(m.images):
         path = images / im.name
+        if _leaves_folder(im.name):
+            raise FormatError(
+                images_file,
+                f"{im.where}: image {im.name}: the name leads outside --images {images} (an "
+                "absolute path or '..'); COLMAP names images relative to the folder it ran on",
+            )
         if not path.is_file():
             raise FormatError(
                 images_file,

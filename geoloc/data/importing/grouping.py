@@ -14,7 +14,9 @@ Conventions:
   cut wherever the frame number jumps by more than ``max_gap``; the pieces are named
   ``NAME#1``, ``NAME#2``, ...
 - Splits by sequence: the sequences named in ``test`` (and ``val``) go there, all others to
-  train; a name that is no sequence is an error listing the sequences.
+  train. A name is a sequence's full name (``images/seq3``) or, where exactly one sequence
+  ends with it after a ``/``, its short name (``seq3``); a name that is no sequence, or that
+  fits several, is an error listing them.
 - Splits by blocks (``"blocks"``, for a single capture): each sequence is cut into contiguous
   blocks of ``block_size`` frames (a shorter remainder joins its sequence's last block);
   blocks are numbered across all sequences, and block ``i`` is a test block when
@@ -177,6 +179,22 @@ def _keep_long(sequences: list[OutputSequence], min_frames: int) -> Splits:
     )
 
 
+def _full_name(wanted: str, names: list[str], option: str) -> str:
+    """The sequence ``wanted`` names: itself, or the only sequence ending in ``/wanted``."""
+    if wanted in names:
+        return wanted
+    fits = [n for n in names if n.endswith("/" + wanted)]
+    if len(fits) == 1:
+        return fits[0]
+    if fits:
+        raise ValueError(
+            f"{option}: {wanted!r} fits {len(fits)} sequences: {', '.join(fits)}; give the full name"
+        )
+    raise ValueError(
+        f"{option}: no sequence {wanted!r}; the capture's sequences are: {', '.join(names)}"
+    )
+
+
 def split_by_sequence(
     sequences: list[SourceSequence],
     test: Sequence[str],
@@ -186,12 +204,8 @@ def split_by_sequence(
 ) -> Splits:
     """Named sequences to test (and val), the others to train."""
     names = [s.name for s in sequences]
-    for option, wanted in (("--test-seqs", test), ("--val-seqs", val)):
-        for w in wanted:
-            if w not in names:
-                raise ValueError(
-                    f"{option}: no sequence {w!r}; the capture's sequences are: {', '.join(names)}"
-                )
+    test = [_full_name(w, names, "--test-seqs") for w in test]
+    val = [_full_name(w, names, "--val-seqs") for w in val]
     both = set(test) & set(val)
     if both:
         raise ValueError(f"--val-seqs: {sorted(both)} are test sequences too")

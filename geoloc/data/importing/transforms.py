@@ -2,7 +2,9 @@
 
 Every frame is posed by its ``transform_matrix`` (camera-to-world, OpenGL camera) turned into
 geoloc's OpenCV camera (:meth:`geoloc.io.TransformsFile.poses`) and named by its image's path
-relative to the JSON file's folder (``images/frame_00001.png``). Intrinsics are kept as the
+relative to the JSON file's folder (``images/frame_00001.png``); a ``file_path`` that leads
+outside that folder (absolute, or climbing out with ``..``) is refused, naming the frame and
+its line. Intrinsics are kept as the
 file states them, shared (``"shared"``) or a frame's own (``"frame<index>"``), with the pinhole
 ``fx, fy, cx, cy`` where they can be derived: ``fl_x`` (or ``camera_angle_x`` and ``w``),
 ``fl_y`` (``fl_x`` when absent), ``cx``, ``cy`` (``w / 2``, ``h / 2`` when absent) with
@@ -23,6 +25,7 @@ from typing import Any
 from geoloc.data.importing.build import Capture, ImportOptions, ImportResult, build_scene
 from geoloc.data.importing.grouping import CaptureFrame
 from geoloc.io import FormatError, read_transforms
+from geoloc.io.transforms import TransformsFrame
 
 __all__ = ["import_transforms", "pinhole_from_transforms", "read_capture"]
 
@@ -59,12 +62,18 @@ def _size(intrinsics: dict[str, Any], path: Path, where: str) -> tuple[int, int]
         ) from None
 
 
-def _name(image: Path, folder: Path) -> str:
-    normal = Path(os.path.normpath(image))
-    try:
-        return normal.relative_to(Path(os.path.normpath(folder))).as_posix()
-    except ValueError:
-        return normal.as_posix()
+def _name(frame: TransformsFrame, file: Path) -> str:
+    """The frame's image path relative to the folder of ``file``, which it must lie in."""
+    folder = Path(os.path.normpath(file.parent))
+    normal = Path(os.path.normpath(frame.image))
+    if Path(frame.file_path).is_absolute() or not normal.is_relative_to(folder):
+        raise FormatError(
+            file,
+            f"{frame.where}: file_path {frame.file_path!r} leads outside the folder {folder} "
+            f"of {file.name} (an absolute path or '..'): give image paths relative to it, "
+            "inside it",
+        )
+    return normal.relative_to(folder).as_posix()
 
 
 def read_capture(file: str | Path, *, orthonormalize: bool = False) -> Capture:
@@ -89,7 +98,7 @@ def read_capture(file: str | Path, *, orthonormalize: bool = False) -> Capture:
                 "source": f.intrinsics,
                 "pinhole": pinhole_from_transforms(f.intrinsics),
             }
-        name = _name(f.image, capture.path.parent)
+        name = _name(f, capture.path)
         if name in seen:
             raise FormatError(capture.path, f"{f.where}: image {name} is also {seen[name]}")
         seen[name] = f.where
