@@ -92,6 +92,12 @@ def _shared(p: argparse.ArgumentParser) -> None:
         metavar="PX",
         help="resize every image so its shorter side is PX (default: keep the size)",
     )
+    i.add_argument(
+        "--allow-distortion",
+        action="store_true",
+        help="import cameras with lens distortion (fisheye, k1 ...) with their images as they "
+        "are, instead of refusing them (default: undistort them first)",
+    )
     i.add_argument("--workers", type=int, default=d.workers, help="image writer threads")
     p.add_argument("--overwrite", action="store_true", help="replace an existing ROOT/NAME")
     p.set_defaults(func=run)
@@ -145,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         shorter_side=args.shorter_side,
         workers=args.workers,
         overwrite=args.overwrite,
+        allow_distortion=args.allow_distortion,
     )
     if args.source == "colmap":
         result = import_colmap(

@@ -26,7 +26,8 @@ COLMAP's, x right, y down, z forward, which is geoloc's. COLMAP places pixel cen
 
 Every problem raises :class:`~geoloc.io.FormatError` naming the file and the line (text) or
 the record and its byte offset (binary): a malformed line or truncated record, an unknown or
-unsupported camera model, a wrong number of parameters, a duplicate camera id, image id or
+unsupported camera model, a wrong number of parameters, a focal length that is not positive,
+a duplicate camera id, image id or
 image name, an image whose camera is not in the cameras file, a quaternion that is not unit
 (:data:`geoloc.geometry.UNIT_QUATERNION_ATOL`), a value that is not finite.
 
@@ -198,6 +199,9 @@ def _camera(
     bad = [v for v in params if not math.isfinite(v)]
     if bad:
         raise ValueError(f"camera {camera_id}: parameter {bad[0]} is not finite")
+    for key, value in zip(names, params, strict=True):
+        if key in ("f", "fx", "fy") and not value > 0:
+            raise ValueError(f"camera {camera_id}: focal length {key} {value} is not positive")
     return ColmapCamera(camera_id, model, width, height, params, where)
 
 

@@ -722,3 +722,88 @@ def test_transforms_sequences_take_their_short_names(
     assert _transforms_cli(file, tmp_path / "out", "b", "--test-seqs", "seq3") == 1
     err = capsys.readouterr().err
     assert "--test-seqs: 'seq3' fits 2 sequences: images/seq3, more/seq3" in err, err
+
+
+@pytest.mark.parametrize(
+    ("model", "params", "distorted"),
+    [
+        ("OPENCV_FISHEYE", [58.5, 58.5, 32.5, 24.5, 0.0, 0.0, 0.0, 0.0], "fisheye"),
+        ("OPENCV", [58.5, 58.5, 32.5, 24.5, -0.05, 0.01, 0.0, 0.0], "k1"),
+        ("SIMPLE_RADIAL", [58.5, 32.5, 24.5, 0.0], None),
+    ],
+)
+def test_colmap_distorted_cameras_are_refused_unless_allowed(
+    export: Export,
+    tmp_path: Path,
+    model: str,
+    params: list[float],
+    distorted: str | None,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    cam = Camera(1, model, *export.size, params)
+    sparse = write_colmap_text(
+        tmp_path / "sparse", [cam], images_from_poses(export.names, export.poses)
+    )
+    rc = _colmap_cli(sparse, export.images, tmp_path / "out", "x", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    if distorted is None:  # a radial model with k = 0 is a pinhole camera
+        assert rc == 0, err
+        return
+    assert rc == 1 and f"camera 1 ({model})" in err and distorted in err, err
+    assert "lens distortion" in err and "colmap image_undistorter" in err
+    assert "--allow-distortion" in err and not (tmp_path / "out").exists()
+    rc = _colmap_cli(
+        sparse, export.images, tmp_path / "out", "x", "--test-seqs", "seq3", "--allow-distortion"
+    )
+    assert rc == 0
+    record = read_import_record(tmp_path / "out" / "x")
+    assert record is not None and record["options"]["allow_distortion"] is True
+    assert record["cameras"]["1"]["distortion"]["projection"] == (
+        "fisheye" if model.endswith("FISHEYE") else "perspective"
+    )
+
+
+def test_transforms_distorted_or_bad_focal_cameras_are_refused(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capture = tmp_path / "capture"
+    shutil.copytree(export.images, capture / "images")
+    paths = [f"images/{n}" for n in export.names]
+    file = capture / "transforms.json"
+    for top, want in (
+        ({"k1": 0.02}, "lens distortion"),
+        ({"camera_model": "OPENCV_FISHEYE"}, "lens distortion"),
+        ({"fl_x": -57.6}, "fl_x -57.6 is not a positive focal length"),
+        ({"fl_y": float("nan")}, "fl_y nan is not finite"),
+        ({"cx": float("inf")}, "cx inf is not finite"),
+        ({"k2": float("nan")}, "k2 nan is not finite"),
+        (
+            {"aabb_scale": float("nan")},
+            "nan is not a finite number, and scene.json (source.other_keys.aabb_scale)",
+        ),
+    ):
+        write_transforms(file, paths, export.poses, export.size, **top)
+        rc = _transforms_cli(
+            file, tmp_path / "out", "x", "--test-seqs", "seq3", "--allow-distortion"
+        )
+        if "distortion" in want:
+            assert rc == 0
+            shutil.rmtree(tmp_path / "out")
+            rc = _transforms_cli(file, tmp_path / "out", "x", "--test-seqs", "seq3")
+        err = capsys.readouterr().err
+        assert rc == 1 and f"{file}: " in err and want in err, err
+        assert not (tmp_path / "out").exists()
+
+
+def test_colmap_non_positive_focal_length_is_refused(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cam = Camera(1, "PINHOLE", *export.size, [-58.5, 58.5, 32.5, 24.5])
+    sparse = write_colmap_text(
+        tmp_path / "sparse", [cam], images_from_poses(export.names, export.poses)
+    )
+    rc = _colmap_cli(sparse, export.images, tmp_path / "out", "x", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    assert (
+        rc == 1 and "cameras.txt: line 3: camera 1: focal length fx -58.5 is not positive" in err
+    ), err

@@ -127,6 +127,7 @@ class ImportOptions:
     shorter_side: int | None = None
     workers: int = 2
     overwrite: bool = False
+    allow_distortion: bool = False
 
     def record(self) -> dict[str, Any]:
         """The options as JSON values."""
@@ -144,7 +145,8 @@ class Capture:
     world and units, indexed by :attr:`CaptureFrame.index`. ``cameras`` maps each frame's
     ``camera`` key to its record: ``"source"`` (the intrinsics as the source states them) and
     ``"pinhole"`` (``fx, fy, cx, cy`` with OpenCV pixel centres, for the source image size;
-    None when the source does not give them). ``source`` and ``conversion`` describe where the
+    None when the source does not give them) and ``"distortion"`` (None for a pinhole camera,
+    else its ``projection`` and non-zero ``coefficients``). ``source`` and ``conversion`` describe where the
     poses came from; ``left_out`` lists source images that have no pose, by reason.
     ``sources`` are the folders (and files) the capture was read from: the scene may neither
     hold nor lie inside them.
@@ -211,6 +213,38 @@ def _world(
         up = torch.zeros(3, dtype=torch.float64)
         up[_AXES[o.gravity[1]]] = 1.0 if o.gravity[0] == "+" else -1.0
     return scale, scale_record, gravity_alignment(up), up.tolist()
+
+
+_UNDISTORT = {
+    "colmap": "colmap image_undistorter --image_path IMAGES --input_path MODEL --output_path "
+    "UNDISTORTED, then import UNDISTORTED/sparse with --images UNDISTORTED/images",
+    "transforms": "undistort the images with OpenCV (cv2.undistort; cv2.fisheye.undistortImage "
+    "for a fisheye) and write the new intrinsics without distortion",
+}
+
+
+def _check_distortion(capture: Capture, keys: list[str], o: ImportOptions) -> None:
+    """Refuse the cameras with lens distortion, unless ``allow_distortion``."""
+    if o.allow_distortion:
+        return
+    for key in keys:
+        d = capture.cameras[key].get("distortion")
+        if d is None:
+            continue
+        model = capture.cameras[key]["source"].get("model") or capture.cameras[key]["source"].get(
+            "camera_model", "no camera_model"
+        )
+        what = ", ".join(f"{k} {v}" for k, v in d["coefficients"].items())
+        if d["projection"] == "fisheye":
+            what = "a fisheye projection" + (f", {what}" if what else "")
+        kind = capture.source.get("kind", "")
+        raise ValueError(
+            f"{capture.source.get('model') or capture.source.get('file')}: camera {key} "
+            f"({model}) has lens distortion ({what}), but a scene's images are pinhole: "
+            f"undistort them first ({_UNDISTORT.get(kind, 'with OpenCV')}), or pass "
+            "--allow-distortion to use the images as they are (scene.json records the "
+            "distortion; training and the pinhole intrinsics then ignore it)"
+        )
 
 
 def _splits(capture: Capture, o: ImportOptions) -> Splits:
@@ -370,6 +404,20 @@ def _sequence_records(numbered: list[tuple[str, int, OutputSequence]]) -> dict[s
     return out
 
 
+def _check_finite(obj: Any, source: object, where: str = "") -> None:
+    """``ValueError`` naming the first value that is not a finite number: JSON has none."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        raise ValueError(
+            f"{source}: {obj} is not a finite number, and scene.json ({where}) holds only "
+            "JSON numbers: fix the source"
+        )
+    items = (
+        obj.items() if isinstance(obj, dict) else enumerate(obj) if isinstance(obj, list) else ()
+    )
+    for key, value in items:
+        _check_finite(value, source, f"{where}.{key}" if where else str(key))
+
+
 def _within(path: Path, folder: Path) -> bool:
     return path == folder or path.is_relative_to(folder)
 
@@ -471,13 +519,14 @@ def _build(capture: Capture, out: Path, name: str, o: ImportOptions) -> ImportRe
     poses = to_scene_frame(capture.poses, 1.0 if scale is None else scale, rotation)
     splits = _splits(capture, o)
     kept = splits.sequences
+    used_cameras = sorted({f.camera for s in kept for f in s.frames})
+    _check_distortion(capture, used_cameras, o)
     source_size = _check_images(kept)
     size = source_size if o.shorter_side is None else short_side_size(*source_size, o.shorter_side)
     resize = None if size == source_size else size
     numbered = [(f"seq-{k:02d}", k, s) for k, s in enumerate(kept, start=1)]
     left_out = _left_out(capture, splits, o.min_frames)
     unit = "m" if scale is not None else MODEL_UNITS
-    used_cameras = sorted({f.camera for s in kept for f in s.frames})
     record = {
         "generator": GENERATOR,
         "geoloc_version": __version__,
@@ -519,6 +568,7 @@ def _build(capture: Capture, out: Path, name: str, o: ImportOptions) -> ImportRe
         "sequences": _sequence_records(numbered),
         "left_out": left_out,
     }
+    _check_finite(record, capture.source.get("model") or capture.source.get("file"))
     with atomic_directory(target) as tmp:
         _write_owner(tmp)
         _write_frames(tmp, numbered, pose_to_matrix(poses).tolist(), resize, o.workers)

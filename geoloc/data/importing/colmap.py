@@ -4,8 +4,10 @@ Every registered image of the model (``images.txt`` / ``images.bin``) is a frame
 the model names it (its path relative to the images folder COLMAP ran on) and posed by
 inverting COLMAP's world-to-camera ``qvec``, ``tvec`` (:meth:`geoloc.io.ColmapModel.poses`).
 Its camera's intrinsics are kept (``"source"``: model and named parameters; ``"pinhole"``:
-``fx, fy, cx, cy`` with OpenCV pixel centres, COLMAP's principal point less 0.5) and its image
-must have the camera's size.
+``fx, fy, cx, cy`` with OpenCV pixel centres, COLMAP's principal point less 0.5;
+``"distortion"``: :func:`distortion`) and its image must have the camera's size. A camera
+with lens distortion (a fisheye model, or non-zero coefficients) is refused by the import
+unless ``allow_distortion`` (see :mod:`~geoloc.data.importing.build`).
 
 The images folder is listed (``.jpg``, ``.jpeg``, ``.png`` in any case, in sub-folders too):
 images that COLMAP did not register have no pose; they are left out and listed under
@@ -21,13 +23,14 @@ for the :class:`Capture` alone.
 from __future__ import annotations
 
 from pathlib import Path, PurePosixPath, PureWindowsPath
+from typing import Any
 
 from geoloc.data.importing.build import Capture, ImportOptions, ImportResult, build_scene
 from geoloc.data.importing.grouping import CaptureFrame
 from geoloc.io import FormatError, read_colmap_model
-from geoloc.io.colmap import ModelFormat
+from geoloc.io.colmap import ColmapCamera, ModelFormat
 
-__all__ = ["IMAGE_SUFFIXES", "import_colmap", "list_images", "read_capture"]
+__all__ = ["IMAGE_SUFFIXES", "distortion", "import_colmap", "list_images", "read_capture"]
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png"}
 
@@ -39,6 +42,24 @@ def list_images(folder: Path) -> list[str]:
         for p in folder.rglob("*")
         if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()
     )
+
+
+def distortion(camera: ColmapCamera) -> dict[str, Any] | None:
+    """How ``camera`` departs from a pinhole, or None: ``projection`` (``"fisheye"`` for
+    COLMAP's fisheye models, else ``"perspective"``) and its non-zero ``coefficients``."""
+    params = camera.named_params()
+    coefficients = {
+        k: v
+        for k, v in params.items()
+        if k not in ("f", "fx", "fy", "cx", "cy")
+        and v != 0
+        # EUCM's beta shapes the projection only when alpha is not 0
+        and not (camera.model == "EUCM" and k == "beta" and params["alpha"] == 0)
+    }
+    fisheye = "FISHEYE" in camera.model
+    if not (fisheye or coefficients):
+        return None
+    return {"projection": "fisheye" if fisheye else "perspective", "coefficients": coefficients}
 
 
 def _leaves_folder(name: str) -> bool:
@@ -96,6 +117,7 @@ def read_capture(
                 "params": c.named_params(),
             },
             "pinhole": c.pinhole(),
+            "distortion": distortion(c),
         }
         for cid, c in m.cameras.items()
     }
