@@ -32,7 +32,9 @@ def add(sub: Subparsers) -> None:
         default=None,
         help="robotcar: traverse(s) to prepare, e.g. 2014-06-26-08-53-56 (default: every one)",
     )
-    p.add_argument("--size", type=int, default=256, help="shorter image side after resizing")
+    p.add_argument(
+        "--size", type=int, default=256, help="shorter image side after resizing (1 to 4096)"
+    )
     p.add_argument("--workers", type=int, default=2, help="threads decoding in parallel")
     p.set_defaults(func=run)
 

@@ -12,10 +12,16 @@ is ``size`` exactly as :func:`geoloc.data.make_transform` resizes: bilinear, ant
 ``[0, 1]`` floats, then rounded to 8 bits), and ``frames_<size>/<sequence>.json``, its index
 (``format``, ``version``, ``key``, ``frames``, ``shape``, ``source``).
 
-Keyed, so a stale cache is never served: ``key`` hashes ``size``, this format's version and
-each image's path, size and modification time (:func:`geoloc.data.scene.image_list_key`, as
-the statistics cache), and a sequence is read from the cache only when its index's key is the
-key of its images now and the array has one frame per image. Both files are written
+Keyed, so a stale cache is not served: ``key`` hashes ``size``, this format's version and
+each image's path, inode, size, modification time and status-change time (``st_ctime``), and
+a sequence is read from the cache only when its index's key is the key of its images now and
+the array has one frame per image. The status-change time is set by the kernel on every write,
+rename or ``utime`` and cannot be set back by a program, so an image rewritten in place is
+seen even when its size and modification time were kept (``cp -p``, ``rsync -t``, ``tar x``,
+``touch -r``). The key reads no image content; it can miss a change only where the
+filesystem does not keep ``st_ctime`` (some network and FUSE mounts report the modification
+time instead) or when the clock is set back to the very nanosecond of the earlier change.
+Copying or moving the scene makes its cache stale (new paths, inodes): it is redone. Both files are written
 atomically, the index last, so a killed ``prepare`` leaves a sequence cached completely or
 not at all; run again, it keeps current sequences and redoes the others (resumable).
 
@@ -32,6 +38,7 @@ Which function to use: :func:`prepare_frames` (write), :func:`open_frame_cache` 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -50,9 +57,11 @@ from geoloc.data.transforms import resize_short_side
 from geoloc.io import atomic_open, remove_temporaries, write_json
 
 __all__ = [
+    "MAX_SIZE",
     "FrameCacheMode",
     "FrameStore",
     "cache_status",
+    "check_size",
     "frames_folder",
     "open_frame_cache",
     "prepare_frames",
@@ -60,11 +69,26 @@ __all__ = [
 ]
 
 FORMAT = "geoloc-frames"
-VERSION = 1
+VERSION = 2  # 2: the key holds each image's inode and status-change time
 FrameCacheMode = Literal["auto", "require", "off"]
 Status = Literal["current", "missing", "stale"]
 # Frames decoded per batch while writing: bounds the memory a long sequence needs.
 _CHUNK = 64
+MAX_SIZE = 4096
+"""The largest shorter side ``geoloc prepare`` resizes frames to (the shipped datasets' cameras
+have 480 to 1080 pixels); above it, resizing one frame alone would need gigabytes."""
+
+
+def check_size(size: int) -> int:
+    """``size`` if it is a shorter side in ``1..MAX_SIZE``, else ``ValueError`` saying why."""
+    if size < 1:
+        raise ValueError(f"--size {size}: must be a positive number of pixels")
+    if size > MAX_SIZE:
+        raise ValueError(
+            f"--size {size}: above the largest shorter side, {MAX_SIZE} pixels, that geoloc "
+            "resizes frames to"
+        )
+    return size
 
 
 def frames_folder(scene: Scene, size: int) -> Path:
@@ -73,7 +97,16 @@ def frames_folder(scene: Scene, size: int) -> Path:
 
 
 def _key(seq: Sequence, size: int) -> str:
-    return image_list_key([seq], f"{FORMAT} v{VERSION} size={size} bilinear-antialias")
+    h = hashlib.sha256(
+        image_list_key([seq], f"{FORMAT} v{VERSION} size={size} bilinear-antialias").encode()
+    )
+    for path in seq.image_paths:
+        try:
+            st = path.stat()
+        except OSError as err:
+            raise DatasetError(path, f"cannot read the image ({err.strerror})") from None
+        h.update(f"{st.st_ino}\0{st.st_ctime_ns}\0".encode())
+    return h.hexdigest()
 
 
 def resized_frame(path: Path, size: int) -> np.ndarray:
@@ -167,8 +200,7 @@ def prepare_frames(scene: Scene, *, size: int = 256, workers: int = 2) -> dict[s
     Returns ``{"cache", "size", "frames", "bytes", "sequences": {name: {"state", "frames",
     "shape"}}}``; ``state`` is ``"written"`` (new), ``"redone"`` (was stale) or ``"reused"``.
     """
-    if size < 1:
-        raise ValueError(f"size: must be a positive number of pixels, got {size}")
+    check_size(size)
     folder = frames_folder(scene, size)
     folder.mkdir(parents=True, exist_ok=True)
     remove_temporaries(folder)  # of an interrupted run

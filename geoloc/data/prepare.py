@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from geoloc.data.framecache import prepare_frames
+from geoloc.data.framecache import check_size, prepare_frames
 from geoloc.data.registry import DATASETS, open_scene
 from geoloc.data.robotcar_prepare import prepare_robotcar
 
@@ -35,6 +35,7 @@ def prepare(
     """Prepare ``dataset`` under ``root``; a JSON-able report of what was written and kept."""
     if dataset not in DATASETS:
         raise ValueError(f"dataset: expected one of {', '.join(DATASETS)}, got {dataset!r}")
+    check_size(size)  # before anything is opened or decoded
     report: dict[str, Any] = {"dataset": dataset, "root": str(root), "size": size}
     if dataset == "robotcar":
         report["dates"] = prepare_robotcar(root, dates, size=size, workers=workers)["dates"]

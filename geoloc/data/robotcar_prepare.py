@@ -11,7 +11,7 @@ For each traverse ``<root>/<date>/`` (see :mod:`geoloc.data.robotcar` for the fi
    there), get no ground truth: they are *reported* (``report.json``, the returned summary
    and the command's output), never silently dropped, and left out of the prepared traverse.
 3. Each kept frame is demosaiced (GBRG, :mod:`geoloc.data.bayer`), resized so its shorter
-   side is ``size`` (area interpolation) and written as ``geoloc/centre_<size>/<ts>.png``
+   side is ``size`` (area interpolation; at most :data:`geoloc.data.framecache.MAX_SIZE`) and written as ``geoloc/centre_<size>/<ts>.png``
    atomically (:mod:`geoloc.io.atomic`).
 4. ``geoloc/poses.txt`` (TUM format, :mod:`geoloc.io.tum`) and ``geoloc/report.json`` are
    written last.
@@ -34,6 +34,7 @@ import torch
 
 from geoloc.data.bayer import demosaic
 from geoloc.data.errors import DatasetError
+from geoloc.data.framecache import check_size
 from geoloc.data.images import check_image, read_raw_image, short_side_size
 from geoloc.data.robotcar import prepared_dir, read_ins, read_stereo_timestamps
 from geoloc.geometry.euler import pose_from_xyz_rpy
@@ -208,8 +209,7 @@ def prepare_robotcar(
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(root, "dataset root folder does not exist")
-    if size < 1:
-        raise ValueError(f"size: must be a positive number of pixels, got {size}")
+    check_size(size)
     if dates is None or len(dates) == 0:
         dates = sorted(p.name for p in root.iterdir() if (p / "stereo.timestamps").is_file())
         if not dates:

@@ -195,3 +195,57 @@ def test_cli_prepare_7scenes(tmp_path: Path, capsys) -> None:
     assert "nope" in capsys.readouterr().err
     image = read_image(tmp_path / "s" / "seq-01" / "frame-000000.color.png")
     assert image.shape == (48, 64, 3)  # the dataset itself is never touched
+
+
+@pytest.mark.parametrize("dataset", ["7scenes", "robotcar"])
+def test_a_size_above_the_cap_is_refused_before_any_frame_is_decoded(
+    tmp_path: Path, capsys, monkeypatch, dataset: str
+) -> None:
+    import geoloc.data.robotcar_prepare as rp
+    from tests.data.fixtures import write_robotcar
+
+    def no_decoding(*args, **kwargs):
+        raise AssertionError("a frame was decoded before the size was checked")
+
+    monkeypatch.setattr(fc, "read_image", no_decoding)
+    monkeypatch.setattr(rp, "read_raw_image", no_decoding)
+    if dataset == "7scenes":
+        _scene(tmp_path)
+        extra = ["--scene", "s"]
+    else:
+        write_robotcar(tmp_path, "2014-06-26-08-53-56", 7)
+        extra = []
+    before = sorted(tmp_path.rglob("*"))
+    size = fc.MAX_SIZE + 1
+    argv = ["prepare", dataset, "--root", str(tmp_path), *extra, "--size", str(size)]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert f"--size {size}: above the largest shorter side, {fc.MAX_SIZE} pixels" in err, err
+    assert sorted(tmp_path.rglob("*")) == before
+    with pytest.raises(ValueError, match=r"--size 0: must be a positive number of pixels"):
+        prepare_frames(open_scene("7scenes", tmp_path, "s"), size=0) if dataset == "7scenes" else (
+            rp.prepare_robotcar(tmp_path, size=0)
+        )
+
+
+def test_an_image_rewritten_with_its_size_and_mtime_kept_makes_the_cache_stale(
+    tmp_path: Path,
+) -> None:
+    import cv2
+
+    scene = _scene(tmp_path)
+    image = scene.sequences("train")[0].image_paths[3]
+
+    def write_stored(rgb: np.ndarray) -> None:  # uncompressed: the file size is fixed by W x H
+        ok, data = cv2.imencode(".png", rgb[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 0])
+        assert ok
+        image.write_bytes(data.tobytes())
+
+    write_stored(read_image(image))
+    prepare_frames(scene, size=SIZE)
+    st = image.stat()
+    write_stored(smooth_image(np.random.default_rng(7), (64, 48)))
+    os.utime(image, ns=(st.st_atime_ns, st.st_mtime_ns))  # as cp -p, rsync -t, tar x do
+    assert (image.stat().st_size, image.stat().st_mtime_ns) == (st.st_size, st.st_mtime_ns)
+    status = fc.cache_status(scene, _all(scene), SIZE)
+    assert status == {"seq-01": "stale", "seq-02": "current", "seq-03": "current"}

@@ -807,3 +807,25 @@ def test_colmap_non_positive_focal_length_is_refused(
     assert (
         rc == 1 and "cameras.txt: line 3: camera 1: focal length fx -58.5 is not positive" in err
     ), err
+
+
+def test_a_shorter_side_above_the_images_is_refused(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    model = _colmap(export, tmp_path / "sparse", "text")
+    rc = _colmap_cli(
+        model,
+        export.images,
+        tmp_path / "out",
+        "x",
+        "--test-seqs",
+        "seq3",
+        "--shorter-side",
+        "100000",
+    )
+    err = capsys.readouterr().err
+    assert (
+        rc == 1
+        and "--shorter-side 100000: above the images' shorter side, 48 pixels (64x48)" in err
+    ), err
+    assert not (tmp_path / "out").exists()

@@ -6,7 +6,8 @@ inspect``, ``train``, ``eval`` and ``localize`` take it unchanged):
 - ``seq-XX/frame-XXXXXX.color.png``: the images, frames numbered from 0 in each sequence. A PNG
   source is copied byte for byte; any other format (JPEG from phones and COLMAP projects) is
   decoded and written as PNG, which keeps the decoded pixels exactly (no second lossy
-  compression). With ``shorter_side`` every image is resized (area interpolation) so its
+  compression). With ``shorter_side`` (32 up to the images' own shorter side: an import never
+  enlarges) every image is resized (area interpolation) so its
   shorter side has that many pixels, and the intrinsics are scaled to match.
 - ``seq-XX/frame-XXXXXX.pose.txt``: the 4x4 camera-to-world matrix, OpenCV camera (x right,
   y down, z forward), in the capture's world turned by ``--gravity`` and scaled to metres by
@@ -522,6 +523,12 @@ def _build(capture: Capture, out: Path, name: str, o: ImportOptions) -> ImportRe
     used_cameras = sorted({f.camera for s in kept for f in s.frames})
     _check_distortion(capture, used_cameras, o)
     source_size = _check_images(kept)
+    if o.shorter_side is not None and o.shorter_side > min(source_size):
+        raise ValueError(
+            f"--shorter-side {o.shorter_side}: above the images' shorter side, "
+            f"{min(source_size)} pixels ({source_size[0]}x{source_size[1]}); an import "
+            "only shrinks images"
+        )
     size = source_size if o.shorter_side is None else short_side_size(*source_size, o.shorter_side)
     resize = None if size == source_size else size
     numbered = [(f"seq-{k:02d}", k, s) for k, s in enumerate(kept, start=1)]
