@@ -54,8 +54,10 @@ def add(sub: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import json
+    import math
+    import sys
 
-    from geoloc.engine.scoring import score
+    from geoloc.engine.scoring import finite_or_null, score
 
     m = score(
         estimates=args.estimates,
@@ -71,5 +73,15 @@ def run(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
     ).metrics
     keys = ("frames", "missing", "median_translation_m", "median_rotation_deg", "recall")
-    print(json.dumps({k: m[k] for k in keys} | {"translation_unit": m["translation_unit"]}))
+    shown = {k: m[k] for k in keys} | {"translation_unit": m["translation_unit"]}
+    infinite = [k for k, v in shown.items() if isinstance(v, float) and math.isinf(v)]
+    if infinite:
+        # JSON has no infinity: the keys are null, named, and the reason goes to stderr.
+        shown["infinite"] = infinite
+        print(
+            f"geoloc score: {', '.join(infinite)} null: infinite, because {m['missing']} of "
+            f"{m['frames']} frames have no estimate (a missing frame's error is infinite)",
+            file=sys.stderr,
+        )
+    print(json.dumps(finite_or_null(shown), allow_nan=False))
     return 0

@@ -5,6 +5,11 @@ Estimates and ground truth are files in one of two formats, or (ground truth) a 
 - TUM trajectories ``timestamp tx ty tz qx qy qz qw`` (camera-to-world; :mod:`geoloc.io.tum`):
   one file, or a folder of them, one per sequence named by the file's stem, as ``geoloc eval``
   writes ``predictions/`` and ``ground_truth/``. Frames are matched by sequence and timestamp.
+  Stamps units: a ground-truth file whose stamps are all integers (``17``, as eval writes a
+  7-Scenes sequence) is keyed by frame number, any other in seconds (to the microsecond); a
+  scene by its own unit. Estimates whose stamps cannot be in the ground truth's unit are
+  refused rather than matched by coincidence: a stamp that is not a whole number against frame
+  numbers, or only whole numbers against seconds with fractions.
 - image-name pose lists ``name qw qx qy qz tx ty tz [extra]`` (world-to-camera, as hloc writes
   and pseudo-ground-truth releases ship; :mod:`geoloc.io.pose_list`). Frames are matched by
   name. As ground truth, a list's sequences are the first folder of each name.
@@ -25,14 +30,16 @@ the frames are missing). ``metrics.json`` holds what ``geoloc eval`` writes for 
 training frames) and ``translation_unit``; an infinite value is written as ``null``. The
 report and plots are :mod:`geoloc.reporting`'s, as for ``geoloc eval``.
 
-Which function to use: :func:`score` -> :class:`Scoring`.
+Which function to use: :func:`score` -> :class:`Scoring`; :func:`finite_or_null` for JSON.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass
+from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any, Literal
 
@@ -47,16 +54,19 @@ from geoloc.engine.metrics import frame_errors, summarize
 from geoloc.io import (
     FormatError,
     StampUnit,
+    format_stamp,
     looks_like_pose_list,
     read_pose_list,
+    read_text_utf8,
     read_tum,
     write_json,
 )
 from geoloc.reporting import SequenceErrors, write_evaluation_report
 
-__all__ = ["Scoring", "score"]
+__all__ = ["Scoring", "finite_or_null", "score"]
 
 EstimateFormat = Literal["auto", "tum", "list"]
+_INTEGER = re.compile(r"[+-]?\d+")
 
 
 @dataclass(frozen=True)
@@ -136,8 +146,9 @@ def _truth_from_files(path: Path) -> list[_TruthSequence]:
         ]
     out = []
     for seq, file in _tum_files(path, "--ground-truth").items():
-        stamps, poses = read_tum(file, stamp_unit="us")
-        out.append(_TruthSequence(seq, poses, stamps, "us", None))
+        unit: StampUnit = "frame" if _integer_stamps(file) else "us"
+        stamps, poses = read_tum(file, stamp_unit=unit)
+        out.append(_TruthSequence(seq, poses, stamps, unit, None))
     return out
 
 
@@ -157,11 +168,61 @@ def _truth_from_scene(dataset: str, root: Path, scene: str, split: Split) -> lis
     return out
 
 
+def _stamp_texts(path: Path) -> list[tuple[int, str]]:
+    """``(line, stamp text)`` of every pose line of a TUM file (as :func:`read_tum` reads it)."""
+    out = []
+    for n, line in enumerate(read_text_utf8(path).splitlines(), start=1):
+        fields = line.split("#", 1)[0].split()
+        if fields:
+            out.append((n, fields[0]))
+    return out
+
+
+def _is_whole(text: str) -> bool:
+    try:
+        value = Decimal(text)
+    except InvalidOperation:
+        return True  # not a number at all: read_tum names it
+    return value.is_finite() and value == value.to_integral_value()
+
+
+def _integer_stamps(path: Path) -> bool:
+    """Whether every stamp of the TUM file ``path`` is written as an integer (``17``)."""
+    return all(_INTEGER.fullmatch(t) for _, t in _stamp_texts(path))
+
+
+def _check_units(file: Path, seq: _TruthSequence, where: str) -> None:
+    """Refuse estimates whose stamps cannot be in the unit of ``seq``'s (see the module doc)."""
+    texts = _stamp_texts(file)
+    if seq.stamp_unit == "frame":
+        bad = next(((n, t) for n, t in texts if not _is_whole(t)), None)
+        if bad is not None:
+            raise ValueError(
+                f"--estimates {file}: line {bad[0]}: stamp {bad[1]} is not a whole number, but "
+                f"the ground truth's stamps ({where}) are frame numbers: the units cannot match "
+                "(seconds against frame numbers?); write the estimates with the ground truth's "
+                "frame numbers"
+            )
+        return
+    keys = seq.stamps.tolist()
+    fraction = next((k for k in keys if k % 1_000_000), None)
+    if fraction is not None and texts and all(_INTEGER.fullmatch(t) for _, t in texts):
+        shown = ", ".join(t for _, t in texts[:3])
+        raise ValueError(
+            f"--estimates {file}: every stamp is a whole number ({shown}, ...), but the ground "
+            f"truth's ({where}) are seconds with fractions ({format_stamp(fraction, 'us')}): "
+            "the units cannot match (frame numbers against seconds?); write the estimates "
+            "with the ground truth's timestamps"
+        )
+
+
 def _match(
     truth: list[_TruthSequence], est: _Estimates
-) -> tuple[dict[str, tuple[torch.Tensor, torch.Tensor]], int, list[str]]:
+) -> tuple[dict[str, tuple[torch.Tensor, torch.Tensor]], int, list[str], dict[str, list[int]]]:
     """Per sequence ``(poses (M, 7) with NaN rows where missing, found (M,) bool)``, the number
-    of estimates that match no ground-truth frame, and examples of those."""
+    of estimates that match no ground-truth frame, examples of those, and the stamps of the
+    estimate file paired with each sequence."""
+    paired: dict[str, list[int]] = {}
     out: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
     unmatched: list[str] = []
     used: set[str] = set()
@@ -189,41 +250,61 @@ def _match(
                 out[seq.name] = (rows, found)
                 continue
             files_used.add(file.stem)
+            _check_units(file, seq, f"sequence {seq.name}")
             stamps, poses = read_tum(file, stamp_unit=seq.stamp_unit)
+            paired[seq.name] = stamps.tolist()
             at = {int(k): j for j, k in enumerate(stamps.tolist())}
             x = poses.tensor()
             keys = seq.stamps.tolist()
             for i, k in enumerate(keys):
                 if k in at:
                     rows[i], found[i] = x[at.pop(k)], True
-            unmatched += [f"{file.name}: stamp {k}" for k in at]
+            unmatched += [f"{file.name}: stamp {format_stamp(k, seq.stamp_unit)}" for k in at]
         out[seq.name] = (rows, found)
     if est.named is not None:
         unmatched = [n for n in est.named if n not in used]
     else:
         for stem, file in est.files.items():
             if stem not in files_used:
-                stamps, _ = read_tum(file, stamp_unit=truth[0].stamp_unit)
-                unmatched += [f"{file.name}: stamp {k}" for k in stamps.tolist()]
-    return out, len(unmatched), unmatched[:5]
+                unmatched += [f"{file.name}: stamp {t}" for _, t in _stamp_texts(file)]
+    return out, len(unmatched), unmatched[:5], paired
 
 
-def _no_match_hint(truth: list[_TruthSequence], est: _Estimates) -> str:
+def _span(keys: list[int], unit: StampUnit) -> str:
+    return f"{format_stamp(min(keys), unit)} to {format_stamp(max(keys), unit)}"
+
+
+def _no_match_hint(
+    truth: list[_TruthSequence], est: _Estimates, paired: dict[str, list[int]]
+) -> str:
     if est.named is not None:
         gt = truth[0].names[0] if truth[0].names else []
         return f"estimates name frames like {next(iter(est.named))!r}, the ground truth like {gt}"
+    if paired:  # the files fit sequences: it is the stamps that differ
+        by_name = {s.name: s for s in truth}
+        parts = []
+        for name, keys in paired.items():
+            seq = by_name[name]
+            file = est.files.get(name) or next(iter(est.files.values()))
+            parts.append(
+                f"none of the {len(keys)} stamps of {file.name} ({_span(keys, seq.stamp_unit)}) "
+                f"is a stamp of ground-truth sequence {name} "
+                f"({_span(seq.stamps.tolist(), seq.stamp_unit)})"
+            )
+        return "; ".join(parts)
     return (
         f"estimate files {sorted(est.files)} for ground-truth sequences {[s.name for s in truth]}"
     )
 
 
-def _finite_or_null(obj: Any) -> Any:
+def finite_or_null(obj: Any) -> Any:
+    """``obj`` (nested dicts and lists) with every infinite or NaN float as None (JSON null)."""
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, dict):
-        return {k: _finite_or_null(v) for k, v in obj.items()}
+        return {k: finite_or_null(v) for k, v in obj.items()}
     if isinstance(obj, list):
-        return [_finite_or_null(v) for v in obj]
+        return [finite_or_null(v) for v in obj]
     return obj
 
 
@@ -291,10 +372,11 @@ def score(
     else:
         truth = _truth_from_files(Path(ground_truth))
         gt_label = gt_name = str(ground_truth)
-    matched, unmatched, examples = _match(truth, est)
+    matched, unmatched, examples, paired = _match(truth, est)
     if not any(bool(found.any()) for _, found in matched.values()):
         raise ValueError(
-            f"--estimates {est_path}: no estimate matches a ground-truth frame ({_no_match_hint(truth, est)})"
+            f"--estimates {est_path}: no estimate matches a ground-truth frame "
+            f"({_no_match_hint(truth, est, paired)})"
         )
     if source_frame:
         if record is None:
@@ -328,6 +410,6 @@ def score(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"--out {out}: exists and is not a folder")
-    write_json(out / "metrics.json", _finite_or_null(metrics))
+    write_json(out / "metrics.json", finite_or_null(metrics))
     write_evaluation_report(out, metrics, sequences, plots=plots)
     return Scoring(metrics, errors, sequences)

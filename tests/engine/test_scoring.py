@@ -263,3 +263,83 @@ def test_score_errors(evaluated: Path, imported: tuple[Path, Export], tmp_path: 
     )
     assert rc == 1
     assert not (tmp_path / "o" / "metrics.json").exists()
+
+
+def _tum_text(path: Path, stamps: list[str], poses: np.ndarray) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rows = [
+        " ".join([s, *(repr(float(v)) for v in row)]) for s, row in zip(stamps, poses, strict=True)
+    ]
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def _poses(n: int) -> np.ndarray:
+    rows = np.zeros((n, 7))
+    rows[:, 0] = np.arange(n) * 0.1
+    rows[:, 6] = 1.0
+    return rows
+
+
+def test_stamps_in_seconds_against_frame_numbers_are_refused(
+    imported: tuple[Path, Export], tmp_path: Path
+) -> None:
+    poses = _poses(14)
+    frames = [str(i) for i in range(14)]
+    seconds = [f"{i / 30:.6f}" for i in range(14)]  # 0.000000 matched frame 0 by coincidence
+    truth = _tum_text(tmp_path / "gt" / "seq.txt", frames, poses)
+    est = _tum_text(tmp_path / "est" / "seq.txt", seconds, poses)
+    with pytest.raises(
+        ValueError,
+        match=r"line 2: stamp 0\.033333 is not a whole number, but the ground truth's stamps .* are frame numbers: the units cannot match",
+    ):
+        score(estimates=est, ground_truth=truth, out=tmp_path / "o1")
+    # The other way: frame numbers against a ground truth in seconds.
+    truth = _tum_text(
+        tmp_path / "gt2" / "seq.txt", [f"{1305031102 + i / 30:.6f}" for i in range(14)], poses
+    )
+    est = _tum_text(tmp_path / "est2" / "seq.txt", frames, poses)
+    with pytest.raises(
+        ValueError,
+        match=r"every stamp is a whole number .* but the ground truth's .* are seconds with fractions .*: the units cannot match",
+    ):
+        score(estimates=est, ground_truth=truth, out=tmp_path / "o2")
+    # A scene keyed by frame numbers (an imported scene) and estimates in seconds.
+    root, _ = imported
+    est = _tum_text(tmp_path / "est3" / "seq-03.txt", seconds, poses)
+    with pytest.raises(ValueError, match=r"the units cannot match"):
+        score(estimates=est, out=tmp_path / "o3", dataset="7scenes", root=root, scene="own")
+    assert not any((tmp_path / o).exists() for o in ("o1", "o2", "o3"))
+
+
+def test_no_match_says_the_stamps_differ_when_the_files_fit(tmp_path: Path) -> None:
+    poses = _poses(14)
+    truth = _tum_text(tmp_path / "gt" / "seq.txt", [str(i) for i in range(14)], poses)
+    est = _tum_text(tmp_path / "est" / "seq.txt", [str(100 + i) for i in range(14)], poses)
+    with pytest.raises(ValueError) as info:
+        score(estimates=est, ground_truth=truth, out=tmp_path / "o")
+    message = str(info.value)
+    assert (
+        "none of the 14 stamps of seq.txt (100 to 113) is a stamp of ground-truth sequence seq (0 to 13)"
+        in message
+    ), message
+    assert "estimate files" not in message
+
+
+def test_score_prints_valid_json_with_null_for_infinite_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    poses = _poses(14)
+    truth = _tum_text(tmp_path / "gt" / "seq.txt", [str(i) for i in range(14)], poses)
+    est = _tum_text(tmp_path / "est" / "seq.txt", [str(i) for i in range(3)], poses[:3])
+    argv = ["score", "--estimates", str(est), "--ground-truth", str(truth), "--no-plots"]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 0
+    out, err = capsys.readouterr()
+
+    def no_constants(name: str) -> None:
+        raise AssertionError(f"{name} is not JSON")
+
+    printed = json.loads(out, parse_constant=no_constants)
+    assert printed["median_translation_m"] is None and printed["missing"] == 11
+    assert printed["infinite"] == ["median_translation_m", "median_rotation_deg"]
+    assert "null: infinite" in err and "11 of 14 frames have no estimate" in err, err
