@@ -46,7 +46,7 @@ from geoloc.engine.config import MODEL_NAMES, Config, ConfigError, load_config, 
 from geoloc.engine.evaluation import evaluate
 from geoloc.engine.paper_results import ROWS, STATISTIC, paper_figure
 from geoloc.engine.training import train
-from geoloc.io import write_json
+from geoloc.io import ensure_writable_folder, write_json
 from geoloc.reporting import write_reproduce_table
 
 __all__ = ["BENCHMARKS", "TINY", "Benchmark", "reproduce"]
@@ -295,6 +295,7 @@ def reproduce(
     cfgs = {m: _config(folder, benchmark, m, tiny, overrides) for m in methods}
     for scene in scenes:  # a misspelt scene fails before anything trains
         open_scene(bench.dataset, root, scene)
+    ensure_writable_folder(out, "--out")  # a file or a read-only folder: one clear error
     _check_out(
         out,
         {

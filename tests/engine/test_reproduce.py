@@ -170,3 +170,36 @@ def test_robotcar_rows_are_the_test_traverses(tmp_path: Path) -> None:
         "source": "Table 3, Ours",
     }
     assert (root / train_dates[0] / "geoloc" / "centre_48").is_dir()  # prepared by reproduce
+
+
+@pytest.mark.parametrize("case", ["a file", "read-only"])
+def test_an_out_that_cannot_be_written_is_one_clear_error(
+    standin: Path, tmp_path: Path, capsys, monkeypatch, case: str
+) -> None:
+    import errno
+
+    import geoloc.io.atomic as atomic
+
+    out = tmp_path / "out"
+    if case == "a file":
+        out.write_text("results of last year")
+    else:
+        out.mkdir()
+        real = atomic.tempfile.TemporaryFile
+
+        def read_only(*args, dir=None, **kwargs):
+            if dir is not None and Path(dir) == out:
+                raise PermissionError(errno.EACCES, "Permission denied")
+            return real(*args, dir=dir, **kwargs)
+
+        monkeypatch.setattr(atomic.tempfile, "TemporaryFile", read_only)
+        monkeypatch.setattr(atomic, "atomic_open", None)  # nothing may be written
+    argv = ["reproduce", "7scenes", "--root", str(standin), "--out", str(out), "--tiny"]
+    assert main([*argv, "--scenes", "chess", "--methods", "posenet"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"geoloc reproduce: error: --out {out}: "), err
+    assert len(err.strip().splitlines()) == 1
+    if case == "a file":
+        assert out.read_text() == "results of last year"
+    else:
+        assert not list(out.iterdir())
