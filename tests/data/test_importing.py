@@ -829,3 +829,32 @@ def test_a_shorter_side_above_the_images_is_refused(
         and "--shorter-side 100000: above the images' shorter side, 48 pixels (64x48)" in err
     ), err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_full_disk_is_one_clear_error_and_leaves_nothing(
+    export: Export,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import errno
+
+    import geoloc.data.importing.build as build
+
+    model = _colmap(export, tmp_path / "sparse", "text")
+    calls = []
+
+    def full(src, dst):
+        calls.append(dst)
+        if len(calls) > 5:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return shutil.copyfile(src, dst)
+
+    monkeypatch.setattr(build.shutil, "copyfile", full)
+    rc = _colmap_cli(model, export.images, tmp_path / "out", "x", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    assert rc == 1 and f"--out {tmp_path / 'out'}: " in err and "No space left on device" in err, (
+        err
+    )
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()

@@ -576,12 +576,16 @@ def _build(capture: Capture, out: Path, name: str, o: ImportOptions) -> ImportRe
         "left_out": left_out,
     }
     _check_finite(record, capture.source.get("model") or capture.source.get("file"))
-    with atomic_directory(target) as tmp:
-        _write_owner(tmp)
-        _write_frames(tmp, numbered, pose_to_matrix(poses).tolist(), resize, o.workers)
-        _write_split_files(tmp, numbered)
-        write_json(tmp / "scene.json", record)
-        (tmp / STAGING_OWNER).unlink()
+    try:
+        with atomic_directory(target) as tmp:
+            _write_owner(tmp)
+            _write_frames(tmp, numbered, pose_to_matrix(poses).tolist(), resize, o.workers)
+            _write_split_files(tmp, numbered)
+            write_json(tmp / "scene.json", record)
+            (tmp / STAGING_OWNER).unlink()
+    except OSError as err:  # a full disk or a folder that turned read-only: nothing is kept
+        reason = err.strerror or str(err)
+        raise OutputError(f"--out {out}: writing the scene {name} failed ({reason})") from err
 
     frames = {
         split: sum(len(s.frames) for s in kept if s.split == split)
