@@ -41,7 +41,13 @@ def _shared(p: argparse.ArgumentParser) -> None:
         help="test split: the sequences named by --test-seqs (default), or contiguous blocks "
         "of a single capture",
     )
-    g.add_argument("--test-seqs", type=_names, default=(), metavar="A,B", help="test sequences")
+    g.add_argument(
+        "--test-seqs",
+        type=_names,
+        default=(),
+        metavar="A,B",
+        help="test sequences: full names (images/seq3) or, where unique, their last part (seq3)",
+    )
     g.add_argument(
         "--val-seqs", type=_names, default=(), metavar="A,B", help="validation sequences"
     )
@@ -85,6 +91,12 @@ def _shared(p: argparse.ArgumentParser) -> None:
         type=int,
         metavar="PX",
         help="resize every image so its shorter side is PX (default: keep the size)",
+    )
+    i.add_argument(
+        "--allow-distortion",
+        action="store_true",
+        help="import cameras with lens distortion (fisheye, k1 ...) with their images as they "
+        "are, instead of refusing them (default: undistort them first)",
     )
     i.add_argument("--workers", type=int, default=d.workers, help="image writer threads")
     p.add_argument("--overwrite", action="store_true", help="replace an existing ROOT/NAME")
@@ -139,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         shorter_side=args.shorter_side,
         workers=args.workers,
         overwrite=args.overwrite,
+        allow_distortion=args.allow_distortion,
     )
     if args.source == "colmap":
         result = import_colmap(
@@ -147,6 +160,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         result = import_transforms(
             args.file, args.out, args.name, options, orthonormalize=args.orthonormalize
+        )
+    for folder, seq in result.summary["sequences"].items():
+        print(
+            f"geoloc import: {folder}: {seq['source']} ({seq['split']}, {seq['frames']} frames)",
+            file=sys.stderr,
         )
     for reason, count in result.summary["left_out"].items():
         print(

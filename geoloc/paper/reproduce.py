@@ -43,7 +43,7 @@ import geoloc
 from geoloc.data import open_scene, prepare_frames, prepare_robotcar
 from geoloc.data.robotcar import FULL_TESTS, LOOP_TESTS, ROBOTCAR_SPLITS
 from geoloc.evaluation.evaluator import evaluate
-from geoloc.io import write_json
+from geoloc.io import ensure_writable_folder, write_json
 from geoloc.paper.tables import ROWS, STATISTIC, paper_figure
 from geoloc.reporting import write_reproduce_table
 from geoloc.runtime.config import MODEL_NAMES, Config, ConfigError, load_config, merge_overrides
@@ -295,6 +295,7 @@ def reproduce(
     cfgs = {m: _config(folder, benchmark, m, tiny, overrides) for m in methods}
     for scene in scenes:  # a misspelt scene fails before anything trains
         open_scene(bench.dataset, root, scene)
+    ensure_writable_folder(out, "--out")  # a file or a read-only folder: one clear error
     _check_out(
         out,
         {

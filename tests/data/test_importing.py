@@ -520,3 +520,341 @@ def test_binary_and_text_models_give_identical_scenes(export: Export, tmp_path: 
     for pose in (tmp_path / "out" / "text").glob("seq-*/*.pose.txt"):
         twin = tmp_path / "out" / "binary" / pose.relative_to(tmp_path / "out" / "text")
         assert pose.read_text() == twin.read_text()
+
+
+def test_overwrite_replaces_only_a_scene_geoloc_import_wrote(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    model = _colmap(export, tmp_path / "sparse", "text")
+    thesis = tmp_path / "out" / "s" / "thesis.tex"
+    thesis.parent.mkdir(parents=True)
+    thesis.write_text("six years of work")
+    rc = _colmap_cli(
+        model, export.images, tmp_path / "out", "s", "--test-seqs", "seq3", "--overwrite"
+    )
+    err = capsys.readouterr().err
+    assert rc == 1 and "not a scene geoloc import wrote" in err and "scene.json" in err, err
+    assert thesis.read_text() == "six years of work"
+    # A scene.json of another origin is not enough either.
+    (thesis.parent / "scene.json").write_text(json.dumps({"generator": "someone else"}))
+    assert (
+        _colmap_cli(
+            model, export.images, tmp_path / "out", "s", "--test-seqs", "seq3", "--overwrite"
+        )
+        == 1
+    )
+    assert thesis.is_file()
+
+
+@pytest.mark.parametrize("where", ["holds the images", "inside the images", "holds the model"])
+def test_a_scene_that_holds_or_lies_in_its_sources_is_refused(
+    export: Export, tmp_path: Path, where: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    images = tmp_path / "images"
+    shutil.copytree(export.images, images)
+    model = _colmap(export, tmp_path / "sparse", "text")
+    # An earlier import's scene.json planted where the sources are: --overwrite must still refuse.
+    if where == "holds the images":
+        out, name = images, "seq1"
+    elif where == "inside the images":
+        out, name = images / "seq2", "scene"
+    else:
+        out, name = tmp_path, "sparse"
+    before = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
+    rc = _colmap_cli(model, images, out, name, "--test-seqs", "seq3", "--overwrite")
+    err = capsys.readouterr().err
+    assert rc == 1 and "--out" in err and "source" in err, err
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == before
+
+
+def test_overwrite_refuses_a_scene_holding_its_own_sources(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The images live inside a folder that an earlier import wrote (scene.json says so).
+    model = _colmap(export, tmp_path / "sparse", "text")
+    import_colmap(model, export.images, tmp_path / "out", "s", ImportOptions(test_seqs=("seq3",)))
+    images = tmp_path / "out" / "s" / "raw"
+    shutil.copytree(export.images, images)
+    rc = _colmap_cli(model, images, tmp_path / "out", "s", "--test-seqs", "seq3", "--overwrite")
+    assert rc == 1 and "source" in capsys.readouterr().err
+    assert (images / export.names[0]).is_file()
+
+
+@pytest.mark.parametrize("case", ["a file", "under a file", "read-only"])
+def test_an_out_that_cannot_hold_the_scene_is_one_clear_error(
+    export: Export,
+    tmp_path: Path,
+    case: str,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import errno
+
+    import geoloc.io.atomic as atomic
+
+    model = _colmap(export, tmp_path / "sparse", "text")
+    out = tmp_path / "out"
+    if case == "a file":
+        out.write_text("not a folder")
+    elif case == "under a file":
+        (tmp_path / "file").write_text("not a folder")
+        out = tmp_path / "file" / "out"
+    else:
+        out.mkdir()
+        real = atomic.tempfile.TemporaryFile
+
+        def read_only(*args, dir=None, **kwargs):
+            if dir is not None and Path(dir) == out:
+                raise PermissionError(errno.EACCES, "Permission denied")
+            return real(*args, dir=dir, **kwargs)
+
+        monkeypatch.setattr(atomic.tempfile, "TemporaryFile", read_only)
+    before = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
+    rc = _colmap_cli(model, export.images, out, "s", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    assert rc == 1 and err.startswith(f"geoloc import: error: --out {out}: "), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == before
+
+
+def test_the_staging_folder_of_a_killed_import_is_removed_next_time(
+    export: Export, tmp_path: Path
+) -> None:
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    from geoloc.data.importing.build import STAGING_OWNER
+
+    model = _colmap(export, tmp_path / "sparse", "text")
+    out = tmp_path / "out"
+    out.mkdir()
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    pid = int(dead.stdout)
+    stale = out / ".s.0123456789ab.tmp"
+    (stale / "seq-01").mkdir(parents=True)
+    (stale / "seq-01" / "frame-000000.color.png").write_bytes(b"half")
+    host = socket.gethostname()
+    (stale / STAGING_OWNER).write_text(json.dumps({"pid": pid, "host": host}))
+    live = out / ".s.ba9876543210.tmp"  # another import, still running: kept
+    live.mkdir()
+    (live / STAGING_OWNER).write_text(json.dumps({"pid": os.getpid(), "host": host}))
+    elsewhere = out / ".s.aaaaaaaaaaaa.tmp"  # another machine's: cannot be told, kept
+    elsewhere.mkdir()
+    (elsewhere / STAGING_OWNER).write_text(json.dumps({"pid": pid, "host": host + "-other"}))
+    other = out / ".t.0123456789ab.tmp"  # another scene's: not this import's business
+    other.mkdir()
+    (other / STAGING_OWNER).write_text(json.dumps({"pid": pid, "host": host}))
+    with pytest.warns(UserWarning, match=rf"removed the staging folder {stale} .*pid {pid}"):
+        import_colmap(model, export.images, out, "s", ImportOptions(test_seqs=("seq3",)))
+    assert not stale.exists() and live.is_dir() and elsewhere.is_dir() and other.is_dir()
+    assert not (out / "s" / STAGING_OWNER).exists()
+
+
+@pytest.mark.parametrize("bad", ["../outside.png", "seq1/../../outside.png", "ABSOLUTE"])
+def test_colmap_image_names_outside_the_images_folder_are_refused(
+    export: Export, tmp_path: Path, bad: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    images = tmp_path / "capture" / "images"
+    shutil.copytree(export.images, images)
+    outside = tmp_path / "capture" / "outside.png"
+    shutil.copyfile(export.images / export.names[0], outside)
+    name = str(outside) if bad == "ABSOLUTE" else bad
+    names = [name, *export.names[1:]]
+    model = _colmap(export, tmp_path / "sparse", "text", export.names)
+    text = (model / "images.txt").read_text().replace(f" {export.names[0]}\n", f" {name}\n")
+    (model / "images.txt").write_text(text)
+    assert names[0] in text
+    rc = _colmap_cli(model, images, tmp_path / "out", "x", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    line = _line_of(model, "images.txt", f" {name}")
+    assert rc == 1 and f"images.txt: line {line}: image {name}: " in err, err
+    assert "outside --images" in err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("bad", ["../outside.png", "images/../../outside.png", "ABSOLUTE"])
+def test_transforms_file_paths_outside_the_capture_folder_are_refused(
+    export: Export, tmp_path: Path, bad: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capture = tmp_path / "capture"
+    shutil.copytree(export.images, capture / "images")
+    outside = tmp_path / "outside.png"
+    shutil.copyfile(export.images / export.names[0], outside)
+    paths = [f"images/{n}" for n in export.names]
+    paths[4] = str(outside) if bad == "ABSOLUTE" else bad
+    file = write_transforms(capture / "transforms.json", paths, export.poses, export.size)
+    rc = _transforms_cli(file, tmp_path / "out", "x", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    assert rc == 1 and f"{file}: frames[4] (line " in err and "outside the folder" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_transforms_sequences_take_their_short_names(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capture = tmp_path / "capture"
+    shutil.copytree(export.images, capture / "images")
+    paths = [f"images/{n}" for n in export.names]
+    file = write_transforms(capture / "transforms.json", paths, export.poses, export.size)
+    rc = _transforms_cli(file, tmp_path / "out", "a", "--test-seqs", "seq3", "--val-seqs", "seq2")
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    summary = json.loads(out)
+    assert [(v["split"], v["source"]) for v in summary["sequences"].values()] == [
+        ("train", "images/seq1"),
+        ("val", "images/seq2"),
+        ("test", "images/seq3"),
+    ]
+    # The names are printed, so the next command can use them.
+    assert "seq-03: images/seq3 (test, 14 frames)" in err, err
+    # A short name that fits two sequences is refused, naming both.
+    shutil.copytree(capture / "images" / "seq3", capture / "more" / "seq3")
+    paths += [f"more/{n}" for n in export.names if n.startswith("seq3/")]
+    poses = np.concatenate([export.poses, export.poses[-14:]])
+    write_transforms(capture / "transforms.json", paths, poses, export.size)
+    assert _transforms_cli(file, tmp_path / "out", "b", "--test-seqs", "seq3") == 1
+    err = capsys.readouterr().err
+    assert "--test-seqs: 'seq3' fits 2 sequences: images/seq3, more/seq3" in err, err
+
+
+@pytest.mark.parametrize(
+    ("model", "params", "distorted"),
+    [
+        ("OPENCV_FISHEYE", [58.5, 58.5, 32.5, 24.5, 0.0, 0.0, 0.0, 0.0], "fisheye"),
+        ("OPENCV", [58.5, 58.5, 32.5, 24.5, -0.05, 0.01, 0.0, 0.0], "k1"),
+        ("SIMPLE_RADIAL", [58.5, 32.5, 24.5, 0.0], None),
+    ],
+)
+def test_colmap_distorted_cameras_are_refused_unless_allowed(
+    export: Export,
+    tmp_path: Path,
+    model: str,
+    params: list[float],
+    distorted: str | None,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    cam = Camera(1, model, *export.size, params)
+    sparse = write_colmap_text(
+        tmp_path / "sparse", [cam], images_from_poses(export.names, export.poses)
+    )
+    rc = _colmap_cli(sparse, export.images, tmp_path / "out", "x", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    if distorted is None:  # a radial model with k = 0 is a pinhole camera
+        assert rc == 0, err
+        return
+    assert rc == 1 and f"camera 1 ({model})" in err and distorted in err, err
+    assert "lens distortion" in err and "colmap image_undistorter" in err
+    assert "--allow-distortion" in err and not (tmp_path / "out").exists()
+    rc = _colmap_cli(
+        sparse, export.images, tmp_path / "out", "x", "--test-seqs", "seq3", "--allow-distortion"
+    )
+    assert rc == 0
+    record = read_import_record(tmp_path / "out" / "x")
+    assert record is not None and record["options"]["allow_distortion"] is True
+    assert record["cameras"]["1"]["distortion"]["projection"] == (
+        "fisheye" if model.endswith("FISHEYE") else "perspective"
+    )
+
+
+def test_transforms_distorted_or_bad_focal_cameras_are_refused(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capture = tmp_path / "capture"
+    shutil.copytree(export.images, capture / "images")
+    paths = [f"images/{n}" for n in export.names]
+    file = capture / "transforms.json"
+    for top, want in (
+        ({"k1": 0.02}, "lens distortion"),
+        ({"camera_model": "OPENCV_FISHEYE"}, "lens distortion"),
+        ({"fl_x": -57.6}, "fl_x -57.6 is not a positive focal length"),
+        ({"fl_y": float("nan")}, "fl_y nan is not finite"),
+        ({"cx": float("inf")}, "cx inf is not finite"),
+        ({"k2": float("nan")}, "k2 nan is not finite"),
+        (
+            {"aabb_scale": float("nan")},
+            "nan is not a finite number, and scene.json (source.other_keys.aabb_scale)",
+        ),
+    ):
+        write_transforms(file, paths, export.poses, export.size, **top)
+        rc = _transforms_cli(
+            file, tmp_path / "out", "x", "--test-seqs", "seq3", "--allow-distortion"
+        )
+        if "distortion" in want:
+            assert rc == 0
+            shutil.rmtree(tmp_path / "out")
+            rc = _transforms_cli(file, tmp_path / "out", "x", "--test-seqs", "seq3")
+        err = capsys.readouterr().err
+        assert rc == 1 and f"{file}: " in err and want in err, err
+        assert not (tmp_path / "out").exists()
+
+
+def test_colmap_non_positive_focal_length_is_refused(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cam = Camera(1, "PINHOLE", *export.size, [-58.5, 58.5, 32.5, 24.5])
+    sparse = write_colmap_text(
+        tmp_path / "sparse", [cam], images_from_poses(export.names, export.poses)
+    )
+    rc = _colmap_cli(sparse, export.images, tmp_path / "out", "x", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    assert (
+        rc == 1 and "cameras.txt: line 3: camera 1: focal length fx -58.5 is not positive" in err
+    ), err
+
+
+def test_a_shorter_side_above_the_images_is_refused(
+    export: Export, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    model = _colmap(export, tmp_path / "sparse", "text")
+    rc = _colmap_cli(
+        model,
+        export.images,
+        tmp_path / "out",
+        "x",
+        "--test-seqs",
+        "seq3",
+        "--shorter-side",
+        "100000",
+    )
+    err = capsys.readouterr().err
+    assert (
+        rc == 1
+        and "--shorter-side 100000: above the images' shorter side, 48 pixels (64x48)" in err
+    ), err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_full_disk_is_one_clear_error_and_leaves_nothing(
+    export: Export,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import errno
+
+    import geoloc.data.importing.build as build
+
+    model = _colmap(export, tmp_path / "sparse", "text")
+    calls = []
+
+    def full(src, dst):
+        calls.append(dst)
+        if len(calls) > 5:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return shutil.copyfile(src, dst)
+
+    monkeypatch.setattr(build.shutil, "copyfile", full)
+    rc = _colmap_cli(model, export.images, tmp_path / "out", "x", "--test-seqs", "seq3")
+    err = capsys.readouterr().err
+    assert rc == 1 and f"--out {tmp_path / 'out'}: " in err and "No space left on device" in err, (
+        err
+    )
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
