@@ -10,10 +10,9 @@ changes nothing in the process (the ``geoloc`` command tunes OpenMP: :mod:`geolo
 
 from __future__ import annotations
 
-import importlib
 import warnings
-from typing import Any
 
+from geoloc._lazy import lazy_exports
 from geoloc._version import __version__
 
 # pypose 0.9 calls the deprecated torch.jit.script when it is imported; users cannot act on it.
@@ -25,16 +24,12 @@ warnings.filterwarnings(
     module=r"torch\.jit",
 )
 
-_LAZY = {
-    "PoseGraph": "geoloc.geometry",
-    "Relocalizer": "geoloc.localize",
-    "SeqRelocNet": "geoloc.models",
-}
-
-__all__ = ["__version__", *sorted(_LAZY)]
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'geoloc' has no attribute {name!r}")
+_all, __getattr__ = lazy_exports(
+    __name__,
+    {
+        "PoseGraph": "geoloc.geometry",
+        "Relocalizer": "geoloc.localize",
+        "SeqRelocNet": "geoloc.models",
+    },
+)
+__all__ = ["__version__", *_all]

@@ -15,20 +15,14 @@ Which function to use:
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from geoloc._lazy import lazy_exports
 
-_LAZY = {
-    "evaluate": "geoloc.evaluation.evaluator",
-    "Evaluation": "geoloc.evaluation.evaluator",
-    "score": "geoloc.evaluation.scoring",
-    "Scoring": "geoloc.evaluation.scoring",
-}
-
-__all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'geoloc.evaluation' has no attribute {name!r}")
+__all__, __getattr__ = lazy_exports(
+    __name__,
+    {
+        "evaluate": "geoloc.evaluation.evaluator",
+        "Evaluation": "geoloc.evaluation.evaluator",
+        "score": "geoloc.evaluation.scoring",
+        "Scoring": "geoloc.evaluation.scoring",
+    },
+)

@@ -48,11 +48,11 @@ from torch.utils.data import Dataset
 
 from geoloc.data import ImageStatistics, eval_windows
 from geoloc.data.images import read_image, short_side_size
-from geoloc.geometry import PoseGraphResult, affine_translation
+from geoloc.geometry import PoseGraphResult
 from geoloc.io import StampUnit
 from geoloc.localize.trajectory import FramePose, Trajectory, frame_label
 from geoloc.runtime.config import Config
-from geoloc.runtime.inputs import eval_transform
+from geoloc.runtime.inputs import eval_transform, poses_to_world
 from geoloc.runtime.predict import (
     ClipPredictions,
     frame_poses,
@@ -243,11 +243,7 @@ class Relocalizer:
 
     def to_world(self, poses: pp.LieTensor) -> pp.LieTensor:
         """Network poses (translations normalized as in training) -> metres, float64."""
-        x = pp.SE3(poses.tensor().detach().to("cpu", torch.float64))
-        if self.translation_stats is None:
-            return x
-        mean, std = self.translation_stats
-        return affine_translation(x, std, mean)
+        return poses_to_world(poses, self.translation_stats)
 
     def scales(self, log_scale: torch.Tensor) -> list[tuple[float, float]]:
         """Log-scales ``(M, 2)`` of network poses -> ``(metres, degrees)`` per pose."""

@@ -21,23 +21,16 @@ Which function to use:
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from geoloc._lazy import lazy_exports
 
-_LAZY = {
-    "TrainedModel": "geoloc.runtime.trained",
-    "find_checkpoint": "geoloc.runtime.trained",
-    "load_config": "geoloc.runtime.config",
-    "Config": "geoloc.runtime.config",
-    "ConfigError": "geoloc.runtime.config",
-    "CheckpointError": "geoloc.runtime.checkpoint",
-}
-
-__all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str) -> Any:
-    # Lazy, so that importing one runtime module does not import torch's data stack and models.
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'geoloc.runtime' has no attribute {name!r}")
+__all__, __getattr__ = lazy_exports(
+    __name__,
+    {
+        "TrainedModel": "geoloc.runtime.trained",
+        "find_checkpoint": "geoloc.runtime.trained",
+        "load_config": "geoloc.runtime.config",
+        "Config": "geoloc.runtime.config",
+        "ConfigError": "geoloc.runtime.config",
+        "CheckpointError": "geoloc.runtime.checkpoint",
+    },
+)

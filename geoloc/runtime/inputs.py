@@ -35,6 +35,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import pypose as pp
 import torch
 
 from geoloc.data import (
@@ -54,6 +55,7 @@ from geoloc.data import (
 )
 from geoloc.data.images import check_same_size
 from geoloc.data.scene import Split
+from geoloc.geometry import affine_translation
 from geoloc.runtime.checkpoint import CheckpointError
 from geoloc.runtime.config import Config, ConfigError
 
@@ -62,6 +64,7 @@ __all__ = [
     "eval_transform",
     "frame_store",
     "open_run_scene",
+    "poses_to_world",
     "preloaded_frames",
     "split_train_val",
     "stats_from_state",
@@ -185,6 +188,18 @@ def translation_to_state(scene: Scene) -> dict[str, list[float]] | None:
     Plain lists, so that ``metrics.json`` can record them as they are."""
     stats = scene.translation_stats
     return None if stats is None else {"mean": stats[0].tolist(), "std": stats[1].tolist()}
+
+
+def poses_to_world(
+    poses: pp.LieTensor, translation_stats: tuple[torch.Tensor, torch.Tensor] | None
+) -> pp.LieTensor:
+    """Network poses (translations normalized as in training by ``(mean, std)``, or not at all
+    for ``None``) -> the scene's units, float64 on the CPU."""
+    x = pp.SE3(poses.tensor().detach().to("cpu", torch.float64))
+    if translation_stats is None:
+        return x
+    mean, std = translation_stats
+    return affine_translation(x, std, mean)
 
 
 def translation_from_checkpoint(

@@ -28,7 +28,6 @@ from torch import nn
 
 from geoloc._version import __version__
 from geoloc.data import ImageStatistics
-from geoloc.geometry import affine_translation
 from geoloc.runtime.checkpoint import CheckpointError, load_checkpoint, load_state
 from geoloc.runtime.config import (
     Config,
@@ -38,7 +37,7 @@ from geoloc.runtime.config import (
     merge_overrides,
     saved_config,
 )
-from geoloc.runtime.inputs import stats_from_state, translation_from_checkpoint
+from geoloc.runtime.inputs import poses_to_world, stats_from_state, translation_from_checkpoint
 from geoloc.runtime.network import model_from_config
 from geoloc.runtime.predict import Weights, pgo_weights
 
@@ -182,11 +181,7 @@ class TrainedModel:
 
     def to_world(self, poses: pp.LieTensor) -> pp.LieTensor:
         """Network poses (translations normalized as in training) -> metres, float64, CPU."""
-        x = pp.SE3(poses.tensor().detach().to("cpu", torch.float64))
-        if self.translation_stats is None:
-            return x
-        mean, std = self.translation_stats
-        return affine_translation(x, std, mean)
+        return poses_to_world(poses, self.translation_stats)
 
     def trained_on(self) -> dict[str, Any]:
         """What the checkpoint says its model was trained on (``None`` where it is silent)."""

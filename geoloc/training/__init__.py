@@ -12,20 +12,14 @@ Which function to use:
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from geoloc._lazy import lazy_exports
 
-_LAZY = {
-    "train": "geoloc.training.loop",
-    "RunResult": "geoloc.training.loop",
-    "NonFiniteLossError": "geoloc.training.loop",
-    "build_loss": "geoloc.training.losses",
-}
-
-__all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'geoloc.training' has no attribute {name!r}")
+__all__, __getattr__ = lazy_exports(
+    __name__,
+    {
+        "train": "geoloc.training.loop",
+        "RunResult": "geoloc.training.loop",
+        "NonFiniteLossError": "geoloc.training.loop",
+        "build_loss": "geoloc.training.losses",
+    },
+)

@@ -107,6 +107,18 @@ def _logq_term(
     return distance.logq_distance(v_hat, v)
 
 
+def _pose_term(
+    distance: nn.Module,
+    poses: pp.LieTensor,
+    logq: torch.Tensor | None,
+    target: pp.LieTensor,
+    log_scale: torch.Tensor | None,
+) -> torch.Tensor:
+    """``D`` per sample between the network's poses (its raw ``logq`` where it has one) and the
+    ``target`` poses."""
+    return _logq_term(distance, _pred_logq(poses, logq), pose_to_logq(target), log_scale)
+
+
 class SeqRelocLoss(nn.Module):
     """The paper's total loss (eq. 8); ``joint=False`` for the basic and content variants."""
 
@@ -138,19 +150,20 @@ class SeqRelocLoss(nn.Module):
         if out.relative_poses is None:
             raise ValueError("SeqRelocLoss needs relative poses (a VO head); this model has none")
         l_g = _clip_sum(
-            _logq_term(
+            _pose_term(
                 self.global_distance,
-                _pred_logq(out.global_poses, out.global_logq),
-                pose_to_logq(target),
+                out.global_poses,
+                out.global_logq,
+                target,
                 out.global_log_scale,
             )
         )
-        target_rel = consecutive_relative_poses(target)
         l_vo = _clip_sum(
-            _logq_term(
+            _pose_term(
                 self.vo_distance,
-                _pred_logq(out.relative_poses, out.relative_logq),
-                pose_to_logq(target_rel),
+                out.relative_poses,
+                out.relative_logq,
+                consecutive_relative_poses(target),
                 out.relative_log_scale,
             )
         )
@@ -182,11 +195,8 @@ class PoseNetLoss(nn.Module):
 
     def absolute_term(self, out: PoseOutput, target: pp.LieTensor) -> torch.Tensor:
         """``D`` of every frame's global pose against the ground truth, averaged."""
-        return _logq_term(
-            self.global_distance,
-            _pred_logq(out.global_poses, out.global_logq),
-            pose_to_logq(target),
-            out.global_log_scale,
+        return _pose_term(
+            self.global_distance, out.global_poses, out.global_logq, target, out.global_log_scale
         ).mean()
 
     def forward(self, out: PoseOutput, target: pp.LieTensor) -> LossTerms:
