@@ -12,7 +12,8 @@ Cambridge Landmarks, RobotCar and TUM-format sequences have no depth: :func:`sce
 refuses them, naming the dataset.
 
 Which function to use: :func:`scene_depth` (checks every frame's depth file exists), then
-:meth:`SceneDepth.read` per frame and :meth:`SceneDepth.intrinsics_at` per frame size.
+:meth:`SceneDepth.read` per frame and :meth:`SceneDepth.intrinsics_at` per frame size;
+:func:`scene_intrinsics` for the intrinsics alone (depth maps kept elsewhere).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from geoloc.data.images import read_depth16
 from geoloc.data.scene import Scene
 from geoloc.data.sequence import Sequence
 
-__all__ = ["SEVEN_SCENES_INTRINSICS", "SceneDepth", "depth_path", "scene_depth"]
+__all__ = ["SEVEN_SCENES_INTRINSICS", "SceneDepth", "depth_path", "scene_depth", "scene_intrinsics"]
 
 SEVEN_SCENES_INTRINSICS = (585.0, 585.0, 320.0, 240.0, 640, 480)
 """``(fx, fy, cx, cy, width, height)`` of 7-Scenes (the dataset's documented values)."""
@@ -102,6 +103,12 @@ def _intrinsics(scene_dir: Path) -> tuple[tuple[float, float, float, float, int,
     if not (fx > 0 and fy > 0 and size[0] > 0 and size[1] > 0):
         raise DatasetError(path, f"intrinsics: need fx, fy, width, height > 0, got {k!r}")
     return (fx, fy, cx, cy, *size), str(path)
+
+
+def scene_intrinsics(scene_dir: Path) -> SceneDepth:
+    """The intrinsics of a 7-Scenes-format scene's frames (``scene.json``'s, else 7-Scenes')."""
+    (fx, fy, cx, cy, w, h), source = _intrinsics(scene_dir)
+    return SceneDepth(fx, fy, cx, cy, (w, h), source)
 
 
 def scene_depth(scene: Scene, sequences: list[Sequence]) -> SceneDepth:

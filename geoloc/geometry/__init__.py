@@ -29,6 +29,9 @@ Which function to use:
 - network output to pose and back: :func:`logq_to_pose`, :func:`pose_to_logq`
 - the motion between two frames: :func:`relative_pose`; along a clip: :func:`consecutive_relative_poses`
 - chain a global pose with VO (``P_i T_{i,i+1}``): :func:`compose`; :func:`invert`
+- the pinhole camera (pixels and depth to points, points to pixels, OpenCV's ``rvec, tvec``):
+  :func:`backproject_pixels`, :func:`project_points`, :func:`world_to_camera_points`,
+  :func:`pose_to_rvec_tvec`, :func:`pose_from_rvec_tvec`
 - move points: :func:`transform_points`; rescale translations (normalization): :func:`affine_translation`
 - benchmark errors: :func:`pose_errors`, then :func:`error_summary`
 - the paper's loss term ``D``: :class:`PoseDistance`; per sample: :func:`heteroscedastic_distance`
@@ -39,6 +42,13 @@ Which function to use:
 - raw quaternion algebra (rarely needed above this layer): :mod:`geoloc.geometry.quaternion`
 """
 
+from geoloc.geometry.camera import (
+    backproject_pixels,
+    pose_from_rvec_tvec,
+    pose_to_rvec_tvec,
+    project_points,
+    world_to_camera_points,
+)
 from geoloc.geometry.composition import (
     affine_translation,
     compose,
@@ -83,6 +93,7 @@ __all__ = [
     "PoseGraphResult",
     "WarpedView",
     "affine_translation",
+    "backproject_pixels",
     "compose",
     "consecutive_relative_poses",
     "displace_clip",
@@ -99,16 +110,20 @@ __all__ = [
     "opengl_to_opencv",
     "pose_errors",
     "pose_from_rotation_translation",
+    "pose_from_rvec_tvec",
     "pose_from_translation_quaternion",
     "pose_from_world_to_camera",
     "pose_from_xyz_rpy",
     "pose_to_logq",
     "pose_to_matrix",
+    "pose_to_rvec_tvec",
     "pose_to_translation_quaternion",
     "pose_to_world_to_camera",
+    "project_points",
     "random_offsets",
     "relative_pose",
     "rotation_angle_deg",
     "transform_points",
     "warp_to_offset",
+    "world_to_camera_points",
 ]

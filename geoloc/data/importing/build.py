@@ -19,6 +19,9 @@ inspect``, ``train``, ``eval`` and ``localize`` take it unchanged):
   ``translation_unit`` (``"m"`` or ``"model units"``), the cameras' intrinsics, each
   sequence's split, source and frames' source names, and what was left out and why
   (:mod:`geoloc.data.importing.record` reads it back).
+- ``sfm/``: for a capture with SfM structure (a COLMAP model with ``points3D``), its 3D points
+  and each kept frame's 2D observations (:mod:`geoloc.data.importing.sfm`), which a scene map
+  is built from.
 
 Every image is checked before anything is written (present, complete, of the size the source
 says and of one size across the scene). The scene is written into a temporary folder and
@@ -58,8 +61,10 @@ from geoloc.data.importing.grouping import (
 )
 from geoloc.data.importing.record import GENERATOR, MODEL_UNITS, to_scene_frame
 from geoloc.data.importing.scale import scale_from_known_distances
+from geoloc.data.importing.sfm import write_scene_sfm
 from geoloc.geometry import gravity_alignment, identity_pose, mean_camera_up, pose_to_matrix
 from geoloc.io import FormatError, atomic_directory, write_json, write_text
+from geoloc.io.colmap_tracks import ColmapTracks
 
 __all__ = ["GRAVITY_CHOICES", "Capture", "ImportOptions", "ImportResult", "build_scene"]
 
@@ -115,6 +120,7 @@ class Capture:
     source: dict[str, Any]
     conversion: dict[str, Any]
     left_out: dict[str, list[str]] = field(default_factory=dict)
+    sfm: ColmapTracks | None = None  # points and observations keyed by frame name; kept in sfm/
 
 
 @dataclass(frozen=True)
@@ -395,6 +401,10 @@ def build_scene(
     with atomic_directory(target) as tmp:
         _write_frames(tmp, numbered, pose_to_matrix(poses).tolist(), resize, o.workers)
         _write_split_files(tmp, numbered)
+        if capture.sfm is not None:
+            record["sfm"] = write_scene_sfm(
+                tmp, capture.sfm, numbered, scale or 1.0, rotation, source_size, size
+            )
         write_json(tmp / "scene.json", record)
 
     frames = {

@@ -5,7 +5,9 @@ the model names it (its path relative to the images folder COLMAP ran on) and po
 inverting COLMAP's world-to-camera ``qvec``, ``tvec`` (:meth:`geoloc.io.ColmapModel.poses`).
 Its camera's intrinsics are kept (``"source"``: model and named parameters; ``"pinhole"``:
 ``fx, fy, cx, cy`` with OpenCV pixel centres, COLMAP's principal point less 0.5) and its image
-must have the camera's size.
+must have the camera's size. A model with a ``points3D`` file also gives its 3D points and
+each image's triangulated 2D points (:func:`geoloc.io.colmap_tracks.read_colmap_tracks`),
+which the import keeps in the scene's ``sfm/`` folder (:mod:`geoloc.data.importing.sfm`).
 
 The images folder is listed (``.jpg``, ``.jpeg``, ``.png`` in any case, in sub-folders too):
 images that COLMAP did not register have no pose; they are left out and listed under
@@ -25,6 +27,7 @@ from geoloc.data.importing.build import Capture, ImportOptions, ImportResult, bu
 from geoloc.data.importing.grouping import CaptureFrame
 from geoloc.io import FormatError, read_colmap_model
 from geoloc.io.colmap import ModelFormat
+from geoloc.io.colmap_tracks import read_colmap_tracks
 
 __all__ = ["IMAGE_SUFFIXES", "import_colmap", "list_images", "read_capture"]
 
@@ -107,6 +110,7 @@ def read_capture(
         source=source,
         conversion=conversion,
         left_out={"unregistered": unregistered} if unregistered else {},
+        sfm=read_colmap_tracks(model, format=m.format) if m.path("points3D").is_file() else None,
     )
 
 

@@ -1,0 +1,252 @@
+"""Geometric refinement against a scene map on the demo scene: speed, map size and accuracy.
+
+Side by side in one run, on the synthetic scene ``geoloc demo`` renders (seed 0 by default):
+PoseNet and SeqRelocNet full (test-time PGO) trained at the demo's budget and evaluated,
+then each one's test poses refined against a map built from the training frames
+(``posenet+map``, ``lsg-full+map``). Reported: milliseconds per frame for features,
+retrieval, matching and PnP, map bytes per map frame, and each method's median and mean
+errors and recall at 5 cm / 5 deg and 10 cm / 10 deg.
+
+``--demo-out DIR`` reuses a finished ``geoloc demo`` folder (or one this script wrote):
+``DIR/scene/synth`` and ``DIR/eval/{posenet,lsg-full}/predictions``; without it the two
+methods are trained into ``--out`` (about 2 x 1.5 min on two idle cores). ``--smoke`` renders
+a tiny scene and trains a few steps (seconds; the figures mean nothing). The knobs of
+:class:`geoloc.mapping.RefineOptions` are flags, so the same script compares settings.
+
+    .venv/bin/python benchmarks/refine.py [--demo-out DIR | --out DIR] [--every K] ...
+    .venv/bin/python benchmarks/refine.py --smoke
+
+The last line printed is one JSON object: ``lsg_full_map_median_m``,
+``lsg_full_map_recall_5cm_5deg``, ``refine_ms_per_frame``, ``map_bytes_per_frame``,
+``ms_per_frame`` (per stage), ``methods`` (each method's errors and, for ``+map``, its
+``refinement`` summary) and the settings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import pypose as pp
+import torch
+
+from geoloc.data import open_scene
+from geoloc.data.images import read_image
+from geoloc.data.synth import synthesize_scene
+from geoloc.demo.pipeline import DEMO_METHODS, DemoBudget, demo_config, isotropic_translation_stats
+from geoloc.engine import evaluate, train
+from geoloc.geometry import error_summary, pose_errors
+from geoloc.io import read_tum
+from geoloc.mapping import (
+    FeatureOptions,
+    MatchOptions,
+    PnPOptions,
+    RefineOptions,
+    Refiner,
+    RetrievalOptions,
+    SceneMap,
+    refinement_summary,
+)
+
+METHODS = ("posenet", "lsg-full")
+SMOKE_SCENE = {
+    "size": (160, 120),
+    "frames": 40,
+    "train_seqs": 2,
+    "val_seqs": 1,
+    "test_seqs": 1,
+    "train_walks": 0,
+    "val_walks": 0,
+    "test_walks": 0,
+}
+
+
+def _predictions(args: argparse.Namespace, work: Path) -> tuple[Path, str, dict[str, Path]]:
+    """(scene root, scene name, method -> its predictions folder), trained unless reused."""
+    if args.demo_out is not None:
+        d = Path(args.demo_out)
+        preds = {m: d / "eval" / m / "predictions" for m in METHODS}
+        missing = [str(p) for p in [d / "scene" / "synth", *preds.values()] if not p.is_dir()]
+        if missing:
+            sys.exit(f"--demo-out {d}: missing {', '.join(missing)} (a geoloc demo folder?)")
+        return d / "scene", "synth", preds
+    budget = DemoBudget()
+    synth = dict(budget.synth)
+    if args.smoke:
+        budget = dataclasses.replace(budget, steps=2, clips_per_step=2)
+        synth = dict(SMOKE_SCENE)
+    scene_dir = synthesize_scene(work / "scene", name="synth", seed=args.seed, **synth)
+    root, scene = scene_dir.parent, scene_dir.name
+    stats = isotropic_translation_stats(root, scene)
+    by_name = {m.name: m for m in DEMO_METHODS}
+    preds = {}
+    for name in METHODS:
+        method = by_name[name]
+        train(
+            demo_config(method, budget, args.seed, stats),
+            dataset="7scenes",
+            root=root,
+            scene=scene,
+            out=work / "runs" / name,
+            progress=False,
+        )
+        evaluate(
+            dataset="7scenes",
+            root=root,
+            scene=scene,
+            out=work / "eval" / name,
+            run=work / "runs" / name,
+            pgo=method.pgo,
+            plots=False,
+        )
+        preds[name] = work / "eval" / name / "predictions"
+    return root, scene, preds
+
+
+def _errors(pred, gt) -> tuple[torch.Tensor, torch.Tensor]:
+    t, r = pose_errors(pred, gt)
+    return t.flatten(), r.flatten()
+
+
+def _summary(t: list[torch.Tensor], r: list[torch.Tensor]) -> dict[str, Any]:
+    s = error_summary(torch.cat(t), torch.cat(r), thresholds=((0.05, 5.0), (0.10, 10.0)))
+    return {
+        k: s[k]
+        for k in (
+            "frames",
+            "median_translation_m",
+            "median_rotation_deg",
+            "mean_translation_m",
+            "mean_rotation_deg",
+            "recall",
+        )
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--demo-out", type=Path, help="reuse this geoloc demo folder's predictions")
+    p.add_argument("--out", type=Path, help="where to train when not reusing (default: a temp dir)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--smoke", action="store_true")
+    p.add_argument("--every", type=int, default=2)
+    p.add_argument("--features", choices=("sift", "orb"), default="sift")
+    p.add_argument("--shorter-side", type=int, default=FeatureOptions.shorter_side)
+    p.add_argument("--max-features", type=int, default=FeatureOptions.max_features)
+    p.add_argument("--contrast", type=float, default=FeatureOptions.sift_contrast_threshold)
+    p.add_argument("--retrieve", type=int, default=RetrievalOptions.frames)
+    p.add_argument("--radius-m", type=float, default=RetrievalOptions.radius_m)
+    p.add_argument("--angle-deg", type=float, default=RetrievalOptions.angle_deg)
+    p.add_argument("--ratio", type=float, default=MatchOptions.ratio)
+    p.add_argument("--no-mutual", action="store_true")
+    p.add_argument("--pnp", choices=("magsac", "ransac"), default=PnPOptions.method)
+    p.add_argument("--threshold-px", type=float, default=PnPOptions.threshold_px)
+    p.add_argument("--iterations", type=int, default=PnPOptions.iterations)
+    p.add_argument("--min-inliers", type=int, default=RefineOptions.min_inliers)
+    p.add_argument("--min-inlier-ratio", type=float, default=RefineOptions.min_inlier_ratio)
+    p.add_argument(
+        "--gate",
+        type=float,
+        nargs=2,
+        default=(RefineOptions.gate_m, RefineOptions.gate_deg),
+        metavar=("M", "DEG"),
+    )
+    p.add_argument("--stride", type=int, default=1, help="refine every N-th test frame only")
+    args = p.parse_args()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        work = args.out or Path(tmp)
+        root, scene, preds = _predictions(args, work)
+        t0 = time.perf_counter()
+        features = FeatureOptions(
+            kind=args.features,
+            shorter_side=args.shorter_side,
+            max_features=args.max_features,
+            sift_contrast_threshold=args.contrast,
+        )
+        scene_map = SceneMap.build("7scenes", root, scene, every=args.every, features=features)
+        build_s = time.perf_counter() - t0
+        saved = scene_map.save(Path(tmp) / "map")
+        disk = sum(f.stat().st_size for f in saved.iterdir())
+        options = RefineOptions(
+            retrieval=RetrievalOptions(
+                frames=args.retrieve, radius_m=args.radius_m, angle_deg=args.angle_deg
+            ),
+            matching=MatchOptions(ratio=args.ratio, mutual=not args.no_mutual),
+            pnp=PnPOptions(
+                method=args.pnp, threshold_px=args.threshold_px, iterations=args.iterations
+            ),
+            min_inliers=args.min_inliers,
+            min_inlier_ratio=args.min_inlier_ratio,
+            gate_m=args.gate[0],
+            gate_deg=args.gate[1],
+        )
+        refiner = Refiner(SceneMap.load(saved, scene=scene), options)
+        test = open_scene("7scenes", root, scene).raw_sequences("test")
+        images = {s.name: [read_image(q) for q in s.image_paths[:: args.stride]] for s in test}
+        methods: dict[str, Any] = {}
+        results_all = []
+        for name in METHODS:
+            errs: dict[str, tuple[list[torch.Tensor], list[torch.Tensor]]] = {
+                name: ([], []),
+                f"{name}+map": ([], []),
+            }
+            results = []
+            for seq in test:
+                _, prior = read_tum(preds[name] / f"{seq.name}.txt", stamp_unit="frame")
+                if len(prior) != len(seq):
+                    sys.exit(
+                        f"{preds[name]}/{seq.name}.txt: {len(prior)} poses for {len(seq)} frames"
+                    )
+                prior, gt = prior[:: args.stride], seq.poses.double()[:: args.stride]
+                refined = [refiner.refine(im, prior[k]) for k, im in enumerate(images[seq.name])]
+                results += refined
+                poses = pp.SE3(torch.stack([r.pose.tensor() for r in refined]))
+                for key, est in ((name, prior), (f"{name}+map", poses)):
+                    t, r = _errors(est, gt)
+                    errs[key][0].append(t)
+                    errs[key][1].append(r)
+            for key, (t, r) in errs.items():
+                methods[key] = _summary(t, r)
+            methods[f"{name}+map"]["refinement"] = refinement_summary(results)
+            results_all += results
+    total = refinement_summary(results_all)
+    out = {
+        "lsg_full_map_median_m": methods["lsg-full+map"]["median_translation_m"],
+        "lsg_full_map_median_deg": methods["lsg-full+map"]["median_rotation_deg"],
+        "lsg_full_map_recall_5cm_5deg": methods["lsg-full+map"]["recall"]["5cm_5deg"],
+        "posenet_map_median_m": methods["posenet+map"]["median_translation_m"],
+        "refine_ms_per_frame": total["ms_per_frame"]["total"],
+        "ms_per_frame": total["ms_per_frame"],
+        "map_bytes_per_frame": scene_map.bytes_per_frame(),
+        "map_disk_bytes_per_frame": disk / len(scene_map),
+        "map_frames": len(scene_map),
+        "map_build_s": build_s,
+        "methods": methods,
+        "settings": {
+            "smoke": args.smoke,
+            "seed": args.seed,
+            "every": args.every,
+            "stride": args.stride,
+            "features": features.record(),
+            "refine": dataclasses.asdict(options),
+        },
+    }
+    for key in ("posenet", "posenet+map", "lsg-full", "lsg-full+map"):
+        m = methods[key]
+        print(
+            f"{key:14s} median {m['median_translation_m']:.3f} m {m['median_rotation_deg']:.2f} deg"
+            f"  mean {m['mean_translation_m']:.3f} m  5cm5deg {m['recall']['5cm_5deg']:.3f}"
+            f"  10cm10deg {m['recall']['10cm_10deg']:.3f}"
+        )
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
