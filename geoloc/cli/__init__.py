@@ -2,7 +2,7 @@
 
 One module per subcommand (``geoloc.cli.synth``, ``inspect``, ``prepare``, ``train``,
 ``evaluate`` for ``eval``, ``localize``, ``demo``, ``import_scene`` for ``import``,
-``score``, ``reproduce``), each with ``add(subparsers)``, which declares its
+``score``, ``reproduce``, ``map``, ``refine``), each with ``add(subparsers)``, which declares its
 arguments and sets ``func`` to ``run(args) -> int``, which imports its layer lazily (so
 ``geoloc --help`` stays fast) and calls one library function. The choices of ``--dataset``,
 ``--model`` and ``--variant`` are the registries' names: :data:`geoloc.data.DATASETS`, the
@@ -24,7 +24,9 @@ from geoloc.cli import (
     import_scene,
     inspect,
     localize,
+    map,
     prepare,
+    refine,
     reproduce,
     score,
     synth,
@@ -45,6 +47,8 @@ COMMANDS = (
     import_scene,
     score,
     reproduce,
+    map,
+    refine,
 )
 
 

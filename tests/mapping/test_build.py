@@ -49,7 +49,7 @@ def test_a_scene_without_depth_or_points_is_refused(map_root: Path, tmp_path: Pa
         SceneMap.build("7scenes", root, SCENE)
     with pytest.raises(ValueError, match="it has no sfm/ folder"):
         SceneMap.build("7scenes", map_root, SCENE, source="sfm")
-    with pytest.raises(ValueError, match="--depth-dir .*: no such folder"):
+    with pytest.raises(ValueError, match=r"--depth-dir .*: no such folder"):
         SceneMap.build("7scenes", root, SCENE, depth_dir=tmp_path / "nowhere")
 
 

@@ -96,7 +96,7 @@ def test_each_frame_depends_on_itself_alone(depth_map, test_seq) -> None:
     for a, b in zip(forward, backward, strict=True):
         assert torch.equal(a.pose.tensor(), b.pose.tensor()) and a.inliers == b.inliers
     assert torch.equal(forward[3].pose.tensor(), alone.pose.tensor())
-    with pytest.raises(ValueError, match="6 images for 5 priors|more images than the 5 priors"):
+    with pytest.raises(ValueError, match=r"6 images for 5 priors|more images than the 5 priors"):
         refine_sequence(refiner, paths, priors[:5])
 
 
@@ -112,7 +112,5 @@ def test_summary_counts_reasons_and_stages(depth_map, test_seq) -> None:
     assert set(s["reasons"]) == set(REASONS) and s["reasons"]["too few matches"] >= 1
     assert sum(s["reasons"].values()) == 7 - s["refined"]
     assert set(s["ms_per_frame"]) == {*STAGES, "total"}
-    assert s["ms_per_frame"]["total"] == pytest.approx(
-        sum(s["ms_per_frame"][k] for k in STAGES)
-    )
+    assert s["ms_per_frame"]["total"] == pytest.approx(sum(s["ms_per_frame"][k] for k in STAGES))
     assert s["inliers"]["min"] >= OPTIONS.min_inliers

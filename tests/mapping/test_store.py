@@ -84,15 +84,15 @@ def test_replaced_file_of_another_shape_is_named(saved: Path) -> None:
 
 def test_missing_file_and_non_map_folder(saved: Path, tmp_path: Path) -> None:
     (saved / "offsets.npy").unlink()
-    with pytest.raises(MapError, match="offsets.npy: cannot read"):
+    with pytest.raises(MapError, match=r"offsets\.npy: cannot read"):
         SceneMap.load(saved)
-    with pytest.raises(MapError, match="not a scene map: no manifest.json"):
+    with pytest.raises(MapError, match=r"not a scene map: no manifest\.json"):
         SceneMap.load(tmp_path)
 
 
 def test_pickled_arrays_are_not_loaded(saved: Path) -> None:
     np.save(saved / "keypoints.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
-    with pytest.raises(MapError, match="keypoints.npy: cannot read"):
+    with pytest.raises(MapError, match=r"keypoints\.npy: cannot read"):
         SceneMap.load(saved)
 
 

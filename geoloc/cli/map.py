@@ -1,0 +1,82 @@
+"""``geoloc map build``: a scene's map for geometric refinement (:meth:`geoloc.mapping.SceneMap.build`)."""
+
+from __future__ import annotations
+
+import argparse
+
+from geoloc.cli.common import Subparsers
+from geoloc.data.registry import DATASETS
+
+
+def add(sub: Subparsers) -> None:
+    p = sub.add_parser(
+        "map",
+        help="build a scene's map (local features with 3D points) to refine poses against",
+        description="See docs/mapping.md.",
+    )
+    actions = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    b = actions.add_parser(
+        "build",
+        help="build the map from a scene's training frames (depth maps or SfM points)",
+        description="Every K-th frame of the split becomes a map frame: its pose, keypoints, "
+        "descriptors and their 3D points, from the scene's depth maps or, for a scene "
+        "imported from a COLMAP model with points3D, from the model's points. Prints a JSON "
+        "summary with the map's size per map frame.",
+    )
+    b.add_argument("--dataset", required=True, choices=list(DATASETS))
+    b.add_argument("--root", required=True, help="dataset root folder")
+    b.add_argument("--scene", required=True, help="scene name")
+    b.add_argument("--out", required=True, help="the map folder to write")
+    b.add_argument("--split", choices=["train", "val", "test"], default="train")
+    b.add_argument("--every", type=int, default=2, help="every K-th frame is a map frame (2)")
+    b.add_argument("--features", choices=["sift", "orb"], default="sift")
+    b.add_argument(
+        "--source",
+        choices=["auto", "depth", "sfm"],
+        default="auto",
+        help="3D points from SfM when the scene has them, else depth (auto); or force one",
+    )
+    b.add_argument(
+        "--depth-dir",
+        help="read depth maps from DIR/seq-XX/frame-XXXXXX.depth.png (e.g. rendered depth "
+        "registered to the colour images) instead of beside the images",
+    )
+    b.add_argument("--overwrite", action="store_true", help="replace an existing map folder")
+    b.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from geoloc.mapping import SceneMap
+
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise ValueError(f"--out {out}: already exists (pass --overwrite to replace it)")
+    if (Path(args.root) / args.scene).resolve() in [out.resolve(), *out.resolve().parents]:
+        raise ValueError(f"--out {out}: inside the scene folder; choose another folder")
+    scene_map = SceneMap.build(
+        args.dataset,
+        args.root,
+        args.scene,
+        split=args.split,
+        every=args.every,
+        features=args.features,
+        source=args.source,
+        depth_dir=args.depth_dir,
+    )
+    scene_map.save(out, overwrite=args.overwrite)
+    print(
+        json.dumps(
+            {
+                "map": str(out),
+                "source": scene_map.source["kind"],
+                "map_frames": len(scene_map),
+                "points": len(scene_map.points),
+                "bytes_per_frame": round(scene_map.bytes_per_frame(), 1),
+                "dropped_keypoints": scene_map.build_info["dropped_keypoints"],
+            }
+        )
+    )
+    return 0
