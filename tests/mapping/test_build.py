@@ -17,6 +17,7 @@ from geoloc.data.importing.sfm import read_scene_sfm
 from geoloc.geometry import compose, logq_to_pose, pose_errors, project_points
 from geoloc.mapping import FeatureOptions, Refiner, SceneMap
 from geoloc.mapping.features import extract, resize_to_working
+from tests.data.fixtures import write_tum
 from tests.io.captures import Camera, Image, export_synth, world_to_camera, write_colmap_text
 from tests.mapping.conftest import SCENE
 
@@ -51,6 +52,14 @@ def test_a_scene_without_depth_or_points_is_refused(map_root: Path, tmp_path: Pa
         SceneMap.build("7scenes", map_root, SCENE, source="sfm")
     with pytest.raises(ValueError, match=r"--depth-dir .*: no such folder"):
         SceneMap.build("7scenes", root, SCENE, depth_dir=tmp_path / "nowhere")
+
+
+def test_a_dataset_without_depth_or_points_is_refused_by_name(tmp_path: Path) -> None:
+    write_tum(tmp_path, "office", {"a": 6, "b": 5}, train=["a"], test=["b"])
+    with pytest.raises(
+        ValueError, match=r"tum scene .*office: cannot build a map: the tum dataset has neither"
+    ):
+        SceneMap.build("tum", tmp_path, "office")
 
 
 def test_depth_dir_reads_depth_from_another_folder(map_root: Path, tmp_path: Path) -> None:
