@@ -39,8 +39,7 @@ import torch
 from geoloc.data import open_scene
 from geoloc.data.images import read_image
 from geoloc.data.synth import synthesize_scene
-from geoloc.demo.pipeline import DEMO_METHODS, DemoBudget, demo_config, isotropic_translation_stats
-from geoloc.engine import evaluate, train
+from geoloc.evaluation import evaluate
 from geoloc.geometry import error_summary, pose_errors
 from geoloc.io import read_tum
 from geoloc.mapping import (
@@ -53,17 +52,35 @@ from geoloc.mapping import (
     SceneMap,
     refinement_summary,
 )
+from geoloc.paper.demo.pipeline import (
+    DEMO_METHODS,
+    DemoBudget,
+    demo_config,
+    isotropic_translation_stats,
+)
+from geoloc.training import train
 
 METHODS = ("posenet", "lsg-full")
+# --smoke: the demo's code path at the sizes of tests/paper/test_demo.py's tiny budget, on a
+# scene just large enough for SIFT (160x120); seconds, and the figures mean nothing
 SMOKE_SCENE = {
     "size": (160, 120),
-    "frames": 40,
-    "train_seqs": 2,
+    "frames": 24,
+    "train_seqs": 1,
     "val_seqs": 1,
     "test_seqs": 1,
     "train_walks": 0,
     "val_walks": 0,
     "test_walks": 0,
+}
+SMOKE_BUDGET = {
+    "steps": 2,
+    "clip_frames": 3,
+    "clip_skip": 1,
+    "clips_per_step": 2,
+    "width": 0.0625,
+    "shorter_side": 32,
+    "fc_hidden": 16,
 }
 
 
@@ -79,7 +96,7 @@ def _predictions(args: argparse.Namespace, work: Path) -> tuple[Path, str, dict[
     budget = DemoBudget()
     synth = dict(budget.synth)
     if args.smoke:
-        budget = dataclasses.replace(budget, steps=2, clips_per_step=2)
+        budget = dataclasses.replace(budget, **SMOKE_BUDGET)
         synth = dict(SMOKE_SCENE)
     scene_dir = synthesize_scene(work / "scene", name="synth", seed=args.seed, **synth)
     root, scene = scene_dir.parent, scene_dir.name
