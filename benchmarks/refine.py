@@ -3,12 +3,18 @@
 Side by side in one run, on the synthetic scene ``geoloc demo`` renders (seed 0 by default):
 PoseNet and SeqRelocNet full (test-time PGO) trained at the demo's budget and evaluated,
 then each one's test poses refined against a map built from the training frames
-(``posenet+map``, ``lsg-full+map``). Reported: milliseconds per frame for features,
-retrieval, matching and PnP, map bytes per map frame, and each method's median and mean
-errors and recall at 5 cm / 5 deg and 10 cm / 10 deg.
+(``posenet+map``, ``lsg-full+map``), and the fused variant ``lsg-full+map+fusion``: one pose
+graph per test sequence with the refined poses as priors weighted by their inliers,
+lsg-full's own poses for the frames left unrefined and its VO edges
+(:func:`geoloc.mapping.fuse_sequence`, default :class:`~geoloc.mapping.FusionOptions`).
+Reported: milliseconds per frame for features, retrieval, matching and PnP (and for the
+fused variant the network's VO pass and the solve), map bytes per map frame, and each
+method's median and mean errors and recall at 5 cm / 5 deg and 10 cm / 10 deg, over all
+test frames and over the look-alike frames (``lookalike_frames``, as the demo's report).
 
 ``--demo-out DIR`` reuses a finished ``geoloc demo`` folder (or one this script wrote):
-``DIR/scene/synth`` and ``DIR/eval/{posenet,lsg-full}/predictions``; without it the two
+``DIR/scene/synth``, ``DIR/eval/{posenet,lsg-full}/predictions`` and ``DIR/runs/lsg-full``
+(for the VO edges of the fused variant); without it the two
 methods are trained into ``--out`` (about 2 x 1.5 min on two idle cores). ``--smoke`` renders
 a tiny scene and trains a few steps (seconds; the figures mean nothing). The knobs of
 :class:`geoloc.mapping.RefineOptions` are flags, so the same script compares settings.
@@ -17,7 +23,8 @@ a tiny scene and trains a few steps (seconds; the figures mean nothing). The kno
     .venv/bin/python benchmarks/refine.py --smoke
 
 The last line printed is one JSON object: ``lsg_full_map_median_m``,
-``lsg_full_map_recall_5cm_5deg``, ``refine_ms_per_frame``, ``map_bytes_per_frame``,
+``lsg_full_map_recall_5cm_5deg``, ``refine_ms_per_frame``, ``lsg_full_fused_median_m``
+(``None`` with ``--stride`` above 1: the fused variant needs every frame), ``map_bytes_per_frame``,
 ``ms_per_frame`` (per stage), ``methods`` (each method's errors and, for ``+map``, its
 ``refinement`` summary) and the settings.
 """
@@ -33,15 +40,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pypose as pp
 import torch
 
 from geoloc.data import open_scene
 from geoloc.data.images import read_image
-from geoloc.data.synth import synthesize_scene
+from geoloc.data.synth import read_lookalike_frames, synthesize_scene
 from geoloc.evaluation import evaluate
 from geoloc.geometry import error_summary, pose_errors
 from geoloc.io import read_tum
+from geoloc.localize import Relocalizer
 from geoloc.mapping import (
     FeatureOptions,
     MatchOptions,
@@ -50,8 +59,10 @@ from geoloc.mapping import (
     Refiner,
     RetrievalOptions,
     SceneMap,
+    fuse_sequence,
     refinement_summary,
 )
+from geoloc.paper.demo.analysis import lookalike_frames
 from geoloc.paper.demo.pipeline import (
     DEMO_METHODS,
     DemoBudget,
@@ -84,15 +95,17 @@ SMOKE_BUDGET = {
 }
 
 
-def _predictions(args: argparse.Namespace, work: Path) -> tuple[Path, str, dict[str, Path]]:
-    """(scene root, scene name, method -> its predictions folder), trained unless reused."""
+def _predictions(args: argparse.Namespace, work: Path) -> tuple[Path, str, dict[str, Path], Path]:
+    """(scene root, scene name, method -> its predictions folder, lsg-full's run folder),
+    trained unless reused."""
     if args.demo_out is not None:
         d = Path(args.demo_out)
         preds = {m: d / "eval" / m / "predictions" for m in METHODS}
-        missing = [str(p) for p in [d / "scene" / "synth", *preds.values()] if not p.is_dir()]
+        run = d / "runs" / "lsg-full"
+        missing = [str(p) for p in [d / "scene" / "synth", *preds.values(), run] if not p.is_dir()]
         if missing:
             sys.exit(f"--demo-out {d}: missing {', '.join(missing)} (a geoloc demo folder?)")
-        return d / "scene", "synth", preds
+        return d / "scene", "synth", preds, run
     budget = DemoBudget()
     synth = dict(budget.synth)
     if args.smoke:
@@ -123,27 +136,43 @@ def _predictions(args: argparse.Namespace, work: Path) -> tuple[Path, str, dict[
             plots=False,
         )
         preds[name] = work / "eval" / name / "predictions"
-    return root, scene, preds
+    return root, scene, preds, work / "runs" / "lsg-full"
 
 
-def _errors(pred, gt) -> tuple[torch.Tensor, torch.Tensor]:
-    t, r = pose_errors(pred, gt)
-    return t.flatten(), r.flatten()
+KEYS = (
+    "frames",
+    "median_translation_m",
+    "median_rotation_deg",
+    "mean_translation_m",
+    "mean_rotation_deg",
+    "recall",
+)
 
 
-def _summary(t: list[torch.Tensor], r: list[torch.Tensor]) -> dict[str, Any]:
-    s = error_summary(torch.cat(t), torch.cat(r), thresholds=((0.05, 5.0), (0.10, 10.0)))
-    return {
-        k: s[k]
-        for k in (
-            "frames",
-            "median_translation_m",
-            "median_rotation_deg",
-            "mean_translation_m",
-            "mean_rotation_deg",
-            "recall",
-        )
-    }
+def _summary(t: torch.Tensor, r: torch.Tensor) -> dict[str, Any]:
+    s = error_summary(t, r, thresholds=((0.05, 5.0), (0.10, 10.0)))
+    return {k: s[k] for k in KEYS}
+
+
+class _Errors:
+    """Each estimate's errors over the test sequences, with its look-alike frames apart."""
+
+    def __init__(self) -> None:
+        self.errors: dict[str, list[tuple[torch.Tensor, torch.Tensor, np.ndarray]]] = {}
+
+    def add(self, key: str, est: pp.LieTensor, gt: pp.LieTensor, looks: np.ndarray) -> None:
+        t, r = pose_errors(est, gt)
+        self.errors.setdefault(key, []).append((t.flatten(), r.flatten(), looks))
+
+    def summaries(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        for key, parts in self.errors.items():
+            t = torch.cat([p[0] for p in parts])
+            r = torch.cat([p[1] for p in parts])
+            looks = torch.from_numpy(np.concatenate([p[2] for p in parts]))
+            out[key] = _summary(t, r)
+            out[key]["lookalike_frames"] = _summary(t[looks], r[looks]) if looks.any() else None
+        return out
 
 
 def main() -> None:
@@ -179,7 +208,7 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         work = args.out or Path(tmp)
-        root, scene, preds = _predictions(args, work)
+        root, scene, preds, lsg_run = _predictions(args, work)
         t0 = time.perf_counter()
         features = FeatureOptions(
             kind=args.features,
@@ -207,14 +236,14 @@ def main() -> None:
         refiner = Refiner(SceneMap.load(saved, scene=scene), options)
         test = open_scene("7scenes", root, scene).raw_sequences("test")
         images = {s.name: [read_image(q) for q in s.image_paths[:: args.stride]] for s in test}
+        lookalike = read_lookalike_frames(root / scene)
         methods: dict[str, Any] = {}
         results_all = []
+        refined_by: dict[str, dict[str, list]] = {}
         for name in METHODS:
-            errs: dict[str, tuple[list[torch.Tensor], list[torch.Tensor]]] = {
-                name: ([], []),
-                f"{name}+map": ([], []),
-            }
+            errs = _Errors()
             results = []
+            refined_by[name] = {}
             for seq in test:
                 _, prior = read_tum(preds[name] / f"{seq.name}.txt", stamp_unit="frame")
                 if len(prior) != len(seq):
@@ -222,23 +251,47 @@ def main() -> None:
                         f"{preds[name]}/{seq.name}.txt: {len(prior)} poses for {len(seq)} frames"
                     )
                 prior, gt = prior[:: args.stride], seq.poses.double()[:: args.stride]
+                stamps = seq.stamps[:: args.stride].numpy()
+                looks = np.isin(stamps, lookalike_frames(lookalike, seq.name))
                 refined = [refiner.refine(im, prior[k]) for k, im in enumerate(images[seq.name])]
+                refined_by[name][seq.name] = [prior, refined]
                 results += refined
                 poses = pp.SE3(torch.stack([r.pose.tensor() for r in refined]))
-                for key, est in ((name, prior), (f"{name}+map", poses)):
-                    t, r = _errors(est, gt)
-                    errs[key][0].append(t)
-                    errs[key][1].append(r)
-            for key, (t, r) in errs.items():
-                methods[key] = _summary(t, r)
+                errs.add(name, prior, gt, looks)
+                errs.add(f"{name}+map", poses, gt, looks)
+            methods.update(errs.summaries())
             methods[f"{name}+map"]["refinement"] = refinement_summary(results)
             results_all += results
+        if args.stride == 1:
+            # the fused variant: lsg-full's refined poses, its own poses where a frame was not
+            # refined, and its VO edges over each whole test sequence (geoloc.mapping.fusion)
+            reloc = Relocalizer.from_checkpoint(lsg_run, pgo=False)
+            errs = _Errors()
+            t0 = time.perf_counter()
+            network_s = 0.0
+            for seq in test:
+                prior, refined = refined_by["lsg-full"][seq.name]
+                t1 = time.perf_counter()
+                net = reloc.network_sequence(seq.image_paths)
+                network_s += time.perf_counter() - t1
+                fused = fuse_sequence(prior, net.chains, refined)
+                looks = np.isin(seq.stamps.numpy(), lookalike_frames(lookalike, seq.name))
+                errs.add("lsg-full+map+fusion", fused.poses, seq.poses.double(), looks)
+            methods.update(errs.summaries())
+            frames = sum(len(seq) for seq in test)
+            methods["lsg-full+map+fusion"]["ms_per_frame"] = {
+                "network_vo": 1e3 * network_s / frames,
+                "fusion": 1e3 * (time.perf_counter() - t0 - network_s) / frames,
+            }
     total = refinement_summary(results_all)
     out = {
         "lsg_full_map_median_m": methods["lsg-full+map"]["median_translation_m"],
         "lsg_full_map_median_deg": methods["lsg-full+map"]["median_rotation_deg"],
         "lsg_full_map_recall_5cm_5deg": methods["lsg-full+map"]["recall"]["5cm_5deg"],
         "posenet_map_median_m": methods["posenet+map"]["median_translation_m"],
+        "lsg_full_fused_median_m": methods.get("lsg-full+map+fusion", {}).get(
+            "median_translation_m"
+        ),
         "refine_ms_per_frame": total["ms_per_frame"]["total"],
         "ms_per_frame": total["ms_per_frame"],
         "map_bytes_per_frame": scene_map.bytes_per_frame(),
@@ -255,8 +308,7 @@ def main() -> None:
             "refine": dataclasses.asdict(options),
         },
     }
-    for key in ("posenet", "posenet+map", "lsg-full", "lsg-full+map"):
-        m = methods[key]
+    for key, m in methods.items():
         print(
             f"{key:14s} median {m['median_translation_m']:.3f} m {m['median_rotation_deg']:.2f} deg"
             f"  mean {m['mean_translation_m']:.3f} m  5cm5deg {m['recall']['5cm_5deg']:.3f}"

@@ -37,6 +37,7 @@ import contextlib
 import os
 import time
 from collections.abc import Sequence as SequenceOf
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -63,16 +64,32 @@ from geoloc.runtime.predict import (
     resolve_weights,
 )
 from geoloc.runtime.scales import frame_scales
-from geoloc.runtime.sequence_pgo import bridge_windows, refine_sequence
+from geoloc.runtime.sequence_pgo import (
+    bridge_windows,
+    metric_chains,
+    refine_sequence,
+    vo_chains,
+)
 from geoloc.runtime.trained import TrainedModel
 
 if TYPE_CHECKING:
     from geoloc.localize.stream import StreamSession
 
-__all__ = ["Frame", "Precision", "Relocalizer"]
+__all__ = ["Frame", "NetworkSequence", "Precision", "Relocalizer"]
 
 Frame = str | os.PathLike | np.ndarray | torch.Tensor
 Precision = Literal["fp32", "bf16"]
+
+
+@dataclass(frozen=True)
+class NetworkSequence:
+    """:meth:`Relocalizer.network_sequence`: ``poses`` SE3 ``(M,)`` metres; ``chains``, one per
+    interleaved subsequence, ``(frame indices (L,), VO edges SE3 (L - 1,) in metres)``;
+    ``sigmas`` ``(M, 2)`` (metres, degrees) for a model with uncertainty, else ``None``."""
+
+    poses: pp.LieTensor
+    chains: list[tuple[torch.Tensor, pp.LieTensor]]
+    sigmas: torch.Tensor | None
 
 
 def _device(device: str | torch.device) -> torch.device:
@@ -309,6 +326,52 @@ class Relocalizer:
             **options,
         )
         return poses, [result.status[i % self.skip] for i in range(count)]
+
+    def network_sequence(
+        self, frames: SequenceOf[Frame], *, batch_size: int | None = None
+    ) -> NetworkSequence:
+        """The network alone on a whole sequence, what the fusion with a map's refined poses
+        takes (:func:`geoloc.mapping.fusion.fuse_sequence`): every frame's pose in metres
+        (no PGO: the tiling's, as :meth:`localize`'s ``raw_pose``), the VO edges of every
+        chain in metres (the tiling's clips and the bridges of ``pgo.scope: sequence``;
+        :func:`geoloc.runtime.sequence_pgo.vo_chains`) and, for a model with uncertainty, each
+        frame's predicted ``(metres, degrees)``. ``ValueError`` for a model without VO."""
+        if not self.has_vo:
+            raise ValueError(
+                f"network_sequence: model {self.config.model.name} predicts no relative poses "
+                "(no VO head) to carry frames between refined ones"
+            )
+        items = list(frames)
+        count = len(items)
+        bs = batch_size or self.config.eval.batch_size
+        try:
+            windows, assignment = eval_windows(count, self.steps, self.skip)
+        except ValueError:
+            raise ValueError(
+                f"network_sequence: {count} frames are too few for the model's clips of "
+                f"{self.steps} frames {self.skip} apart (at least {self.min_frames()} frames)"
+            ) from None
+        bridges = bridge_windows(windows, count, self.skip)
+        with self.autocast():
+            predicted = predict_clips(
+                self.model,
+                _Clips(self, items, windows + bridges),
+                batch_size=bs,
+                device=self.device,
+            )
+        assert predicted.relative_poses is not None
+        rows = torch.from_numpy(assignment)
+        frames_net = frame_poses(predicted.global_poses, rows)
+        chains = vo_chains(predicted.relative_poses, windows + bridges, count, self.skip)
+        sigmas = None
+        if predicted.global_log_scale is not None:
+            picked = predicted.global_log_scale[rows[:, 0], rows[:, 1]]
+            sigmas = torch.tensor(self.scales(picked), dtype=torch.float64)
+        return NetworkSequence(
+            poses=self.to_world(frames_net),
+            chains=metric_chains(chains, frames_net, self.to_world),
+            sigmas=sigmas,
+        )
 
     # offline
 

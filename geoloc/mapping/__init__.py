@@ -20,11 +20,14 @@ Which function to use:
 - refine a frame: ``Refiner(map, RefineOptions()).refine(image, prior)`` ->
   :class:`FrameRefinement` (a frame at a time: causal, for streams); many frames:
   :func:`refine_sequence`; their ``metrics.json`` block: :func:`refinement_summary`
+- a sequence: the refined poses fused with the network's poses and VO edges in one pose
+  graph: :func:`fuse_sequence` (:mod:`~geoloc.mapping.fusion`)
 - the steps alone: :mod:`~geoloc.mapping.features`, :mod:`~geoloc.mapping.retrieval`,
   :mod:`~geoloc.mapping.matching`, :mod:`~geoloc.mapping.pnp`
 """
 
 from geoloc.mapping.features import FEATURE_KINDS, FeatureOptions
+from geoloc.mapping.fusion import FusedSequence, FusionOptions, fuse_sequence
 from geoloc.mapping.matching import MatchOptions
 from geoloc.mapping.pnp import PnPOptions, PnPResult, solve_pnp
 from geoloc.mapping.refine import (
@@ -45,6 +48,8 @@ __all__ = [
     "STAGES",
     "FeatureOptions",
     "FrameRefinement",
+    "FusedSequence",
+    "FusionOptions",
     "MapError",
     "MatchOptions",
     "PnPOptions",
@@ -53,6 +58,7 @@ __all__ = [
     "Refiner",
     "RetrievalOptions",
     "SceneMap",
+    "fuse_sequence",
     "refine_sequence",
     "refinement_summary",
     "solve_pnp",

@@ -14,6 +14,10 @@ the *first* clip (tiling first, then bridges) that holds both frames. The cost i
 network pass per clip boundary, about twice the network time of clip-scope evaluation; the
 solve is one chain of ``M / k`` nodes per subsequence (block tridiagonal, linear in ``M``).
 
+The same chains serve the fusion of map-refined poses with the network's
+(:func:`geoloc.mapping.fusion.fuse_sequence`): :func:`vo_chains` gives each chain's frames and
+VO edges, :func:`metric_chains` the edges in metres.
+
 Which function to use: :func:`refine_scoped` (eq. 4 with a config's ``pgo`` section, either
 scope; ``bridges`` from :func:`predict_bridges` for ``sequence``); :func:`bridge_windows` (the extra clips of one sequence);
 :func:`refine_sequence` (one sequence's per-frame poses from its clips' predictions);
@@ -24,6 +28,7 @@ into clip-shaped poses so :func:`geoloc.runtime.predict.assemble` picks them).
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,7 +36,7 @@ import pypose as pp
 import torch
 
 from geoloc.data import ClipDataset
-from geoloc.geometry import PoseGraph, PoseGraphResult
+from geoloc.geometry import PoseGraph, PoseGraphResult, compose, relative_pose
 from geoloc.runtime.config import PGOConfig
 from geoloc.runtime.predict import (
     ClipPredictions,
@@ -44,10 +49,12 @@ from geoloc.runtime.predict import (
 __all__ = [
     "ChainResults",
     "bridge_windows",
+    "metric_chains",
     "predict_bridges",
     "refine_dataset",
     "refine_scoped",
     "refine_sequence",
+    "vo_chains",
 ]
 
 
@@ -110,6 +117,45 @@ def _edge_rows(windows: list[list[int]], chain: list[int]) -> torch.Tensor:
     if missing:
         raise ValueError(f"no clip holds the consecutive frames {missing[0]}: no VO edge for it")
     return torch.tensor([first[p] for p in itertools.pairwise(chain)], dtype=torch.int64)
+
+
+def vo_chains(
+    relative_poses: pp.LieTensor, windows: list[list[int]], length: int, skip: int
+) -> list[tuple[torch.Tensor, pp.LieTensor]]:
+    """Each chain of a sequence of ``length`` frames (skip ``skip``): its frame indices
+    ``(L,)`` int64 and the VO edges ``(L - 1,)`` between consecutive ones, each from the first
+    of ``windows`` (the tiling's clips, then any bridges) holding both frames, whose network
+    outputs are ``relative_poses`` ``(K, N-1)`` (network units)."""
+    rel = relative_poses.tensor().detach()
+    out = []
+    for chain in _subsequences(length, skip):
+        rows = (
+            _edge_rows(windows, chain) if len(chain) > 1 else torch.zeros(0, 2, dtype=torch.int64)
+        )
+        out.append((torch.tensor(chain, dtype=torch.int64), pp.SE3(rel[rows[:, 0], rows[:, 1]])))
+    return out
+
+
+def metric_chains(
+    chains: list[tuple[torch.Tensor, pp.LieTensor]],
+    frame_poses: pp.LieTensor,
+    to_world: Callable[[pp.LieTensor], pp.LieTensor],
+) -> list[tuple[torch.Tensor, pp.LieTensor]]:
+    """``chains`` (:func:`vo_chains`) with their edges in metres: the edge from frame ``a``
+    is ``W(P_a)^-1 W(P_a T)``, ``P_a`` its network pose in ``frame_poses`` ``(M,)`` and ``W``
+    ``to_world`` (the translation denormalization). With one scale for every axis (the
+    default normalization) that is ``T`` with its translation scaled; with one per axis, the
+    motion the network's chain implies between the two frames in the world."""
+    P = frame_poses.tensor().detach()
+    out = []
+    for idx, edges in chains:
+        if len(idx) < 2:
+            out.append((idx, pp.SE3(edges.tensor().detach().double())))
+            continue
+        start = pp.SE3(P[idx[:-1]])
+        end = compose(start, pp.SE3(edges.tensor().detach().to(P.dtype)))
+        out.append((idx, relative_pose(to_world(start), to_world(end))))
+    return out
 
 
 def refine_sequence(

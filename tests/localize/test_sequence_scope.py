@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pypose as pp
 import pytest
 import torch
 
@@ -44,3 +45,23 @@ def test_sequence_scope_offline_equals_eval(
     assert all(f.pgo == "converged" for f in got.frames)
     clip = Relocalizer.from_checkpoint(run, pgo=True).localize(list_images(sequence_dir), stamps)
     assert not torch.allclose(clip.poses.tensor(), got.poses.tensor())
+
+
+def test_network_sequence_gives_the_raw_poses_and_metric_vo_chains(
+    skip_run: Path, posenet_run: Path, sequence_dir: Path
+) -> None:
+    images = list_images(sequence_dir)
+    reloc = Relocalizer.from_checkpoint(skip_run, pgo=False)
+    net = reloc.network_sequence(images)
+    offline = reloc.localize(images)
+    raw = pp.SE3(torch.stack([f.raw_pose.tensor() for f in offline.frames]))
+    assert_same_poses(net.poses, raw)
+    # skip 2: two interleaved chains, every frame in one, one edge per consecutive pair
+    assert [c.tolist() for c, _ in net.chains] == [
+        list(range(r, len(images), reloc.skip)) for r in range(reloc.skip)
+    ]
+    for idx, edges in net.chains:
+        assert edges.tensor().shape == (len(idx) - 1, 7)
+    assert net.sigmas is None
+    with pytest.raises(ValueError, match="model posenet predicts no relative poses"):
+        Relocalizer.from_checkpoint(posenet_run).network_sequence(images)

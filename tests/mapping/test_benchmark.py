@@ -22,7 +22,13 @@ def test_smoke_run_prints_the_figures(
     lines = capsys.readouterr().out.strip().splitlines()
     out = json.loads(lines[-1])
     methods = out["methods"]
-    assert set(methods) >= {"posenet", "posenet+map", "lsg-full", "lsg-full+map"}
+    assert set(methods) == {
+        "posenet",
+        "posenet+map",
+        "lsg-full",
+        "lsg-full+map",
+        "lsg-full+map+fusion",
+    }
     for name, m in methods.items():
         assert m["frames"] == 24, name  # the smoke scene's one test sequence, every frame
         assert set(m["recall"]) == {"5cm_5deg", "10cm_10deg"}
@@ -36,5 +42,7 @@ def test_smoke_run_prints_the_figures(
     refinement = methods["lsg-full+map"]["refinement"]
     assert refinement["frames"] == 24
     assert refinement["refined"] + sum(refinement["reasons"].values()) == 24
+    assert out["lsg_full_fused_median_m"] == methods["lsg-full+map+fusion"]["median_translation_m"]
+    assert set(methods["lsg-full+map+fusion"]["ms_per_frame"]) == {"network_vo", "fusion"}
     assert out["settings"]["smoke"] is True
     assert (tmp_path / "eval" / "lsg-full" / "predictions").is_dir()

@@ -14,9 +14,9 @@ import torch
 
 from geoloc.cli import main
 from geoloc.data import eval_windows
-from geoloc.geometry import PoseGraph, pose_to_matrix
+from geoloc.geometry import PoseGraph, affine_translation, compose, pose_to_matrix, relative_pose
 from geoloc.io import read_tum
-from geoloc.runtime.sequence_pgo import bridge_windows, refine_sequence
+from geoloc.runtime.sequence_pgo import bridge_windows, metric_chains, refine_sequence, vo_chains
 from geoloc.training.loop import train
 from tests.workflow import SCENE, eval_argv, write_config
 
@@ -76,6 +76,39 @@ def _chain(windows, assignment, glob, rel, chain):
         pp.SE3(torch.stack([glob.tensor()[p] for p in priors])[None]),
         pp.SE3(torch.stack([rel.tensor()[e] for e in edges])[None]),
     )
+
+
+@pytest.mark.parametrize("skip", [1, 2, 3])
+def test_vo_chains_are_the_sequence_solves_chains(skip: int) -> None:
+    length, steps = 23, 4
+    windows, assignment, glob, rel = _predictions(length, steps, skip)
+    chains = vo_chains(rel, windows, length, skip)
+    assert [c.tolist() for c, _ in chains] == [list(range(r, length, skip)) for r in range(skip)]
+    for idx, edges in chains:
+        _, expected = _chain(windows, assignment, glob, rel, idx.tolist())
+        torch.testing.assert_close(edges.tensor(), expected.tensor()[0], rtol=0, atol=0)
+
+
+def test_metric_chains_scale_the_edges_as_the_poses() -> None:
+    length, steps, skip = 11, 3, 1
+    windows, assignment, glob, rel = _predictions(length, steps, skip)
+    frames = pp.SE3(glob.tensor()[assignment[:, 0], assignment[:, 1]])
+    chains = vo_chains(rel, windows, length, skip)
+    shift = torch.tensor([1.0, -2.0, 0.5], dtype=torch.float64)
+
+    def to_world(P: pp.LieTensor) -> pp.LieTensor:
+        return affine_translation(P, 2.5, shift)
+
+    ((idx, edges),) = chains
+    ((same, metric),) = metric_chains(chains, frames, to_world)
+    assert torch.equal(same, idx)
+    # one scale for all axes: the edge's rotation kept, its translation scaled
+    torch.testing.assert_close(metric.tensor()[:, 3:], edges.tensor()[:, 3:])
+    torch.testing.assert_close(metric.tensor()[:, :3], 2.5 * edges.tensor()[:, :3])
+    # and in general the motion between the world poses the network's chain implies
+    ends = compose(pp.SE3(frames.tensor()[idx[:-1]]), edges)
+    expected = relative_pose(to_world(pp.SE3(frames.tensor()[idx[:-1]])), to_world(ends))
+    torch.testing.assert_close(metric.tensor(), expected.tensor())
 
 
 KW = {"alpha": 1.5, "prior_weights": (2.0, 5.0), "edge_weights": (3.0, 7.0)}
