@@ -55,6 +55,16 @@ def add(sub: Subparsers) -> None:
         "hyperparameters such as --pgo-alpha are chosen) or the training sequences "
         "(the generalization gap)",
     )
+    p.add_argument(
+        "--map",
+        help="refine every pose against this scene map (geoloc map build; docs/mapping.md)",
+    )
+    p.add_argument(
+        "--map-fusion",
+        action="store_true",
+        help="with --map: fuse the refined poses with the network's poses and VO edges over "
+        "each sequence (SeqRelocNet)",
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=run)
 
@@ -84,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
         },
         attention=args.attention,
         split=args.split,
+        scene_map=args.map,
+        map_fusion=args.map_fusion,
     ).metrics
     printed = {
         k: m[k]
@@ -98,5 +110,8 @@ def run(args: argparse.Namespace) -> int:
     if m["pgo"]["enabled"]:
         printed["pgo_windows"] = m["pgo"]["windows"]
         printed["pgo_converged_windows"] = m["pgo"]["converged_windows"]
+    if "refinement" in m:
+        printed["refined_fraction"] = m["refinement"]["refined_fraction"]
+        printed["refine_ms_per_frame"] = m["refinement"]["ms_per_frame"]["total"]
     print(json.dumps(printed))
     return 0

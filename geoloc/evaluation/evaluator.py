@@ -34,7 +34,10 @@ denormalized (``scene.denormalize``) before errors are measured and files writte
 - ``predictions/SEQUENCE.txt`` and ``ground_truth/SEQUENCE.txt``: TUM lines
   ``timestamp tx ty tz qx qy qz qw``, camera-to-world, one per frame (:mod:`geoloc.io.tum`);
   with uncertainty also ``uncertainty/SEQUENCE.txt``, lines ``timestamp scale_t_m scale_r_deg``
-  (each frame's predicted translation scale in metres and rotation scale in degrees).
+  (each frame's predicted translation scale in metres and rotation scale in degrees);
+  with a map ``refinement/SEQUENCE.jsonl``, one line per frame: ``stamp``, ``source`` (the
+  image), ``refined``, ``reason``, ``inliers``, ``matches``, ``inlier_ratio``,
+  ``reprojection_px`` and ``ms`` per stage.
 - ``plots/``: ``trajectory_SEQUENCE.png``, ``errors_SEQUENCE.png`` and ``cdf.png``;
   ``attention/`` maps of sample frames with ``attention=True``.
 - ``report.md``. The figures and the report are drawn by :mod:`geoloc.reporting`, from the
@@ -47,7 +50,9 @@ demo) as :meth:`Evaluation.sequence_errors`.
 
 from __future__ import annotations
 
+import json
 import os
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,7 +62,7 @@ import numpy as np
 import pypose as pp
 import torch
 
-from geoloc.data import FramePool, Scene
+from geoloc.data import ClipDataset, FramePool, Scene
 from geoloc.data.importing import translation_unit
 from geoloc.evaluation.attention import attention_maps
 from geoloc.evaluation.calibration import l1_residuals, uncertainty_summary
@@ -71,10 +76,12 @@ from geoloc.io import (
     write_text,
     write_tum,
 )
+from geoloc.mapping import Refiner, SceneMap, fuse_sequence, refine_sequence, refinement_summary
 from geoloc.reporting import SequenceErrors, plot_attention, write_evaluation_report
 from geoloc.runtime.config import Config
 from geoloc.runtime.inputs import eval_dataset, open_run_scene, split_train_val
 from geoloc.runtime.predict import (
+    ClipPredictions,
     SequencePrediction,
     assemble,
     per_frame_weights,
@@ -83,7 +90,12 @@ from geoloc.runtime.predict import (
     resolve_weights,
 )
 from geoloc.runtime.scales import frame_scales
-from geoloc.runtime.sequence_pgo import predict_bridges, refine_scoped
+from geoloc.runtime.sequence_pgo import (
+    dataset_vo_chains,
+    metric_chains,
+    predict_bridges,
+    refine_scoped,
+)
 from geoloc.runtime.trained import TrainedModel, find_checkpoint
 
 __all__ = ["Evaluation", "evaluate"]
@@ -252,6 +264,81 @@ def _save_attention(model, dataset, cfg: Config, out: Path, device: torch.device
     return files
 
 
+def _refine_with_map(
+    scene_map: SceneMap,
+    scene: Scene,
+    dataset: ClipDataset,
+    preds: dict[str, SequencePrediction],
+    scales: Scales | None,
+    fusion: tuple[ClipPredictions, ClipPredictions | None] | None,
+) -> tuple[
+    dict[str, SequencePrediction],
+    dict[str, tuple[torch.Tensor, torch.Tensor]],
+    dict[str, Any],
+    dict[str, list[str]],
+]:
+    """Every headline pose refined against ``scene_map`` (its prior; with uncertainty, the
+    frame's predicted scales widen the search and the gate) and, with ``fusion`` (the clips'
+    and bridges' network outputs), fused with the network's VO over each sequence. Returns
+    the new predictions and errors, the ``refinement`` block of ``metrics.json`` and each
+    sequence's ``refinement/SEQUENCE.jsonl`` lines."""
+    refiner = Refiner(scene_map)
+    chains = raw = None
+    if fusion is not None:
+        clips, bridges = fusion
+        assert bridges is not None
+        chains = dataset_vo_chains(dataset, clips, bridges)
+        raw = assemble(dataset, clips.global_poses)  # network units, as the chains
+    new_preds, new_errors, lines = {}, {}, {}
+    everything = []
+    per_sequence: dict[str, Any] = {}
+    fusion_ms = 0.0
+    for seq in dataset.sequences:
+        p = preds[seq.name]
+        prior_scales = None if scales is None else torch.stack(scales[seq.name], 1).numpy()
+        results = refine_sequence(refiner, seq.image_paths, p.poses, prior_scales)
+        poses = pp.SE3(torch.stack([r.pose.tensor() for r in results]))
+        if chains is not None and raw is not None:
+            t0 = time.perf_counter()
+            metric = metric_chains(chains[seq.name], raw[seq.name].poses, scene.denormalize)
+            poses = fuse_sequence(p.poses, metric, results).poses
+            fusion_ms += (time.perf_counter() - t0) * 1e3
+        new_preds[seq.name] = SequencePrediction(
+            name=seq.name,
+            poses=poses,
+            ground_truth=p.ground_truth,
+            stamps=p.stamps,
+            stamp_unit=p.stamp_unit,
+            log_scale=p.log_scale,
+        )
+        new_errors[seq.name] = frame_errors(poses, p.ground_truth)
+        lines[seq.name] = [
+            json.dumps(
+                {
+                    "stamp": format_stamp(int(k), p.stamp_unit)
+                    if p.stamp_unit != "frame"
+                    else int(k),
+                    "source": path.name,
+                    **r.record(),
+                    "ms": {stage: round(v, 3) for stage, v in r.ms.items()},
+                }
+            )
+            for k, path, r in zip(p.stamps.tolist(), seq.image_paths, results, strict=True)
+        ]
+        per_sequence[seq.name] = {
+            "frames": len(results),
+            "refined": sum(r.refined for r in results),
+        }
+        everything += results
+    block = refinement_summary(everything)
+    block["fusion"] = fusion is not None
+    if fusion is not None:
+        block["ms_per_frame"]["fusion"] = fusion_ms / max(len(everything), 1)
+    block["map_frames"] = len(scene_map)
+    block["sequences"] = per_sequence
+    return new_preds, new_errors, block, lines
+
+
 def evaluate(
     *,
     dataset: str,
@@ -268,6 +355,8 @@ def evaluate(
     plots: bool = True,
     split: str = "test",
     frame_pool: FramePool | None = None,
+    scene_map: str | os.PathLike | SceneMap | None = None,
+    map_fusion: bool = False,
 ) -> Evaluation:
     """Evaluate a trained model on the scene's test split; writes ``out`` (see module doc).
 
@@ -282,6 +371,10 @@ def evaluate(
     ``pgo`` section (``scope``, ``robust``, ``robust_scale``, ...) over the run's own.
     ``frame_pool``: the frames are held in memory (within ``data.preload_mib``), taken from
     the pool where it has them (training with the same pool put them there) and kept in it.
+    ``scene_map``: a map of the scene (its folder or a :class:`~geoloc.mapping.SceneMap`):
+    every headline pose is refined against it (:func:`_refine_with_map`); ``map_fusion``
+    fuses the refined poses with the network's poses and VO edges over each sequence
+    (:func:`geoloc.mapping.fuse_sequence`; a model with VO).
     """
     trained = TrainedModel.load(
         find_checkpoint(run, checkpoint), overrides={"pgo": pgo_options} if pgo_options else None
@@ -300,6 +393,18 @@ def evaluate(
         ("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device
     )
     the_scene = open_run_scene(dataset, root, scene, cfg)
+    if map_fusion and scene_map is None:
+        raise ValueError("--map-fusion needs a map (--map MAP)")
+    if map_fusion and m.name != "lsg":
+        raise ValueError(
+            f"--map-fusion: model {m.name} predicts no relative poses (no VO head) to fuse "
+            "the refined poses with; drop --map-fusion"
+        )
+    the_map = (
+        scene_map
+        if isinstance(scene_map, SceneMap) or scene_map is None
+        else SceneMap.load(scene_map, scene=scene, dataset=dataset)
+    )
     out = ensure_writable_folder(out, "--out")
     trained_on = trained.trained_on()
     notes = _provenance_warnings(trained_on, dataset, the_scene)
@@ -325,12 +430,12 @@ def evaluate(
     metrics: dict[str, Any]
     pgo_info: dict[str, Any] = {"enabled": bool(use_pgo)}
     preds, errors = raw_preds, raw_errors
+    bridges = None
     if use_pgo:
         per_frame = per_frame_weights(cfg)
         assert trained.pgo_weights is not None  # PGO is for lsg, whose checkpoints hold them
         prior_w, edge_w = resolve_weights(clips, *trained.pgo_weights, per_frame)
         alphas = list(pgo_alpha) if pgo_alpha else [cfg.pgo.alpha]
-        bridges = None
         if cfg.pgo.scope == "sequence":
             bridges = predict_bridges(model, ds, batch_size=cfg.eval.batch_size, device=dev)
         sweep = []
@@ -368,6 +473,24 @@ def evaluate(
     else:
         metrics = summarize(errors)
     metrics["pgo"] = pgo_info
+    refinement_lines: dict[str, list[str]] = {}
+    if the_map is not None:
+        if map_fusion and bridges is None:
+            bridges = predict_bridges(model, ds, batch_size=cfg.eval.batch_size, device=dev)
+        without_map = summarize(errors)
+        preds, errors, block, refinement_lines = _refine_with_map(
+            the_map,
+            the_scene,
+            ds,
+            preds,
+            scales,
+            (clips, bridges) if map_fusion else None,
+        )
+        if isinstance(scene_map, str | os.PathLike):
+            block["map"] = str(scene_map)
+        metrics.update(summarize(errors))
+        metrics["without_map"] = without_map
+        metrics["refinement"] = block
     if scales is not None:
         metrics["uncertainty"] = _calibration(raw_preds, raw_errors, scales)
     metrics["translation_unit"] = translation_unit(Path(root), scene)  # "model units" if unscaled
@@ -400,6 +523,11 @@ def evaluate(
             seq.ground_truth,
             stamp_unit=seq.stamp_unit,
         )
+        if name in refinement_lines:
+            write_text(
+                output_path(out, "refinement", f"{name}.jsonl"),
+                "\n".join(refinement_lines[name]) + "\n",
+            )
         if scales is not None:
             write_text(
                 output_path(out, "uncertainty", f"{name}.txt"),

@@ -16,7 +16,8 @@ solve is one chain of ``M / k`` nodes per subsequence (block tridiagonal, linear
 
 The same chains serve the fusion of map-refined poses with the network's
 (:func:`geoloc.mapping.fusion.fuse_sequence`): :func:`vo_chains` gives each chain's frames and
-VO edges, :func:`metric_chains` the edges in metres.
+VO edges (:func:`dataset_vo_chains` for every sequence of a dataset), :func:`metric_chains`
+the edges in metres.
 
 Which function to use: :func:`refine_scoped` (eq. 4 with a config's ``pgo`` section, either
 scope; ``bridges`` from :func:`predict_bridges` for ``sequence``); :func:`bridge_windows` (the extra clips of one sequence);
@@ -49,6 +50,7 @@ from geoloc.runtime.predict import (
 __all__ = [
     "ChainResults",
     "bridge_windows",
+    "dataset_vo_chains",
     "metric_chains",
     "predict_bridges",
     "refine_dataset",
@@ -315,6 +317,26 @@ def refine_dataset(
         refined[full[:, 0], full[:, 1]] = poses.tensor()
         parts.append(result)
     return pp.SE3(refined), ChainResults.concatenate(parts)
+
+
+def dataset_vo_chains(
+    dataset: ClipDataset, clips: ClipPredictions, bridges: ClipPredictions
+) -> dict[str, list[tuple[torch.Tensor, pp.LieTensor]]]:
+    """Sequence name -> its :func:`vo_chains` (network units), from the network's outputs on
+    ``dataset``'s clips and on the bridges :func:`predict_bridges` gave."""
+    if clips.relative_poses is None or bridges.relative_poses is None:
+        raise ValueError("VO chains need relative poses from a VO head; this model predicts none")
+    rel_clips, rel_bridges = clips.relative_poses.tensor(), bridges.relative_poses.tensor()
+    out = {}
+    b = 0
+    for q, ks in _sequence_windows(dataset).items():
+        seq = dataset.sequences[q]
+        windows = [dataset.clip_indices(k)[1] for k in ks]
+        extra = bridge_windows(windows, len(seq), dataset.skip)
+        rel = torch.cat([rel_clips[ks], rel_bridges[b : b + len(extra)]])
+        b += len(extra)
+        out[seq.name] = vo_chains(pp.SE3(rel), windows + extra, len(seq), dataset.skip)
+    return out
 
 
 def refine_scoped(
