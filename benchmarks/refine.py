@@ -14,17 +14,22 @@ test frames and over the look-alike frames (``lookalike_frames``, as the demo's 
 
 ``--demo-out DIR`` reuses a finished ``geoloc demo`` folder (or one this script wrote):
 ``DIR/scene/synth``, ``DIR/eval/{posenet,lsg-full}/predictions`` and ``DIR/runs/lsg-full``
-(for the VO edges of the fused variant); without it the two
-methods are trained into ``--out`` (about 2 x 1.5 min on two idle cores). ``--smoke`` renders
-a tiny scene and trains a few steps (seconds; the figures mean nothing). The knobs of
+(for the VO edges of the fused variant); without it the two methods are trained into
+``--out`` (about 2 x 1.5 min on two idle cores). ``--noisy-priors M DEG`` trains nothing:
+each test frame's prior is its ground truth moved ``M`` metres and turned ``DEG`` degrees
+about random directions (method ``noisy``: refinement alone, its speed and the map's size on
+the demo scene in minutes; ``--scene DIR`` reuses a rendered scene). ``--smoke`` renders a
+tiny scene and trains a few steps (seconds; the figures mean nothing). The knobs of
 :class:`geoloc.mapping.RefineOptions` are flags, so the same script compares settings.
 
     .venv/bin/python benchmarks/refine.py [--demo-out DIR | --out DIR] [--every K] ...
+    .venv/bin/python benchmarks/refine.py --noisy-priors 0.3 10 [--scene DIR/scene/synth]
     .venv/bin/python benchmarks/refine.py --smoke
 
 The last line printed is one JSON object: ``lsg_full_map_median_m``,
-``lsg_full_map_recall_5cm_5deg``, ``refine_ms_per_frame``, ``lsg_full_fused_median_m``
-(``None`` with ``--stride`` above 1: the fused variant needs every frame), ``map_bytes_per_frame``,
+``lsg_full_map_recall_5cm_5deg``, ``refine_ms_per_frame``, ``lsg_full_fused_median_m`` (the
+``lsg_full_*`` are ``None`` with ``--noisy-priors``, the fused one with ``--stride`` above 1:
+the fused variant needs every frame), ``map_bytes_per_frame``,
 ``ms_per_frame`` (per stage), ``methods`` (each method's errors and, for ``+map``, its
 ``refinement`` summary) and the settings.
 """
@@ -34,6 +39,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import tempfile
 import time
@@ -48,8 +54,8 @@ from geoloc.data import open_scene
 from geoloc.data.images import read_image
 from geoloc.data.synth import read_lookalike_frames, synthesize_scene
 from geoloc.evaluation import evaluate
-from geoloc.geometry import error_summary, pose_errors
-from geoloc.io import read_tum
+from geoloc.geometry import compose, error_summary, logq_to_pose, pose_errors
+from geoloc.io import read_tum, write_tum
 from geoloc.localize import Relocalizer
 from geoloc.mapping import (
     FeatureOptions,
@@ -139,6 +145,37 @@ def _predictions(args: argparse.Namespace, work: Path) -> tuple[Path, str, dict[
     return root, scene, preds, work / "runs" / "lsg-full"
 
 
+def _noisy_predictions(
+    args: argparse.Namespace, work: Path
+) -> tuple[Path, str, dict[str, Path], None]:
+    """``--noisy-priors M DEG``: no training; every test frame's prior is its ground truth
+    moved ``M`` metres and turned ``DEG`` degrees, each about a random direction (seeded)."""
+    if args.scene is not None:
+        scene_dir = Path(args.scene)
+        if not (scene_dir / "TestSplit.txt").is_file():
+            sys.exit(f"--scene {scene_dir}: not a rendered scene (no TestSplit.txt)")
+    else:
+        synth = dict(SMOKE_SCENE) if args.smoke else dict(DemoBudget().synth)
+        scene_dir = synthesize_scene(work / "scene", name="synth", seed=args.seed, **synth)
+    metres, degrees = args.noisy_priors
+    g = torch.Generator().manual_seed(args.seed)
+    out = work / "eval" / "noisy" / "predictions"
+    out.mkdir(parents=True, exist_ok=True)
+    for seq in open_scene("7scenes", scene_dir.parent, scene_dir.name).raw_sequences("test"):
+        n = len(seq)
+        t = torch.nn.functional.normalize(torch.randn(n, 3, generator=g, dtype=torch.float64))
+        axis = torch.nn.functional.normalize(torch.randn(n, 3, generator=g, dtype=torch.float64))
+        half = math.radians(degrees) / 2  # a log quaternion is half the rotation vector
+        offset = logq_to_pose(torch.cat([metres * t, half * axis], 1))
+        write_tum(
+            out / f"{seq.name}.txt",
+            seq.stamps,
+            compose(seq.poses.double(), offset),
+            stamp_unit="frame",
+        )
+    return scene_dir.parent, scene_dir.name, {"noisy": out}, None
+
+
 KEYS = (
     "frames",
     "median_translation_m",
@@ -204,11 +241,27 @@ def main() -> None:
         metavar=("M", "DEG"),
     )
     p.add_argument("--stride", type=int, default=1, help="refine every N-th test frame only")
+    p.add_argument(
+        "--noisy-priors",
+        type=float,
+        nargs=2,
+        metavar=("M", "DEG"),
+        help="no training: the priors are the test frames' ground truth moved M metres and "
+        "turned DEG degrees about random directions (refinement alone; method 'noisy')",
+    )
+    p.add_argument(
+        "--scene", type=Path, help="with --noisy-priors: this rendered scene folder, not a new one"
+    )
     args = p.parse_args()
+    if args.scene is not None and args.noisy_priors is None:
+        sys.exit("--scene: only with --noisy-priors")
+    names = ("noisy",) if args.noisy_priors else METHODS
 
     with tempfile.TemporaryDirectory() as tmp:
         work = args.out or Path(tmp)
-        root, scene, preds, lsg_run = _predictions(args, work)
+        root, scene, preds, lsg_run = (
+            _noisy_predictions(args, work) if args.noisy_priors else _predictions(args, work)
+        )
         t0 = time.perf_counter()
         features = FeatureOptions(
             kind=args.features,
@@ -240,7 +293,7 @@ def main() -> None:
         methods: dict[str, Any] = {}
         results_all = []
         refined_by: dict[str, dict[str, list]] = {}
-        for name in METHODS:
+        for name in names:
             errs = _Errors()
             results = []
             refined_by[name] = {}
@@ -262,7 +315,7 @@ def main() -> None:
             methods.update(errs.summaries())
             methods[f"{name}+map"]["refinement"] = refinement_summary(results)
             results_all += results
-        if args.stride == 1:
+        if args.stride == 1 and lsg_run is not None:
             # the fused variant: lsg-full's refined poses, its own poses where a frame was not
             # refined, and its VO edges over each whole test sequence (geoloc.mapping.fusion)
             reloc = Relocalizer.from_checkpoint(lsg_run, pgo=False)
@@ -285,10 +338,12 @@ def main() -> None:
             }
     total = refinement_summary(results_all)
     out = {
-        "lsg_full_map_median_m": methods["lsg-full+map"]["median_translation_m"],
-        "lsg_full_map_median_deg": methods["lsg-full+map"]["median_rotation_deg"],
-        "lsg_full_map_recall_5cm_5deg": methods["lsg-full+map"]["recall"]["5cm_5deg"],
-        "posenet_map_median_m": methods["posenet+map"]["median_translation_m"],
+        "lsg_full_map_median_m": methods.get("lsg-full+map", {}).get("median_translation_m"),
+        "lsg_full_map_median_deg": methods.get("lsg-full+map", {}).get("median_rotation_deg"),
+        "lsg_full_map_recall_5cm_5deg": methods.get("lsg-full+map", {})
+        .get("recall", {})
+        .get("5cm_5deg"),
+        "posenet_map_median_m": methods.get("posenet+map", {}).get("median_translation_m"),
         "lsg_full_fused_median_m": methods.get("lsg-full+map+fusion", {}).get(
             "median_translation_m"
         ),
@@ -304,6 +359,7 @@ def main() -> None:
             "seed": args.seed,
             "every": args.every,
             "stride": args.stride,
+            "noisy_priors": args.noisy_priors,
             "features": features.record(),
             "refine": dataclasses.asdict(options),
         },

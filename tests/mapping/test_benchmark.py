@@ -46,3 +46,20 @@ def test_smoke_run_prints_the_figures(
     assert set(methods["lsg-full+map+fusion"]["ms_per_frame"]) == {"network_vo", "fusion"}
     assert out["settings"]["smoke"] is True
     assert (tmp_path / "eval" / "lsg-full" / "predictions").is_dir()
+
+
+@pytest.mark.slow
+def test_noisy_priors_are_the_ground_truth_moved_as_asked(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = [str(SCRIPT), "--smoke", "--noisy-priors", "0.1", "3", "--out", str(tmp_path)]
+    monkeypatch.setattr(sys, "argv", argv)
+    runpy.run_path(str(SCRIPT), run_name="__main__")
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(out["methods"]) == {"noisy", "noisy+map"}
+    noisy = out["methods"]["noisy"]
+    assert noisy["median_translation_m"] == pytest.approx(0.1, abs=1e-9)
+    assert noisy["median_rotation_deg"] == pytest.approx(3.0, abs=1e-6)
+    assert out["lsg_full_map_median_m"] is None and out["lsg_full_fused_median_m"] is None
+    assert out["methods"]["noisy+map"]["refinement"]["frames"] == noisy["frames"] == 24
+    assert not (tmp_path / "runs").exists()  # nothing trained
