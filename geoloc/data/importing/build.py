@@ -20,6 +20,9 @@ inspect``, ``train``, ``eval`` and ``localize`` take it unchanged):
   ``translation_unit`` (``"m"`` or ``"model units"``), the cameras' intrinsics, each
   sequence's split, source and frames' source names, and what was left out and why
   (:mod:`geoloc.data.importing.record` reads it back).
+- ``sfm/``: for a capture with SfM structure (a COLMAP model with ``points3D``), its 3D points
+  and each kept frame's 2D observations (:mod:`geoloc.data.importing.sfm`), which a scene map
+  is built from.
 
 Every image is checked before anything is written (present, complete, of the size the source
 says and of one size across the scene), and ``OUT`` is proven writable. The scene is written
@@ -81,6 +84,7 @@ from geoloc.data.importing.record import (
     to_scene_frame,
 )
 from geoloc.data.importing.scale import scale_from_known_distances
+from geoloc.data.importing.sfm import write_scene_sfm
 from geoloc.geometry import gravity_alignment, identity_pose, mean_camera_up, pose_to_matrix
 from geoloc.io import (
     FormatError,
@@ -90,6 +94,7 @@ from geoloc.io import (
     write_json,
     write_text,
 )
+from geoloc.io.colmap_tracks import ColmapTracks
 
 __all__ = [
     "GRAVITY_CHOICES",
@@ -160,6 +165,7 @@ class Capture:
     conversion: dict[str, Any]
     left_out: dict[str, list[str]] = field(default_factory=dict)
     sources: tuple[Path, ...] = ()
+    sfm: ColmapTracks | None = None  # points and observations keyed by frame name; kept in sfm/
 
 
 @dataclass(frozen=True)
@@ -581,6 +587,10 @@ def _build(capture: Capture, out: Path, name: str, o: ImportOptions) -> ImportRe
             _write_owner(tmp)
             _write_frames(tmp, numbered, pose_to_matrix(poses).tolist(), resize, o.workers)
             _write_split_files(tmp, numbered)
+            if capture.sfm is not None:
+                record["sfm"] = write_scene_sfm(
+                    tmp, capture.sfm, numbered, scale or 1.0, rotation, source_size, size
+                )
             write_json(tmp / "scene.json", record)
             (tmp / STAGING_OWNER).unlink()
     except OSError as err:  # a full disk or a folder that turned read-only: nothing is kept

@@ -7,7 +7,10 @@ Its camera's intrinsics are kept (``"source"``: model and named parameters; ``"p
 ``fx, fy, cx, cy`` with OpenCV pixel centres, COLMAP's principal point less 0.5;
 ``"distortion"``: :func:`distortion`) and its image must have the camera's size. A camera
 with lens distortion (a fisheye model, or non-zero coefficients) is refused by the import
-unless ``allow_distortion`` (see :mod:`~geoloc.data.importing.build`).
+unless ``allow_distortion`` (see :mod:`~geoloc.data.importing.build`). A model with a
+``points3D`` file also gives its 3D points and each image's triangulated 2D points
+(:func:`geoloc.io.colmap_tracks.read_colmap_tracks`), which the import keeps in the scene's
+``sfm/`` folder (:mod:`geoloc.data.importing.sfm`).
 
 The images folder is listed (``.jpg``, ``.jpeg``, ``.png`` in any case, in sub-folders too):
 images that COLMAP did not register have no pose; they are left out and listed under
@@ -29,6 +32,7 @@ from geoloc.data.importing.build import Capture, ImportOptions, ImportResult, bu
 from geoloc.data.importing.grouping import CaptureFrame
 from geoloc.io import FormatError, read_colmap_model
 from geoloc.io.colmap import ColmapCamera, ModelFormat
+from geoloc.io.colmap_tracks import read_colmap_tracks
 
 __all__ = ["IMAGE_SUFFIXES", "distortion", "import_colmap", "list_images", "read_capture"]
 
@@ -143,6 +147,7 @@ def read_capture(
         conversion=conversion,
         left_out={"unregistered": unregistered} if unregistered else {},
         sources=(Path(model), images),
+        sfm=read_colmap_tracks(model, format=m.format) if m.path("points3D").is_file() else None,
     )
 
 
