@@ -1,9 +1,13 @@
-"""What the commands share: the error a command prints without a traceback, argument types."""
+"""What the commands share: the error a command prints without a traceback, argument types,
+and one helper per option that several commands take (``--dataset --root --scene``, ``--run``
+or ``--checkpoint``, ``--out``, ``--device``, the ``--pgo`` family)."""
 
 from __future__ import annotations
 
 import argparse
 from typing import Any, TypeAlias
+
+from geoloc.data.registry import DATASETS
 
 # argparse's own name for what add_subparsers returns; each command adds its parser to it.
 Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
@@ -74,3 +78,36 @@ def pgo_overrides(args: argparse.Namespace) -> dict[str, Any] | None:
         if value is not None
     }
     return {"pgo": pgo} if pgo else None
+
+
+def add_scene_arguments(
+    p: argparse.ArgumentParser | argparse._ArgumentGroup,
+    *,
+    required: bool = True,
+    scene_help: str = "scene name",
+) -> None:
+    """``--dataset`` (a registered format), ``--root`` and ``--scene``: which scene."""
+    p.add_argument("--dataset", required=required, choices=list(DATASETS))
+    p.add_argument("--root", required=required, help="dataset root folder")
+    p.add_argument("--scene", required=required, help=scene_help)
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """``--run`` or ``--checkpoint`` (one of the two): the trained model to use."""
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--run", help="run folder (uses best.pt, else last.pt)")
+    which.add_argument("--checkpoint", help="checkpoint file")
+
+
+def add_out_argument(
+    p: argparse.ArgumentParser, help: str = "output folder", default: str | None = None
+) -> None:
+    """``--out``: where the command writes (required unless it has a ``default``)."""
+    p.add_argument("--out", required=default is None, default=default, help=help)
+
+
+def add_device_argument(p: argparse.ArgumentParser, default: str = "cpu") -> None:
+    """``--device``: ``cpu``, ``cuda`` or ``auto`` (CUDA when there is one)."""
+    p.add_argument(
+        "--device", choices=["cpu", "cuda", "auto"], default=default, help=f"(default: {default})"
+    )

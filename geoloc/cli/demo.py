@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers, UsageError
+from geoloc.cli.common import Subparsers, UsageError, add_out_argument
 
 
 def add(sub: Subparsers) -> None:
@@ -13,7 +13,7 @@ def add(sub: Subparsers) -> None:
         help="render a synthetic scene, train and evaluate PoseNet, MapNet and SeqRelocNet "
         "(basic, content, full) with the same budget, and write a side-by-side report",
     )
-    p.add_argument("--out", default="demo-out", help="output folder (default: demo-out)")
+    add_out_argument(p, "output folder (default: demo-out)", default="demo-out")
     p.add_argument("--seed", type=int, default=0, help="scene and training seed (default: 0)")
     p.add_argument("--steps", type=int, help="optimizer steps per method (default: the demo's)")
     p.add_argument("--quiet", action="store_true", help="no per-step progress lines")

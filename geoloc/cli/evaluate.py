@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers, add_pgo_arguments, pgo_overrides
-from geoloc.data.registry import DATASETS
+from geoloc.cli.common import (
+    Subparsers,
+    add_out_argument,
+    add_pgo_arguments,
+    add_run_arguments,
+    add_scene_arguments,
+    pgo_overrides,
+)
 
 
 def add(sub: Subparsers) -> None:
     p = sub.add_parser("eval", help="evaluate a trained model on a scene's test split")
-    which = p.add_mutually_exclusive_group(required=True)
-    which.add_argument("--run", help="run folder (uses best.pt, else last.pt)")
-    which.add_argument("--checkpoint", help="checkpoint file")
-    p.add_argument("--dataset", required=True, choices=list(DATASETS))
-    p.add_argument("--root", required=True, help="dataset root folder")
-    p.add_argument("--scene", required=True, help="scene name")
+    add_run_arguments(p)
+    add_scene_arguments(p)
     add_pgo_arguments(p, sweep=True)
     p.add_argument("--attention", action="store_true", help="save attention maps of sample frames")
     p.add_argument(
@@ -36,7 +38,7 @@ def add(sub: Subparsers) -> None:
         help="with --map: fuse the refined poses with the network's poses and VO edges over "
         "each sequence (SeqRelocNet)",
     )
-    p.add_argument("--out", required=True, help="output folder")
+    add_out_argument(p)
     p.set_defaults(func=run)
 
 

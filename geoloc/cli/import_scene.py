@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from geoloc.cli.common import Subparsers
+from geoloc.cli.common import Subparsers, add_out_argument
 from geoloc.data.importing.build import GRAVITY_CHOICES, ImportOptions
 
 
@@ -18,7 +18,7 @@ def _names(text: str) -> tuple[str, ...]:
 
 def _shared(p: argparse.ArgumentParser) -> None:
     d = ImportOptions()
-    p.add_argument("--out", required=True, help="parent folder of the scene (ROOT)")
+    add_out_argument(p, "parent folder of the scene (ROOT)")
     p.add_argument("--name", required=True, help="scene folder name: the scene is ROOT/NAME")
     g = p.add_argument_group("sequences and splits")
     g.add_argument(

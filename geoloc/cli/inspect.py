@@ -4,15 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers
-from geoloc.data.registry import DATASETS
+from geoloc.cli.common import Subparsers, add_scene_arguments
 
 
 def add(sub: Subparsers) -> None:
     p = sub.add_parser("inspect", help="validate a dataset scene and print a JSON summary")
-    p.add_argument("--dataset", required=True, choices=list(DATASETS))
-    p.add_argument("--root", required=True, help="dataset root folder")
-    p.add_argument("--scene", required=True, help="scene name (RobotCar: loop, full, full1..full8)")
+    add_scene_arguments(p, scene_help="scene name (RobotCar: loop, full, full1..full8)")
     p.add_argument("--steps", type=int, default=7, help="clip length that must fit (default 7)")
     p.set_defaults(func=run)
 

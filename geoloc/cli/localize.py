@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers
+from geoloc.cli.common import Subparsers, add_device_argument, add_out_argument
 
 # geoloc.localize.MODES, kept here so that `geoloc --help` imports no network
 STREAM_MODES = ("carried", "window")
@@ -25,7 +25,7 @@ def add(sub: Subparsers) -> None:
     which.add_argument("--images", metavar="DIR", help="folder of images, in natural order")
     which.add_argument("--video", metavar="FILE", help="video file (read through OpenCV)")
     which.add_argument("--camera", type=int, metavar="INDEX", help="camera index (OpenCV)")
-    p.add_argument("--out", required=True, help="output folder")
+    add_out_argument(p)
     p.add_argument(
         "--stream", action="store_true", help="causal, frame by frame (default: offline)"
     )
@@ -43,7 +43,7 @@ def add(sub: Subparsers) -> None:
         help="test-time PGO (offline default: as geoloc eval, on for lsg full); with "
         "--stream, fixed-lag PGO over the last window (default off)",
     )
-    p.add_argument("--device", choices=["cpu", "cuda", "auto"], default="cpu")
+    add_device_argument(p)
     p.add_argument(
         "--stamps", metavar="FILE", help="'stamp name' lines (TUM rgb.txt style) for the frames"
     )

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers
-from geoloc.data.registry import DATASETS
+from geoloc.cli.common import Subparsers, add_out_argument, add_scene_arguments
 
 
 def add(sub: Subparsers) -> None:
@@ -23,10 +22,8 @@ def add(sub: Subparsers) -> None:
         "imported from a COLMAP model with points3D, from the model's points. Prints a JSON "
         "summary with the map's size per map frame.",
     )
-    b.add_argument("--dataset", required=True, choices=list(DATASETS))
-    b.add_argument("--root", required=True, help="dataset root folder")
-    b.add_argument("--scene", required=True, help="scene name")
-    b.add_argument("--out", required=True, help="the map folder to write")
+    add_scene_arguments(b)
+    add_out_argument(b, "the map folder to write")
     b.add_argument("--split", choices=["train", "val", "test"], default="train")
     b.add_argument("--every", type=int, default=2, help="every K-th frame is a map frame (2)")
     b.add_argument("--features", choices=["sift", "orb"], default="sift")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers
+from geoloc.cli.common import Subparsers, add_out_argument
 
 
 def add(sub: Subparsers) -> None:
@@ -30,7 +30,7 @@ def add(sub: Subparsers) -> None:
         default="auto",
         help="format of --poses (default: from its first line)",
     )
-    p.add_argument("--out", required=True, help="output folder (not inside --images or --map)")
+    add_out_argument(p, "output folder (not inside --images or --map)")
     p.set_defaults(func=run)
 
 

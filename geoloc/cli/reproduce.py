@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers
+from geoloc.cli.common import Subparsers, add_out_argument
 from geoloc.runtime.config import MODEL_NAMES
 
 BENCHMARKS = ("7scenes", "cambridge", "robotcar")  # geoloc.paper.reproduce.BENCHMARKS
@@ -27,7 +27,7 @@ def add(sub: Subparsers) -> None:
     )
     p.add_argument("benchmark", choices=BENCHMARKS)
     p.add_argument("--root", required=True, help="dataset root folder")
-    p.add_argument("--out", required=True, help="folder for runs, evaluations and the table")
+    add_out_argument(p, "folder for runs, evaluations and the table")
     p.add_argument("--scenes", type=_names, help="comma-separated scenes (default: all)")
     p.add_argument(
         "--methods",

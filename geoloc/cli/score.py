@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers
-from geoloc.data.registry import DATASETS
+from geoloc.cli.common import Subparsers, add_out_argument, add_scene_arguments
 
 
 def add(sub: Subparsers) -> None:
@@ -25,9 +24,7 @@ def add(sub: Subparsers) -> None:
     truth.add_argument(
         "--ground-truth", metavar="FILE_OR_DIR", help="a TUM file or folder, or a pose list"
     )
-    truth.add_argument("--dataset", choices=list(DATASETS), help="ground truth from a scene")
-    truth.add_argument("--root", help="dataset root folder")
-    truth.add_argument("--scene", help="scene name")
+    add_scene_arguments(truth, required=False, scene_help="scene name (its ground truth)")
     truth.add_argument(
         "--split",
         choices=["test", "val", "train"],
@@ -48,7 +45,7 @@ def add(sub: Subparsers) -> None:
     )
     p.add_argument("--label", help="the method's name in the report (default: the file's stem)")
     p.add_argument("--no-plots", action="store_true", help="write metrics and report only")
-    p.add_argument("--out", required=True, help="output folder")
+    add_out_argument(p)
     p.set_defaults(func=run)
 
 

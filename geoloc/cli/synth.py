@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers, size_argument
+from geoloc.cli.common import Subparsers, add_out_argument, size_argument
 
 
 def add(sub: Subparsers) -> None:
@@ -14,7 +14,7 @@ def add(sub: Subparsers) -> None:
         description="Options left out take geoloc.data.synth.SynthConfig's defaults "
         "(docs/datasets.md, 'Synthetic scenes').",
     )
-    p.add_argument("--out", required=True, help="parent folder of the scene")
+    add_out_argument(p, "parent folder of the scene")
     p.add_argument("--name", help="scene folder name (default synth)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("--size", type=size_argument, metavar="WxH", help="image size (default 160x120)")

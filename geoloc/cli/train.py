@@ -4,21 +4,18 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers, UsageError
-from geoloc.data.registry import DATASETS
+from geoloc.cli.common import Subparsers, UsageError, add_out_argument, add_scene_arguments
 from geoloc.runtime.config import MODEL_NAMES
 from geoloc.runtime.variants import VARIANTS
 
 
 def add(sub: Subparsers) -> None:
     p = sub.add_parser("train", help="train a model; checkpoints and logs go to --out")
-    p.add_argument("--dataset", required=True, choices=list(DATASETS))
-    p.add_argument("--root", required=True, help="dataset root folder")
-    p.add_argument("--scene", required=True, help="scene name")
+    add_scene_arguments(p)
     p.add_argument("--model", required=True, choices=MODEL_NAMES)
     p.add_argument("--variant", choices=list(VARIANTS), help="ablation (lsg)")
     p.add_argument("--config", help="YAML config (see configs/ and docs/training.md)")
-    p.add_argument("--out", required=True, help="run folder (RUN_DIR)")
+    add_out_argument(p, "run folder (RUN_DIR)")
     length = p.add_mutually_exclusive_group()
     length.add_argument("--max-steps", type=int, help="stop after this many optimizer steps")
     length.add_argument("--epochs", type=int, help="number of epochs (overrides the config)")
