@@ -10,10 +10,16 @@ Which function to use:
 - validate a file fast (header size plus end-of-file marker, no decoding): :func:`check_image`;
   every image of a dataset, and that they share one size: :func:`check_same_size` (a PNG costs
   two small reads, so a whole scene is checked when it is opened for training or evaluation)
+
+A PNG or JPEG is complete when its chunks (PNG) or segments and scans (JPEG) reach its end
+marker; bytes after the marker (the video of a phone's "motion photo", another tool's trailer)
+are allowed, and a file that ends before its marker is refused as truncated, even where OpenCV
+would decode its first rows.
 """
 
 from __future__ import annotations
 
+import os
 import struct
 from collections.abc import Iterable
 from pathlib import Path
@@ -54,19 +60,73 @@ def _read_bytes(path: Path) -> bytes:
     try:
         return path.read_bytes()
     except FileNotFoundError:
+        if path.is_symlink():
+            target = os.readlink(path)
+            raise DatasetError(path, f"a link to {target}, which does not exist") from None
         raise DatasetError(path, "image file is missing") from None
     except OSError as err:
         raise DatasetError(path, f"cannot read image: {err.strerror or err}") from None
 
 
-def _check_complete(path: Path, data: bytes) -> None:
-    """``DatasetError`` if a PNG or JPEG file is cut short (its end marker is missing)."""
+def _ends_complete(data: bytes) -> bool:
+    """Whether a PNG or JPEG's last bytes ``data`` hold its end marker (the common case)."""
     if data.startswith(_PNG_SIGNATURE):
-        if not data.endswith(_PNG_END):
-            raise DatasetError(path, "truncated PNG image (no IEND chunk at the end of the file)")
+        return data.endswith(_PNG_END)
+    return _JPEG_END in data[-64:]
+
+
+def _png_complete(data: bytes) -> bool:
+    """Whether the chunks of a PNG reach its IEND chunk (bytes after it are another tool's)."""
+    pos = len(_PNG_SIGNATURE)
+    while pos + 8 <= len(data):
+        length = struct.unpack(">I", data[pos : pos + 4])[0]
+        if data[pos + 4 : pos + 8] == b"IEND":
+            return True
+        pos += 12 + length
+    return False
+
+
+def _jpeg_complete(data: bytes) -> bool:
+    """Whether a JPEG's segments and scans reach its end-of-image marker. Segments are skipped
+    by their length (an embedded thumbnail's marker is not the image's end); entropy-coded data
+    holds no marker (0xFF is followed by 0x00 there, or by a restart marker)."""
+    pos = 2
+    while pos + 2 <= len(data):
+        if data[pos] != 0xFF:
+            return True  # not a marker where one belongs: damage the decoder judges
+        marker = data[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+            continue
+        if marker == 0xD9:
+            return True
+        if marker == 0x01 or 0xD0 <= marker <= 0xD7:
+            pos += 2
+            continue
+        if pos + 4 > len(data):
+            return False
+        pos += 2 + struct.unpack(">H", data[pos + 2 : pos + 4])[0]
+        if marker == 0xDA:  # start of scan: the entropy-coded data runs to the next marker
+            while True:
+                pos = data.find(b"\xff", pos)
+                if pos < 0 or pos + 1 >= len(data):
+                    return False
+                following = data[pos + 1]
+                if following != 0x00 and not 0xD0 <= following <= 0xD7:
+                    break
+                pos += 2
+    return False
+
+
+def _check_complete(path: Path, data: bytes) -> None:
+    """``DatasetError`` if a PNG or JPEG file is cut short: its chunks or segments end before
+    its end marker. Bytes after the marker (a phone's "motion photo" video) are allowed."""
+    if data.startswith(_PNG_SIGNATURE):
+        if not _png_complete(data):
+            raise DatasetError(path, "truncated PNG image (the file ends before its IEND chunk)")
     elif data.startswith(_JPEG_START):
-        if _JPEG_END not in data[-64:]:
-            raise DatasetError(path, "truncated JPEG image (no end-of-image marker)")
+        if not _jpeg_complete(data):
+            raise DatasetError(path, "truncated JPEG image (the file ends before its end marker)")
 
 
 def _decode(path: Path, flags: int) -> np.ndarray:
@@ -160,11 +220,12 @@ def check_image(path: Path) -> tuple[int, int]:
     head, tail = _head_and_tail(path, 32)
     if not head:
         raise DatasetError(path, "image file is empty")
+    if head.startswith((_PNG_SIGNATURE, _JPEG_START)) and not _ends_complete(head[:8] + tail):
+        # bytes after the end marker, or a file cut short: read it all to tell which
+        _check_complete(path, _read_bytes(path))
     if head.startswith(_PNG_SIGNATURE):
-        _check_complete(path, head[:8] + tail)
         return _png_size(path, head[:24])
     if head.startswith(_JPEG_START):
-        _check_complete(path, head[:2] + tail)
         head, _ = _head_and_tail(path, 65536)
         try:
             return _jpeg_size(path, head)

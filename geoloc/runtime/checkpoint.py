@@ -106,7 +106,14 @@ def load_checkpoint(path: str | os.PathLike, *, mmap: bool = False) -> dict[str,
         )
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError) as err:
+    except pickle.UnpicklingError as err:
+        # (torch's message advises weights_only=False, which would run the file's code)
+        raise CheckpointError(
+            f"checkpoint {path}: not a geoloc checkpoint; it cannot be read safely (it holds "
+            "Python objects other than tensors and plain values, which geoloc never writes and "
+            "will not load)"
+        ) from err
+    except (RuntimeError, EOFError, OSError) as err:
         raise CheckpointError(
             f"checkpoint {path}: cannot be read safely (corrupt, truncated, or not a geoloc "
             f"checkpoint): {str(err).splitlines()[0]}"
