@@ -2,24 +2,34 @@
 
 Offline (default): every frame is read first (a video's decoded frames are held in memory;
 use ``--max-frames`` or ``--stream`` for long ones), then localized at once as ``geoloc eval``
-does. ``--stream``: each frame is localized as it arrives (:mod:`geoloc.localize.stream`), in
-bounded memory, with a progress line every few seconds; Ctrl-C ends a stream and keeps the
-frames localized so far. What ``OUT/`` receives is :mod:`geoloc.localize.trajectory`'s; nothing
-is written when localizing fails.
+does; a frame the video's decoder reports damaged stops it, naming the frame. ``--stream``:
+each frame is localized as it arrives (:mod:`geoloc.localize.stream`), in bounded memory,
+with a progress line every few seconds; a damaged video frame is a failed frame. Ctrl-C
+(``SIGINT``) or ``SIGTERM`` ends a stream and keeps the frames localized so far (the summary's
+``interrupted`` names the signal); offline, either stops the run and nothing is written. What
+``OUT/`` receives is :mod:`geoloc.localize.trajectory`'s, all of it or nothing: nothing is
+written when localizing fails (a video that ends before the frames its container declares, a
+stream whose every frame failed, a failed write), and ``OUT`` is left as it was.
 
 Which function to use: :func:`localize_to_folder` (the command calls it).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
-from geoloc.localize.frames import open_source
+from geoloc.io import format_stamp
+from geoloc.localize.frames import DamagedFrame, FrameSource, open_source
 from geoloc.localize.relocalizer import Relocalizer
+from geoloc.localize.stamps import Stamp
 from geoloc.localize.trajectory import FramePose, TrajectoryWriter
 
 __all__ = ["PROGRESS_EVERY_S", "localize_to_folder"]
@@ -34,6 +44,33 @@ def _progress_line(frames: int, elapsed: float, last: FramePose | None) -> str:
         x, y, z = last.pose.tensor()[:3].tolist()
         line += f", last pose t = ({x:.3f}, {y:.3f}, {z:.3f}) m"
     return line
+
+
+class Terminated(KeyboardInterrupt):
+    """``SIGTERM`` arrived: handled as Ctrl-C is (a stream keeps what it localized)."""
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, ``SIGTERM`` raises :class:`Terminated` (main thread only: elsewhere
+    Python cannot take signals, and the default stays)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        raise Terminated("SIGTERM")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _inside(out: Path, folder: Path) -> bool:
+    out, folder = out.resolve(), folder.resolve()
+    return out == folder or folder in out.parents
 
 
 def localize_to_folder(
@@ -58,35 +95,78 @@ def localize_to_folder(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"--out {out}: exists and is not a folder")
+    if images is not None and _inside(out, Path(images)):
+        raise ValueError(
+            f"--out {out}: is the --images folder or inside the --images folder {images}: "
+            "its files would be taken as frames by the next run; give another --out"
+        )
     if camera is not None and not stream and max_frames is None:
         raise ValueError("--camera: give --stream, or --max-frames to localize that many offline")
-    source = open_source(
-        images=images, video=video, camera=camera, stamps=stamps, max_frames=max_frames
-    )
-    reloc = Relocalizer.from_checkpoint(checkpoint, device=device, pgo=False if stream else pgo)
+    with _sigterm_as_interrupt():
+        return _localize(
+            reloc_options={"device": device, "pgo": False if stream else pgo},
+            checkpoint=checkpoint,
+            out=out,
+            source=open_source(
+                images=images, video=video, camera=camera, stamps=stamps, max_frames=max_frames
+            ),
+            stream=stream,
+            mode=mode,
+            pgo=pgo,
+            progress=progress,
+        )
+
+
+def _localize(
+    *,
+    reloc_options: dict[str, Any],
+    checkpoint: str | os.PathLike,
+    out: Path,
+    source: FrameSource,
+    stream: bool,
+    mode: str,
+    pgo: bool | None,
+    progress: Callable[[str], None] | None,
+) -> dict[str, Any]:
+    reloc = Relocalizer.from_checkpoint(checkpoint, **reloc_options)
     started = time.perf_counter()
-    interrupted = False
+    interrupted: str | bool = False
+    stamps: list[Stamp] | None = None
+    if source.stamps is not None:  # the keys of the source's unit -> stamps as given
+        keys = source.stamps.tolist()
+        in_seconds = source.stamp_unit == "us"
+        stamps = [float(format_stamp(k, "us")) if in_seconds else int(k) for k in keys]
     if not stream:
-        items = [image for _, image in source.frames]
-        trajectory = reloc.localize(items, source.stamps, stamp_unit=source.stamp_unit)
+        items = []
+        for _, image in source.frames:
+            if isinstance(image, DamagedFrame):
+                raise ValueError(f"{image}; offline localization needs every frame")
+            items.append(image)
+        trajectory = reloc.localize(items, stamps)
         trajectory.write(out)
         count, failed, use_pgo = len(trajectory), 0, reloc.pgo
     else:
         session = reloc.stream(mode=mode, pgo=pgo)
         last_shown = started
-        with TrajectoryWriter(out, source.stamp_unit, mode=f"stream, {mode}") as writer:
+        unit = source.stamp_unit
+        with TrajectoryWriter(out, unit, mode=f"stream, {mode}") as writer:
             try:
                 for i, (label, image) in enumerate(source.frames):
-                    stamp = None if source.stamps is None else int(source.stamps[i])
+                    stamp = None if stamps is None else stamps[i]
                     name = str(label) if isinstance(label, Path) else label
-                    result = session.push(image, stamp, source=name)
+                    if isinstance(image, DamagedFrame):
+                        result = session.fail(str(image), stamp, source=name)
+                    else:
+                        result = session.push(image, stamp, source=name)
                     writer.add(result)
                     now = time.perf_counter()
                     if progress is not None and now - last_shown >= PROGRESS_EVERY_S:
                         progress(_progress_line(writer.count, now - started, result))
                         last_shown = now
+            except Terminated:
+                interrupted = "SIGTERM"
             except KeyboardInterrupt:
-                interrupted = True
+                interrupted = "SIGINT"
         count, failed, use_pgo = writer.count, writer.failed, session.pgo
     seconds = time.perf_counter() - started
     return {

@@ -50,7 +50,9 @@ from geoloc.data import ImageStatistics, eval_windows
 from geoloc.data.images import read_image, short_side_size
 from geoloc.geometry import PoseGraphResult
 from geoloc.io import StampUnit
+from geoloc.localize.stamps import Stamp, StampOrder
 from geoloc.localize.trajectory import FramePose, Trajectory, frame_label
+from geoloc.runtime.checkpoint import CheckpointError
 from geoloc.runtime.config import Config
 from geoloc.runtime.inputs import eval_transform, poses_to_world
 from geoloc.runtime.predict import (
@@ -74,6 +76,34 @@ __all__ = ["Frame", "Precision", "Relocalizer"]
 Frame = str | os.PathLike | np.ndarray | torch.Tensor
 Precision = Literal["fp32", "bf16"]
 
+_ACCEPTED = "a frame is uint8 0-255 or float in [0, 1]"
+
+
+def _unit_pixels(x: torch.Tensor, label: str | int) -> torch.Tensor:
+    """``x`` as float32 in ``[0, 1]``: ``uint8`` divided by 255, float checked to lie there."""
+    height, width = x.shape[1:]
+    if height == 0 or width == 0:
+        raise ValueError(f"frame {label}: {width}x{height} pixels: the frame has no pixels")
+    if x.dtype == torch.uint8:
+        return x.to(torch.float32) / 255.0
+    if not x.is_floating_point():
+        raise ValueError(
+            f"frame {label}: {str(x.dtype).removeprefix('torch.')} values; {_ACCEPTED}"
+        )
+    bad = ~torch.isfinite(x)
+    if bool(bad.any()):
+        raise ValueError(
+            f"frame {label}: {int(bad.sum())} of {x.numel()} values are NaN or infinite"
+        )
+    low, high = float(x.min()), float(x.max())
+    if low < 0.0 or high > 1.0:
+        hint = " (0-255 as floats? divide by 255)" if high > 1.0 and low >= 0.0 else ""
+        raise ValueError(
+            f"frame {label}: {str(x.dtype).removeprefix('torch.')} values from {low:g} to "
+            f"{high:g}; {_ACCEPTED}{hint}"
+        )
+    return x.to(torch.float32)
+
 
 def _device(device: str | torch.device) -> torch.device:
     if device == "auto":
@@ -84,6 +114,18 @@ def _device(device: str | torch.device) -> torch.device:
     if dev.type not in ("cpu", "cuda"):
         raise ValueError(f"--device {device}: expected cpu, cuda or auto")
     return dev
+
+
+def _check_weights(state: dict[str, Any], what: str, where: str) -> None:
+    """``CheckpointError`` naming the first tensor of ``state`` holding NaN or infinite values."""
+    for name, value in state.items():
+        if isinstance(value, torch.Tensor) and value.is_floating_point():
+            bad = ~torch.isfinite(value)
+            if bool(bad.any()):
+                raise CheckpointError(
+                    f"{where}: {what} {name} holds {int(bad.sum())} of {value.numel()} values "
+                    "that are NaN or infinite (a run that diverged?): it cannot localize"
+                )
 
 
 class Relocalizer:
@@ -155,6 +197,10 @@ class Relocalizer:
         does not build), or lacks what inference needs.
         """
         trained = TrainedModel.load(path, overrides=overrides)
+        where = trained.where
+        _check_weights(trained.state["model"], "model weight", where)
+        if isinstance(trained.state.get("loss"), dict):
+            _check_weights(trained.state["loss"], "loss weight", where)
         return cls(
             trained.network,
             trained.config,
@@ -193,17 +239,20 @@ class Relocalizer:
     def prepare(self, frame: Frame, label: str | int) -> torch.Tensor:
         """One frame as float32 ``(3, H, W)`` in ``[0, 1]`` at its own size, checked.
 
-        ``label`` names it in errors (a path names itself); raises ``DatasetError`` for an
-        unreadable image file, ``ValueError`` for anything else wrong with it.
+        A frame is ``uint8`` 0-255 or float in ``[0, 1]``, finite and not empty. ``label`` names
+        it in errors (a path names itself); raises ``DatasetError`` for an unreadable image
+        file, ``ValueError`` for anything else wrong with it.
         """
         if isinstance(frame, str | os.PathLike):
             frame = read_image(Path(frame))
         if isinstance(frame, np.ndarray):
-            if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+            if frame.ndim != 3 or frame.shape[2] != 3:
                 raise ValueError(
-                    f"frame {label}: expected an RGB uint8 array (H, W, 3), got "
-                    f"{frame.dtype} {tuple(frame.shape)}"
+                    f"frame {label}: expected an RGB array (H, W, 3), got {frame.dtype} "
+                    f"{tuple(frame.shape)}"
                 )
+            if frame.dtype != np.uint8 and frame.dtype.kind != "f":
+                raise ValueError(f"frame {label}: an array of {frame.dtype}; {_ACCEPTED}")
             x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)
         elif isinstance(frame, torch.Tensor):
             if frame.dim() != 3 or frame.shape[0] != 3:
@@ -216,30 +265,51 @@ class Relocalizer:
                 f"frame {label}: expected an image path, a numpy array or a tensor, got "
                 f"{type(frame).__name__}"
             )
-        x = x.to(torch.float32) / 255.0 if x.dtype == torch.uint8 else x.to(torch.float32)
+        x = _unit_pixels(x, label)
         self._check_size(x, label)
         return x
+
+    def input_size(self, x: torch.Tensor) -> tuple[int, int]:
+        """``(width, height)`` of a prepared frame after the resize of the transform."""
+        height, width = x.shape[1:]
+        size = self.config.data.shorter_side
+        return short_side_size(width, height, size)
 
     def _check_size(self, x: torch.Tensor, label: str | int) -> None:
         if self.frame_size is None:
             return
         height, width = x.shape[1:]
-        size = self.config.data.shorter_side
-        resized = short_side_size(width, height, size)
+        resized = self.input_size(x)
         if resized != self.frame_size:
             w, h = self.frame_size
             raise ValueError(
                 f"frame {label}: {width}x{height} pixels, {resized[0]}x{resized[1]} after "
-                f"resizing its shorter side to {size}; the model was trained on {w}x{h} "
-                "frames (after that resize): give frames of the training aspect ratio"
+                f"resizing its shorter side to {self.config.data.shorter_side}; the model was "
+                f"trained on {w}x{h} frames (after that resize): give frames of the training "
+                "aspect ratio"
             )
 
-    def to_input(self, frames: list[torch.Tensor]) -> torch.Tensor:
-        """Prepared frames of one clip -> the network's ``(N, 3, H', W')`` input."""
-        sizes = {tuple(f.shape) for f in frames}
-        if len(sizes) > 1:
-            raise ValueError(f"frames of one clip differ in size: {sorted(sizes)}")
-        return self.transform(torch.stack(frames))
+    def to_input(
+        self, frames: list[torch.Tensor], labels: SequenceOf[str | int] | None = None
+    ) -> torch.Tensor:
+        """Prepared frames of one clip -> the network's ``(N, 3, H', W')`` input.
+
+        Frames of different sizes are fine when they resize to one size (a 128x96 frame among
+        64x48 ones); otherwise the first that differs is named (``labels``, default indices).
+        """
+        names = list(range(len(frames))) if labels is None else list(labels)
+        sizes = [self.input_size(f) for f in frames]
+        for f, size, name in zip(frames, sizes, names, strict=True):
+            if size != sizes[0]:
+                h0, w0 = frames[0].shape[1:]
+                raise ValueError(
+                    f"frame {name}: {f.shape[2]}x{f.shape[1]} pixels ({size[0]}x{size[1]} "
+                    f"after resizing), but frame {names[0]} is {w0}x{h0} ({sizes[0][0]}x"
+                    f"{sizes[0][1]}): the frames of a clip must resize to one size"
+                )
+        if len({tuple(f.shape) for f in frames}) == 1:
+            return self.transform(torch.stack(frames))
+        return torch.cat([self.transform(f[None]) for f in frames])
 
     def to_world(self, poses: pp.LieTensor) -> pp.LieTensor:
         """Network poses (translations normalized as in training) -> metres, float64."""
@@ -307,22 +377,22 @@ class Relocalizer:
     def localize(
         self,
         frames: SequenceOf[Frame] | np.ndarray | torch.Tensor,
-        stamps: SequenceOf[int] | torch.Tensor | None = None,
+        stamps: SequenceOf[Stamp] | torch.Tensor | np.ndarray | None = None,
         *,
-        stamp_unit: StampUnit = "frame",
         batch_size: int | None = None,
     ) -> Trajectory:
         """Every frame's pose from the whole sequence at once (see the module doc).
 
         ``frames``: a sequence of frames, or all of them as one ``(M, H, W, 3)`` array or
-        ``(M, 3, H, W)`` tensor. ``stamps``: one int64 key per frame (default: the indices).
+        ``(M, 3, H, W)`` tensor. ``stamps``: one per frame, integers or float seconds, kept as
+        given and increasing (:mod:`geoloc.localize.stamps`; default: the indices).
         Image files are decoded clip by clip. ``latency_ms`` of each frame is the run's time
         divided by the frames. Raises (naming the frame) on any frame that cannot be used.
         """
         started = time.perf_counter()
         items = list(frames)
         count = len(items)
-        keys = _stamps(stamps, count)
+        values, unit = _stamps(stamps, count)
         try:
             windows, assignment = eval_windows(count, self.steps, self.skip)
         except ValueError:
@@ -340,6 +410,7 @@ class Relocalizer:
                 device=self.device,
             )
         rows = torch.from_numpy(assignment)
+        self._check_finite(predicted, items, windows)
         raw = self.to_world(frame_poses(predicted.global_poses, rows))
         poses, status = raw, ["off"] * count
         if self.pgo and self.config.pgo.scope == "sequence":
@@ -359,7 +430,7 @@ class Relocalizer:
         out = [
             FramePose(
                 index=i,
-                stamp=int(keys[i]),
+                stamp=values[i],
                 source=frame_label(items[i], i),
                 pose=poses[i],
                 raw_pose=raw[i],
@@ -372,7 +443,25 @@ class Relocalizer:
             )
             for i, c in enumerate(rows[:, 0].tolist())
         ]
-        return Trajectory(out, stamp_unit, mode="offline")
+        return Trajectory(out, unit, mode="offline")
+
+    def _check_finite(
+        self, predicted: ClipPredictions, items: list[Any], windows: list[list[int]]
+    ) -> None:
+        """``ValueError`` naming the frames and the checkpoint when the network's poses are not
+        finite (the frames were checked to be finite: the weights or the precision are not)."""
+        bad = ~torch.isfinite(predicted.global_poses.tensor()).all(dim=-1)
+        if predicted.relative_poses is not None:
+            bad[:, 1:] |= ~torch.isfinite(predicted.relative_poses.tensor()).all(dim=-1)
+        if not bool(bad.any()):
+            return
+        frames = sorted({windows[c][j] for c, j in bad.nonzero().tolist()})
+        names = [frame_label(items[i], i) for i in frames[:3]]
+        raise ValueError(
+            f"checkpoint {self.source}: the network's poses are NaN or infinite for "
+            f"{len(frames)} frames (the first: {', '.join(map(str, names))}); the frames are "
+            f"finite, so the weights or the precision ({self.precision}) give them"
+        )
 
     def stream(self, *, mode: str = "carried", pgo: bool | None = None) -> StreamSession:
         """A causal session (:class:`geoloc.localize.stream.StreamSession`): ``push`` frames.
@@ -385,16 +474,22 @@ class Relocalizer:
         return StreamSession(self, mode=mode, pgo=pgo)
 
 
-def _stamps(stamps: SequenceOf[int] | torch.Tensor | None, count: int) -> torch.Tensor:
+def _stamps(
+    stamps: SequenceOf[Stamp] | torch.Tensor | np.ndarray | None, count: int
+) -> tuple[list[Stamp], StampUnit]:
+    """The stamps as given (checked to be numbers that increase) and their unit."""
     if stamps is None:
-        return torch.arange(count, dtype=torch.int64)
-    keys = torch.as_tensor(stamps)
-    if keys.shape != (count,) or keys.dtype not in (torch.int64, torch.int32):
-        raise ValueError(
-            f"stamps: expected {count} integers (one per frame), got {keys.dtype} "
-            f"{tuple(keys.shape)}"
-        )
-    return keys.to(torch.int64)
+        return list(range(count)), "frame"
+    values = stamps.tolist() if isinstance(stamps, torch.Tensor | np.ndarray) else list(stamps)
+    if len(values) != count:
+        raise ValueError(f"stamps: expected {count} (one per frame), got {len(values)}")
+    order = StampOrder()
+    kept = []
+    for i, value in enumerate(values):
+        stamp, key = order.check(value, f"stamps[{i}]")
+        order.accept(stamp, key)
+        kept.append(stamp)
+    return kept, order.unit or "frame"
 
 
 class _Clips(Dataset):
@@ -408,11 +503,6 @@ class _Clips(Dataset):
 
     def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
         window = self.windows[k]
-        frames = [
-            self.reloc.prepare(self.frames[i], frame_label(self.frames[i], i)) for i in window
-        ]
-        try:
-            return {"images": self.reloc.to_input(frames)}
-        except ValueError as err:
-            names = [frame_label(self.frames[i], i) for i in window]
-            raise ValueError(f"frames {names}: {err}") from None
+        names = [frame_label(self.frames[i], i) for i in window]
+        frames = [self.reloc.prepare(self.frames[i], n) for i, n in zip(window, names, strict=True)]
+        return {"images": self.reloc.to_input(frames, names)}

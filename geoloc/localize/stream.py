@@ -52,6 +52,8 @@ import pypose as pp
 import torch
 
 from geoloc.geometry import logq_to_pose
+from geoloc.io import StampUnit
+from geoloc.localize.stamps import Stamp, StampOrder
 from geoloc.localize.trajectory import FramePose, frame_label
 from geoloc.models.heads import split_log_scales
 from geoloc.runtime.predict import ClipPredictions
@@ -77,6 +79,28 @@ class _Past:
     relative: torch.Tensor | None  # the pair's relative pose (7,) float64
     scale: torch.Tensor | None  # log-scales (2,) of raw (model.uncertainty), else None
     relative_scale: torch.Tensor | None  # log-scales (2,) of relative
+
+
+@dataclass
+class _Step:
+    """One frame's outcome: ``(raw pose, window frames, pose, PGO status, log-scales of the raw
+    pose or None)`` and what it leaves for later frames (SeqRelocNet), all float64 SE3 storage."""
+
+    raw: torch.Tensor
+    window: int
+    pose: torch.Tensor
+    status: str
+    log_scale: torch.Tensor | None
+    past: _Past | None
+
+    def finite(self) -> bool:
+        """Whether everything the frame gives, and leaves for later frames, is finite."""
+        parts = [self.raw, self.pose]
+        if self.past is not None and self.past.relative is not None:
+            parts.append(self.past.relative)
+        if self.past is not None:
+            parts += [self.past.features, *(self.past.state or ())]
+        return all(bool(torch.isfinite(p).all()) for p in parts)
 
 
 def _split(logq: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -119,71 +143,108 @@ class StreamSession:
         self.localized = 0
         n, k = reloc.steps, reloc.skip
         self._past: deque[_Past] = deque(maxlen=max((n - 1) * k, 1))
-        self._shape: tuple[int, ...] | None = None
-        self._last_stamp: int | None = None
+        self._size: tuple[int, int] | None = None  # (width, height) of the network's input
+        self._stamps = StampOrder()
+
+    @property
+    def stamp_unit(self) -> StampUnit:
+        """``"frame"`` when the stamps are integers (the default), ``"us"`` for seconds."""
+        return self._stamps.unit or "frame"
 
     def reset(self) -> None:
         """Forget the frames so far (a cut in the video): the next frame starts new chains."""
         self._past.clear()
-        self._shape = None
+        self._size = None
 
     def push(
-        self, frame: Frame, stamp: int | None = None, *, source: str | int | None = None
+        self, frame: Frame, stamp: Stamp | None = None, *, source: str | int | None = None
     ) -> FramePose:
         """Localize the next frame; ``stamp`` defaults to its index, ``source`` names it.
 
-        A frame that cannot be used (unreadable, another size) comes back with ``pose=None``
-        and the reason in ``error``; the session goes on. Stamps must increase.
+        ``stamp`` is an integer or float seconds, kept as given (:mod:`geoloc.localize.stamps`);
+        stamps must increase, and a stamp that does not raises ``ValueError`` (the frame is
+        not counted). A frame that cannot be used (unreadable, empty, of another size, of
+        another type or range, non-finite pixels) comes back with ``pose=None`` and the reason
+        in ``error``, and the session goes on as if it had not come.
         """
         started = time.perf_counter()
         index = self.frames
-        key = index if stamp is None else int(stamp)
-        if self._last_stamp is not None and key <= self._last_stamp:
-            raise ValueError(f"stamp {key} after {self._last_stamp}: stamps must increase")
-        self.frames += 1
-        self._last_stamp = key
         label = source if source is not None else frame_label(frame, index)
+        value, key = self._next_stamp(stamp, index)
         try:
             x = self.reloc.prepare(frame, label)
-            if self._shape is not None and tuple(x.shape) != self._shape:
-                h, w = self._shape[1:]
+            size = self.reloc.input_size(x)
+            if self._size is not None and size != self._size:
                 raise ValueError(
-                    f"frame {label}: {x.shape[2]}x{x.shape[1]} pixels, the stream's frames are "
-                    f"{w}x{h}"
+                    f"frame {label}: {x.shape[2]}x{x.shape[1]} pixels resize to {size[0]}x"
+                    f"{size[1]}, the stream's frames to {self._size[0]}x{self._size[1]}"
                 )
         except ValueError as err:  # DatasetError (unreadable image files) is one
-            ms = 1000 * (time.perf_counter() - started)
-            return FramePose(index, key, label, None, latency_ms=ms, error=str(err))
-        self._shape = tuple(x.shape)
+            return self._failed(value, key, label, str(err), started)
         with torch.inference_mode(), self.reloc.autocast():
             image = self.reloc.to_input([x]).to(self.reloc.device)
             if self.reloc.has_vo:
-                raw, window, refined, status, log_scale = self._sequence_step(image)
+                step = self._sequence_step(image)
             else:
                 single = cast("PoseNet", self.reloc.model)  # or MapNet, the same network
                 raw, log_scale = _split(single.forward_logq(image[None])[0, 0])
-                window, refined, status = 1, raw, "off"
+                step = _Step(raw, 1, raw, "off", log_scale, None)
+        if not step.finite():
+            error = (
+                f"frame {label}: the network's pose is NaN or infinite (checkpoint "
+                f"{self.reloc.source}); the frame takes no part in later poses"
+            )
+            return self._failed(value, key, label, error, started)
+        if step.past is not None:
+            self._past.append(step.past)
+        self._size = size
+        self._stamps.accept(value, key)
+        self.frames += 1
         self.localized += 1
-        scale = (None, None) if log_scale is None else self.reloc.scales(log_scale)[0]
+        scale = (None, None) if step.log_scale is None else self.reloc.scales(step.log_scale)[0]
         return FramePose(
             index=index,
-            stamp=key,
+            stamp=value,
             source=label,
-            pose=self.reloc.to_world(pp.SE3(refined)),
-            raw_pose=self.reloc.to_world(pp.SE3(raw)),
+            pose=self.reloc.to_world(pp.SE3(step.pose)),
+            raw_pose=self.reloc.to_world(pp.SE3(step.raw)),
             latency_ms=1000 * (time.perf_counter() - started),
-            window=window,
-            partial=self.reloc.has_vo and window < self.reloc.steps,
-            pgo=status,
+            window=step.window,
+            partial=self.reloc.has_vo and step.window < self.reloc.steps,
+            pgo=step.status,
             translation_scale_m=scale[0],
             rotation_scale_deg=scale[1],
         )
 
-    def _sequence_step(
-        self, image: torch.Tensor
-    ) -> tuple[torch.Tensor, int, torch.Tensor, str, torch.Tensor | None]:
-        """SeqRelocNet on the next frame: ``(raw pose, window frames, pose, PGO status,
-        log-scales of the raw pose or None)``."""
+    def fail(
+        self, error: str, stamp: Stamp | None = None, *, source: str | int | None = None
+    ) -> FramePose:
+        """Record the next frame as failed (``error`` says why) without localizing it: a frame
+        the source could not give (a damaged video frame). It takes no part in later poses."""
+        started = time.perf_counter()
+        value, key = self._next_stamp(stamp, self.frames)
+        return self._failed(value, key, self.frames if source is None else source, error, started)
+
+    def _failed(
+        self, value: Stamp, key: int, label: str | int, error: str, started: float
+    ) -> FramePose:
+        self._stamps.accept(value, key)
+        index = self.frames
+        self.frames += 1
+        ms = 1000 * (time.perf_counter() - started)
+        return FramePose(index, value, label, None, latency_ms=ms, error=error)
+
+    def _next_stamp(self, stamp: Stamp | None, index: int) -> tuple[Stamp, int]:
+        if stamp is None and self._stamps.unit == "us":
+            raise ValueError(
+                f"frame {index}: no stamp, but the stream's stamps are seconds; give every "
+                "frame its stamp"
+            )
+        return self._stamps.check(index if stamp is None else stamp)
+
+    def _sequence_step(self, image: torch.Tensor) -> _Step:
+        """SeqRelocNet on the next frame; what it leaves for later frames is in the step's
+        ``past``, kept only when the step is finite."""
         net = cast("SeqRelocNet", self.reloc.model)
         lstm = net.convlstm
         n, k = self.reloc.steps, self.reloc.skip
@@ -196,8 +257,8 @@ class StreamSession:
             h, c = lstm.step(gates, None)
             logq, _ = net.global_logq(x[:, None], h[:, None], c[:, None])
             raw, scale = _split(logq[0, 0])
-            past.append(_Past(x, None, None, raw, None, scale, None))
-            return raw, 1, raw, "off" if not self.pgo else "skipped: one frame", scale
+            status = "off" if not self.pgo else "skipped: one frame"
+            return _Step(raw, 1, raw, status, scale, _Past(x, None, None, raw, None, scale, None))
         gates = lstm.input_gates(net.fuse_pair(chain[-1].features, x))
         if self.mode == "window":
             state = None
@@ -218,10 +279,12 @@ class StreamSession:
         logq, _ = net.global_logq(x[:, None], torch.stack(outputs, 1), torch.stack(cells, 1))
         raw, scale = _split(logq[0, 0])
         relative, relative_scale = _split(net.vo_logq(outputs[-1])[0])
-        past.append(_Past(x, own[0], own[1], raw, relative, scale, relative_scale))
+        entry = _Past(x, own[0], own[1], raw, relative, scale, relative_scale)
         window = len(chain) + 1
         if not self.pgo:
-            return raw, window, raw, "off", scale
+            return _Step(raw, window, raw, "off", scale, entry)
+        if not (bool(torch.isfinite(raw).all()) and bool(torch.isfinite(relative).all())):
+            return _Step(raw, window, raw, "skipped: non-finite pose", scale, entry)
         nodes = torch.stack([*(p.raw for p in chain), raw])
         edges = [
             (e, s)
@@ -238,4 +301,4 @@ class StreamSession:
             relative_log_scale=_stacked([s for _, s in edges]),
         )
         refined, result = self.reloc.refine(clip)
-        return raw, window, refined.tensor()[0, -1], result.status[0], scale
+        return _Step(raw, window, refined.tensor()[0, -1], result.status[0], scale, entry)

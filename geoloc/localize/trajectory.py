@@ -2,14 +2,16 @@
 
 Conventions: poses are SE3 ``[tx, ty, tz, qx, qy, qz, qw]`` float64, camera-to-world, in metres
 in the world frame of the scene the model was trained on (translations denormalized). Stamps
-are int64 keys in the unit ``stamp_unit`` names (:mod:`geoloc.io.tum`).
+are as given, integers or float seconds (:mod:`geoloc.localize.stamps`); ``stamp_unit`` says
+which (``"frame"``: integers, ``"us"``: seconds, written to the microsecond).
 
-``OUT/`` receives (every file atomically, through :mod:`geoloc.io`):
+``OUT/`` receives all three files or none: they are written into a staging folder and moved
+into ``OUT`` together when every write succeeded (:mod:`geoloc.localize.staging`):
 
 - ``trajectory.txt``: TUM lines ``stamp tx ty tz qx qy qz qw``, one per localized frame (a
   frame that failed has no line); ``evo_traj tum OUT/trajectory.txt --plot`` shows it.
 - ``frames.jsonl``: one JSON object per frame in input order (:meth:`FramePose.to_json`):
-  ``index``, ``stamp``, ``source`` (the image file, or the video or camera frame's index),
+  ``index``, ``stamp`` (as given: an integer, or seconds as a JSON number), ``source`` (the image file, or the video or camera frame's index),
   ``pose`` (the 7 numbers, or null), ``raw_pose`` (before PGO), ``latency_ms``, ``window``
   (frames of the clip that predicted it), ``partial`` (that clip was shorter than the model's),
   ``clip`` (offline: which clip of the tiling), ``pgo`` (``"off"``, ``"converged"`` or why
@@ -26,8 +28,8 @@ Which to use: :class:`Trajectory` (``Relocalizer.localize`` returns one; :meth:`
 from __future__ import annotations
 
 import json
+import math
 import os
-from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -37,7 +39,9 @@ import numpy as np
 import pypose as pp
 import torch
 
-from geoloc.io import StampUnit, atomic_open, format_stamp, write_tum
+from geoloc.io import OutputError, StampUnit, write_tum
+from geoloc.localize.staging import Staging
+from geoloc.localize.stamps import Stamp, stamp_key
 from geoloc.reporting import plot_top_view
 
 __all__ = ["FramePose", "Trajectory", "TrajectoryWriter", "frame_label"]
@@ -52,12 +56,17 @@ def _numbers(pose: pp.LieTensor | None) -> list[float] | None:
     return None if pose is None else [float(v) for v in pose.tensor().tolist()]
 
 
+def _finite(value: float | None) -> float | None:
+    """A scale for JSON: null where it overflowed (JSON has no infinity)."""
+    return value if value is None or math.isfinite(value) else None
+
+
 @dataclass(frozen=True)
 class FramePose:
     """One frame's result. ``pose`` is None when the frame failed (``error`` says why)."""
 
     index: int
-    stamp: int
+    stamp: Stamp
     source: str | int
     pose: pp.LieTensor | None
     raw_pose: pp.LieTensor | None = None
@@ -74,11 +83,11 @@ class FramePose:
     def ok(self) -> bool:
         return self.pose is not None
 
-    def to_json(self, stamp_unit: StampUnit) -> dict[str, Any]:
-        """The ``frames.jsonl`` object; ``stamp`` as text when it is in seconds (``"us"``)."""
+    def to_json(self) -> dict[str, Any]:
+        """The ``frames.jsonl`` object; ``stamp`` as given (an integer, or float seconds)."""
         return {
             "index": self.index,
-            "stamp": self.stamp if stamp_unit == "frame" else format_stamp(self.stamp, "us"),
+            "stamp": self.stamp,
             "source": self.source,
             "pose": _numbers(self.pose),
             "raw_pose": _numbers(self.raw_pose),
@@ -88,8 +97,8 @@ class FramePose:
             "clip": self.clip,
             "pgo": self.pgo,
             "error": self.error,
-            "translation_scale_m": self.translation_scale_m,
-            "rotation_scale_deg": self.rotation_scale_deg,
+            "translation_scale_m": _finite(self.translation_scale_m),
+            "rotation_scale_deg": _finite(self.rotation_scale_deg),
         }
 
 
@@ -112,8 +121,9 @@ class Trajectory:
 
     @property
     def stamps(self) -> torch.Tensor:
-        """int64 ``(M,)``, the stamps of :attr:`poses`."""
-        return torch.tensor([f.stamp for f in self.frames if f.ok], dtype=torch.int64)
+        """``(M,)``, the stamps of :attr:`poses`: int64 integers, or float64 seconds (``"us"``)."""
+        dtype = torch.int64 if self.stamp_unit == "frame" else torch.float64
+        return torch.tensor([f.stamp for f in self.frames if f.ok], dtype=dtype)
 
     def write(self, out: str | os.PathLike, *, plot: bool = True) -> Path:
         """Write ``trajectory.txt``, ``frames.jsonl`` and ``trajectory.png`` into ``out``."""
@@ -127,9 +137,11 @@ class TrajectoryWriter:
     """Writes frames into ``out`` as they come; the files appear when it closes without error.
 
     ``with TrajectoryWriter(out, stamp_unit) as w: w.add(frame_pose) ...``. ``frames.jsonl``
-    goes to a temporary file line by line; each localized frame's stamp and pose are kept (64
-    bytes) for ``trajectory.txt`` and the plot, written at the end. On an exception nothing is written; with no localized
-    frame at all the writer raises ``ValueError`` and writes nothing.
+    goes to the staging folder line by line; each localized frame's stamp and pose are kept
+    (64 bytes) for ``trajectory.txt`` and the plot, written at the end, and then the three
+    files move into ``out`` together. On an exception (``KeyboardInterrupt`` included) or a
+    failed write nothing of ``out`` changes (a folder it created is removed again); with no
+    localized frame at all the writer raises ``ValueError`` and writes nothing.
     """
 
     def __init__(
@@ -143,62 +155,81 @@ class TrajectoryWriter:
         self.plot = plot
         self.count = 0
         self.failed = 0
+        self.first_error: str | None = None
         # what trajectory.txt will hold, 64 bytes a frame: grown by doubling
         self._stamps = np.empty(1024, dtype=np.int64)
         self._poses = np.empty((1024, 7), dtype=np.float64)
         self._kept = 0
-        self._stack: ExitStack | None = None
+        self._staging: Staging | None = None
         self._jsonl: IO[Any] | None = None
 
     def __enter__(self) -> TrajectoryWriter:
-        self.out.mkdir(parents=True, exist_ok=True)
-        self._stack = ExitStack()
-        self._jsonl = self._stack.enter_context(atomic_open(self.out / "frames.jsonl", "w"))
+        staging = Staging(self.out).__enter__()
+        try:
+            self._jsonl = open(staging.path / "frames.jsonl", "x", encoding="utf-8")
+        except BaseException as err:
+            staging.__exit__(type(err), err, err.__traceback__)
+            raise
+        self._staging = staging
         return self
 
     def add(self, frame: FramePose) -> None:
         if self._jsonl is None:
             raise RuntimeError("TrajectoryWriter.add: use it inside a with block")
-        self._jsonl.write(json.dumps(frame.to_json(self.stamp_unit)) + "\n")
+        key = stamp_key(frame.stamp, self.stamp_unit)
+        try:
+            self._jsonl.write(json.dumps(frame.to_json(), allow_nan=False) + "\n")
+        except OSError as err:
+            raise OutputError(f"--out {self.out}: cannot write frames.jsonl ({err})") from err
         self.count += 1
         if frame.pose is None:
             self.failed += 1
+            if self.first_error is None:
+                self.first_error = frame.error
             return
         if self._kept == len(self._stamps):
             self._stamps = np.resize(self._stamps, 2 * self._kept)
             self._poses = np.resize(self._poses, (2 * self._kept, 7))
-        self._stamps[self._kept] = frame.stamp
+        self._stamps[self._kept] = key
         self._poses[self._kept] = frame.pose.tensor().detach().cpu().double().numpy()
         self._kept += 1
 
     def __exit__(
         self, kind: type[BaseException] | None, err: BaseException | None, tb: TracebackType | None
     ) -> None:
-        assert self._stack is not None
-        if err is not None:
-            self._stack.__exit__(type(err), err, tb)
-            return
+        staging, jsonl = self._staging, self._jsonl
+        assert staging is not None and jsonl is not None
+        self._staging = self._jsonl = None
         try:
+            if err is not None:
+                return
             if not self._kept:
                 raise ValueError(
-                    f"no frame could be localized ({self.count} frames, all failed); "
-                    f"nothing written to {self.out}"
+                    f"no frame could be localized ({self.count} frames, all failed; the "
+                    f"first: {self.first_error}); nothing written to {self.out}"
                 )
+            jsonl.flush()
+            os.fsync(jsonl.fileno())
             poses = pp.SE3(torch.from_numpy(self._poses[: self._kept].copy()))
-            if self.plot:
-                plot_top_view(
-                    self.out / "trajectory.png",
-                    poses.tensor()[:, :3].numpy(),
-                    title=f"{self._kept} frames ({self.mode})",
-                )
             write_tum(
-                self.out / "trajectory.txt",
+                staging.path / "trajectory.txt",
                 torch.from_numpy(self._stamps[: self._kept].copy()),
                 poses,
                 stamp_unit=self.stamp_unit,
                 header=f"geoloc localize ({self.mode}): camera-to-world poses",
             )
-        except BaseException as failure:
-            self._stack.__exit__(type(failure), failure, failure.__traceback__)
-            raise
-        self._stack.__exit__(None, None, None)
+            if self.plot:
+                plot_top_view(
+                    staging.path / "trajectory.png",
+                    poses.tensor()[:, :3].numpy(),
+                    title=f"{self._kept} frames ({self.mode})",
+                )
+            jsonl.close()
+            staging.commit()
+        except OSError as failure:
+            raise OutputError(
+                f"--out {self.out}: cannot write the results ({failure})"
+            ) from failure
+        finally:
+            jsonl.close()
+            staging.__exit__(kind, err, tb)

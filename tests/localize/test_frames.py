@@ -89,7 +89,8 @@ def test_stamps_files(tmp_path: Path) -> None:
         ("10 1.png\n20 2.png\n30 3.png\n40 4.png\n", "line 4: '4.png' is not one of the 3 frames"),
         ("10 1.png\n20 1.png\n", r"line 2: '1.png' is listed twice \(also on line 1\)"),
         ("10 1.png\n5 2.png\n30 3.png\n", "line 2: stamps must increase along the frames"),
-        ("10 1.png extra\n", "line 1: expected 2 fields 'stamp name', got 3"),
+        ("10 1.png extra\n", "line 1: '1.png extra' is not one of the 3 frames"),
+        ("10\n", "line 1: expected 'stamp name', got a stamp alone"),
         ("ten 1.png\n", "line 1: timestamp 'ten' is not a number"),
         ("# nothing\n", "no stamps"),
     ):

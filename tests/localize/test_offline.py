@@ -109,13 +109,15 @@ def test_bad_frames(lsg_run, sequence_dir, tmp_path) -> None:
     broken.write_bytes(paths[5].read_bytes()[:200])
     with pytest.raises(ValueError, match=r"frame-000005\.color\.png: truncated PNG"):
         reloc.localize([*paths[:5], broken, *paths[6:]])
-    with pytest.raises(ValueError, match=r"frame 1: expected an RGB uint8 array \(H, W, 3\)"):
+    with pytest.raises(
+        ValueError, match=r"frame 1: expected an RGB array \(H, W, 3\), got float32"
+    ):
         reloc.localize([read_image(paths[0]), np.zeros((48, 64), np.float32), *paths[2:]])
     with pytest.raises(
         ValueError, match=r"2 frames are too few .* \(at least 3 frames\); a stream \(--stream\)"
     ):
         reloc.localize(paths[:2])
-    with pytest.raises(ValueError, match="stamps: expected 14 integers"):
+    with pytest.raises(ValueError, match=r"stamps: expected 14 \(one per frame\), got 2"):
         reloc.localize(paths, stamps=[1, 2])
 
 

@@ -55,6 +55,4 @@ def test_stream_gives_scales_and_weighted_pgo(uncertainty_run: Path, sequence_di
 def test_without_uncertainty_the_scales_are_null(lsg_run: Path, sequence_dir: Path) -> None:
     reloc = Relocalizer.from_checkpoint(lsg_run)
     frame = reloc.stream().push(list_images(sequence_dir)[0])
-    assert (
-        frame.translation_scale_m is None and frame.to_json("frame")["rotation_scale_deg"] is None
-    )
+    assert frame.translation_scale_m is None and frame.to_json()["rotation_scale_deg"] is None
