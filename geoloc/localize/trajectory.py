@@ -56,6 +56,13 @@ def _numbers(pose: pp.LieTensor | None) -> list[float] | None:
     return None if pose is None else [float(v) for v in pose.tensor().tolist()]
 
 
+# trajectory.txt's second header line: what its stamps are
+_STAMPS = {
+    "frame": "stamps: integers, as given (frame numbers unless the caller gave others)",
+    "us": "stamps: seconds as given, written to the microsecond",
+}
+
+
 def _finite(value: float | None) -> float | None:
     """A scale for JSON: null where it overflowed (JSON has no infinity)."""
     return value if value is None or math.isfinite(value) else None
@@ -216,7 +223,10 @@ class TrajectoryWriter:
                 torch.from_numpy(self._stamps[: self._kept].copy()),
                 poses,
                 stamp_unit=self.stamp_unit,
-                header=f"geoloc localize ({self.mode}): camera-to-world poses",
+                header=(
+                    f"geoloc localize ({self.mode}): camera-to-world poses\n"
+                    + _STAMPS[self.stamp_unit]
+                ),
             )
             if self.plot:
                 plot_top_view(

@@ -160,7 +160,9 @@ def test_stamps_file(lsg_run, sequence_dir, tmp_path) -> None:
     assert _run(lsg_run, sequence_dir, out, "--stamps", str(stamps)) == 0
     keys, _ = _read(out, "us")
     assert keys[0] == 1305031102175304 and keys[1] == 1305031102275304
-    assert (out / "trajectory.txt").read_text().splitlines()[1].startswith("1305031102.175304 ")
+    lines = (out / "trajectory.txt").read_text().splitlines()
+    assert lines[1] == "# stamps: seconds as given, written to the microsecond"
+    assert lines[2].startswith("1305031102.175304 ")
 
 
 def test_refusals_name_the_problem(lsg_run, sequence_dir, tmp_path, capsys) -> None:

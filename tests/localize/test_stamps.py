@@ -34,10 +34,14 @@ def test_float_stamps_are_kept_and_written_as_given(lsg_run, sequence_dir, tmp_p
         "1.500000",
         "1.750000",
     ]
+    assert "# stamps: seconds as given, written to the microsecond" in lines
     records = [json.loads(x) for x in (tmp_path / "o" / "frames.jsonl").read_text().splitlines()]
     assert [r["stamp"] for r in records] == [0.1, 0.2, 1.5, 1.75]
-    # integers stay integers, offline as in a stream
     offline = reloc.localize(frames, [3, 5, 8, 13])
+    offline.write(tmp_path / "i", plot=False)
+    text = (tmp_path / "i" / "trajectory.txt").read_text()
+    assert "# stamps: integers, as given" in text
+    # integers stay integers, offline as in a stream
     assert [f.stamp for f in offline.frames] == [3, 5, 8, 13]
     seconds = reloc.localize(frames, [0.25, 0.5, 0.75, 1.0])
     assert [f.stamp for f in seconds.frames] == [0.25, 0.5, 0.75, 1.0]
