@@ -120,3 +120,29 @@ def test_a_checkpoint_with_nan_weights_is_named(lsg_run, tmp_path) -> None:
     torch.save(ckpt, file)
     with pytest.raises(CheckpointError, match=rf"checkpoint {file}: .*{name}.*3 of \d+"):
         Relocalizer.from_checkpoint(file)
+
+
+def test_non_finite_poses_from_finite_weights_name_the_checkpoint(
+    lsg_run, sequence_dir, tmp_path
+) -> None:
+    # weights finite but huge: the network's poses overflow (before the fix, test-time PGO said
+    # "prior: N of M values are NaN or infinite", naming neither a frame nor the checkpoint)
+    file = Path(shutil.copy(lsg_run / "last.pt", tmp_path / "huge.pt"))
+    ckpt = torch.load(file, weights_only=True)
+    for name in ("global_head.fc.weight", "global_head.fc_translation.weight"):
+        ckpt["model"][name].fill_(1e30)
+    torch.save(ckpt, file)
+    reloc = Relocalizer.from_checkpoint(file, pgo=True)
+    frames = _frames(sequence_dir)
+    with pytest.raises(
+        ValueError,
+        match=rf"checkpoint {file}: the network's poses are NaN or infinite for \d+ frames "
+        r"\(the first: 0",
+    ):
+        reloc.localize(frames)
+    result = reloc.stream(pgo=True).push(frames[0], source="f0.png")
+    assert (
+        not result.ok
+        and f"frame f0.png: the network's pose is NaN or infinite (checkpoint {file})"
+        in result.error
+    )
