@@ -13,11 +13,16 @@ Conventions:
   digits, when every name has one and they increase along the frames (``frame-000012.color.png``
   is 12, the stamp ``geoloc eval`` gives that 7-Scenes frame); else the frame's index 0, 1, ...
 - A stamps file has lines ``stamp name`` (TUM's ``rgb.txt`` style; ``#`` comments and blank
-  lines skipped): ``name`` is an image's file name (or a path ending in it), or for a video
-  the frame number 0, 1, ... Every frame is listed once, stamps increase along the frames. Stamps that are all whole numbers stay frame numbers (``stamp_unit="frame"``);
-  otherwise they are seconds, kept as microseconds (``"us"``).
+  lines skipped): ``name``, the rest of the line (spaces included), is an image's file name
+  (or a path ending in it), or for a video the frame number 0, 1, ... Every frame is listed
+  once, stamps increase along the frames (compared as written). Stamps that are all whole
+  numbers stay frame numbers (``stamp_unit="frame"``); otherwise they are seconds, kept as
+  microseconds (``"us"``), and two that meet at the microsecond are refused.
+- A dangling link among an image folder's files is kept as a frame (it fails, by name).
 - Videos and cameras are read through OpenCV (``cv2.VideoCapture``); frames come out as RGB
-  ``uint8 (H, W, 3)`` arrays (OpenCV decodes BGR; it is swapped here).
+  ``uint8 (H, W, 3)`` arrays (OpenCV decodes BGR; it is swapped here). A video frame the
+  decoder reports damaged is a :class:`DamagedFrame`; a video that ends before the frame
+  count its container declares raises ``DatasetError`` saying how many frames were read.
 
 Which function to use: :func:`list_images`, :func:`stamps_from_names`, :func:`read_stamps_file`,
 :func:`video_frames` / :func:`camera_frames` (iterators of ``(index, image)``); :func:`open_source`

@@ -6,14 +6,17 @@ Conventions:
   statistics, the translation normalization, the clip length and skip, and the learnt
   weights of test-time PGO (eq. 4). A run folder copied to another machine works without its
   dataset.
-- A frame is an image file's path, an RGB ``uint8 (H, W, 3)`` numpy array (OpenCV's images
-  after ``cv2.cvtColor(image, cv2.COLOR_BGR2RGB)``) or a ``(3, H, W)`` tensor, ``uint8`` or
-  float in ``[0, 1]``. Frames get the evaluation transform of training
+- A frame is an image file's path, an RGB ``(H, W, 3)`` numpy array (OpenCV's images after
+  ``cv2.cvtColor(image, cv2.COLOR_BGR2RGB)``) or a ``(3, H, W)`` tensor, with ``uint8`` values
+  0-255 or float values in ``[0, 1]``, finite and at least one pixel; any other type or range
+  is refused naming the frame and what it holds (:meth:`Relocalizer.prepare`). Frames get the evaluation transform of training
   (:func:`geoloc.runtime.inputs.eval_transform`: shorter side resized to ``data.shorter_side``,
   normalized, centre-cropped to multiples of 32). A frame of another size is resized by that
   rule; one of another aspect ratio than the training frames (whose size the checkpoint's
   image statistics record) is refused with both sizes named. A model trained without image
-  normalization records no size and takes any.
+  normalization records no size and takes any. Frames of one clip may differ in size when
+  they resize to one size.
+- Stamps are kept as given, integers or float seconds (:mod:`geoloc.localize.stamps`).
 - Poses come back in metres in the scene's world frame: SE3 camera-to-world, float64. A model
   trained with ``model.uncertainty`` also gives each frame's predicted scales in metres and
   degrees (``FramePose.translation_scale_m``, ``rotation_scale_deg``;
