@@ -15,9 +15,10 @@ Both with 0 worker processes (the main process loads: the rate of one worker) an
 transform runs there and the frames/s of a training step of SeqRelocNet at the paper's size
 (bf16, batch 16 x 7 frames, 256x320; ``benchmarks/train_throughput.py``) is reported beside.
 
-    .venv/bin/python benchmarks/data_throughput.py [--clips 48] [--frames 40]
+    .venv/bin/python benchmarks/data_throughput.py [--clips 48] [--frames 40] [--smoke]
 
-The last line printed is one JSON object.
+``--smoke`` runs the same path at tiny sizes in seconds (a check that the script works, its
+figures mean nothing). The last line printed is one JSON object.
 """
 
 from __future__ import annotations
@@ -29,10 +30,14 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from geoloc.openmp import bound_spin_waiting
+
+bound_spin_waiting()  # before torch loads: OpenMP threads spin only briefly (geoloc.openmp)
+
 import torch
 from torch.utils.data import DataLoader
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from geoloc.data import (
     BatchTransform,
@@ -44,6 +49,15 @@ from geoloc.data import (
     prepare_frames,
 )
 from tests.data.fixtures import write_7scenes
+
+SMOKE = {"clips": 4, "frames": 8, "batch": 2, "cached_factor": 2, "source_size": (160, 120)}
+"""``--smoke``'s defaults: a few clips of small frames, every setting still timed."""
+CLIP = 7  # frames per training clip
+
+
+def _size(text: str) -> tuple[int, int]:
+    w, h = text.lower().split("x")
+    return int(w), int(h)
 
 
 def _time_loader(ds: ClipDataset, workers: int, clips: int, batch: int) -> float:
@@ -89,17 +103,27 @@ def main() -> None:
         default=10,
         help="cached settings time this many times more clips",
     )
+    parser.add_argument(
+        "--source-size", type=_size, default=(640, 480), help="WxH of the fixture's PNGs"
+    )
+    parser.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
     args = parser.parse_args()
+    if args.smoke:  # the same run with SMOKE's defaults; options given still win
+        parser.set_defaults(**SMOKE)
+        args = parser.parse_args()
+    if args.frames < CLIP:
+        parser.error(f"--frames: at least {CLIP} (one clip), got {args.frames}")
     torch.set_num_threads(1)  # one thread per process, so worker counts compare fairly
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
+        # two training sequences and a one-clip test sequence (a scene needs both splits)
         write_7scenes(
             root,
             "bench",
-            {"seq-01": args.frames, "seq-02": args.frames},
+            {"seq-01": args.frames, "seq-02": args.frames, "seq-03": CLIP},
             train=[1, 2],
-            test=[2],
-            size=(640, 480),
+            test=[3],
+            size=args.source_size,
             noise=8.0,
         )
         scene = open_scene("7scenes", root, "bench")
@@ -108,12 +132,12 @@ def main() -> None:
         stats = compute_statistics(train, size=256)
         stats_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        prepare_frames(scene, size=256, workers=1)
+        prepared = prepare_frames(scene, size=256, workers=1)["frames"]
         prepare_s = time.perf_counter() - t0
         frames = open_frame_cache(scene, train, 256, "require")
         transform = make_transform(size=256, statistics=stats, crop="random")
-        uncached = ClipDataset(train, steps=7, transform=transform)
-        cached = ClipDataset(train, steps=7, frames=frames, as_uint8=True)
+        uncached = ClipDataset(train, steps=CLIP, transform=transform)
+        cached = ClipDataset(train, steps=CLIP, frames=frames, as_uint8=True)
         shape = tuple(uncached[0]["images"].shape)
         rates = {("uncached", w): _time_loader(uncached, w, args.clips, args.batch) for w in (0, 2)}
         rates.update(
@@ -131,24 +155,26 @@ def main() -> None:
     if torch.cuda.is_available():
         from benchmarks.train_throughput import time_training
 
+        repeats = 2 if args.smoke else 10
         gpu_step = time_training(
-            torch.device("cuda"), "bf16", batch=16, steps=7, size=(256, 320), repeats=10
+            torch.device("cuda"), "bf16", batch=16, steps=7, size=(256, 320), repeats=repeats
         )["frames_per_s"]
 
     def fps(kind: str, w: int) -> float:
-        return round(7 * rates[(kind, w)], 1)
+        return round(CLIP * rates[(kind, w)], 1)
 
     result = {
         "benchmark": "data_throughput",
         "device_transform_on": str(device),
-        "clip": {"steps": 7, "source_size": [640, 480], "output_shape": list(shape)},
+        "smoke": args.smoke,
+        "clip": {"steps": CLIP, "source_size": list(args.source_size), "output_shape": list(shape)},
         "frames_per_s_per_worker": {"uncached": fps("uncached", 0), "cached": fps("cached", 0)},
         "frames_per_s_2_workers": {"uncached": fps("uncached", 2), "cached": fps("cached", 2)},
         "cached_over_uncached": round(rates[("cached", 0)] / rates[("uncached", 0)], 2),
         "cached_over_uncached_2_workers": round(rates[("cached", 2)] / rates[("uncached", 2)], 2),
-        "device_transform_frames_per_s": round(7 * transform_rate, 1),
+        "device_transform_frames_per_s": round(CLIP * transform_rate, 1),
         "gpu_training_step_frames_per_s": gpu_step,
-        "prepare_s_per_frame": round(prepare_s / (2 * args.frames), 4),
+        "prepare_s_per_frame": round(prepare_s / prepared, 4),
         "statistics_s_per_frame": round(stats_s / (2 * args.frames), 4),
         "clips_timed": {"uncached": args.clips, "cached": args.clips * args.cached_factor},
     }
