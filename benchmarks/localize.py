@@ -22,15 +22,17 @@ evaluation transform: 256x341 frames, mean image subtracted, centre-cropped to 2
   streamed frames (``memory_growth_mb``, bar <= 50). Streaming 2,000 frames through the full
   network takes over ten minutes on a 2-core CPU, so by default the memory part streams
   through the same pipeline with a ResNet18 at width 1/4 (``--memory-model small``) at the
-  same image size; ``--memory-model default`` uses the full network.
+  same image size; ``--memory-model default`` uses the full network. ``--model small`` times
+  that small network instead of the default one.
 
 Offline and stream runs are interleaved ``--repeats`` times and medians taken, so a shared,
 noisy machine affects both alike; the 1-minute load average is recorded before and after. CPU: ``--threads`` torch threads (default 2), fp32. CUDA
 (when available, or ``--device cuda``): bf16 autocast (``precision="bf16"``).
 
-    .venv/bin/python benchmarks/localize.py [--threads 2] [--frames 28] [--repeats 3]
+    .venv/bin/python benchmarks/localize.py [--threads 2] [--frames 28] [--repeats 3] [--smoke]
 
-The last line of the output is one JSON object.
+``--smoke`` runs the same path at tiny sizes in seconds (a check that the script works, its
+figures mean nothing). The last line of the output is one JSON object.
 """
 
 from __future__ import annotations
@@ -41,8 +43,15 @@ import json
 import os
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from geoloc.openmp import bound_spin_waiting
+
+bound_spin_waiting()  # before torch loads: OpenMP threads spin only briefly (geoloc.openmp)
 
 import numpy as np
 import torch
@@ -54,6 +63,18 @@ from geoloc.runtime.config import Config, config_from_dict
 from geoloc.runtime.network import model_from_config
 
 BARS = {"stream_over_offline": 1.3, "memory_growth_mb": 50.0}
+MODELS = {"default": "resnet34 width 1", "small": "resnet18 width 0.25"}
+SMOKE = {
+    "frames": 8,
+    "repeats": 1,
+    "height": 64,
+    "image_width": 85,
+    "memory_frames": 20,
+    "model": "small",
+    "threads": 1,
+}
+"""``--smoke``'s defaults: the small network on one clip and a frame of small images, once,
+on one thread (a busy machine's second thread is what makes small ops slow)."""
 
 
 def parse_args() -> argparse.Namespace:
@@ -65,8 +86,14 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--threads", type=int, default=2, help="CPU threads")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--memory-frames", type=int, default=2000)
-    p.add_argument("--memory-model", default="small", choices=["small", "default"])
-    return p.parse_args()
+    p.add_argument("--model", default="default", choices=MODELS, help="the timed network")
+    p.add_argument("--memory-model", default="small", choices=MODELS)
+    p.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
+    args = p.parse_args()
+    if args.smoke:  # the same run with SMOKE's defaults; options given still win
+        p.set_defaults(**SMOKE)
+        args = p.parse_args()
+    return args
 
 
 def config(small: bool, height: int) -> Config:
@@ -196,7 +223,11 @@ def main() -> None:
         rng.integers(0, 256, (args.height, args.image_width, 3), dtype=np.uint8)
         for _ in range(args.frames)
     ]
-    reloc = relocalizer(config(False, args.height), args.height, args.image_width, device)
+    reloc = relocalizer(
+        config(args.model == "small", args.height), args.height, args.image_width, device
+    )
+    if args.frames <= reloc.steps:
+        raise SystemExit(f"--frames: more than one clip ({reloc.steps}) needed, got {args.frames}")
     variants = {
         "carried": {"mode": "carried"},
         "window": {"mode": "window"},
@@ -220,6 +251,7 @@ def main() -> None:
     off = statistics.median(offline)
     result: dict[str, object] = {
         "benchmark": "localize",
+        "smoke": args.smoke,
         "offline_frames_per_s": round(1 / off, 3),
         "offline_ms_per_frame": round(1000 * off, 1),
     }
@@ -233,15 +265,16 @@ def main() -> None:
     result["gflop_per_frame"] = g
     result["stream_over_offline_flops"] = round(g["carried"] / g["offline"], 3)
     result["window_over_offline_flops"] = round(g["window"] / g["offline"], 3)
+    same = args.memory_model == args.model
     small = args.memory_model == "small"
     mem_reloc = (
         reloc
-        if not small
-        else relocalizer(config(True, args.height), args.height, args.image_width, device)
+        if same
+        else relocalizer(config(small, args.height), args.height, args.image_width, device)
     )
     result["memory"] = {
         **memory(mem_reloc, frames, args.memory_frames),
-        "model": "resnet18 width 0.25" if small else "resnet34 width 1 (the timed one)",
+        "model": MODELS[args.memory_model] + (" (the timed one)" if same else ""),
     }
     growth = result["memory"]["memory_growth_mb"]  # type: ignore[index]
     result["bars"] = BARS
@@ -250,7 +283,7 @@ def main() -> None:
         and growth <= BARS["memory_growth_mb"]
     )
     result["config"] = {
-        "model": "lsg full, resnet34, width 1, clips of 7, random weights",
+        "model": f"lsg full, {MODELS[args.model]}, clips of 7, random weights",
         "frames": [args.height, args.image_width],
         "model_input": [args.height, (args.image_width // 32) * 32],
         "timed_frames": args.frames,

@@ -3,9 +3,9 @@
 Per-frame time of both networks on ``--frames``-frame clips, their FLOPs per frame (counted
 with ``torch.utils.flop_counter.FlopCounterMode``: convolutions and matrix products, the
 elementwise work is not counted), and the achieved FLOP rate as a fraction of a same-run
-2048 x 2048 matmul (this machine's practical peak; fp32 on the CPU, bf16 under CUDA
-autocast). Timings are interleaved (SeqRelocNet, PoseNet, matmul, repeat) and the median of
-each is used, so a shared, noisy machine affects all three alike.
+2048 x 2048 matmul (``--matmul-size``; this machine's practical peak; fp32 on the CPU, bf16
+under CUDA autocast). Timings are interleaved (SeqRelocNet, PoseNet, matmul, repeat) and the
+median of each is used, so a shared, noisy machine affects all three alike.
 
 Input size: the trunk needs multiples of 32, so the default 256x341 images (shorter side 256,
 4:3) are zero-padded on the right to 256x352 (11 columns; no pixel is lost, the padded
@@ -14,9 +14,10 @@ columns are counted in the FLOPs). ``--crop`` centre-crops to 256x320 instead.
 CPU: ``torch.inference_mode``, channels_last weights, ``--threads`` threads. CUDA (when
 available, or ``--device cuda``): bf16 autocast and channels_last.
 
-    .venv/bin/python benchmarks/model_throughput.py [--threads 2] [--repeats 5]
+    .venv/bin/python benchmarks/model_throughput.py [--threads 2] [--repeats 5] [--smoke]
 
-The last line of the output is one JSON object (lsg_over_posenet, lsg_frames_per_s,
+``--smoke`` runs the same path at tiny sizes in seconds (a check that the script works, its
+figures mean nothing). The last line of the output is one JSON object (lsg_over_posenet, lsg_frames_per_s,
 fraction_of_matmul_peak, ...).
 """
 
@@ -27,8 +28,16 @@ import contextlib
 import json
 import platform
 import statistics
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from geoloc.openmp import bound_spin_waiting
+
+bound_spin_waiting()  # before torch loads: OpenMP threads spin only briefly (geoloc.openmp)
 
 import torch
 import torch.nn.functional as F
@@ -36,6 +45,18 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from geoloc.models import build_model
 from geoloc.models.inputs import STRIDE
+
+SMOKE = {
+    "backbone": "resnet18",
+    "width": 0.25,
+    "frames": 2,
+    "height": 64,
+    "image_width": 85,
+    "repeats": 1,
+    "matmul_size": 256,
+    "threads": 1,
+}
+"""``--smoke``'s defaults: a small network on two small frames, one repetition, one thread."""
 
 
 def parse_args() -> argparse.Namespace:
@@ -52,7 +73,13 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--repeats", type=int, default=5, help="timed repetitions of each model")
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: torch's)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
-    return p.parse_args()
+    p.add_argument("--matmul-size", type=int, default=2048, help="the peak's square matmul")
+    p.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
+    args = p.parse_args()
+    if args.smoke:  # the same run with SMOKE's defaults; options given still win
+        p.set_defaults(**SMOKE)
+        args = p.parse_args()
+    return args
 
 
 def fit_to_stride(clip: torch.Tensor, crop: bool) -> torch.Tensor:
@@ -102,8 +129,9 @@ def main() -> None:
     frames = args.batch * args.frames
     autocast = torch.autocast("cuda", dtype=torch.bfloat16) if cuda else contextlib.nullcontext()
     mm_dtype = torch.bfloat16 if cuda else torch.float32
-    a = torch.randn(2048, 2048, device=device, dtype=mm_dtype)
-    b = torch.randn(2048, 2048, device=device, dtype=mm_dtype)
+    n = args.matmul_size
+    a = torch.randn(n, n, device=device, dtype=mm_dtype)
+    b = torch.randn(n, n, device=device, dtype=mm_dtype)
     mm_reps = 20 if cuda else 4
 
     def run(name: str) -> Callable[[], object]:
@@ -126,8 +154,8 @@ def main() -> None:
             times["matmul"].append(timed(matmul, sync))
 
     med = {k: statistics.median(v) for k, v in times.items()}
-    matmul_gflops = mm_reps * 2 * 2048**3 / med["matmul"] / 1e9
-    result: dict[str, object] = {"benchmark": "model_throughput"}
+    matmul_gflops = mm_reps * 2 * n**3 / med["matmul"] / 1e9
+    result: dict[str, object] = {"benchmark": "model_throughput", "smoke": args.smoke}
     for name in models:
         per_frame = flops[name][0] / frames
         fps = frames / med[name]
@@ -153,6 +181,7 @@ def main() -> None:
         "model_input": list(clip.shape),
         "fit": "centre-crop" if args.crop else "zero-pad right/bottom",
         "repeats": args.repeats,
+        "matmul_size": n,
         "device": str(device),
         "dtype": "bf16 autocast" if cuda else "fp32",
         "threads": torch.get_num_threads(),

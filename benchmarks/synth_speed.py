@@ -9,8 +9,9 @@ Side by side in one run (the machine is shared and noisy, so compare the ratios)
   the atomic rename): its rate is the headline ``frames_per_s``.
 
 The renderer is numpy on the CPU; there is no GPU path, so this runs on the CPU only.
-Usage: ``python benchmarks/synth_speed.py [--size 160x120] [--frames 300] [--seqs 2]``.
-The last line printed is one JSON object.
+Usage: ``python benchmarks/synth_speed.py [--size 160x120] [--frames 300] [--seqs 2]``;
+``--smoke`` runs the same path at tiny sizes in seconds (a check that the script works, its
+figures mean nothing). The last line printed is one JSON object.
 """
 
 from __future__ import annotations
@@ -19,9 +20,16 @@ import argparse
 import json
 import os
 import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from geoloc.openmp import bound_spin_waiting
+
+bound_spin_waiting()  # before torch loads: OpenMP threads spin only briefly (geoloc.openmp)
 
 from geoloc.data.synth import (
     Renderer,
@@ -33,6 +41,9 @@ from geoloc.data.synth import (
 )
 from geoloc.data.synth.writer import write_frame
 from geoloc.geometry import pose_to_matrix
+
+SMOKE = {"size": (32, 24), "frames": 8, "seqs": 1, "repeats": 1}
+"""``--smoke``'s defaults: one short sequence of small frames, one run."""
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -46,7 +57,11 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=300, help="frames per sequence")
     parser.add_argument("--seqs", type=int, default=2, help="sequences (train)")
     parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
+    parser.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
     args = parser.parse_args()
+    if args.smoke:  # the same run with SMOKE's defaults; options given still win
+        parser.set_defaults(**SMOKE)
+        args = parser.parse_args()
     config = SynthConfig(
         size=args.size, train_seqs=args.seqs, test_seqs=0, val_seqs=0, frames=args.frames
     )
@@ -81,6 +96,7 @@ def main() -> None:
 
     report = {
         "benchmark": "synth_speed",
+        "smoke": args.smoke,
         "size": list(config.size),
         "frames": n,
         "repeats": args.repeats,
