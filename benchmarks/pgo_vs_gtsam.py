@@ -19,7 +19,10 @@ kernel then splits the windows over 2 threads; graph construction's torch operat
 ``max_rel_cost_gap`` covers every geoloc run against GTSAM. A PNG shows the cost per
 iteration of both. The last line printed is one JSON object.
 
-    .venv/bin/python benchmarks/pgo_vs_gtsam.py [--out DIR] [--device auto|cpu|cuda]
+    .venv/bin/python benchmarks/pgo_vs_gtsam.py [--out DIR] [--device auto|cpu|cuda] [--smoke]
+
+``--smoke`` runs the same comparison on a few small problems in seconds (a check that the
+script works, its figures mean nothing).
 """
 
 from __future__ import annotations
@@ -27,8 +30,16 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
+import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from geoloc.openmp import bound_spin_waiting
+
+bound_spin_waiting()  # before torch loads: OpenMP threads spin only briefly (geoloc.openmp)
 
 import gtsam
 import matplotlib
@@ -48,6 +59,8 @@ W_PRIOR, W_EDGE, ALPHA = (4.0, 9.0), (16.0, 25.0), 1.0
 # The classical scales, in sigmas: 95% efficiency on Gaussian residuals.
 ROBUST_SCALES = {"huber": 1.345, "cauchy": 2.3849}
 OUTLIER_FRACTION = 0.05
+SMOKE = {"windows": 8, "chain": 50, "repeats": 1}
+"""``--smoke``'s defaults: 8 windows and a 50-node chain, one run of each side."""
 
 
 def random_problem(B: int, N: int, seed: int):
@@ -190,7 +203,7 @@ def compare(name, ours, ours_result, theirs, errors):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("/tmp/geoloc_pgo_bench"))
+    parser.add_argument("--out", type=Path, default=Path(tempfile.gettempdir(), "geoloc_pgo_bench"))
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     parser.add_argument("--windows", type=int, default=1024)
     parser.add_argument("--window-size", type=int, default=7)
@@ -198,7 +211,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--png", type=Path, default=None, help="default: OUT/pgo_convergence.png")
+    parser.add_argument("--smoke", action="store_true", help="small problems, seconds: a check")
     args = parser.parse_args()
+    if args.smoke:  # the same run with SMOKE's defaults; options given still win
+        parser.set_defaults(**SMOKE)
+        args = parser.parse_args()
     torch.set_num_threads(args.threads)
     device = "cuda" if args.device == "auto" and torch.cuda.is_available() else args.device
     device = "cpu" if device == "auto" else device
@@ -206,6 +223,8 @@ def main() -> None:
     png = args.png or args.out / "pgo_convergence.png"
 
     report: dict = {
+        "benchmark": "pgo_vs_gtsam",
+        "smoke": args.smoke,
         "device": device if device == "cpu" else torch.cuda.get_device_name(),
         "cpu": platform.processor() or platform.machine(),
         "torch_threads": args.threads,
