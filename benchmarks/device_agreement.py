@@ -7,9 +7,12 @@ the same batches, and compares the per-step training losses of ``train_log.csv``
 come from the order of floating-point sums in each device's kernels; they grow as training
 amplifies them, so the early steps say most about agreement.
 
-    python benchmarks/device_agreement.py [--devices cpu cuda] [--steps 50]
+    python benchmarks/device_agreement.py [--devices cpu cuda] [--steps 50] [--smoke]
 
-The last line printed is one JSON object (``max_rel_diff``, ``rel_diff_at_step``, the curves).
+Without CUDA the default devices are ``cpu cpu``: two runs on the CPU, which must agree
+exactly. ``--smoke`` runs the same comparison for 2 steps on a smaller scene in seconds (a
+check that the script works). The last line printed is one JSON object (``max_rel_diff``,
+``rel_diff_at_step``, the curves).
 """
 
 from __future__ import annotations
@@ -21,15 +24,21 @@ import sys
 import tempfile
 from pathlib import Path
 
-import torch
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from geoloc.openmp import bound_spin_waiting
+
+bound_spin_waiting()  # before torch loads: OpenMP threads spin only briefly (geoloc.openmp)
+
+import torch
 
 from geoloc.data.synth import SynthConfig, synthesize_scene
 from geoloc.runtime.config import load_config
 from geoloc.training import train
 
 REPO = Path(__file__).resolve().parents[1]
+SMOKE = {"steps": 2, "frames": 8}
+"""``--smoke``'s defaults: 2 training steps on sequences of 8 frames."""
 
 
 def _curve(run: Path) -> list[float]:
@@ -39,10 +48,15 @@ def _curve(run: Path) -> list[float]:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--devices", nargs=2, default=["cpu", "cuda"])
+    other = "cuda" if torch.cuda.is_available() else "cpu"
+    p.add_argument("--devices", nargs=2, default=["cpu", other], help=f"default: cpu {other}")
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--frames", type=int, default=40, help="frames per synthetic sequence")
+    p.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
     args = p.parse_args()
+    if args.smoke:  # the same run with SMOKE's defaults; options given still win
+        p.set_defaults(**SMOKE)
+        args = p.parse_args()
     torch.backends.cuda.matmul.allow_tf32 = False
     torch.backends.cudnn.allow_tf32 = False
     curves = {}
@@ -74,6 +88,7 @@ def main() -> None:
     marks = sorted({1, 5, 10, 25, args.steps} & set(range(1, args.steps + 1)))
     result = {
         "benchmark": "device_agreement",
+        "smoke": args.smoke,
         "devices": args.devices,
         "steps": args.steps,
         "max_rel_diff": float(f"{max(rel):.3g}"),
