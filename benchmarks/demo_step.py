@@ -9,26 +9,38 @@ builds the run exactly as :func:`geoloc.training.train` does (the demo's config 
 decoding, transforming) apart from the step itself (forward, loss, backward, Adam). FLOPs
 of one step are counted as ``benchmarks/model_throughput.py`` counts them
 (``FlopCounterMode``: convolutions and matrix products), forward and backward. The fp32
-matmul peak is measured in the same process right after (2048 x 2048, median of 5).
+matmul peak is measured in the same process right after (2048 x 2048, ``--matmul-size``,
+median of 5). Without ``--scene`` the demo's scene (seed 0) is rendered first, into a
+temporary folder.
 
-    PYTHONPATH=. python benchmarks/demo_step.py --method lsg-full --scene ROOT [--steps 10]
+    PYTHONPATH=. python benchmarks/demo_step.py [--method lsg-full] [--scene ROOT] [--steps 10]
 
-Prints one JSON object.
+``--smoke`` takes one warm-up and one timed step on a small rendering of the demo's scene,
+in seconds (a check that the script works, its figures mean nothing). Prints one JSON object.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import statistics
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-# geoloc first: it chooses OpenMP's wait policy before torch loads (geoloc.openmp)
-import geoloc  # noqa: F401
+# Bound OpenMP's spin-waiting before torch loads (geoloc.openmp). The revisions without
+# geoloc.openmp did it on `import geoloc`, which find_spec runs.
+if importlib.util.find_spec("geoloc.openmp") is not None:
+    from geoloc.openmp import bound_spin_waiting
+
+    bound_spin_waiting()
+
+from geoloc.data.synth import synthesize_scene
 from geoloc.paper.demo.pipeline import (
     DEMO_METHODS,
+    DEMO_SCENE,
     DemoBudget,
     demo_config,
     isotropic_translation_stats,
@@ -36,19 +48,22 @@ from geoloc.paper.demo.pipeline import (
 from geoloc.training import loop as T
 from geoloc.training.distributed import setup
 
+SMOKE = {"steps": 1, "warmup": 1, "scene_frames": 16, "matmul_size": 256}
+"""``--smoke``'s defaults: one warm-up and one timed step, 16 frames a sequence, a small matmul."""
 
-def matmul_gflops() -> float:
-    """This process's fp32 2048 x 2048 matmul rate (GFLOP/s), median of 5."""
+
+def matmul_gflops(size: int = 2048) -> float:
+    """This process's fp32 ``size`` x ``size`` matmul rate (GFLOP/s), median of 5."""
     import torch
 
-    a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
+    a, b = torch.randn(size, size), torch.randn(size, size)
     torch.mm(a, b)
     times = []
     for _ in range(5):
         start = time.perf_counter()
         torch.mm(a, b)
         times.append(time.perf_counter() - start)
-    return 2 * 2048**3 / statistics.median(times) / 1e9
+    return 2 * size**3 / statistics.median(times) / 1e9
 
 
 def step_flops(step: Any) -> int:
@@ -58,6 +73,14 @@ def step_flops(step: Any) -> int:
     with FlopCounterMode(display=False) as counter:
         step()
     return int(counter.get_total_flops())
+
+
+def render_demo_scene(work: Path, frames: int | None = None) -> Path:
+    """Render the demo's scene ``synth`` (seed 0) into ``work``, ``frames`` per sequence (the
+    demo's own when None); returns ``work``, the root holding it."""
+    sizes = {} if frames is None else {"frames": frames}
+    synthesize_scene(work, name="synth", seed=0, **{**DEMO_SCENE, **sizes})
+    return work
 
 
 def demo_run(method: str, root: Path, scene: str) -> T._Run:
@@ -104,19 +127,31 @@ def time_demo(method: str, root: Path, scene: str, warmup: int, steps: int) -> d
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--method", required=True, choices=[m.name for m in DEMO_METHODS if m.trains])
-    p.add_argument("--scene", type=Path, required=True, help="the root of the demo's scene 'synth'")
+    trained = [m.name for m in DEMO_METHODS if m.trains]
+    p.add_argument("--method", default="lsg-full", choices=trained)
+    p.add_argument(
+        "--scene", type=Path, help="the root of the demo's scene 'synth' (default: rendered now)"
+    )
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--warmup", type=int, default=2)
+    p.add_argument("--scene-frames", type=int, help="frames per sequence when rendering the scene")
+    p.add_argument("--matmul-size", type=int, default=2048, help="the peak's square matmul")
+    p.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
     args = p.parse_args()
+    if args.smoke:  # the same run with SMOKE's defaults; options given still win
+        p.set_defaults(**SMOKE)
+        args = p.parse_args()
     import torch
 
-    out = time_demo(args.method, args.scene, "synth", args.warmup, args.steps)
-    peak = matmul_gflops()
+    with tempfile.TemporaryDirectory(prefix="demo-step-") as work:
+        scene = args.scene or render_demo_scene(Path(work), args.scene_frames)
+        out = time_demo(args.method, scene, "synth", args.warmup, args.steps)
+    peak = matmul_gflops(args.matmul_size)
     out["gflop_per_s"] = out["gflop_per_frame"] * out["frames_per_s"]
     out["matmul_gflop_per_s"] = peak
     out["fraction_of_peak"] = out["gflop_per_s"] / peak
     out["threads"] = torch.get_num_threads()
+    out["smoke"] = args.smoke
     print(json.dumps(out))
 
 

@@ -17,8 +17,8 @@ available, or ``--device cuda``): bf16 autocast and channels_last.
     .venv/bin/python benchmarks/model_throughput.py [--threads 2] [--repeats 5] [--smoke]
 
 ``--smoke`` runs the same path at tiny sizes in seconds (a check that the script works, its
-figures mean nothing). The last line of the output is one JSON object (lsg_over_posenet, lsg_frames_per_s,
-fraction_of_matmul_peak, ...).
+figures mean nothing). The last line of the output is one JSON object (lsg_over_posenet,
+lsg_frames_per_s, fraction_of_matmul_peak, ...).
 """
 
 from __future__ import annotations

@@ -13,7 +13,8 @@ fraction of the fp32 matmul peak measured in the same process. With ``--baseline
 that revision's ``geoloc``, in the environment this script was started with, and the ratio
 of frames/s and whether both took the same losses are reported. ``paper`` is the reference
 at the paper's size timed in this process: ResNet34 at width 1, ``--batch`` clips of
-``--steps`` frames at ``--size``, random clips (no data wait), fp32.
+``--steps`` frames at ``--size``, random clips (no data wait), fp32. Without ``--scene`` the
+demo's scene is rendered first, into a temporary folder (about 20 s).
 
 ``train``, ``inference``, ``compile`` (the default with a GPU): the training step
 (:func:`geoloc.training.step.train_step`; channels_last on CUDA, as ``geoloc train``
@@ -24,7 +25,9 @@ inference in eval mode; the bf16 step under ``train.compile``'s
     python benchmarks/train_throughput.py --baseline ../base [--scene DIR] [--rounds 2]
     python benchmarks/train_throughput.py --device cuda [--precisions fp32 bf16] [--parts ...]
 
-The last line printed is one JSON object: ``frames_per_s`` and
+``--smoke`` runs the same parts at tiny sizes in seconds (the demo part: one method, one
+step, on a small rendering of the demo's scene; a check that the script works, its figures
+mean nothing). The last line printed is one JSON object: ``frames_per_s`` and
 ``demo_step_fraction_of_peak`` per demo method, ``speedup`` (frames/s over the baseline's),
 ``demo_train_estimate_s`` (the demo's training of those methods at those rates), and the
 other parts' figures (``bf16_over_fp32``: the ratio of steps/s).
@@ -47,15 +50,14 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import geoloc  # noqa: F401  (first: it chooses OpenMP's wait policy before torch loads)
+from geoloc.openmp import bound_spin_waiting, given_environment
 
-# isort: split
+bound_spin_waiting()  # before torch loads: OpenMP threads spin only briefly (geoloc.openmp)
+
 import torch
-from demo_step import matmul_gflops, step_flops
+from demo_step import matmul_gflops, render_demo_scene, step_flops
 
-from geoloc.data.synth import synthesize_scene
-from geoloc.openmp import given_environment
-from geoloc.paper.demo.pipeline import DEMO_METHODS, DEMO_SCENE, DemoBudget
+from geoloc.paper.demo.pipeline import DEMO_METHODS, DemoBudget
 from geoloc.runtime.config import load_config
 from geoloc.runtime.network import model_from_config
 from geoloc.training.distributed import Dist
@@ -71,6 +73,22 @@ from geoloc.training.step import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+SMOKE: dict[str, Any] = {
+    "methods": ["lsg-full"],
+    "rounds": 1,
+    "demo_steps": 1,
+    "demo_warmup": 1,
+    "scene_frames": 16,
+    "batch": 1,
+    "steps": 2,
+    "size": (64, 64),
+    "width": 0.125,
+    "repeats": 2,
+    "warmup": 1,
+    "matmul_size": 256,
+}
+"""``--smoke``'s defaults: one demo method for one step on 16-frame sequences; the other parts
+on 2-frame clips of 64x64 through a network of width 1/8; a small matmul."""
 
 
 def _sync(device: torch.device) -> None:
@@ -192,12 +210,15 @@ def time_inference(
     }
 
 
-def _demo_step(code: Path, method: str, scene: Path, steps: int, warmup: int) -> dict[str, Any]:
+def _demo_step(
+    code: Path, method: str, scene: Path, steps: int, warmup: int, matmul_size: int
+) -> dict[str, Any]:
     """One ``demo_step.py`` process timing ``method`` with the ``geoloc`` of checkout ``code``."""
     script = Path(__file__).with_name("demo_step.py")
     args = ["--method", method, "--scene", str(scene), "--steps", str(steps)]
+    args += ["--warmup", str(warmup), "--matmul-size", str(matmul_size)]
     done = subprocess.run(
-        [sys.executable, str(script), *args, "--warmup", str(warmup)],
+        [sys.executable, str(script), *args],
         # as this script was started: each revision chooses its own OpenMP wait policy
         env={**given_environment(), "PYTHONPATH": str(code)},
         capture_output=True,
@@ -230,7 +251,13 @@ def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def time_demo(
-    methods: list[str], scene: Path, baseline: Path | None, steps: int, warmup: int, rounds: int
+    methods: list[str],
+    scene: Path,
+    baseline: Path | None,
+    steps: int,
+    warmup: int,
+    rounds: int,
+    matmul_size: int = 2048,
 ) -> dict[str, Any]:
     """Each method's demo step with this revision and ``baseline``'s, in turns."""
     codes = {"this": ROOT, **({"baseline": baseline} if baseline else {})}
@@ -238,7 +265,8 @@ def time_demo(
     for _ in range(rounds):
         for method in methods:
             for name, code in codes.items():
-                runs[method][name].append(_demo_step(code, method, scene, steps, warmup))
+                run = _demo_step(code, method, scene, steps, warmup, matmul_size)
+                runs[method][name].append(run)
     budget = DemoBudget()
     out: dict[str, Any] = {}
     for method, by_code in runs.items():
@@ -256,14 +284,14 @@ def time_demo(
     return out
 
 
-def _demo_scene(path: Path | None, work: Path) -> Path:
-    """The root holding the demo's scene ``synth`` (seed 0): ``path``, else rendered now."""
+def _demo_scene(path: Path | None, work: Path, frames: int | None) -> Path:
+    """The root holding the demo's scene ``synth`` (seed 0): ``path``, else rendered into
+    ``work`` (``frames`` per sequence; None: the demo's)."""
     if path is not None:
         if not (path / "synth").is_dir():
             raise SystemExit(f"--scene {path}: no scene 'synth' in it (render it with this script)")
         return path
-    synthesize_scene(work / "synth", name="synth", seed=0, **DEMO_SCENE)
-    return work
+    return render_demo_scene(work, frames)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -286,7 +314,11 @@ def main() -> None:
     p.add_argument("--baseline", type=Path, help="a checkout of the revision to compare with")
     p.add_argument("--scene", type=Path, help="a folder holding the demo's scene 'synth'")
     p.add_argument("--demo-steps", type=int, default=10, help="timed steps per demo process")
+    p.add_argument("--demo-warmup", type=int, default=2, help="untimed steps per demo process")
     p.add_argument("--rounds", type=int, default=2, help="turns of every demo method")
+    p.add_argument("--scene-frames", type=int, help="frames per sequence when rendering the scene")
+    p.add_argument("--matmul-size", type=int, default=2048, help="the peak's square matmul")
+    p.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
     p.add_argument(
         "--parts",
         nargs="+",
@@ -294,6 +326,9 @@ def main() -> None:
         help="what to time (default: demo and paper on the CPU, train and inference on CUDA)",
     )
     args = p.parse_args()
+    if args.smoke:  # the same run with SMOKE's defaults; options given still win
+        p.set_defaults(**SMOKE)
+        args = p.parse_args()
     auto = "cuda" if torch.cuda.is_available() else "cpu"
     device = torch.device(auto if args.device == "auto" else args.device)
     parts = args.parts or (["train", "inference"] if device.type == "cuda" else ["demo", "paper"])
@@ -302,6 +337,7 @@ def main() -> None:
     kw: dict[str, Any] = {**shape, "size": args.size}
     result: dict[str, Any] = {
         "benchmark": "train_throughput",
+        "smoke": args.smoke,
         "device": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
         "machine": platform.machine(),
         "torch": torch.__version__,
@@ -309,8 +345,16 @@ def main() -> None:
     }
     if "demo" in parts:
         with tempfile.TemporaryDirectory() as work:
-            scene = _demo_scene(args.scene, Path(work))
-            demo = time_demo(args.methods, scene, args.baseline, args.demo_steps, 2, args.rounds)
+            scene = _demo_scene(args.scene, Path(work), args.scene_frames)
+            demo = time_demo(
+                args.methods,
+                scene,
+                args.baseline,
+                args.demo_steps,
+                args.demo_warmup,
+                args.rounds,
+                args.matmul_size,
+            )
         result["demo"] = demo
         result["frames_per_s"] = {m: d["this"]["frames_per_s"] for m, d in demo.items()}
         result["demo_step_fraction_of_peak"] = {
@@ -324,7 +368,7 @@ def main() -> None:
         paper = time_training(
             torch.device("cpu"), "fp32", repeats=3, warmup=1, count_flops=True, **kw
         )
-        peak = matmul_gflops()
+        peak = matmul_gflops(args.matmul_size)
         paper["gflop_per_s"] = round(paper["gflop_per_frame"] * paper["frames_per_s"], 1)
         paper["matmul_gflop_per_s"] = round(peak, 1)
         paper["fraction_of_peak"] = round(paper["gflop_per_s"] / peak, 4)
