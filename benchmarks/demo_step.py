@@ -15,7 +15,7 @@ temporary folder.
 
     PYTHONPATH=. python benchmarks/demo_step.py [--method lsg-full] [--scene ROOT] [--steps 10]
 
-``--smoke`` takes one warm-up and one timed step on a small rendering of the demo's scene,
+``--smoke`` takes one timed step, no warm-up, on a small rendering of the demo's scene,
 in seconds (a check that the script works, its figures mean nothing). Prints one JSON object.
 """
 
@@ -48,8 +48,8 @@ from geoloc.paper.demo.pipeline import (
 from geoloc.training import loop as T
 from geoloc.training.distributed import setup
 
-SMOKE = {"steps": 1, "warmup": 1, "scene_frames": 16, "matmul_size": 256}
-"""``--smoke``'s defaults: one warm-up and one timed step, 16 frames a sequence, a small matmul."""
+SMOKE = {"steps": 1, "warmup": 0, "scene_frames": 16, "matmul_size": 256}
+"""``--smoke``'s defaults: one timed step, no warm-up, 16 frames a sequence, a small matmul."""
 
 
 def matmul_gflops(size: int = 2048) -> float:

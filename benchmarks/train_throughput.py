@@ -25,9 +25,9 @@ inference in eval mode; the bf16 step under ``train.compile``'s
     python benchmarks/train_throughput.py --baseline ../base [--scene DIR] [--rounds 2]
     python benchmarks/train_throughput.py --device cuda [--precisions fp32 bf16] [--parts ...]
 
-``--smoke`` runs the same parts at tiny sizes in seconds (the demo part: one method, one
-step, on a small rendering of the demo's scene; a check that the script works, its figures
-mean nothing). The last line printed is one JSON object: ``frames_per_s`` and
+``--smoke`` runs every part but ``compile`` at tiny sizes in seconds (the demo part: one
+method, one step, on a small rendering of the demo's scene; a check that the script works,
+its figures mean nothing). The last line printed is one JSON object: ``frames_per_s`` and
 ``demo_step_fraction_of_peak`` per demo method, ``speedup`` (frames/s over the baseline's),
 ``demo_train_estimate_s`` (the demo's training of those methods at those rates), and the
 other parts' figures (``bf16_over_fp32``: the ratio of steps/s).
@@ -74,10 +74,11 @@ from geoloc.training.step import (
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE: dict[str, Any] = {
+    "parts": ["demo", "paper", "train", "inference"],
     "methods": ["lsg-full"],
     "rounds": 1,
     "demo_steps": 1,
-    "demo_warmup": 1,
+    "demo_warmup": 0,
     "scene_frames": 16,
     "batch": 1,
     "steps": 2,
@@ -87,8 +88,9 @@ SMOKE: dict[str, Any] = {
     "warmup": 1,
     "matmul_size": 256,
 }
-"""``--smoke``'s defaults: one demo method for one step on 16-frame sequences; the other parts
-on 2-frame clips of 64x64 through a network of width 1/8; a small matmul."""
+"""``--smoke``'s defaults: every part but ``compile`` (its compiling takes minutes); one demo
+method for one step on 16-frame sequences; the other parts on 2-frame clips of 64x64 through a
+network of width 1/8; a small matmul."""
 
 
 def _sync(device: torch.device) -> None:
