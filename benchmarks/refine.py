@@ -338,6 +338,8 @@ def main() -> None:
             }
     total = refinement_summary(results_all)
     out = {
+        "benchmark": "refine",
+        "smoke": args.smoke,
         "lsg_full_map_median_m": methods.get("lsg-full+map", {}).get("median_translation_m"),
         "lsg_full_map_median_deg": methods.get("lsg-full+map", {}).get("median_rotation_deg"),
         "lsg_full_map_recall_5cm_5deg": methods.get("lsg-full+map", {})

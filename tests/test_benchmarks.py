@@ -110,9 +110,22 @@ PROMISED: dict[str, set[str]] = {
         "bf16_over_fp32",
         "inference_bf16",
     },
+    "refine": {
+        "benchmark",
+        "lsg_full_map_median_m",
+        "lsg_full_map_recall_5cm_5deg",
+        "refine_ms_per_frame",
+        "ms_per_frame",
+        "map_bytes_per_frame",
+        "methods",
+    },
 }
 """Per script (file name without ``.py``): the keys its last line promises, besides
 ``"smoke"``."""
+
+RUN_ELSEWHERE = {"refine": "tests/mapping/test_benchmark.py"}
+"""Scripts whose smoke run a test next to their library checks in detail (and against
+:data:`PROMISED`), so that it does not run twice."""
 
 NEEDS = {"pgo_vs_gtsam": "gtsam"}
 """Scripts that import a package outside geoloc's own dependencies (the test extra's)."""
@@ -125,10 +138,22 @@ def test_promised_names_only_scripts_that_exist() -> None:
     assert not stale, f"PROMISED lists {stale}, which benchmarks/ no longer holds"
 
 
+@pytest.mark.parametrize("name", sorted(RUN_ELSEWHERE))
+def test_smoke_runs_elsewhere_are_real(name: str) -> None:
+    test = REPO / RUN_ELSEWHERE[name]
+    assert name in PROMISED, f"{name} runs in {test.name} but PROMISED has no keys for it"
+    text = test.read_text()
+    assert f"{name}.py" in text and "--smoke" in text and "PROMISED" in text, (
+        f"{RUN_ELSEWHERE[name]} does not run benchmarks/{name}.py --smoke against PROMISED"
+    )
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS, ids=[p.stem for p in SCRIPTS])
 def test_smoke_run_prints_its_promised_json(script: Path, tmp_path: Path) -> None:
     name = script.stem
+    if name in RUN_ELSEWHERE:
+        pytest.skip(f"run with --smoke by {RUN_ELSEWHERE[name]}")
     if name not in PROMISED:
         pytest.fail(
             f"benchmarks/{script.name} is not in PROMISED of {Path(__file__).name}: give it "

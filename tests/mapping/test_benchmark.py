@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.test_benchmarks import PROMISED
+
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "refine.py"
 
 
@@ -21,6 +23,7 @@ def test_smoke_run_prints_the_figures(
     runpy.run_path(str(SCRIPT), run_name="__main__")
     lines = capsys.readouterr().out.strip().splitlines()
     out = json.loads(lines[-1])
+    assert PROMISED["refine"] <= set(out) and out["smoke"] is True
     methods = out["methods"]
     assert set(methods) == {
         "posenet",
