@@ -117,8 +117,8 @@ def pose_from_rvec_tvec(rvec: torch.Tensor, tvec: torch.Tensor) -> pp.LieTensor:
         >>> import torch
         >>> P = pose_from_rvec_tvec(torch.zeros(3, dtype=torch.float64),
         ...                         torch.tensor([0.0, 0.0, -2.0], dtype=torch.float64))
-        >>> P.translation().tolist()  # the camera centre (-0.0 == 0.0)
-        [0.0, 0.0, 2.0]
+        >>> P.translation().tolist() == [0.0, 0.0, 2.0]  # the camera centre
+        True
     """
     check_last_dims(rvec, (3,), "rvec")
     check_last_dims(tvec, (3,), "tvec")
