@@ -80,6 +80,13 @@ def pgo_overrides(args: argparse.Namespace) -> dict[str, Any] | None:
     return {"pgo": pgo} if pgo else None
 
 
+def add_root_argument(
+    p: argparse.ArgumentParser | argparse._ArgumentGroup, *, required: bool = True
+) -> None:
+    """``--root``: the dataset's root folder."""
+    p.add_argument("--root", required=required, help="dataset root folder")
+
+
 def add_scene_arguments(
     p: argparse.ArgumentParser | argparse._ArgumentGroup,
     *,
@@ -88,7 +95,7 @@ def add_scene_arguments(
 ) -> None:
     """``--dataset`` (a registered format), ``--root`` and ``--scene``: which scene."""
     p.add_argument("--dataset", required=required, choices=list(DATASETS))
-    p.add_argument("--root", required=required, help="dataset root folder")
+    add_root_argument(p, required=required)
     p.add_argument("--scene", required=required, help=scene_help)
 
 
@@ -97,6 +104,13 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--run", help="run folder (uses best.pt, else last.pt)")
     which.add_argument("--checkpoint", help="checkpoint file")
+
+
+def add_split_argument(
+    p: argparse.ArgumentParser | argparse._ArgumentGroup, default: str, help: str
+) -> None:
+    """``--split``: which of the scene's splits (``train``, ``val``, ``test``) the command reads."""
+    p.add_argument("--split", choices=["train", "val", "test"], default=default, help=help)
 
 
 def add_out_argument(

@@ -10,6 +10,7 @@ from geoloc.cli.common import (
     add_pgo_arguments,
     add_run_arguments,
     add_scene_arguments,
+    add_split_argument,
     pgo_overrides,
 )
 
@@ -20,11 +21,10 @@ def add(sub: Subparsers) -> None:
     add_scene_arguments(p)
     add_pgo_arguments(p, sweep=True)
     p.add_argument("--attention", action="store_true", help="save attention maps of sample frames")
-    p.add_argument(
-        "--split",
-        choices=["test", "val", "train"],
-        default="test",
-        help="evaluate the test split (default), the validation sequences (where "
+    add_split_argument(
+        p,
+        "test",
+        "evaluate the test split (default), the validation sequences (where "
         "hyperparameters such as --pgo-alpha are chosen) or the training sequences "
         "(the generalization gap)",
     )

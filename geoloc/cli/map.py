@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers, add_out_argument, add_scene_arguments
+from geoloc.cli.common import (
+    Subparsers,
+    add_out_argument,
+    add_scene_arguments,
+    add_split_argument,
+)
+
+BUILD_OPTIONS = ("split", "every", "features", "source", "depth_dir")
+"""The options of ``map build`` that go to :meth:`SceneMap.build` as they are."""
 
 
 def add(sub: Subparsers) -> None:
@@ -24,7 +32,7 @@ def add(sub: Subparsers) -> None:
     )
     add_scene_arguments(b)
     add_out_argument(b, "the map folder to write")
-    b.add_argument("--split", choices=["train", "val", "test"], default="train")
+    add_split_argument(b, "train", "the split whose frames make the map (default train)")
     b.add_argument("--every", type=int, default=2, help="every K-th frame is a map frame (2)")
     b.add_argument("--features", choices=["sift", "orb"], default="sift")
     b.add_argument(
@@ -53,16 +61,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--out {out}: already exists (pass --overwrite to replace it)")
     if (Path(args.root) / args.scene).resolve() in [out.resolve(), *out.resolve().parents]:
         raise ValueError(f"--out {out}: inside the scene folder; choose another folder")
-    scene_map = SceneMap.build(
-        args.dataset,
-        args.root,
-        args.scene,
-        split=args.split,
-        every=args.every,
-        features=args.features,
-        source=args.source,
-        depth_dir=args.depth_dir,
-    )
+    options = {name: getattr(args, name) for name in BUILD_OPTIONS}
+    scene_map = SceneMap.build(args.dataset, args.root, args.scene, **options)
     scene_map.save(out, overwrite=args.overwrite)
     print(
         json.dumps(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers
+from geoloc.cli.common import Subparsers, add_root_argument
 from geoloc.data.registry import DATASETS
 
 
@@ -17,7 +17,7 @@ def add(sub: Subparsers) -> None:
         "truth of the traverses; with --scene, also cache those scenes' frames.",
     )
     p.add_argument("dataset", choices=list(DATASETS))
-    p.add_argument("--root", required=True, help="dataset root folder")
+    add_root_argument(p)
     p.add_argument(
         "--scene",
         action="extend",

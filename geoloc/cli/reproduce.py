@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers, add_out_argument
+from geoloc.cli.common import Subparsers, add_out_argument, add_root_argument
 from geoloc.runtime.config import MODEL_NAMES
 
 BENCHMARKS = ("7scenes", "cambridge", "robotcar")  # geoloc.paper.reproduce.BENCHMARKS
@@ -26,7 +26,7 @@ def add(sub: Subparsers) -> None:
         "the paper's published figures. Run again to resume where it stopped.",
     )
     p.add_argument("benchmark", choices=BENCHMARKS)
-    p.add_argument("--root", required=True, help="dataset root folder")
+    add_root_argument(p)
     add_out_argument(p, "folder for runs, evaluations and the table")
     p.add_argument("--scenes", type=_names, help="comma-separated scenes (default: all)")
     p.add_argument(

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from geoloc.cli.common import Subparsers, add_out_argument, add_scene_arguments
+from geoloc.cli.common import (
+    Subparsers,
+    add_out_argument,
+    add_scene_arguments,
+    add_split_argument,
+)
 
 
 def add(sub: Subparsers) -> None:
@@ -25,12 +30,7 @@ def add(sub: Subparsers) -> None:
         "--ground-truth", metavar="FILE_OR_DIR", help="a TUM file or folder, or a pose list"
     )
     add_scene_arguments(truth, required=False, scene_help="scene name (its ground truth)")
-    truth.add_argument(
-        "--split",
-        choices=["test", "val", "train"],
-        default="test",
-        help="the scene's split to score (default test)",
-    )
+    add_split_argument(truth, "test", "the scene's split to score (default test)")
     p.add_argument(
         "--format",
         choices=["auto", "tum", "list"],

@@ -51,7 +51,7 @@ import torch
 
 from geoloc.data.errors import DatasetError
 from geoloc.data.images import read_image
-from geoloc.data.scene import Scene, Split, image_list_key
+from geoloc.data.scene import Scene, Split, image_list_key, image_stat
 from geoloc.data.sequence import Sequence
 from geoloc.data.transforms import resize_short_side
 from geoloc.io import atomic_open, remove_temporaries, write_json
@@ -101,10 +101,7 @@ def _key(seq: Sequence, size: int) -> str:
         image_list_key([seq], f"{FORMAT} v{VERSION} size={size} bilinear-antialias").encode()
     )
     for path in seq.image_paths:
-        try:
-            st = path.stat()
-        except OSError as err:
-            raise DatasetError(path, f"cannot read the image ({err.strerror})") from None
+        st = image_stat(path)
         h.update(f"{st.st_ino}\0{st.st_ctime_ns}\0".encode())
     return h.hexdigest()
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import warnings
 from abc import ABC, abstractmethod
 from pathlib import Path
@@ -56,16 +57,21 @@ def _check_split(split: str) -> None:
         raise ValueError(f"split: expected 'train', 'val' or 'test', got {split!r}")
 
 
+def image_stat(path: Path) -> os.stat_result:
+    """``path.stat()`` of an image, or a :class:`DatasetError` naming it."""
+    try:
+        return path.stat()
+    except OSError as err:
+        raise DatasetError(path, f"cannot read the image ({err.strerror})") from None
+
+
 def image_list_key(sequences: list[Sequence], extra: str = "") -> str:
     """The key of cached image statistics: a hash of ``extra`` and of each image's path (in
     order), size and modification time, so that an image rewritten in place is a new key."""
     h = hashlib.sha256(extra.encode())
     for seq in sequences:
         for path in seq.image_paths:
-            try:
-                st = path.stat()
-            except OSError as err:
-                raise DatasetError(path, f"cannot read the image ({err.strerror})") from None
+            st = image_stat(path)
             h.update(f"{path.resolve()}\0{st.st_size}\0{st.st_mtime_ns}\0".encode())
     return h.hexdigest()
 

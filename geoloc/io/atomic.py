@@ -42,6 +42,7 @@ __all__ = [
     "atomic_directory",
     "atomic_open",
     "ensure_writable_folder",
+    "fsync_path",
     "output_folder",
     "remove_temporaries",
     "write_bytes",
@@ -54,7 +55,8 @@ def _hidden_sibling(path: Path, kind: str) -> Path:
     return path.with_name(f".{path.name}.{secrets.token_hex(6)}.{kind}")
 
 
-def _fsync(path: Path) -> None:
+def fsync_path(path: Path) -> None:
+    """Flush a file's or a folder's entry to disk (a folder: the names created in it)."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -90,7 +92,7 @@ def atomic_open(
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _fsync(path.parent)
+    fsync_path(path.parent)
 
 
 def ensure_writable_folder(
@@ -196,4 +198,4 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
         raise
     if old is not None:
         shutil.rmtree(old)
-    _fsync(path.parent)
+    fsync_path(path.parent)

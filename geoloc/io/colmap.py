@@ -168,6 +168,19 @@ def _is_data(line: str) -> bool:
     return bool(stripped) and not stripped.startswith("#")
 
 
+def _text_records(path: Path, layout: str) -> Iterator[tuple[int, list[str]]]:
+    """``(line number, fields)`` of each data line, which must hold at least the fields that
+    ``layout`` names (``"A B C..."``: ``C`` and what follows may be absent)."""
+    needed = sum(1 for name in layout.split() if not name.endswith("..."))
+    for n, line in numbered_lines(path):
+        if not _is_data(line):
+            continue
+        fields = line.split()
+        if len(fields) < needed:
+            raise FormatError(path, f"expected '{layout}', got {len(fields)} fields", n)
+        yield n, fields
+
+
 def _int(text: str, what: str) -> int:
     try:
         return int(text)
@@ -216,15 +229,8 @@ def _check_quaternion(qvec: tuple[float, ...], image_id: int) -> None:
 
 def _read_cameras_text(path: Path) -> list[ColmapCamera]:
     cameras = []
-    for n, line in numbered_lines(path):
-        if not _is_data(line):
-            continue
-        fields = line.split()
+    for n, fields in _text_records(path, "CAMERA_ID MODEL WIDTH HEIGHT PARAMS..."):
         try:
-            if len(fields) < 4:
-                raise ValueError(
-                    f"expected 'CAMERA_ID MODEL WIDTH HEIGHT PARAMS...', got {len(fields)} fields"
-                )
             camera_id = _int(fields[0], "CAMERA_ID")
             params = tuple(finite_number(v, "parameter") for v in fields[4:])
             cameras.append(
@@ -267,9 +273,10 @@ def _image(
     )
 
 
-def _read_images_text(path: Path) -> list[ColmapImage]:
+def _image_records(path: Path) -> Iterator[tuple[int, list[str], list[str]]]:
+    """``(line number, fields, points)`` of each image of images.txt: its 10 fields (the name
+    stripped) and the values of the POINTS2D line after it, checked to be triples."""
     lines = numbered_lines(path)
-    images = []
     i = 0
     while i < len(lines):
         n, line = lines[i]
@@ -277,24 +284,32 @@ def _read_images_text(path: Path) -> list[ColmapImage]:
         if not _is_data(line):
             continue
         fields = line.split(maxsplit=9)
+        if len(fields) < 10:
+            raise FormatError(
+                path,
+                "expected 'IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME', got "
+                f"{len(fields)} fields",
+                n,
+            )
+        fields[9] = fields[9].strip()
+        if i >= len(lines):
+            raise FormatError(path, "the image has no POINTS2D line after it (file cut short?)", n)
+        points = lines[i][1].split()
+        i += 1
+        if len(points) % 3:
+            raise FormatError(
+                path,
+                f"POINTS2D of image {fields[0]}: expected triples 'X Y POINT3D_ID', got "
+                f"{len(points)} values",
+                n + 1,
+            )
+        yield n, fields, points
+
+
+def _read_images_text(path: Path) -> list[ColmapImage]:
+    images = []
+    for n, fields, points in _image_records(path):
         try:
-            if len(fields) < 10:
-                raise ValueError(
-                    "expected 'IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME', got "
-                    f"{len(fields)} fields"
-                )
-            fields[9] = fields[9].strip()
-            if i >= len(lines):
-                raise ValueError("the image has no POINTS2D line after it (file cut short?)")
-            points = lines[i][1].split()
-            i += 1
-            if len(points) % 3:
-                raise FormatError(
-                    path,
-                    f"POINTS2D of image {fields[0]}: expected triples 'X Y POINT3D_ID', got "
-                    f"{len(points)} values",
-                    n + 1,
-                )
             images.append(
                 _image(
                     _int(fields[0], "IMAGE_ID"),
@@ -315,11 +330,8 @@ def _read_images_text(path: Path) -> list[ColmapImage]:
 
 def _read_points3d_text(path: Path) -> np.ndarray:
     xyz = []
-    for n, line in numbered_lines(path):
-        if not _is_data(line):
-            continue
-        fields = line.split()
-        if len(fields) < 8 or (len(fields) - 8) % 2:
+    for n, fields in _text_records(path, "POINT3D_ID X Y Z R G B ERROR TRACK..."):
+        if (len(fields) - 8) % 2:
             raise FormatError(
                 path,
                 "expected 'POINT3D_ID X Y Z R G B ERROR' and (IMAGE_ID, POINT2D_IDX) pairs, got "

@@ -30,13 +30,14 @@ import numpy as np
 from geoloc.io.colmap import (
     ModelFormat,
     _format_of,
+    _image_records,
     _int,
-    _is_data,
     _Records,
+    _text_records,
     read_colmap_model,
 )
 from geoloc.io.errors import FormatError
-from geoloc.io.text import finite_number, numbered_lines
+from geoloc.io.text import finite_number
 
 __all__ = ["ColmapTracks", "read_colmap_tracks"]
 
@@ -54,15 +55,8 @@ class ColmapTracks:
 
 def _points_text(path: Path) -> tuple[list[int], list[list[float]], list[str]]:
     ids, xyz, where = [], [], []
-    for n, line in numbered_lines(path):
-        if not _is_data(line):
-            continue
-        fields = line.split()
+    for n, fields in _text_records(path, "POINT3D_ID X Y Z R G B ERROR TRACK..."):
         try:
-            if len(fields) < 8:
-                raise ValueError(
-                    f"expected 'POINT3D_ID X Y Z R G B ERROR ...', got {len(fields)} fields"
-                )
             ids.append(_int(fields[0], "POINT3D_ID"))
             xyz.append([finite_number(v, "coordinate") for v in fields[1:4]])
         except ValueError as err:
@@ -86,17 +80,9 @@ def _points_binary(path: Path) -> tuple[list[int], list[list[float]], list[str]]
 
 
 def _observations_text(path: Path) -> dict[str, tuple[list[tuple[float, float]], list[int], str]]:
-    lines = numbered_lines(path)
     out = {}
-    i = 0
-    while i < len(lines):
-        n, line = lines[i]
-        i += 1
-        if not _is_data(line):
-            continue
-        name = line.split(maxsplit=9)[9].strip()
-        values = lines[i][1].split()
-        i += 1
+    for n, fields, values in _image_records(path):
+        name = fields[9]
         xy, pid = [], []
         for k in range(0, len(values), 3):
             p = _int(values[k + 2], "POINT3D_ID")
@@ -156,11 +142,11 @@ def read_colmap_tracks(
     raw = (_observations_binary if model.format == "binary" else _observations_text)(images_file)
     observations = {}
     for name, (xy, pids, at) in raw.items():
-        missing = [p for p in pids if p not in row]
-        if missing:
+        unknown = next((p for p in pids if p not in row), None)
+        if unknown is not None:
             raise FormatError(
                 images_file,
-                f"{at}: image {name!r} observes POINT3D_ID {missing[0]}, which is not in "
+                f"{at}: image {name!r} observes POINT3D_ID {unknown}, which is not in "
                 f"{points_file.name}",
             )
         observations[name] = (

@@ -29,7 +29,7 @@ import warnings
 from pathlib import Path
 from types import TracebackType
 
-from geoloc.io import OutputError
+from geoloc.io import OutputError, fsync_path
 
 __all__ = ["LOCK_NAME", "Staging", "remove_stale"]
 
@@ -149,8 +149,8 @@ class Staging:
             raise OutputError(f"--out {self.out}: cannot move the results in ({err})") from err
         self.committed = True
         (self.out / LOCK_NAME).unlink(missing_ok=True)
-        _fsync_folder(self.out)
-        _fsync_folder(self.out.parent)
+        fsync_path(self.out)
+        fsync_path(self.out.parent)
         return self.out
 
     def _remove_created(self) -> None:
@@ -171,11 +171,3 @@ class Staging:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
-
-
-def _fsync_folder(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
