@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -42,13 +43,28 @@ def _top_axes(t: np.ndarray) -> tuple[int, int]:
     return int(a), int(b)
 
 
-def plot_top_view(path: str | os.PathLike, positions: np.ndarray, title: str = "") -> Path:
-    """Positions ``(M, 3)`` seen from above (see the module doc), coloured by frame number."""
+def plot_top_view(
+    path: str | os.PathLike,
+    positions: np.ndarray,
+    title: str = "",
+    *,
+    refined: np.ndarray | None = None,
+) -> Path:
+    """Positions ``(M, 3)`` seen from above (see the module doc), coloured by frame number.
+
+    ``refined`` ``(M,)`` bool (poses refined against a scene map): refined frames are dots,
+    the others crosses, with a legend entry each."""
     a, b = _top_axes(positions)
     fig = Figure(figsize=(6, 5), layout="tight")
     ax = fig.add_subplot(1, 1, 1)
     ax.plot(positions[:, a], positions[:, b], "-", color="0.7", lw=0.8)
-    sc = ax.scatter(positions[:, a], positions[:, b], c=np.arange(len(positions)), s=8)
+    frame = np.arange(len(positions))
+    if refined is None:
+        sc = ax.scatter(positions[:, a], positions[:, b], c=frame, s=8)
+    else:
+        sc = _marked(
+            ax, positions[:, [a, b]], frame, np.asarray(refined, dtype=bool), len(frame) - 1
+        )
     ax.scatter(
         positions[:1, a],
         positions[:1, b],
@@ -66,6 +82,45 @@ def plot_top_view(path: str | os.PathLike, positions: np.ndarray, title: str = "
     if title:
         ax.set_title(title)
     return save_figure(fig, path)
+
+
+def _marked(
+    ax: Axes,
+    xy: np.ndarray,
+    values: np.ndarray,
+    refined: np.ndarray,
+    vmax: float,
+    cmap: str = "viridis",
+) -> Any:
+    """Points ``(M, 2)`` coloured by ``values``: refined ones as dots, the others as crosses;
+    returns a scatter for the colour bar (both share the colour scale ``0..vmax``)."""
+    if refined.shape != (len(xy),):
+        raise ValueError(f"refined: expected ({len(xy)},) flags, got {refined.shape}")
+    top = max(float(vmax), 1e-12)
+    n = int(refined.sum())
+    sc = ax.scatter(
+        xy[refined, 0],
+        xy[refined, 1],
+        c=values[refined],
+        s=10,
+        marker="o",
+        label=f"refined against the map ({n})",
+        cmap=cmap,
+        vmin=0.0,
+        vmax=top,
+    )
+    ax.scatter(
+        xy[~refined, 0],
+        xy[~refined, 1],
+        c=values[~refined],
+        s=18,
+        marker="x",
+        label=f"not refined ({len(xy) - n})",
+        cmap=cmap,
+        vmin=0.0,
+        vmax=top,
+    )
+    return sc
 
 
 def plot_trajectory(
