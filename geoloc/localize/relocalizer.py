@@ -37,6 +37,7 @@ Which to use: :meth:`Relocalizer.from_checkpoint`, then :meth:`~Relocalizer.loca
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import time
 from collections.abc import Sequence as SequenceOf
@@ -55,7 +56,16 @@ from geoloc.data.images import read_image, short_side_size
 from geoloc.geometry import PoseGraphResult
 from geoloc.io import StampUnit
 from geoloc.localize.stamps import Stamp, StampOrder
-from geoloc.localize.trajectory import FramePose, Trajectory, frame_label
+from geoloc.localize.trajectory import FramePose, Trajectory, frame_label, map_fields
+from geoloc.mapping import (
+    FrameRefinement,
+    FusionOptions,
+    MapError,
+    RefineOptions,
+    Refiner,
+    SceneMap,
+    fuse_sequence,
+)
 from geoloc.runtime.checkpoint import CheckpointError
 from geoloc.runtime.config import Config
 from geoloc.runtime.inputs import eval_transform, poses_to_world
@@ -172,6 +182,11 @@ class Relocalizer:
         device: str | torch.device = "cpu",
         precision: Precision = "fp32",
         source: str = "model",
+        scene_map: SceneMap | None = None,
+        map_source: str = "scene map",
+        map_fusion: bool = False,
+        refine_options: RefineOptions | None = None,
+        fusion_options: FusionOptions | None = None,
     ) -> None:
         if precision not in ("fp32", "bf16"):
             raise ValueError(f"precision: expected 'fp32' or 'bf16', got {precision!r}")
@@ -197,6 +212,19 @@ class Relocalizer:
             if image_stats is None
             else (int(image_stats.mean_image.shape[2]), int(image_stats.mean_image.shape[1]))
         )
+        self.map_source = map_source
+        self.refiner = None if scene_map is None else Refiner(scene_map, refine_options)
+        if map_fusion and scene_map is None:
+            raise ValueError("map_fusion=True (--map-fusion) needs a map (map=MAP, --map MAP)")
+        if map_fusion and not self.has_vo:
+            raise ValueError(
+                f"map_fusion=True (--map-fusion): model {config.model.name} predicts no "
+                "relative poses (no VO head) to fuse the refined poses with"
+            )
+        self.map_fusion = bool(map_fusion)
+        self.fusion_options = fusion_options or FusionOptions()
+        if scene_map is not None:
+            self._check_map_aspect(scene_map)
 
     @classmethod
     def from_checkpoint(
@@ -206,11 +234,26 @@ class Relocalizer:
         pgo: bool | None = None,
         precision: Precision = "fp32",
         overrides: dict[str, Any] | None = None,
+        *,
+        map: str | os.PathLike | SceneMap | None = None,
+        map_fusion: bool = False,
+        refine_options: RefineOptions | None = None,
+        fusion_options: FusionOptions | None = None,
     ) -> Relocalizer:
         """Load a run folder (``best.pt``, else ``last.pt``) or a checkpoint file.
 
         ``overrides``: config sections over the run's own, merged once before anything runs,
         as ``geoloc eval``'s (``{"pgo": {"scope": "sequence", "robust": "huber", ...}}``).
+
+        ``map``: a scene map (its folder, read with :meth:`SceneMap.load`, or a loaded
+        :class:`~geoloc.mapping.SceneMap`): every pose is then refined against it, the
+        network's pose being the prior (:class:`~geoloc.mapping.Refiner` with
+        ``refine_options``). ``map_fusion`` (SeqRelocNet): offline, the refined poses are
+        fused with the network's poses and VO edges over the sequence as ``geoloc eval
+        --map-fusion`` does; in a stream, over the frame's window of past frames
+        (:func:`~geoloc.mapping.fuse_sequence` with ``fusion_options``). A map of another
+        scene than the checkpoint's, or of another aspect ratio than its frames, is a
+        :class:`~geoloc.mapping.MapError` naming the map.
 
         ``CheckpointError`` names the file when it is not a geoloc checkpoint, comes from an
         incompatible geoloc version (another format version, a config or network this version
@@ -221,6 +264,13 @@ class Relocalizer:
         _check_weights(trained.state["model"], "model weight", where)
         if isinstance(trained.state.get("loss"), dict):
             _check_weights(trained.state["loss"], "loss weight", where)
+        scene_map, map_source = None, "scene map"
+        if map is not None:
+            if isinstance(map, SceneMap):
+                scene_map = map
+            else:
+                scene_map, map_source = SceneMap.load(map), str(map)
+            _check_map_scene(scene_map, map_source, trained.trained_on(), where)
         return cls(
             trained.network,
             trained.config,
@@ -231,7 +281,51 @@ class Relocalizer:
             device=device,
             precision=precision,
             source=str(trained.checkpoint),
+            scene_map=scene_map,
+            map_source=map_source,
+            map_fusion=map_fusion,
+            refine_options=refine_options,
+            fusion_options=fusion_options,
         )
+
+    @property
+    def scene_map(self) -> SceneMap | None:
+        """The map poses are refined against, or None."""
+        return None if self.refiner is None else self.refiner.map
+
+    def _check_map_aspect(self, scene_map: SceneMap) -> None:
+        """:class:`MapError` when the map's camera has another aspect ratio than the model's
+        training frames (a map of another camera: its intrinsics would not fit the frames)."""
+        if self.frame_size is None:
+            return
+        w, h = self.frame_size
+        mw, mh = scene_map.image_size
+        if abs(w / h - mw / mh) > 0.01:
+            raise MapError(
+                _manifest(self.map_source),
+                f"a map of {mw}x{mh} images, but the model {self.source} was trained on {w}x{h} "
+                "frames (after resizing): another camera's aspect ratio; build the map from "
+                "the scene the model localizes",
+            )
+
+    def refine_frame(
+        self,
+        x: torch.Tensor,
+        prior: pp.LieTensor,
+        scale: tuple[float | None, float | None],
+        label: str | int,
+    ) -> FrameRefinement:
+        """A prepared frame ``x`` (:meth:`prepare`) refined against the map from ``prior`` (SE3
+        metres; ``scale``: its predicted ``(metres, degrees)`` or ``(None, None)``, widening the
+        search and the gate as ``geoloc eval --map`` does). ``ValueError`` naming the frame and
+        the map for a frame of another aspect ratio than the map's."""
+        assert self.refiner is not None
+        rgb = (x * 255.0).round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0).numpy()
+        prior_scale = None if scale[0] is None or scale[1] is None else (scale[0], scale[1])
+        try:
+            return self.refiner.refine(rgb, prior, prior_scale)
+        except ValueError as err:
+            raise ValueError(f"frame {label}: map {self.map_source}: {err}") from None
 
     @property
     def steps(self) -> int:
@@ -509,7 +603,67 @@ class Relocalizer:
             )
             for i, c in enumerate(rows[:, 0].tolist())
         ]
-        return Trajectory(out, unit, mode="offline")
+        if self.refiner is None:
+            return Trajectory(out, unit, mode="offline")
+        return self._with_map(out, unit, items, windows, predicted, rows, batch_size, started)
+
+    def _with_map(
+        self,
+        frames: list[FramePose],
+        unit: StampUnit,
+        items: list[Any],
+        windows: list[list[int]],
+        predicted: ClipPredictions,
+        rows: torch.Tensor,
+        batch_size: int | None,
+        started: float,
+    ) -> Trajectory:
+        """Offline: every frame's pose refined against the map (its pose so far the prior)
+        and, with :attr:`map_fusion`, fused over the sequence with the network's VO (the
+        tiling's clips and the bridges, as ``geoloc eval --map-fusion``)."""
+        results = []
+        for f, item in zip(frames, items, strict=True):
+            assert f.pose is not None
+            x = self.prepare(item, f.source)
+            scale = (f.translation_scale_m, f.rotation_scale_deg)
+            results.append(self.refine_frame(x, f.pose, scale, f.source))
+        poses = pp.SE3(torch.stack([r.pose.tensor() for r in results]))
+        mode = "offline, refined against a map"
+        if self.map_fusion:
+            count = len(items)
+            bridges = bridge_windows(windows, count, self.skip)
+            everything = predicted
+            if bridges:
+                with self.autocast():
+                    extra = predict_clips(
+                        self.model,
+                        _Clips(self, items, bridges),
+                        batch_size=batch_size or self.config.eval.batch_size,
+                        device=self.device,
+                    )
+                everything = predicted.then(extra)
+            assert everything.relative_poses is not None
+            chains = vo_chains(everything.relative_poses, windows + bridges, count, self.skip)
+            network = frame_poses(predicted.global_poses, rows)  # network units, as the chains
+            priors = pp.SE3(torch.stack([f.pose.tensor() for f in frames if f.pose is not None]))
+            poses = fuse_sequence(
+                priors,
+                metric_chains(chains, network, self.to_world),
+                results,
+                self.fusion_options,
+            ).poses
+            mode = "offline, refined against a map and fused"
+        per_frame_ms = 1000 * (time.perf_counter() - started) / len(frames)
+        out = [
+            dataclasses.replace(
+                f,
+                pose=poses[i],
+                latency_ms=per_frame_ms,
+                **map_fields(f.pose, r),
+            )
+            for i, (f, r) in enumerate(zip(frames, results, strict=True))
+        ]
+        return Trajectory(out, unit, mode=mode)
 
     def _check_finite(
         self, predicted: ClipPredictions, items: list[Any], windows: list[list[int]]
@@ -529,15 +683,41 @@ class Relocalizer:
             f"finite, so the weights or the precision ({self.precision}) give them"
         )
 
-    def stream(self, *, mode: str = "carried", pgo: bool | None = None) -> StreamSession:
+    def stream(
+        self, *, mode: str = "carried", pgo: bool | None = None, map_fusion: bool | None = None
+    ) -> StreamSession:
         """A causal session (:class:`geoloc.localize.stream.StreamSession`): ``push`` frames.
 
         ``mode``: ``"carried"`` (default) or ``"window"``; ``pgo``: fixed-lag PGO over the last
-        window (``None``: off; see :mod:`geoloc.localize.stream`).
+        window (``None``: off; see :mod:`geoloc.localize.stream`). With a map every frame is
+        refined as it arrives; ``map_fusion`` (``None``: the relocalizer's) fuses it with the
+        refined poses and VO edges of its window's past frames.
         """
         from geoloc.localize.stream import StreamSession
 
-        return StreamSession(self, mode=mode, pgo=pgo)
+        return StreamSession(self, mode=mode, pgo=pgo, map_fusion=map_fusion)
+
+
+def _manifest(map_source: str) -> Path:
+    """What a map error names: the map's manifest, or the words for a map given in memory."""
+    return Path(map_source) / "manifest.json" if map_source != "scene map" else Path(map_source)
+
+
+def _check_map_scene(
+    scene_map: SceneMap, map_source: str, trained_on: dict[str, Any], where: str
+) -> None:
+    """:class:`MapError` when the map is of another dataset or scene than the checkpoint says
+    its model was trained on (a checkpoint that does not say is not checked)."""
+    if trained_on.get("scene") is None:
+        return
+    have = (scene_map.scene.get("dataset"), scene_map.scene.get("scene"))
+    want = (trained_on.get("dataset"), trained_on.get("scene"))
+    if have != want:
+        raise MapError(
+            _manifest(map_source),
+            f"a map of {have[0]} scene {have[1]!r}, but {where} was trained on {want[0]} scene "
+            f"{want[1]!r}: give the map of the scene the model localizes",
+        )
 
 
 def _stamps(

@@ -46,7 +46,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, cast
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import pypose as pp
 import torch
@@ -54,9 +54,11 @@ import torch
 from geoloc.geometry import logq_to_pose
 from geoloc.io import StampUnit
 from geoloc.localize.stamps import Stamp, StampOrder
-from geoloc.localize.trajectory import FramePose, frame_label
+from geoloc.localize.trajectory import FramePose, frame_label, map_fields
+from geoloc.mapping import FrameRefinement, fuse_sequence
 from geoloc.models.heads import split_log_scales
 from geoloc.runtime.predict import ClipPredictions
+from geoloc.runtime.sequence_pgo import metric_chains
 
 if TYPE_CHECKING:
     from geoloc.localize.relocalizer import Frame, Relocalizer
@@ -79,6 +81,9 @@ class _Past:
     relative: torch.Tensor | None  # the pair's relative pose (7,) float64
     scale: torch.Tensor | None  # log-scales (2,) of raw (model.uncertainty), else None
     relative_scale: torch.Tensor | None  # log-scales (2,) of relative
+    # with a map: the frame's pose before refinement (metres) and its refinement
+    prior: pp.LieTensor | None = None
+    refinement: FrameRefinement | None = None
 
 
 @dataclass
@@ -125,7 +130,12 @@ class StreamSession:
     """A causal localization session (see the module doc for what each pose equals)."""
 
     def __init__(
-        self, reloc: Relocalizer, *, mode: str = "carried", pgo: bool | None = None
+        self,
+        reloc: Relocalizer,
+        *,
+        mode: str = "carried",
+        pgo: bool | None = None,
+        map_fusion: bool | None = None,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {mode!r}")
@@ -136,6 +146,15 @@ class StreamSession:
             )
         if pgo and reloc.pgo_weights is None:
             raise ValueError("pgo=True: the relocalizer has no PGO weights")
+        fusion = reloc.map_fusion if map_fusion is None else bool(map_fusion)
+        if fusion and reloc.refiner is None:
+            raise ValueError("map_fusion=True: the relocalizer has no map (map=MAP)")
+        if fusion and not reloc.has_vo:
+            raise ValueError(
+                f"map_fusion=True: model {reloc.config.model.name} predicts no relative poses "
+                "to fuse the refined poses with"
+            )
+        self.map_fusion = fusion
         self.reloc = reloc
         self.mode = mode
         self.pgo = bool(pgo)
@@ -195,18 +214,31 @@ class StreamSession:
                 f"{self.reloc.source}); the frame takes no part in later poses"
             )
             return self._failed(value, key, label, error, started)
+        scale = (None, None) if step.log_scale is None else self.reloc.scales(step.log_scale)[0]
+        pose = self.reloc.to_world(pp.SE3(step.pose))
+        extra: dict[str, Any] = {}
+        if self.reloc.refiner is not None:
+            try:
+                refinement = self.reloc.refine_frame(x, pose, scale, label)
+            except ValueError as err:  # a frame of another aspect than the map's
+                return self._failed(value, key, label, str(err), started)
+            extra = map_fields(pose, refinement)
+            if step.past is not None:
+                step.past.prior, step.past.refinement = pose, refinement
+            pose = refinement.pose
+            if self.map_fusion and step.past is not None:
+                pose = self._fuse(step.past)
         if step.past is not None:
             self._past.append(step.past)
         self._size = size
         self._stamps.accept(value, key)
         self.frames += 1
         self.localized += 1
-        scale = (None, None) if step.log_scale is None else self.reloc.scales(step.log_scale)[0]
         return FramePose(
             index=index,
             stamp=value,
             source=label,
-            pose=self.reloc.to_world(pp.SE3(step.pose)),
+            pose=pose,
             raw_pose=self.reloc.to_world(pp.SE3(step.raw)),
             latency_ms=1000 * (time.perf_counter() - started),
             window=step.window,
@@ -214,7 +246,39 @@ class StreamSession:
             pgo=step.status,
             translation_scale_m=scale[0],
             rotation_scale_deg=scale[1],
+            **extra,
         )
+
+    def _chain(self) -> list[_Past]:
+        """The earlier frames of the window that ends at the next frame, oldest first (frame
+        ``t - jk`` sits at ``past[-jk]``)."""
+        n, k, past = self.reloc.steps, self.reloc.skip, self._past
+        return [past[-j * k] for j in range(n - 1, 0, -1) if j * k <= len(past)]
+
+    def _fuse(self, entry: _Past) -> pp.LieTensor:
+        """Fixed-lag fusion: :func:`geoloc.mapping.fuse_sequence` over the window's frames
+        (the past ones as they were streamed, and ``entry``, the new frame): each frame's
+        refined pose (else its pose before refinement) as its prior, the streamed VO edges
+        between them; the new frame gets its node's pose. Earlier frames are not revised."""
+        nodes = [*self._chain(), entry]
+        assert all(p.prior is not None and p.refinement is not None for p in nodes)
+        if len(nodes) < 2:
+            assert entry.refinement is not None
+            return entry.refinement.pose
+        edges = [p.relative for p in nodes[1:]]
+        assert all(e is not None for e in edges)
+        raw = pp.SE3(torch.stack([p.raw for p in nodes]))
+        chain = (
+            torch.arange(len(nodes)),
+            pp.SE3(torch.stack([e for e in edges if e is not None])),
+        )
+        fused = fuse_sequence(
+            pp.SE3(torch.stack([p.prior.tensor() for p in nodes if p.prior is not None])),
+            metric_chains([chain], raw, self.reloc.to_world),
+            [p.refinement for p in nodes if p.refinement is not None],
+            self.reloc.fusion_options,
+        )
+        return fused.poses[-1]
 
     def fail(
         self, error: str, stamp: Stamp | None = None, *, source: str | int | None = None
@@ -232,7 +296,8 @@ class StreamSession:
         index = self.frames
         self.frames += 1
         ms = 1000 * (time.perf_counter() - started)
-        return FramePose(index, value, label, None, latency_ms=ms, error=error)
+        extra = {} if self.reloc.refiner is None else map_fields(None, None)
+        return FramePose(index, value, label, None, latency_ms=ms, error=error, **extra)
 
     def _next_stamp(self, stamp: Stamp | None, index: int) -> tuple[Stamp, int]:
         if stamp is None and self._stamps.unit == "us":
@@ -247,11 +312,8 @@ class StreamSession:
         ``past``, kept only when the step is finite."""
         net = cast("SeqRelocNet", self.reloc.model)
         lstm = net.convlstm
-        n, k = self.reloc.steps, self.reloc.skip
         x = net.encode(image)
-        past = self._past
-        # the window's earlier frames, oldest first: frame t - jk sits at past[-jk]
-        chain = [past[-j * k] for j in range(n - 1, 0, -1) if j * k <= len(past)]
+        chain = self._chain()
         if not chain:
             gates = lstm.input_gates(net.fuse_pair(x, x))
             h, c = lstm.step(gates, None)

@@ -33,7 +33,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 import pypose as pp
@@ -44,7 +44,10 @@ from geoloc.localize.staging import Staging
 from geoloc.localize.stamps import Stamp, stamp_key
 from geoloc.reporting import plot_top_view
 
-__all__ = ["FramePose", "Trajectory", "TrajectoryWriter", "frame_label"]
+if TYPE_CHECKING:
+    from geoloc.mapping import FrameRefinement
+
+__all__ = ["FramePose", "Trajectory", "TrajectoryWriter", "frame_label", "map_fields"]
 
 
 def frame_label(frame: object, index: int) -> str | int:
@@ -85,6 +88,13 @@ class FramePose:
     error: str | None = None
     translation_scale_m: float | None = None
     rotation_scale_deg: float | None = None
+    # with a scene map (None without one): whether ``pose`` is the refined pose, the pose
+    # before refinement (the prior), the refinement's inliers and why it was not refined
+    refined: bool | None = None
+    prior: pp.LieTensor | None = None
+    inliers: int | None = None
+    reason: str | None = None
+    refinement: FrameRefinement | None = None
 
     @property
     def ok(self) -> bool:
@@ -106,7 +116,36 @@ class FramePose:
             "error": self.error,
             "translation_scale_m": _finite(self.translation_scale_m),
             "rotation_scale_deg": _finite(self.rotation_scale_deg),
+        } | self._map_json()
+
+    def _map_json(self) -> dict[str, Any]:
+        """The keys a frame refined against a map adds (none without a map)."""
+        if self.refined is None:
+            return {}
+        r = self.refinement
+        return {
+            "prior": _numbers(self.prior),
+            "refined": self.refined,
+            "inliers": self.inliers,
+            "reason": self.reason,
+            "matches": None if r is None else r.matches,
+            "inlier_ratio": None if r is None else r.record()["inlier_ratio"],
+            "reprojection_px": None if r is None else r.record()["reprojection_px"],
         }
+
+
+def map_fields(prior: pp.LieTensor | None, r: FrameRefinement | None) -> dict[str, Any]:
+    """A :class:`FramePose`'s fields from a frame's refinement against the map (``r`` None:
+    the frame failed before it could be refined)."""
+    if r is None:
+        return {"refined": False, "prior": prior, "inliers": None, "reason": None}
+    return {
+        "refined": r.refined,
+        "prior": prior,
+        "inliers": r.inliers,
+        "reason": r.reason,
+        "refinement": r,
+    }
 
 
 @dataclass(frozen=True)
@@ -166,6 +205,8 @@ class TrajectoryWriter:
         # what trajectory.txt will hold, 64 bytes a frame: grown by doubling
         self._stamps = np.empty(1024, dtype=np.int64)
         self._poses = np.empty((1024, 7), dtype=np.float64)
+        self._refined = np.zeros(1024, dtype=bool)
+        self._mapped = False  # some frame was refined against a map (the plot marks them)
         self._kept = 0
         self._staging: Staging | None = None
         self._jsonl: IO[Any] | None = None
@@ -197,8 +238,11 @@ class TrajectoryWriter:
         if self._kept == len(self._stamps):
             self._stamps = np.resize(self._stamps, 2 * self._kept)
             self._poses = np.resize(self._poses, (2 * self._kept, 7))
+            self._refined = np.resize(self._refined, 2 * self._kept)
         self._stamps[self._kept] = key
         self._poses[self._kept] = frame.pose.tensor().detach().cpu().double().numpy()
+        self._refined[self._kept] = bool(frame.refined)
+        self._mapped |= frame.refined is not None
         self._kept += 1
 
     def __exit__(
@@ -233,6 +277,7 @@ class TrajectoryWriter:
                     staging.path / "trajectory.png",
                     poses.tensor()[:, :3].numpy(),
                     title=f"{self._kept} frames ({self.mode})",
+                    **({"refined": self._refined[: self._kept].copy()} if self._mapped else {}),
                 )
             jsonl.close()
             staging.commit()
