@@ -48,6 +48,18 @@ def add(sub: Subparsers) -> None:
         "--stamps", metavar="FILE", help="'stamp name' lines (TUM rgb.txt style) for the frames"
     )
     p.add_argument("--max-frames", type=int, metavar="N", help="localize the first N frames")
+    p.add_argument(
+        "--map",
+        metavar="MAP",
+        help="refine every pose against this scene map (geoloc map build; docs/mapping.md)",
+    )
+    p.add_argument(
+        "--map-fusion",
+        action="store_true",
+        help="with --map (SeqRelocNet): fuse the refined poses with the network's poses and VO "
+        "edges, over the whole sequence offline, over each frame's window of past frames with "
+        "--stream",
+    )
     p.set_defaults(func=run)
 
 
@@ -69,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
         device=args.device,
         stamps=args.stamps,
         max_frames=args.max_frames,
+        scene_map=args.map,
+        map_fusion=args.map_fusion,
         progress=lambda line: print(f"geoloc localize: {line}", file=sys.stderr, flush=True),
     )
     print(json.dumps(summary))

@@ -86,11 +86,16 @@ def localize_to_folder(
     device: str = "cpu",
     stamps: str | os.PathLike | None = None,
     max_frames: int | None = None,
+    scene_map: str | os.PathLike | None = None,
+    map_fusion: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Localize one source into ``out``; returns a summary (frames, failed, frames/s, ...).
 
     ``pgo=None``: offline as ``geoloc eval`` (on for lsg full), in a stream off.
+    ``scene_map``: refine every pose against this map (``map_fusion``: and fuse them with the
+    network's VO, :meth:`Relocalizer.from_checkpoint`); the summary then gives the map and
+    how many frames were refined.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -102,9 +107,14 @@ def localize_to_folder(
         )
     if camera is not None and not stream and max_frames is None:
         raise ValueError("--camera: give --stream, or --max-frames to localize that many offline")
+    if map_fusion and scene_map is None:
+        raise ValueError("--map-fusion needs a map (--map MAP)")
+    reloc_options: dict[str, Any] = {"device": device, "pgo": False if stream else pgo}
+    if scene_map is not None:
+        reloc_options.update(map=scene_map, map_fusion=map_fusion)
     with _sigterm_as_interrupt():
         return _localize(
-            reloc_options={"device": device, "pgo": False if stream else pgo},
+            reloc_options=reloc_options,
             checkpoint=checkpoint,
             out=out,
             source=open_source(
@@ -145,11 +155,16 @@ def _localize(
         trajectory = reloc.localize(items, stamps)
         trajectory.write(out)
         count, failed, use_pgo = len(trajectory), 0, reloc.pgo
+        refined = sum(bool(f.refined) for f in trajectory.frames)
     else:
         session = reloc.stream(mode=mode, pgo=pgo)
         last_shown = started
         unit = source.stamp_unit
-        with TrajectoryWriter(out, unit, mode=f"stream, {mode}") as writer:
+        refined = 0
+        how = f"stream, {mode}"
+        if reloc.refiner is not None:
+            how += ", refined against a map" + (" and fused" if session.map_fusion else "")
+        with TrajectoryWriter(out, unit, mode=how) as writer:
             try:
                 for i, (label, image) in enumerate(source.frames):
                     stamp = None if stamps is None else stamps[i]
@@ -159,6 +174,7 @@ def _localize(
                     else:
                         result = session.push(image, stamp, source=name)
                     writer.add(result)
+                    refined += bool(result.refined)
                     now = time.perf_counter()
                     if progress is not None and now - last_shown >= PROGRESS_EVERY_S:
                         progress(_progress_line(writer.count, now - started, result))
@@ -169,7 +185,7 @@ def _localize(
                 interrupted = "SIGINT"
         count, failed, use_pgo = writer.count, writer.failed, session.pgo
     seconds = time.perf_counter() - started
-    return {
+    summary: dict[str, Any] = {
         "out": str(out),
         "checkpoint": reloc.source,
         "mode": f"stream ({mode})" if stream else "offline",
@@ -181,3 +197,10 @@ def _localize(
         "frames_per_s": round(count / seconds, 3) if seconds > 0 else None,
         "interrupted": interrupted,
     }
+    if reloc.refiner is not None:
+        summary.update(
+            map=reloc.map_source,
+            map_fusion=reloc.map_fusion if not stream else session.map_fusion,
+            refined=refined,
+        )
+    return summary
