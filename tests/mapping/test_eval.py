@@ -18,24 +18,8 @@ from geoloc.data import open_scene
 from geoloc.evaluation.metrics import frame_errors, summarize
 from geoloc.io import read_tum
 from geoloc.mapping import REASONS, Refiner, SceneMap, fuse_sequence, refine_frames
-from geoloc.training.loop import train
 from tests.mapping.conftest import SCENE
-from tests.workflow import eval_argv, write_config
-
-
-@pytest.fixture(scope="module")
-def lsg_run(map_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    tmp = tmp_path_factory.mktemp("maprun")
-    cfg = write_config(tmp / "c.yaml", train={"max_steps": 2, "validate_every": 2})
-    text = cfg.read_text().replace("shorter_side: 48", "shorter_side: 120")
-    cfg.write_text(text.replace("validation: holdout", "validation: none"))
-    train(cfg, dataset="7scenes", root=map_root, scene=SCENE, out=tmp / "run", progress=False)
-    return tmp / "run"
-
-
-@pytest.fixture(scope="module")
-def saved_map(depth_map: SceneMap, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return depth_map.save(tmp_path_factory.mktemp("evalmap") / "map")
+from tests.workflow import eval_argv
 
 
 def _eval(run: Path, root: Path, out: Path, *extra: str) -> dict:
