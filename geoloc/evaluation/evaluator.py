@@ -109,6 +109,7 @@ def _sequence_errors(
     preds: dict[str, SequencePrediction],
     errors: dict[str, tuple[torch.Tensor, torch.Tensor]],
     scales: Scales | None = None,
+    refined: dict[str, np.ndarray] | None = None,
 ) -> dict[str, SequenceErrors]:
     return {
         name: SequenceErrors(
@@ -119,6 +120,7 @@ def _sequence_errors(
             rotation_deg=errors[name][1].numpy(),
             translation_scale_m=None if scales is None else scales[name][0].numpy(),
             rotation_scale_deg=None if scales is None else scales[name][1].numpy(),
+            refined=None if refined is None else refined[name],
         )
         for name, p in preds.items()
     }
@@ -175,10 +177,11 @@ class Evaluation:
     predictions: dict[str, SequencePrediction]
     errors: dict[str, tuple[torch.Tensor, torch.Tensor]]
     scales: Scales | None = None
+    refined: dict[str, np.ndarray] | None = None  # with a map: per sequence, refined frames
 
     def sequence_errors(self) -> dict[str, SequenceErrors]:
         """Per sequence, positions and errors as numpy arrays (what the reports draw)."""
-        return _sequence_errors(self.predictions, self.errors, self.scales)
+        return _sequence_errors(self.predictions, self.errors, self.scales, self.refined)
 
 
 def _summaries(
@@ -277,12 +280,13 @@ def _refine_with_map(
     dict[str, tuple[torch.Tensor, torch.Tensor]],
     dict[str, Any],
     dict[str, list[str]],
+    dict[str, np.ndarray],
 ]:
     """Every headline pose refined against ``scene_map`` (its prior; with uncertainty, the
     frame's predicted scales widen the search and the gate) and, with ``fusion`` (the clips'
     and bridges' network outputs), fused with the network's VO over each sequence. Returns
-    the new predictions and errors, the ``refinement`` block of ``metrics.json`` and each
-    sequence's ``refinement/SEQUENCE.jsonl`` lines."""
+    the new predictions and errors, the ``refinement`` block of ``metrics.json``, each
+    sequence's ``refinement/SEQUENCE.jsonl`` lines and its refined frames ``(M,)`` bool."""
     refiner = Refiner(scene_map)
     chains = raw = None
     if fusion is not None:
@@ -291,6 +295,7 @@ def _refine_with_map(
         chains = dataset_vo_chains(dataset, clips, bridges)
         raw = assemble(dataset, clips.global_poses)  # network units, as the chains
     new_preds, new_errors, lines = {}, {}, {}
+    flags: dict[str, np.ndarray] = {}
     everything = []
     per_sequence: dict[str, Any] = {}
     fusion_ms = 0.0
@@ -330,6 +335,7 @@ def _refine_with_map(
             "frames": len(results),
             "refined": sum(r.refined for r in results),
         }
+        flags[seq.name] = np.array([r.refined for r in results], dtype=bool)
         everything += results
     block = refinement_summary(everything)
     block["fusion"] = fusion is not None
@@ -337,7 +343,7 @@ def _refine_with_map(
         block["ms_per_frame"]["fusion"] = fusion_ms / max(len(everything), 1)
     block["map_frames"] = len(scene_map)
     block["sequences"] = per_sequence
-    return new_preds, new_errors, block, lines
+    return new_preds, new_errors, block, lines, flags
 
 
 def evaluate(
@@ -479,11 +485,12 @@ def evaluate(
         metrics = summarize(errors)
     metrics["pgo"] = pgo_info
     refinement_lines: dict[str, list[str]] = {}
+    refined_frames: dict[str, np.ndarray] | None = None
     if the_map is not None:
         if map_fusion and bridges is None:
             bridges = predict_bridges(model, ds, batch_size=cfg.eval.batch_size, device=dev)
         without_map = summarize(errors)
-        preds, errors, block, refinement_lines = _refine_with_map(
+        preds, errors, block, refinement_lines, refined_frames = _refine_with_map(
             the_map,
             the_scene,
             ds,
@@ -538,7 +545,7 @@ def evaluate(
                 output_path(out, "uncertainty", f"{name}.txt"),
                 _scales_text(seq.stamps, seq.stamp_unit, scales[name]),
             )
-    evaluation = Evaluation(metrics, preds, errors, scales)
+    evaluation = Evaluation(metrics, preds, errors, scales, refined_frames)
     figures = _save_attention(model, ds, cfg, out, dev) if attention else []
     write_json(out / "metrics.json", metrics)
     write_evaluation_report(

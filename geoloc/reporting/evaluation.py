@@ -48,6 +48,8 @@ class SequenceErrors:
     a frame that has no prediction (``geoloc score``): it is left out of the drawings, and the
     error CDF never reaches 1. ``translation_scale_m`` and ``rotation_scale_deg`` ``(M,)`` are the
     network's predicted scales of the frames (:mod:`geoloc.evaluation.calibration`), when it has them.
+    ``refined`` ``(M,)`` bool: the frames refined against a scene map (``geoloc eval --map``),
+    which the trajectory plot marks.
     """
 
     stamps: np.ndarray
@@ -57,6 +59,7 @@ class SequenceErrors:
     rotation_deg: np.ndarray
     translation_scale_m: np.ndarray | None = None
     rotation_scale_deg: np.ndarray | None = None
+    refined: np.ndarray | None = None
 
 
 def _row(name: str, m: dict[str, Any], recall_keys: list[str], max_cm_deg: bool) -> str:
@@ -223,6 +226,7 @@ def write_evaluation_report(
                 s.translation_m,
                 f"{name}: prediction vs ground truth",
                 unit=unit,
+                refined=s.refined,
             )
             plot_errors_over_time(
                 output_path(out, "plots", f"errors_{name}.png"),

@@ -131,13 +131,23 @@ def plot_trajectory(
     title: str = "",
     *,
     unit: str = "m",
+    refined: np.ndarray | None = None,
 ) -> Path:
-    """Top view and 3D view of positions ``(M, 3)``, predictions coloured by ``err_t`` (``unit``)."""
+    """Top view and 3D view of positions ``(M, 3)``, predictions coloured by ``err_t`` (``unit``).
+
+    ``refined`` ``(M,)`` bool (poses refined against a scene map): in the top view refined
+    predictions are dots and the others crosses, with a legend entry each."""
     a, b = _top_axes(gt_t)
     fig = Figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1)
     ax.plot(gt_t[:, a], gt_t[:, b], "k-", lw=1.2, label="ground truth")
-    sc = ax.scatter(pred_t[:, a], pred_t[:, b], c=err_t, s=8, cmap="viridis", label="prediction")
+    if refined is None:
+        sc = ax.scatter(
+            pred_t[:, a], pred_t[:, b], c=err_t, s=8, cmap="viridis", label="prediction"
+        )
+    else:
+        top = float(np.nanmax(err_t)) if np.isfinite(err_t).any() else 1.0
+        sc = _marked(ax, pred_t[:, [a, b]], err_t, np.asarray(refined, dtype=bool), top)
     ax.set_xlabel(f"{_AXES[a]} ({unit})")
     ax.set_ylabel(f"{_AXES[b]} ({unit})")
     ax.set_aspect("equal", adjustable="datalim")

@@ -30,7 +30,7 @@ from geoloc.mapping import (
     SceneMap,
     fuse_sequence,
 )
-from geoloc.reporting import plot_top_view
+from geoloc.reporting import plot_top_view, plot_trajectory
 from tests.mapping.conftest import SCENE
 
 FRAMES = 12
@@ -107,7 +107,9 @@ def test_offline_fusion_is_the_librarys(
     net = Relocalizer.from_checkpoint(lsg_run, pgo=False).network_sequence(paths)
     priors = torch.stack([f.prior.tensor() for f in refined.frames])
     want = fuse_sequence(
-        pp.SE3(priors), net.chains, [f.refinement for f in refined.frames if f.refinement is not None]
+        pp.SE3(priors),
+        net.chains,
+        [f.refinement for f in refined.frames if f.refinement is not None],
     )
     # the same graph; the network's VO from one pass over clips and bridges against two
     torch.testing.assert_close(fused.poses.tensor(), want.poses.tensor(), atol=1e-4, rtol=0)
@@ -258,9 +260,13 @@ def test_missing_or_corrupt_map_is_refused(
     assert not out.exists()
 
 
-def test_top_view_marks_refined_frames(tmp_path: Path) -> None:
+def test_plots_mark_refined_frames(tmp_path: Path) -> None:
     positions = np.random.default_rng(0).normal(size=(10, 3))
     refined = np.arange(10) % 3 != 0
     assert plot_top_view(tmp_path / "a.png", positions, refined=refined).is_file()
+    errors = np.abs(positions[:, 0])
+    assert plot_trajectory(
+        tmp_path / "e.png", positions, positions + 0.1, errors, refined=refined
+    ).is_file()
     with pytest.raises(ValueError, match="refined: expected"):
         plot_top_view(tmp_path / "b.png", positions, refined=refined[:4])
