@@ -29,6 +29,12 @@ Conventions:
   are ``geoloc eval``'s predictions for it.
 - A stream (:meth:`Relocalizer.stream`) is causal, frame by frame; its semantics are
   :mod:`geoloc.localize.stream`'s.
+- With a scene map (``from_checkpoint(run, map=MAP)``) every pose is then refined against it
+  (:class:`geoloc.mapping.Refiner`, the pose so far the prior, the predicted scales widening
+  the search and the gate), as ``geoloc eval --map`` refines; with ``map_fusion`` offline
+  poses are fused over the sequence as ``geoloc eval --map-fusion`` does
+  (:func:`geoloc.mapping.fuse_sequence`). ``FramePose.refined``, ``prior``, ``inliers`` and
+  ``reason`` say what happened per frame.
 
 Which to use: :meth:`Relocalizer.from_checkpoint`, then :meth:`~Relocalizer.localize` or
 :meth:`~Relocalizer.stream`.

@@ -29,6 +29,13 @@ a sequence into ``k`` interleaved subsequences, and its *window* is the last
 
 PoseNet and MapNet predict each frame from itself: the pose is ``model(frame)``.
 
+With a scene map (:meth:`geoloc.Relocalizer.from_checkpoint` ``map=``) the frame's pose (after
+fixed-lag PGO when it runs) is then refined against the map as the frame arrives; with
+``map_fusion`` the refined poses of the window's frames (each as it was when its frame came;
+else the pose before refinement) and the streamed VO edges between them go into one
+:func:`geoloc.mapping.fuse_sequence` graph, and the frame gets its node's pose. Only the
+window's past frames take part, so the stream stays causal.
+
 A model trained with ``model.uncertainty`` gives each frame the scales of its network pose
 (before PGO) in metres and degrees; fixed-lag PGO then weighs the window as offline PGO does
 (:func:`geoloc.runtime.predict.refine_with_pgo`, from the window's predicted log-scales).

@@ -18,8 +18,12 @@ into ``OUT`` together when every write succeeded (:mod:`geoloc.localize.staging`
   not), ``error`` (why the frame failed, else null), and for a model trained with
   ``model.uncertainty`` ``translation_scale_m`` and ``rotation_scale_deg``: the network's
   predicted scale of that frame's pose (before PGO) in metres and degrees
-  (:func:`geoloc.evaluation.calibration.frame_scales`; null without uncertainty).
-- ``trajectory.png``: a top view of the positions (:func:`geoloc.reporting.plot_top_view`).
+  (:func:`geoloc.evaluation.calibration.frame_scales`; null without uncertainty). With a scene
+  map (only then) ``prior`` (the pose before refinement), ``refined``, ``inliers`` (null for a
+  frame that failed before refinement), ``reason`` (why not refined, else null), ``matches``,
+  ``inlier_ratio`` and ``reprojection_px`` follow (:func:`map_fields`).
+- ``trajectory.png``: a top view of the positions (:func:`geoloc.reporting.plot_top_view`);
+  with a map, refined frames are marked.
 
 Which to use: :class:`Trajectory` (``Relocalizer.localize`` returns one; :meth:`Trajectory.write`);
 :class:`TrajectoryWriter` writes frames as they come (a stream) in bounded memory.
