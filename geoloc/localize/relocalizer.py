@@ -454,20 +454,27 @@ class Relocalizer:
             per_frame=per_frame_weights(self.config),
         )
 
+    def _bridged(
+        self, items: list[Any], windows: list[list[int]], predicted: ClipPredictions, bs: int
+    ) -> tuple[ClipPredictions, list[list[int]]]:
+        """The tiling's predictions followed by those of its bridge clips (which link the
+        interleaved subsequences into one chain), and the bridges."""
+        bridges = bridge_windows(windows, len(items), self.skip)
+        if not bridges:
+            return predicted, bridges
+        with self.autocast():
+            extra = predict_clips(
+                self.model, _Clips(self, items, bridges), batch_size=bs, device=self.device
+            )
+        return predicted.then(extra), bridges
+
     def _refine_sequence(
         self, items: list[Any], windows: list[list[int]], predicted: ClipPredictions, bs: int
     ) -> tuple[pp.LieTensor, list[str]]:
         """``pgo.scope: sequence``: per-frame poses ``(M,)`` and each frame's chain status."""
         assert predicted.relative_poses is not None
         count = len(items)
-        bridges = bridge_windows(windows, count, self.skip)
-        everything = predicted
-        if bridges:
-            with self.autocast():
-                extra = predict_clips(
-                    self.model, _Clips(self, items, bridges), batch_size=bs, device=self.device
-                )
-            everything = predicted.then(extra)
+        everything, bridges = self._bridged(items, windows, predicted, bs)
         assert everything.relative_poses is not None
         _, assignment = eval_windows(count, self.steps, self.skip)
         assert self.pgo_weights is not None
@@ -505,13 +512,7 @@ class Relocalizer:
         items = list(frames)
         count = len(items)
         bs = batch_size or self.config.eval.batch_size
-        try:
-            windows, assignment = eval_windows(count, self.steps, self.skip)
-        except ValueError:
-            raise ValueError(
-                f"network_sequence: {count} frames are too few for the model's clips of "
-                f"{self.steps} frames {self.skip} apart (at least {self.min_frames()} frames)"
-            ) from None
+        windows, assignment = self._tiling(count, "network_sequence")
         bridges = bridge_windows(windows, count, self.skip)
         with self.autocast():
             predicted = predict_clips(
@@ -540,6 +541,18 @@ class Relocalizer:
         """The fewest frames :meth:`localize` takes: every interleaved subsequence fills a clip."""
         return self.steps * self.skip
 
+    def _tiling(
+        self, count: int, caller: str, hint: str = ""
+    ) -> tuple[list[list[int]], np.ndarray]:
+        """``eval_windows`` of ``count`` frames, or an error of ``caller`` saying how many it needs."""
+        try:
+            return eval_windows(count, self.steps, self.skip)
+        except ValueError:
+            raise ValueError(
+                f"{caller}: {count} frames are too few for the model's clips of {self.steps} "
+                f"frames {self.skip} apart (at least {self.min_frames()} frames){hint}"
+            ) from None
+
     def localize(
         self,
         frames: SequenceOf[Frame] | np.ndarray | torch.Tensor,
@@ -559,14 +572,9 @@ class Relocalizer:
         items = list(frames)
         count = len(items)
         values, unit = _stamps(stamps, count)
-        try:
-            windows, assignment = eval_windows(count, self.steps, self.skip)
-        except ValueError:
-            raise ValueError(
-                f"localize: {count} frames are too few for the model's clips of {self.steps} "
-                f"frames {self.skip} apart (at least {self.min_frames()} frames); a stream "
-                "(--stream) gives poses from the first frame on"
-            ) from None
+        windows, assignment = self._tiling(
+            count, "localize", "; a stream (--stream) gives poses from the first frame on"
+        )
         clips = _Clips(self, items, windows)
         with self.autocast():
             predicted = predict_clips(
@@ -636,20 +644,10 @@ class Relocalizer:
         poses = pp.SE3(torch.stack([r.pose.tensor() for r in results]))
         mode = "offline, refined against a map"
         if self.map_fusion:
-            count = len(items)
-            bridges = bridge_windows(windows, count, self.skip)
-            everything = predicted
-            if bridges:
-                with self.autocast():
-                    extra = predict_clips(
-                        self.model,
-                        _Clips(self, items, bridges),
-                        batch_size=batch_size or self.config.eval.batch_size,
-                        device=self.device,
-                    )
-                everything = predicted.then(extra)
+            bs = batch_size or self.config.eval.batch_size
+            everything, bridges = self._bridged(items, windows, predicted, bs)
             assert everything.relative_poses is not None
-            chains = vo_chains(everything.relative_poses, windows + bridges, count, self.skip)
+            chains = vo_chains(everything.relative_poses, windows + bridges, len(items), self.skip)
             network = frame_poses(predicted.global_poses, rows)  # network units, as the chains
             priors = pp.SE3(torch.stack([f.pose.tensor() for f in frames if f.pose is not None]))
             poses = fuse_sequence(

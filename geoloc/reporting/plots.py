@@ -98,28 +98,24 @@ def _marked(
         raise ValueError(f"refined: expected ({len(xy)},) flags, got {refined.shape}")
     top = max(float(vmax), 1e-12)
     n = int(refined.sum())
-    sc = ax.scatter(
-        xy[refined, 0],
-        xy[refined, 1],
-        c=values[refined],
-        s=10,
-        marker="o",
-        label=f"refined against the map ({n})",
-        cmap=cmap,
-        vmin=0.0,
-        vmax=top,
-    )
-    ax.scatter(
-        xy[~refined, 0],
-        xy[~refined, 1],
-        c=values[~refined],
-        s=18,
-        marker="x",
-        label=f"not refined ({len(xy) - n})",
-        cmap=cmap,
-        vmin=0.0,
-        vmax=top,
-    )
+    scatters = [
+        ax.scatter(
+            xy[which, 0],
+            xy[which, 1],
+            c=values[which],
+            s=size,
+            marker=marker,
+            label=label,
+            cmap=cmap,
+            vmin=0.0,
+            vmax=top,
+        )
+        for which, size, marker, label in (
+            (refined, 10, "o", f"refined against the map ({n})"),
+            (~refined, 18, "x", f"not refined ({len(xy) - n})"),
+        )
+    ]
+    sc = scatters[0]
     return sc
 
 
