@@ -24,7 +24,7 @@ from typing import Literal
 
 import torch
 
-from geoloc.data.errors import DatasetError, read_text
+from geoloc.data.errors import DatasetError, split_file_lines
 from geoloc.data.scene import Scene, Split
 from geoloc.data.sequence import Sequence
 from geoloc.geometry import pose_from_translation_quaternion
@@ -42,18 +42,9 @@ _FRAME_NUMBER = re.compile(r"(\d+)")
 
 def read_cambridge_list(path: Path) -> list[tuple[str, torch.Tensor]]:
     """``(relative image path, [X, Y, Z, W, P, Q, R] float64)`` per line of a dataset list."""
-    if not path.is_file():
-        raise DatasetError(path, "split file is missing")
-    lines = read_text(path, "split file").splitlines()
-    if len(lines) < _HEADER_LINES:
-        raise DatasetError(
-            path, f"expected {_HEADER_LINES} header lines, the file has {len(lines)}"
-        )
     rows = []
-    for lineno, line in enumerate(lines[_HEADER_LINES:], _HEADER_LINES + 1):
+    for lineno, line in split_file_lines(path, "images", header=_HEADER_LINES):
         parts = line.split()
-        if not parts:
-            continue
         if len(parts) != 8:
             raise DatasetError(
                 path, f"line {lineno}: expected 'IMAGE X Y Z W P Q R', got {len(parts)} fields"
@@ -72,8 +63,6 @@ def read_cambridge_list(path: Path) -> list[tuple[str, torch.Tensor]]:
             raise DatasetError(path, f"line {lineno} ({parts[0]}): {err}") from None
         _check_image_path(path, lineno, parts[0])
         rows.append((parts[0], values))
-    if not rows:
-        raise DatasetError(path, "split file lists no images")
     return rows
 
 

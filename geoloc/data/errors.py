@@ -11,7 +11,7 @@ from pathlib import Path
 
 from geoloc.io import FormatError, read_text_utf8
 
-__all__ = ["DatasetError", "read_text"]
+__all__ = ["DatasetError", "read_text", "split_file_lines"]
 
 
 class DatasetError(ValueError):
@@ -31,3 +31,18 @@ def read_text(path: Path, what: str = "file") -> str:
         raise DatasetError(err.path, err.problem) from None
     except OSError as err:
         raise DatasetError(path, f"cannot read the {what}: {err.strerror or err}") from None
+
+
+def split_file_lines(path: Path, entries: str, *, header: int = 0) -> list[tuple[int, str]]:
+    """``(line number, stripped line)`` of each non-empty line of a split file after its
+    ``header`` lines; :class:`DatasetError` if the file is missing, unreadable, shorter than its
+    header or lists no ``entries``."""
+    if not path.is_file():
+        raise DatasetError(path, "split file is missing")
+    lines = read_text(path, "split file").splitlines()
+    if len(lines) < header:
+        raise DatasetError(path, f"expected {header} header lines, the file has {len(lines)}")
+    rows = [(n, line.strip()) for n, line in enumerate(lines[header:], header + 1) if line.strip()]
+    if not rows:
+        raise DatasetError(path, f"split file lists no {entries}")
+    return rows

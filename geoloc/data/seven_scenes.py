@@ -23,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-from geoloc.data.errors import DatasetError, read_text
+from geoloc.data.errors import DatasetError, read_text, split_file_lines
 from geoloc.data.scene import Scene, Split
 from geoloc.data.sequence import Sequence
 from geoloc.geometry import ORTHONORMAL_ATOL, matrix_to_pose
@@ -37,19 +37,12 @@ _SPLIT_FILES = {"train": "TrainSplit.txt", "val": "ValSplit.txt", "test": "TestS
 
 def read_split_file(path: Path) -> list[int]:
     """Sequence numbers from a ``TrainSplit.txt`` / ``TestSplit.txt`` (lines ``sequenceN``)."""
-    if not path.is_file():
-        raise DatasetError(path, "split file is missing")
     numbers = []
-    for lineno, line in enumerate(read_text(path, "split file").splitlines(), 1):
-        line = line.strip()
-        if not line:
-            continue
+    for lineno, line in split_file_lines(path, "sequences"):
         m = _SPLIT_LINE.match(line)
         if m is None:
             raise DatasetError(path, f"line {lineno}: expected 'sequenceN', got {line!r}")
         numbers.append(int(m.group(1)))
-    if not numbers:
-        raise DatasetError(path, "split file lists no sequences")
     return numbers
 
 

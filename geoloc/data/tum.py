@@ -20,7 +20,7 @@ from pathlib import Path
 import pypose as pp
 import torch
 
-from geoloc.data.errors import DatasetError, read_text
+from geoloc.data.errors import DatasetError, split_file_lines
 from geoloc.data.scene import Scene, Split
 from geoloc.data.sequence import Sequence
 from geoloc.io import FormatError, format_stamp, parse_stamp, plain_name, read_tum
@@ -44,19 +44,12 @@ def read_tum_poses(path: Path) -> tuple[torch.Tensor, pp.LieTensor]:
 def read_sequence_list(path: Path) -> list[str]:
     """Sequence folder names, one per line, from ``train.txt`` / ``test.txt``; each must be a
     plain name (:func:`geoloc.io.plain_name`)."""
-    if not path.is_file():
-        raise DatasetError(path, "split file is missing")
     names = []
-    for lineno, line in enumerate(read_text(path, "split file").splitlines(), 1):
-        name = line.strip()
-        if not name:
-            continue
+    for lineno, name in split_file_lines(path, "sequences"):
         try:
             names.append(plain_name(name))
         except ValueError as err:
             raise DatasetError(path, f"line {lineno}: sequence name {err}") from None
-    if not names:
-        raise DatasetError(path, "split file lists no sequences")
     return names
 
 
