@@ -17,7 +17,6 @@ from geoloc.geometry import (
     pose_errors,
     pose_to_logq,
     pose_to_matrix,
-    relative_pose,
 )
 from geoloc.geometry.lie import retract, se3_exp
 from geoloc.geometry.posegraph import ConvergenceWarning, lm
@@ -31,10 +30,9 @@ def random_problem(
     noise: float = 0.05,
     step: float = 0.3,
     seed: int = 0,
-    extra_edges: torch.Tensor | None = None,
     dtype: torch.dtype = torch.float64,
 ):
-    """Ground truth ``(B, N)``, noisy priors, noisy edges and noisy extra-edge measurements."""
+    """Ground truth ``(B, N)``, noisy priors and noisy edges."""
     g = torch.Generator().manual_seed(seed)
 
     def rand(*shape):
@@ -43,12 +41,7 @@ def random_problem(
     gt = se3_exp(torch.cumsum(rand(B, N, 6) * step, dim=1))
     prior = retract(gt, rand(B, N, 6) * noise)
     rel = retract(consecutive_relative_poses(pp.SE3(gt)).tensor(), rand(B, N - 1, 6) * noise)
-    extra = None
-    if extra_edges is not None:
-        i, j = extra_edges[:, 0], extra_edges[:, 1]
-        exact = relative_pose(pp.SE3(gt[:, i]), pp.SE3(gt[:, j])).tensor()
-        extra = pp.SE3(retract(exact, rand(B, len(i), 6) * noise).to(dtype))
-    return pp.SE3(gt.to(dtype)), pp.SE3(prior.to(dtype)), pp.SE3(rel.to(dtype)), extra
+    return pp.SE3(gt.to(dtype)), pp.SE3(prior.to(dtype)), pp.SE3(rel.to(dtype))
 
 
 def gtsam_noise(w_t: float, w_r: float) -> gtsam.noiseModel.Diagonal:
@@ -58,7 +51,7 @@ def gtsam_noise(w_t: float, w_r: float) -> gtsam.noiseModel.Diagonal:
     )
 
 
-def gtsam_graph(prior_m, rel_m, prior_noise, edge_noise, extra_edges=None, extra_m=None):
+def gtsam_graph(prior_m, rel_m, prior_noise, edge_noise):
     """One window's factor graph and initial values (the priors) from 4x4 matrices."""
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
@@ -68,9 +61,6 @@ def gtsam_graph(prior_m, rel_m, prior_noise, edge_noise, extra_edges=None, extra
         values.insert(i, pose)
     for i, m in enumerate(rel_m):
         graph.add(gtsam.BetweenFactorPose3(i, i + 1, gtsam.Pose3(m), edge_noise))
-    if extra_edges is not None:
-        for (i, j), m in zip(extra_edges.tolist(), extra_m, strict=True):
-            graph.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(m), edge_noise))
     return graph, values
 
 
@@ -89,21 +79,16 @@ def solve_with_gtsam(
     alpha=1.0,
     prior_weights=(1.0, 1.0),
     edge_weights=(1.0, 1.0),
-    extra_edges=None,
-    extra=None,
     tol=1e-14,
 ):
     """Optimized 4x4 poses ``(B, N, 4, 4)`` and final errors ``(B,)`` window by window."""
     pm = pose_to_matrix(prior).numpy()
     rm = pose_to_matrix(rel).numpy()
-    xm = None if extra is None else pose_to_matrix(extra).numpy()
     prior_noise = gtsam_noise(*prior_weights)
     edge_noise = gtsam_noise(alpha * edge_weights[0], alpha * edge_weights[1])
     out, errors = [], []
     for b in range(pm.shape[0]):
-        graph, values = gtsam_graph(
-            pm[b], rm[b], prior_noise, edge_noise, extra_edges, None if xm is None else xm[b]
-        )
+        graph, values = gtsam_graph(pm[b], rm[b], prior_noise, edge_noise)
         result = gtsam.LevenbergMarquardtOptimizer(graph, values, gtsam_params(tol)).optimize()
         out.append(np.stack([result.atPose3(i).matrix() for i in range(pm.shape[1])]))
         errors.append(graph.error(result))
@@ -141,7 +126,7 @@ def record_step_dtypes(monkeypatch: pytest.MonkeyPatch) -> list[torch.dtype]:
 @pytest.mark.parametrize("N", [2, 7, 40])
 @pytest.mark.parametrize("step_dtype", [None, torch.float32])
 def test_se3_chain_matches_gtsam(N, step_dtype, monkeypatch):
-    _, prior, rel, _ = random_problem(4, N, seed=N)
+    _, prior, rel = random_problem(4, N, seed=N)
     solved = record_step_dtypes(monkeypatch)
     X, result = se3_graph(prior, rel).optimize(step_dtype=step_dtype)
     expected, errors = solve_with_gtsam(
@@ -158,37 +143,13 @@ def test_se3_chain_matches_gtsam(N, step_dtype, monkeypatch):
         assert X.dtype == torch.float64 and result.cost.dtype == torch.float64
 
 
-@pytest.mark.parametrize(
-    "N, edges",
-    [
-        (7, [(i, j) for i in range(7) for j in range(i + 2, 7)]),  # fully connected (MapNet)
-        (30, [(i, i + 3) for i in range(27)]),  # banded: cyclic reduction on 3-node blocks
-        (20, [(0, 19), (2, 17)]),  # loop closures: one dense block
-    ],
-)
-def test_se3_extra_edges_match_gtsam(N, edges):
-    E = torch.tensor(edges)
-    _, prior, rel, extra = random_problem(2, N, seed=1, extra_edges=E)
-    X, result = se3_graph(prior, rel, extra_edges=E, extra_relative=extra).optimize()
-    expected, errors = solve_with_gtsam(
-        prior, rel, alpha=ALPHA, prior_weights=W_PRIOR, edge_weights=W_EDGE,
-        extra_edges=E, extra=extra,
-    )  # fmt: skip
-    assert result.converged.all()
-    assert_same_poses(X, expected)
-    np.testing.assert_allclose(result.cost.numpy(), errors, rtol=1e-6)
-
-
 def test_se3_cost_is_gtsam_error_at_any_poses():
-    E = torch.tensor([[0, 3], [1, 4]])
-    gt, prior, rel, extra = random_problem(2, 5, seed=2, extra_edges=E)
-    graph = se3_graph(prior, rel, extra_edges=E, extra_relative=extra)
-    pm, rm, xm, gm = (pose_to_matrix(P).numpy() for P in (prior, rel, extra, gt))
+    gt, prior, rel = random_problem(2, 5, seed=2)
+    graph = se3_graph(prior, rel)
+    pm, rm, gm = (pose_to_matrix(P).numpy() for P in (prior, rel, gt))
+    edge_noise = gtsam_noise(ALPHA * W_EDGE[0], ALPHA * W_EDGE[1])
     for b in range(2):
-        g, _ = gtsam_graph(
-            pm[b], rm[b], gtsam_noise(*W_PRIOR),
-            gtsam_noise(ALPHA * W_EDGE[0], ALPHA * W_EDGE[1]), E, xm[b],
-        )  # fmt: skip
+        g, _ = gtsam_graph(pm[b], rm[b], gtsam_noise(*W_PRIOR), edge_noise)
         values = gtsam.Values()
         for i in range(5):
             values.insert(i, gtsam.Pose3(gm[b, i]))
@@ -197,7 +158,7 @@ def test_se3_cost_is_gtsam_error_at_any_poses():
 
 @pytest.mark.slow
 def test_10000_node_chain_is_one_call():
-    _, prior, rel, _ = random_problem(1, 10_000, seed=3)
+    _, prior, rel = random_problem(1, 10_000, seed=3)
     X, result = PoseGraph(prior, rel, model="se3").optimize()
     assert result.converged.all()
     expected, errors = solve_with_gtsam(prior, rel)
@@ -223,7 +184,7 @@ def eq4_l1_objective(prior, rel, X, alpha, wp, we) -> torch.Tensor:
 
 
 def test_paper_cost_is_eq4_l1_up_to_the_smoothing():
-    gt, prior, rel, _ = random_problem(3, 6, seed=4)
+    gt, prior, rel = random_problem(3, 6, seed=4)
     graph = PoseGraph(
         prior, rel, alpha=0.7, prior_weights=(2.0, 3.0), edge_weights=(1.5, 0.5), smoothing=1e-9
     )
@@ -232,7 +193,7 @@ def test_paper_cost_is_eq4_l1_up_to_the_smoothing():
 
 
 def test_paper_optimum_is_a_minimum_of_eq4():
-    _, prior, rel, _ = random_problem(2, 5, seed=5)
+    _, prior, rel = random_problem(2, 5, seed=5)
     graph = PoseGraph(prior, rel, alpha=2.0)
     X, result = graph.optimize()
     assert result.converged.all()
@@ -249,7 +210,7 @@ def test_paper_optimum_is_a_minimum_of_eq4():
 
 @pytest.mark.parametrize("model", ["paper", "se3"])
 def test_exact_edges_pull_noisy_priors_towards_the_truth(model):
-    gt, prior, _, _ = random_problem(16, 7, noise=0.05, seed=6)
+    gt, prior, _ = random_problem(16, 7, noise=0.05, seed=6)
     exact = consecutive_relative_poses(gt)
     X, result = PoseGraph(prior, exact, model=model, alpha=4.0).optimize()
     assert result.converged.all()
@@ -261,7 +222,7 @@ def test_exact_edges_pull_noisy_priors_towards_the_truth(model):
 
 @pytest.mark.parametrize("model", ["paper", "se3"])
 def test_alpha_zero_returns_the_priors(model):
-    _, prior, rel, _ = random_problem(3, 7, seed=7)
+    _, prior, rel = random_problem(3, 7, seed=7)
     X, result = PoseGraph(prior, rel, model=model, alpha=0.0).optimize()
     assert result.converged.all()
     np.testing.assert_allclose(X.tensor().numpy(), prior.tensor().numpy(), atol=1e-12)
@@ -271,7 +232,7 @@ def test_alpha_zero_returns_the_priors(model):
 
 @pytest.mark.parametrize("model", ["paper", "se3"])
 def test_large_alpha_makes_the_trajectory_follow_the_edges(model):
-    _, prior, rel, _ = random_problem(3, 7, seed=8)
+    _, prior, rel = random_problem(3, 7, seed=8)
     X, result = PoseGraph(prior, rel, model=model, alpha=1e6).optimize()
     assert result.converged.all()
     np.testing.assert_allclose(
@@ -282,27 +243,8 @@ def test_large_alpha_makes_the_trajectory_follow_the_edges(model):
 
 
 @pytest.mark.parametrize("model", ["paper", "se3"])
-def test_extra_edges_are_respected(model):
-    E = torch.tensor([[0, 6], [1, 4]])
-    _, prior, rel, extra = random_problem(2, 7, seed=9, extra_edges=E)
-    graph = PoseGraph(
-        prior, rel, model=model, edge_weights=(1e4, 1e4), extra_edges=E, extra_relative=extra
-    )
-    X, result = graph.optimize()
-    assert result.converged.all()
-    Xt = X.tensor()
-    got = relative_pose(pp.SE3(Xt[:, E[:, 0]]), pp.SE3(Xt[:, E[:, 1]]))
-    without, _ = PoseGraph(prior, rel, model=model, edge_weights=(1e4, 1e4)).optimize()
-    Wt = without.tensor()
-    before = relative_pose(pp.SE3(Wt[:, E[:, 0]]), pp.SE3(Wt[:, E[:, 1]]))
-    err_with = pose_errors(got, extra)[0].max()
-    err_without = pose_errors(before, extra)[0].max()
-    assert err_with < 0.5 * err_without
-
-
-@pytest.mark.parametrize("model", ["paper", "se3"])
 def test_batched_windows_equal_windows_solved_alone(model):
-    _, prior, rel, _ = random_problem(5, 7, seed=10)
+    _, prior, rel = random_problem(5, 7, seed=10)
     X, _ = PoseGraph(prior, rel, model=model).optimize()
     for b in (0, 3):
         Xb, _ = PoseGraph(
@@ -315,7 +257,7 @@ def test_batched_windows_equal_windows_solved_alone(model):
 
 @pytest.mark.parametrize("model", ["paper", "se3"])
 def test_result_record(model):
-    _, prior, rel, _ = random_problem(4, 7, seed=11)
+    _, prior, rel = random_problem(4, 7, seed=11)
     graph = PoseGraph(prior, rel, model=model)
     X, result = graph.optimize()
     assert result.iterations.shape == (4,) and result.iterations.dtype == torch.int64
@@ -329,7 +271,7 @@ def test_result_record(model):
 
 
 def test_float32_inputs_run_in_float32():
-    _, prior, rel, _ = random_problem(4, 7, seed=12)
+    _, prior, rel = random_problem(4, 7, seed=12)
     X64, _ = PoseGraph(prior, rel, model="se3").optimize()
     p32, r32 = pp.SE3(prior.tensor().float()), pp.SE3(rel.tensor().float())
     for model in ("se3", "paper"):
@@ -348,7 +290,7 @@ def test_importable_from_the_package_root():
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_cuda_matches_cpu():
-    _, prior, rel, _ = random_problem(8, 7, seed=13)
+    _, prior, rel = random_problem(8, 7, seed=13)
     X, _ = PoseGraph(prior, rel, model="se3").optimize()
     Xc, result = PoseGraph(
         pp.SE3(prior.tensor().cuda()), pp.SE3(rel.tensor().cuda()), model="se3"
@@ -362,7 +304,7 @@ def test_cuda_matches_cpu():
 
 @pytest.mark.parametrize("model, smoothing", [("se3", 1e-3), ("paper", 0.05)])
 def test_gradcheck_through_the_optimum(model, smoothing):
-    _, prior, rel, _ = random_problem(1, 3, seed=14)
+    _, prior, rel = random_problem(1, 3, seed=14)
 
     def optimized(p: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
         graph = PoseGraph(pp.SE3(p), pp.SE3(r), model=model, alpha=1.3, smoothing=smoothing)
@@ -375,7 +317,7 @@ def test_gradcheck_through_the_optimum(model, smoothing):
 
 
 def test_full_gradcheck_on_the_smallest_graph():
-    _, prior, rel, _ = random_problem(1, 2, seed=21)
+    _, prior, rel = random_problem(1, 2, seed=21)
 
     def optimized(p: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
         X, _ = PoseGraph(pp.SE3(p), pp.SE3(r), model="se3", alpha=0.8).optimize(step_tol=1e-12)
@@ -386,20 +328,11 @@ def test_full_gradcheck_on_the_smallest_graph():
     assert torch.autograd.gradcheck(optimized, (p, r), atol=1e-6, rtol=1e-4)
 
 
-def test_gradient_reaches_extra_relative():
-    E = torch.tensor([[0, 3]])
-    _, prior, rel, extra = random_problem(1, 4, seed=15, extra_edges=E)
-    x = extra.tensor().clone().requires_grad_(True)
-    X, _ = PoseGraph(prior, rel, model="se3", extra_edges=E, extra_relative=pp.SE3(x)).optimize()
-    X.tensor()[:, :, :3].sum().backward()
-    assert x.grad is not None and torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
-
-
 def test_windows_that_stop_early_do_not_poison_the_gradient():
     # Window 0 has zero cost and stops at once; the others take about 90 to 115 iterations. A
     # stopped window's damping used to keep doubling until it overflowed, its discarded
     # steps became NaN, and backward turned 0 * NaN into NaN gradients for every window.
-    _, prior, rel, _ = random_problem(4, 7, seed=5)
+    _, prior, rel = random_problem(4, 7, seed=5)
     p, q = prior.tensor().clone(), rel.tensor().clone()
     p[0] = torch.tensor([0, 0, 0, 0, 0, 0, 1.0], dtype=p.dtype)
     q[0] = p[0, :6]
@@ -416,7 +349,7 @@ def test_windows_that_stop_early_do_not_poison_the_gradient():
 
 
 def _bad(prior_t=None, rel_t=None, **kw):
-    _, prior, rel, _ = random_problem(2, 4, seed=16)
+    _, prior, rel = random_problem(2, 4, seed=16)
     P = pp.SE3(prior.tensor() if prior_t is None else prior_t(prior.tensor().clone()))
     R = pp.SE3(rel.tensor() if rel_t is None else rel_t(rel.tensor().clone()))
     return PoseGraph(P, R, **kw)
@@ -454,7 +387,6 @@ def _unnormalized(x):
         (dict(alpha=float("nan")), "alpha: must be finite and >= 0"),
         (dict(model="gtsam"), "model: expected one of"),
         (dict(smoothing=0.0), "smoothing: must be finite and > 0"),
-        (dict(extra_edges=torch.tensor([[0, 4]])), "extra_edges and extra_relative"),
         (dict(rel_t=lambda x: x.float()), "relative: dtype/device"),
     ],
 )
@@ -463,31 +395,14 @@ def test_bad_input_is_a_clear_value_error(kwargs, message):
         _bad(**kwargs)
 
 
-@pytest.mark.parametrize(
-    "edges, message",
-    [
-        ([[0, 4]], r"edge 0 = \(0, 4\) is out of range for N=4"),
-        ([[1, 2], [-1, 2]], "edge 1 .* out of range"),
-        ([[2, 2]], "joins node 2 to itself"),
-        ([[0.0, 2.0]], "integer tensor"),
-    ],
-)
-def test_bad_extra_edges(edges, message):
-    _, prior, rel, _ = random_problem(2, 4, seed=17)
-    E = torch.tensor(edges)
-    extra = pp.SE3(prior.tensor()[:, : len(edges)])
-    with pytest.raises(ValueError, match=message):
-        PoseGraph(prior, rel, extra_edges=E, extra_relative=extra)
-
-
 def test_non_se3_input_is_rejected():
-    _, prior, rel, _ = random_problem(2, 4, seed=18)
+    _, prior, rel = random_problem(2, 4, seed=18)
     with pytest.raises(ValueError, match="prior: expected a pypose SE3 LieTensor"):
         PoseGraph(prior.tensor(), rel)
 
 
 def test_bad_optimize_and_cost_arguments():
-    _, prior, rel, _ = random_problem(2, 4, seed=19)
+    _, prior, rel = random_problem(2, 4, seed=19)
     graph = PoseGraph(prior, rel)
     with pytest.raises(ValueError, match="max_iterations"):
         graph.optimize(max_iterations=0)
@@ -503,7 +418,7 @@ def test_bad_optimize_and_cost_arguments():
 
 @pytest.mark.parametrize("model", ["paper", "se3"])
 def test_non_convergence_is_reported(model):
-    _, prior, rel, _ = random_problem(3, 7, noise=0.5, seed=20)
+    _, prior, rel = random_problem(3, 7, noise=0.5, seed=20)
     graph = PoseGraph(prior, rel, model=model, alpha=10.0)
     with pytest.warns(ConvergenceWarning, match="3 of 3 windows did not converge"):
         _, result = graph.optimize(max_iterations=1)
@@ -518,7 +433,7 @@ def test_non_convergence_is_reported(model):
 @settings(max_examples=15)
 @given(poses(), st.integers(0, 1000))
 def test_se3_optimum_is_invariant_to_the_world_frame(G, seed):
-    _, prior, rel, _ = random_problem(2, 5, seed=seed)
+    _, prior, rel = random_problem(2, 5, seed=seed)
     X, _ = PoseGraph(prior, rel, model="se3").optimize()
     moved_prior = compose(pp.SE3(G.tensor().expand(2, 5, 7)), prior)
     Xg, _ = PoseGraph(moved_prior, rel, model="se3").optimize()
@@ -531,7 +446,7 @@ def test_se3_optimum_is_invariant_to_the_world_frame(G, seed):
 @settings(max_examples=8)
 @given(st.integers(0, 1000), st.floats(0.01, 100.0), st.sampled_from(["paper", "se3"]))
 def test_optimum_never_costs_more_than_the_priors(seed, alpha, model):
-    _, prior, rel, _ = random_problem(2, 6, seed=seed, noise=0.2)
+    _, prior, rel = random_problem(2, 6, seed=seed, noise=0.2)
     graph = PoseGraph(prior, rel, model=model, alpha=alpha)
     _, result = graph.optimize()
     assert (result.cost <= graph.cost(prior) + 1e-12).all()

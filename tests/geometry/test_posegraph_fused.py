@@ -35,7 +35,7 @@ def assert_same_record(a, b, cost_rtol: float = 1e-12) -> None:
 
 @pytest.mark.parametrize("N", [2, 7, 30])
 def test_se3_fused_matches_torch_and_gtsam(N):
-    _, prior, rel, _ = random_problem(6, N, seed=100 + N)
+    _, prior, rel = random_problem(6, N, seed=100 + N)
     graph = se3_graph(prior, rel)
     (Xt, rt), (Xf, rf) = both(graph)
     assert rt.backend == "torch" and rf.backend == "fused"
@@ -55,7 +55,7 @@ def test_se3_fused_matches_torch_and_gtsam(N):
 def test_se3_many_windows_match_torch_and_gtsam(noise, alpha):
     # The noisy problem makes windows reject steps and stop at different iterations.
     B = 131
-    _, prior, rel, _ = random_problem(B, 5, noise=noise, seed=12)
+    _, prior, rel = random_problem(B, 5, noise=noise, seed=12)
     graph = PoseGraph(
         prior, rel, model="se3", alpha=alpha, prior_weights=W_PRIOR, edge_weights=W_EDGE
     )
@@ -78,7 +78,7 @@ def test_se3_many_windows_match_torch_and_gtsam(noise, alpha):
 
 
 def test_paper_fused_matches_torch():
-    _, prior, rel, _ = random_problem(6, 7, seed=7)
+    _, prior, rel = random_problem(6, 7, seed=7)
     graph = PoseGraph(prior, rel, model="paper", alpha=2.0, prior_weights=(1.0, 3.0))
     (Xt, rt), (Xf, rf) = both(graph)
     # L1-like: the path to the optimum can differ by rounding; the optimum and record agree.
@@ -91,7 +91,7 @@ def test_paper_fused_matches_torch():
 
 @pytest.mark.parametrize("model", ["se3", "paper"])
 def test_float32_fused_matches_torch(model):
-    _, prior, rel, _ = random_problem(5, 7, seed=3, dtype=torch.float32)
+    _, prior, rel = random_problem(5, 7, seed=3, dtype=torch.float32)
     graph = PoseGraph(prior, rel, model=model, smoothing=1e-2)
     (Xt, rt), (Xf, rf) = both(graph)
     assert Xf.dtype == torch.float32 and rf.cost.dtype == torch.float32
@@ -102,7 +102,7 @@ def test_float32_fused_matches_torch(model):
 
 
 def test_long_chain_and_initial_estimate():
-    _, prior, rel, _ = random_problem(1, 300, seed=4)
+    _, prior, rel = random_problem(1, 300, seed=4)
     graph = se3_graph(prior, rel)
     kick = 0.2 * torch.randn(1, 300, 6, generator=torch.Generator().manual_seed(0))
     start = pp.SE3(retract(prior.tensor(), kick.double()))
@@ -114,7 +114,7 @@ def test_long_chain_and_initial_estimate():
 
 @pytest.mark.parametrize("model", ["se3", "paper"])
 def test_fused_reports_non_convergence_like_torch(model):
-    _, prior, rel, _ = random_problem(3, 7, noise=0.5, seed=20)
+    _, prior, rel = random_problem(3, 7, noise=0.5, seed=20)
     graph = PoseGraph(prior, rel, model=model, alpha=10.0)
     with pytest.warns(ConvergenceWarning, match="3 of 3 windows did not converge"):
         (_, rt), (_, rf) = both(graph, max_iterations=1)
@@ -123,7 +123,7 @@ def test_fused_reports_non_convergence_like_torch(model):
 
 
 def test_exact_problem_stays_put():
-    gt, _, _, _ = random_problem(2, 5, seed=5)
+    gt, _, _ = random_problem(2, 5, seed=5)
     graph = se3_graph(gt, consecutive_relative_poses(gt))
     (Xt, _), (Xf, rf) = both(graph)
     assert rf.converged.all() and float(rf.cost.max()) < 1e-20
@@ -133,27 +133,27 @@ def test_exact_problem_stays_put():
 
 @pytest.mark.parametrize("per_window", [False, True])
 def test_threads_give_the_same_result(per_window):
-    _, prior, rel, _ = random_problem(9, 7, seed=6)
-    Z = torch.cat([prior.tensor(), rel.tensor()], 1).numpy()
+    _, prior, rel = random_problem(9, 7, seed=6)
+    Z = torch.cat([prior.tensor(), rel.tensor()], 1)
     # Per-window weights (and a kernel) check that each thread reads its windows' weights.
-    w = np.random.default_rng(0).uniform(0.5, 2, (9, 13, 1)).repeat(6, -1)
-    w = w if per_window else np.ones((1, 13, 6))
-    out = []
-    for threads in (1, 3):
-        X = prior.tensor().clone().numpy()
-        cost, iters, status, _ = fused.solve_windows(
-            "se3", Z, w, 1e-3, X, 50, 1e-12, np.inf, 1e-13, threads, int(per_window), 0.1
+    w = torch.rand(9, 13, 1, generator=torch.Generator().manual_seed(0)).double() * 1.5 + 0.5
+    w = w.repeat(1, 1, 6) if per_window else torch.ones(1, 13, 6)
+    robust = ("huber", 0.1) if per_window else None
+    out = [
+        fused.optimize_chains(
+            "se3", Z, w, 1e-3, robust, prior.tensor(), 50, 1e-12, np.inf, 1e-13, t
         )
-        out.append((X, cost, iters, status))
+        for t in (1, 3)
+    ]
     for a, b in zip(*out, strict=True):
-        np.testing.assert_array_equal(a, b)
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
 # ---------------------------------------------------------------- dispatch
 
 
 def test_auto_picks_fused_without_gradients_and_torch_with_them():
-    _, prior, rel, _ = random_problem(2, 7, seed=8)
+    _, prior, rel = random_problem(2, 7, seed=8)
     assert se3_graph(prior, rel).optimize()[1].backend == "fused"
     leaf = prior.tensor().clone().requires_grad_()
     graph = se3_graph(pp.SE3(leaf), rel)
@@ -167,20 +167,8 @@ def test_auto_picks_fused_without_gradients_and_torch_with_them():
     assert se3_graph(prior, rel).optimize(start)[1].backend == "torch"
 
 
-def test_extra_edges_stay_on_torch():
-    _, prior, rel, extra = random_problem(2, 7, seed=9, extra_edges=torch.tensor([[0, 3]]))
-    graph = se3_graph(prior, rel, extra_edges=torch.tensor([[0, 3]]), extra_relative=extra)
-    assert graph.optimize()[1].backend == "torch"
-    assert "extra edges" in graph.fused_unavailable()
-    with pytest.raises(ValueError, match=r"backend: 'fused' does not apply here: .*extra edges"):
-        graph.optimize(backend="fused")
-    none = torch.zeros((0, 2), dtype=torch.int64)
-    empty = se3_graph(prior, rel, extra_edges=none, extra_relative=pp.SE3(extra.tensor()[:, :0]))
-    assert empty.optimize()[1].backend == "fused"
-
-
 def test_backend_argument_is_checked():
-    _, prior, rel, _ = random_problem(2, 7, seed=10)
+    _, prior, rel = random_problem(2, 7, seed=10)
     graph = se3_graph(prior, rel)
     assert graph.fused_unavailable() is None
     assert graph.optimize(backend="torch")[1].backend == "torch"
@@ -192,7 +180,7 @@ def test_backend_argument_is_checked():
 
 
 def test_float32_steps_run_on_torch_and_fused_refuses_them():
-    _, prior, rel, _ = random_problem(2, 7, seed=10)
+    _, prior, rel = random_problem(2, 7, seed=10)
     graph = se3_graph(prior, rel)
     assert "float32 steps" in graph.fused_unavailable(step_dtype=torch.float32)
     assert graph.fused_unavailable(step_dtype=torch.float64) is None
@@ -204,7 +192,7 @@ def test_float32_steps_run_on_torch_and_fused_refuses_them():
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_cuda_inputs_stay_on_torch():
-    _, prior, rel, _ = random_problem(2, 7, seed=11)
+    _, prior, rel = random_problem(2, 7, seed=11)
     graph = se3_graph(pp.SE3(prior.tensor().cuda()), pp.SE3(rel.tensor().cuda()))
     assert graph.optimize()[1].backend == "torch"
     with pytest.raises(ValueError, match=r"runs on CPU"):

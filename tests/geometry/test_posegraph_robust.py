@@ -17,7 +17,7 @@ from geoloc.geometry import (
     pose_to_matrix,
 )
 from geoloc.geometry.lie import retract
-from geoloc.geometry.posegraph.blocksolve import BlockLayout
+from geoloc.geometry.posegraph.blocksolve import node_sum
 from geoloc.geometry.posegraph.residuals import evaluate, linearize_at
 from tests.geometry.test_posegraph import random_problem
 
@@ -47,14 +47,13 @@ def sigmas(w: np.ndarray) -> gtsam.noiseModel.Diagonal:
     return gtsam.noiseModel.Diagonal.Sigmas(np.array([w[1] ** -0.5] * 3 + [w[0] ** -0.5] * 3))
 
 
-def gtsam_solve(prior, rel, wp, we, robust=None, k=1.0, extra_edges=None, extra=None, wx=None):
+def gtsam_solve(prior, rel, wp, we, robust=None, k=1.0):
     """Per-window GTSAM solve with a noise model per factor: poses ``(B, N, 4, 4)``, errors ``(B,)``.
 
     ``wp`` ``(B, N, 2)``, ``we`` ``(B, N-1, 2)`` (edges' weights, alpha included), ``robust``:
     ``None`` or an ``mEstimator`` name wrapping every prior's diagonal model.
     """
     pm, rm = pose_to_matrix(prior).numpy(), pose_to_matrix(rel).numpy()
-    xm = None if extra is None else pose_to_matrix(extra).numpy()
     B, N = pm.shape[:2]
     estimator = {
         None: None,
@@ -76,9 +75,6 @@ def gtsam_solve(prior, rel, wp, we, robust=None, k=1.0, extra_edges=None, extra=
             values.insert(i, gtsam.Pose3(pm[b, i]))
         for i in range(N - 1):
             graph.add(gtsam.BetweenFactorPose3(i, i + 1, gtsam.Pose3(rm[b, i]), sigmas(we[b, i])))
-        if extra_edges is not None:
-            for e, (i, j) in enumerate(extra_edges.tolist()):
-                graph.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(xm[b, e]), sigmas(wx[b, e])))
         result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
         out.append(np.stack([result.atPose3(i).matrix() for i in range(N)]))
         errors.append(graph.error(result))
@@ -94,7 +90,7 @@ def assert_matches_gtsam(X, result, expected, errors, atol=1e-6):
 @pytest.mark.parametrize("backend", ["fused", "torch", "float32 steps"])
 def test_per_factor_weights_match_gtsam_per_factor_sigmas(backend):
     B, N, alpha = 3, 7, 1.7
-    _, prior, rel, _ = random_problem(B, N, seed=30, noise=0.1)
+    _, prior, rel = random_problem(B, N, seed=30, noise=0.1)
     wp, we = random_weights((B, N, 2), 1), random_weights((B, N - 1, 2), 2)
     graph = PoseGraph(prior, rel, model="se3", alpha=alpha, prior_weights=wp, edge_weights=we)
     step = torch.float32 if backend == "float32 steps" else None
@@ -103,28 +99,11 @@ def test_per_factor_weights_match_gtsam_per_factor_sigmas(backend):
     assert_matches_gtsam(X, result, expected, errors)
 
 
-def test_extra_edge_weights_match_gtsam():
-    B, N, alpha = 2, 9, 0.8
-    E = torch.tensor([[0, 3], [2, 8], [4, 6]])
-    _, prior, rel, extra = random_problem(B, N, seed=31, extra_edges=E)
-    wp, we, wx = (random_weights(s, i) for i, s in enumerate([(B, N, 2), (B, N - 1, 2), (B, 3, 2)]))
-    graph = PoseGraph(
-        prior, rel, model="se3", alpha=alpha, prior_weights=wp, edge_weights=we,
-        extra_edges=E, extra_relative=extra, extra_weights=wx,
-    )  # fmt: skip
-    X, result = graph.optimize()
-    expected, errors = gtsam_solve(
-        prior, rel, wp.numpy(), alpha * we.numpy(), extra_edges=E, extra=extra,
-        wx=alpha * wx.numpy(),
-    )  # fmt: skip
-    assert_matches_gtsam(X, result, expected, errors)
-
-
 @pytest.mark.parametrize("robust", KERNELS)
 @pytest.mark.parametrize("backend", ["fused", "torch", "float32 steps"])
 def test_robust_priors_match_gtsam_robust_noise_models(robust, backend):
     B, N, alpha, k = 3, 7, 2.0, 1.5
-    _, prior, rel, _ = random_problem(B, N, seed=32, noise=0.1)
+    _, prior, rel = random_problem(B, N, seed=32, noise=0.1)
     prior = with_outliers(prior, [(0, 3), (1, 0), (2, 5), (2, 6)], size=0.8)
     wp, we = random_weights((B, N, 2), 3, low=4.0), random_weights((B, N - 1, 2), 4, low=20.0)
     graph = PoseGraph(
@@ -145,7 +124,7 @@ def test_robust_priors_match_gtsam_robust_noise_models(robust, backend):
 @pytest.mark.parametrize("robust", KERNELS)
 def test_robust_se3_cost_is_gtsam_error_at_any_poses(robust):
     B, N, k = 2, 5, 0.7
-    gt, prior, rel, _ = random_problem(B, N, seed=33, noise=0.3)
+    gt, prior, rel = random_problem(B, N, seed=33, noise=0.3)
     wp, we = random_weights((B, N, 2), 5), random_weights((B, N - 1, 2), 6)
     graph = PoseGraph(
         prior, rel, model="se3", prior_weights=wp, edge_weights=we, robust=robust, robust_scale=k
@@ -192,7 +171,7 @@ def paper_objective(prior, rel, X, alpha, wp, we, robust=None, k=1.0):
 @pytest.mark.parametrize("robust", [None, *KERNELS])
 def test_paper_cost_is_the_direct_formula(robust):
     B, N, alpha, k = 3, 6, 0.7, 0.4
-    gt, prior, rel, _ = random_problem(B, N, seed=34, noise=0.2)
+    gt, prior, rel = random_problem(B, N, seed=34, noise=0.2)
     wp, we = random_weights((B, N, 2), 7), random_weights((B, N - 1, 2), 8)
     graph = PoseGraph(
         prior, rel, alpha=alpha, prior_weights=wp, edge_weights=we, smoothing=1e-9,
@@ -205,7 +184,7 @@ def test_paper_cost_is_the_direct_formula(robust):
 @pytest.mark.parametrize("robust", [None, *KERNELS])
 def test_paper_fused_matches_torch_with_weights_and_kernels(robust):
     B, N = 5, 7
-    _, prior, rel, _ = random_problem(B, N, seed=35, noise=0.1)
+    _, prior, rel = random_problem(B, N, seed=35, noise=0.1)
     prior = with_outliers(prior, [(0, 2), (3, 6)])
     wp, we = random_weights((B, N, 2), 9), random_weights((1, N - 1, 2), 10)
     graph = PoseGraph(
@@ -228,8 +207,7 @@ def test_paper_fused_matches_torch_with_weights_and_kernels(robust):
 @pytest.mark.parametrize("robust", KERNELS)
 def test_analytic_gradient_with_a_kernel_and_per_window_weights(model, robust):
     B, N = 2, 6
-    _, prior, rel, _ = random_problem(B, N, seed=36, noise=0.4)
-    a, c = torch.arange(N - 1), torch.arange(1, N)
+    _, prior, rel = random_problem(B, N, seed=36, noise=0.4)
     X = prior.tensor().permute(2, 1, 0).contiguous()
     Z = torch.cat([retract(prior.tensor(), 0.3 * torch.ones(B, N, 6, dtype=F64)), rel.tensor()], 1)
     Z = Z.permute(2, 1, 0).contiguous()
@@ -237,11 +215,10 @@ def test_analytic_gradient_with_a_kernel_and_per_window_weights(model, robust):
     kernel = (robust, 0.3)
 
     def cost(delta: torch.Tensor) -> torch.Tensor:
-        return evaluate(model, retract(X, delta, 0), Z, w, a, c, 0.01, None, kernel).cost.sum()
+        return evaluate(model, retract(X, delta, 0), Z, w, 0.01, None, kernel).cost.sum()
 
-    lin = linearize_at(evaluate(model, X, Z, w, a, c, 0.01, None, kernel), Z, 0.01, F64)
-    layout = BlockLayout(N, a, c)
-    g = layout.node_sum(lin.grad_c[:, :N], lin.grad_c[:, N:], lin.grad_a)
+    lin = linearize_at(evaluate(model, X, Z, w, 0.01, None, kernel), Z, 0.01, F64)
+    g = node_sum(lin.grad_c[:, :N], lin.grad_c[:, N:], lin.grad_a)
     expected = torch.autograd.functional.jacobian(cost, torch.zeros(6, N, B, dtype=F64))
     np.testing.assert_allclose(g.numpy(), expected.numpy(), atol=1e-10)
 
@@ -252,7 +229,7 @@ def test_analytic_gradient_with_a_kernel_and_per_window_weights(model, robust):
 @pytest.mark.parametrize("model", ["se3", "paper"])
 def test_a_pair_and_its_tensors_give_the_same_graph(model):
     B, N = 3, 7
-    _, prior, rel, _ = random_problem(B, N, seed=37)
+    _, prior, rel = random_problem(B, N, seed=37)
     forms = [
         ((2.0, 0.5), (3.0, 4.0)),
         (torch.tensor([2.0, 0.5]), torch.tensor([[[3.0, 4.0]]])),
@@ -273,7 +250,7 @@ def test_a_pair_and_its_tensors_give_the_same_graph(model):
 
 def test_per_frame_weights_decide_which_prior_wins():
     # Two priors of one node-pair disagree; the edge is exact. The confident frame wins.
-    gt, prior, _, _ = random_problem(1, 2, seed=38, noise=0.2)
+    gt, prior, _ = random_problem(1, 2, seed=38, noise=0.2)
     exact = consecutive_relative_poses(gt)
     for confident in (0, 1):
         wp = torch.ones(1, 2, 2, dtype=F64)
@@ -293,7 +270,7 @@ def test_one_outlier_prior_is_pulled_back_by_exact_vo_with_a_kernel_only(model, 
     # log-q units off. "se3" (least squares) drags the outlier's neighbours along; "paper"
     # with alpha = 0.3 keeps the outlier where its prior is (its L1 prior outweighs its two
     # edges). With a kernel the outlier follows its neighbours' VO.
-    gt, _, _, _ = random_problem(4, 7, seed=39)
+    gt, _, _ = random_problem(4, 7, seed=39)
     bad = [(0, 3), (1, 0), (2, 6), (3, 2)]
     prior = with_outliers(gt, bad)
     alpha, k = (4.0, 0.1) if model == "se3" else (0.3, 0.1)
@@ -316,7 +293,7 @@ def test_one_outlier_prior_is_pulled_back_by_exact_vo_with_a_kernel_only(model, 
 def test_robust_paper_solves_start_from_least_squares_not_from_the_priors():
     # From the priors, the outlier's L1 prior sits at its kink and outweighs its two edges:
     # a local minimum of the robust objective too, which the default start avoids.
-    gt, _, _, _ = random_problem(1, 7, seed=43)
+    gt, _, _ = random_problem(1, 7, seed=43)
     prior = with_outliers(gt, [(0, 3)])
     graph = PoseGraph(
         prior, consecutive_relative_poses(gt), alpha=0.3, robust="cauchy", robust_scale=0.1
@@ -338,7 +315,7 @@ def test_robust_paper_solves_start_from_least_squares_not_from_the_priors():
 def test_gradcheck_through_a_robust_weighted_optimum(model, robust, smoothing):
     # Finite differences of the optimum in the priors, the edges and the weights (torch
     # backend, unrolled). Huber's kink at x = k is avoided: no prior sits near it here.
-    _, prior, rel, _ = random_problem(1, 3, seed=40, noise=0.2)
+    _, prior, rel = random_problem(1, 3, seed=40, noise=0.2)
     prior = with_outliers(prior, [(0, 1)], size=0.5)
     k = 0.8 if (model, robust) == ("se3", "cauchy") else 0.4  # 28 iterations, not 134
 
@@ -366,7 +343,7 @@ def test_gradcheck_through_a_robust_weighted_optimum(model, robust, smoothing):
 
 
 def test_weights_that_require_grad_run_on_torch_and_get_a_gradient():
-    _, prior, rel, _ = random_problem(2, 7, seed=41)
+    _, prior, rel = random_problem(2, 7, seed=41)
     s = torch.zeros(2, 7, 2, dtype=F64, requires_grad=True)  # predicted log-scales
     graph = PoseGraph(
         prior, rel, model="paper", prior_weights=torch.exp(-s), robust="huber", robust_scale=0.2
@@ -384,9 +361,7 @@ def test_weights_that_require_grad_run_on_torch_and_get_a_gradient():
 
 
 def _graph(**kw):
-    _, prior, rel, extra = random_problem(2, 4, seed=42, extra_edges=torch.tensor([[0, 2]]))
-    if kw.pop("extra", False):
-        kw.update(extra_edges=torch.tensor([[0, 2]]), extra_relative=extra)
+    _, prior, rel = random_problem(2, 4, seed=42)
     return PoseGraph(prior, rel, **kw)
 
 
@@ -421,15 +396,6 @@ def _graph(**kw):
         (dict(robust_scale=1.0), "robust_scale: given"),
         (dict(robust="cauchy", robust_scale=0.0), "robust_scale: must be finite and > 0"),
         (dict(robust="cauchy", robust_scale="big"), "robust_scale: expected a number"),
-        (dict(extra_weights=(1.0, 1.0)), "extra_weights: given without extra_edges"),
-        (
-            dict(extra=True, edge_weights=torch.ones(2, 3, 2)),
-            "extra_weights: required when edge_weights differ",
-        ),
-        (
-            dict(extra=True, extra_weights=torch.ones(2, 2, 2)),
-            r"extra_weights: shape \(2, 2, 2\) does not broadcast to \(2, 1, 2\)",
-        ),
     ],
 )
 def test_bad_weights_and_kernels_are_clear_value_errors(kwargs, message):
@@ -437,15 +403,9 @@ def test_bad_weights_and_kernels_are_clear_value_errors(kwargs, message):
         _graph(**kwargs)
 
 
-def test_extra_edges_take_edge_weights_shared_by_all_edges():
-    one = _graph(extra=True, edge_weights=torch.tensor([[[2.0, 3.0]]]))
-    two = _graph(extra=True, edge_weights=(2.0, 3.0), extra_weights=(2.0, 3.0))
-    torch.testing.assert_close(one.optimize()[0].tensor(), two.optimize()[0].tensor())
-
-
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_cuda_weights_and_kernels_match_cpu():
-    _, prior, rel, _ = random_problem(4, 7, seed=44, noise=0.2)
+    _, prior, rel = random_problem(4, 7, seed=44, noise=0.2)
     wp, we = random_weights((4, 7, 2), 14), random_weights((4, 6, 2), 15)
     for model in ("se3", "paper"):
         kw = dict(model=model, prior_weights=wp, robust="cauchy", robust_scale=0.5)

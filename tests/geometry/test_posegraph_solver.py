@@ -8,10 +8,11 @@ import pytest
 import torch
 
 from geoloc.geometry import compose, invert, lie
-from geoloc.geometry.posegraph.blocksolve import BlockLayout, solve_block_tridiagonal, spd_solve
+from geoloc.geometry.posegraph.blocksolve import node_sum, solve_block_tridiagonal, spd_solve
 from geoloc.geometry.posegraph.lm import normal_equations
 from geoloc.geometry.posegraph.residuals import (
     Linearization,
+    endpoints,
     evaluate,
     linearize_at,
     paper_residual,
@@ -86,7 +87,7 @@ def random_spd(batch: tuple[int, ...], s: int, seed: int) -> torch.Tensor:
 
 
 @pytest.mark.parametrize("s", [1, 6, 18])
-def test_spd_solve_both_paths(s):
+def test_spd_solve(s):
     A = random_spd((5,), s, 0)
     b = torch.randn(5, s, 3, dtype=F64)
     x = spd_solve(A.permute(1, 2, 0), b.permute(1, 2, 0)).permute(2, 0, 1)
@@ -118,29 +119,23 @@ def test_block_tridiagonal_solve_matches_dense(n, s):
     )
 
 
-def problem(B: int, N: int, edges: list[tuple[int, int]], seed: int):
+def problem(B: int, N: int, seed: int):
     g = torch.Generator().manual_seed(seed)
     X = lie.se3_exp(torch.randn(B, N, 6, generator=g, dtype=F64) * 0.8)
-    a = torch.tensor([i for i in range(N - 1)] + [i for i, _ in edges], dtype=torch.int64)
-    c = torch.tensor([i + 1 for i in range(N - 1)] + [j for _, j in edges], dtype=torch.int64)
-    F = N + len(a)
+    F = 2 * N - 1
     Z = lie.se3_exp(torch.randn(B, F, 6, generator=g, dtype=F64) * 0.8)
     w = torch.rand(6, F, 1, generator=g, dtype=F64) + 0.5
-    return first(X).transpose(1, 2).contiguous(), first(Z).transpose(1, 2).contiguous(), w, a, c
+    return first(X).transpose(1, 2).contiguous(), first(Z).transpose(1, 2).contiguous(), w
 
 
-def linearize(model: str, X, Z, w, a, c) -> Linearization:
+def linearize(model: str, X, Z, w) -> Linearization:
     """Cost, gradient and Jacobians at ``X`` (smoothing 0.01, float64 steps)."""
-    return linearize_at(evaluate(model, X, Z, w, a, c, 0.01), Z, 0.01, F64)
+    return linearize_at(evaluate(model, X, Z, w, 0.01), Z, 0.01, F64)
 
 
-GRAPHS = [(6, []), (7, [(0, 3), (2, 6), (1, 5)]), (9, [(0, 2), (3, 5)])]
-
-
-def residual_of_perturbation(model, X, Z, a, c, N):
+def residual_of_perturbation(model, X, Z, N):
     def r(delta: torch.Tensor) -> torch.Tensor:
-        Xp = lie.retract(X, delta, 0)
-        A, C = Xp[:, a], torch.cat([Xp, Xp[:, c]], dim=1)
+        A, C = endpoints(lie.retract(X, delta, 0))
         if model == "se3":
             rho, phi, _ = se3_residual(lie.se3_inverse(Z, 0), A, C, N)
             return torch.cat([rho, phi])
@@ -149,8 +144,8 @@ def residual_of_perturbation(model, X, Z, a, c, N):
     return r
 
 
-def dense_jacobian_from_blocks(lin, a, c, N, B):
-    F = N + len(a)
+def dense_jacobian_from_blocks(lin, N, B):
+    F = 2 * N - 1
     J = torch.zeros(6, F, B, 6, N, B, dtype=F64)
 
     def full(Jb):
@@ -159,24 +154,27 @@ def dense_jacobian_from_blocks(lin, a, c, N, B):
         return torch.cat([top, torch.cat([torch.zeros_like(Jb.K2), Jb.K2], dim=1)])
 
     Jc, Ja = full(lin.jac_c), full(lin.jac_a)
-    nodes_c = torch.cat([torch.arange(N), c])
     for b in range(B):
         for f in range(F):
-            J[:, f, b, :, nodes_c[f], b] += Jc[:, :, f, b]
+            J[:, f, b, :, f if f < N else f - N + 1, b] += Jc[:, :, f, b]
             if f >= N:
-                J[:, f, b, :, a[f - N], b] += Ja[:, :, f - N, b]
+                J[:, f, b, :, f - N, b] += Ja[:, :, f - N, b]
     return J
 
 
+def gradient(lin, N):
+    return node_sum(lin.grad_c[:, :N], lin.grad_c[:, N:], lin.grad_a)
+
+
 @pytest.mark.parametrize("model", ["se3", "paper"])
-@pytest.mark.parametrize("N, edges", GRAPHS)
-def test_analytic_jacobians_and_gradient_match_autograd(model, N, edges):
+@pytest.mark.parametrize("N", [2, 6, 9])
+def test_analytic_jacobians_and_gradient_match_autograd(model, N):
     B = 2
-    X, Z, w, a, c = problem(B, N, edges, seed=N)
-    lin = linearize(model, X, Z, w, a, c)
-    r = residual_of_perturbation(model, X, Z, a, c, N)
+    X, Z, w = problem(B, N, seed=N)
+    lin = linearize(model, X, Z, w)
+    r = residual_of_perturbation(model, X, Z, N)
     J_auto = torch.autograd.functional.jacobian(r, torch.zeros(6, N, B, dtype=F64))
-    J = dense_jacobian_from_blocks(lin, a, c, N, B)
+    J = dense_jacobian_from_blocks(lin, N, B)
     np.testing.assert_allclose(J.numpy(), J_auto.numpy(), atol=1e-10)
 
     def cost(delta: torch.Tensor) -> torch.Tensor:
@@ -186,40 +184,22 @@ def test_analytic_jacobians_and_gradient_match_autograd(model, N, edges):
         return (w * (torch.sqrt(rr * rr + 1e-4) - 0.01)).sum()
 
     grad = torch.autograd.functional.jacobian(cost, torch.zeros(6, N, B, dtype=F64))
-    layout = BlockLayout(N, a, c)
-    g = layout.node_sum(lin.grad_c[:, :N], lin.grad_c[:, N:], lin.grad_a)
-    np.testing.assert_allclose(g.numpy(), grad.numpy(), atol=1e-10)
+    np.testing.assert_allclose(gradient(lin, N).numpy(), grad.numpy(), atol=1e-10)
 
 
 @pytest.mark.parametrize("model", ["se3", "paper"])
-@pytest.mark.parametrize("N, edges", [*GRAPHS, (12, [(0, 2), (4, 6), (9, 11)])])
-def test_assembled_normal_equations_give_the_dense_gauss_newton_step(model, N, edges):
+@pytest.mark.parametrize("N", [2, 7, 12])
+def test_assembled_normal_equations_give_the_dense_gauss_newton_step(model, N):
     B = 2
-    X, Z, w, a, c = problem(B, N, edges, seed=N + 1)
-    lin = linearize(model, X, Z, w, a, c)
-    layout = BlockLayout(N, a, c)
-    D, A, g, _ = normal_equations(lin, layout)
-    step = layout.ungroup(solve_block_tridiagonal(D, A, -g))
-    J = dense_jacobian_from_blocks(lin, a, c, N, B)
-    curv = lin.curv.expand(6, N + len(a), B)
+    X, Z, w = problem(B, N, seed=N + 1)
+    lin = linearize(model, X, Z, w)
+    D, A, g, _ = normal_equations(lin)
+    step = solve_block_tridiagonal(D, A, -g)
+    J = dense_jacobian_from_blocks(lin, N, B)
+    curv = lin.curv.expand(6, 2 * N - 1, B)
     for b in range(B):
-        Jb = J[:, :, b, :, :, b].permute(1, 0, 3, 2).reshape((N + len(a)) * 6, N * 6)
+        Jb = J[:, :, b, :, :, b].permute(1, 0, 3, 2).reshape((2 * N - 1) * 6, N * 6)
         W = curv[:, :, b].T.reshape(-1)
         H = Jb.T @ (W[:, None] * Jb)
-        gb = layout.node_sum(lin.grad_c[:, :N], lin.grad_c[:, N:], lin.grad_a)[:, :, b].T.reshape(
-            -1
-        )
-        expected = torch.linalg.solve(H, -gb)
+        expected = torch.linalg.solve(H, -gradient(lin, N)[:, :, b].T.reshape(-1))
         np.testing.assert_allclose(step[:, :, b].T.reshape(-1).numpy(), expected.numpy(), atol=1e-9)
-
-
-def test_layout_groups_banded_graphs_and_pads():
-    a = torch.tensor([0, 1, 2, 3, 4, 5, 6, 7, 8, 0, 5])
-    c = torch.tensor([1, 2, 3, 4, 5, 6, 7, 8, 9, 3, 8])
-    layout = BlockLayout(10, a, c)
-    assert (layout.group, layout.num_groups, layout.size) == (3, 4, 18)
-    assert not layout.chain and layout.padding == 2
-    chain = BlockLayout(10, a[:9], c[:9])
-    assert chain.chain and chain.group == 1
-    dense = BlockLayout(10, torch.tensor([0]), torch.tensor([9]))
-    assert dense.num_groups == 1 and dense.size == 60

@@ -1,23 +1,16 @@
-"""Block-banded normal equations of a pose graph, solved by batched block elimination.
+"""Block tridiagonal normal equations of the chains, solved by batched block elimination.
 
-Layout (component-first, see :mod:`.residuals`): the ``N`` nodes are grouped into
-``n = ceil(N / b)`` super-nodes of ``b`` consecutive nodes, ``b`` the graph's bandwidth (the
-largest ``|i - j|`` over its edges: 1 for a chain). Every edge then joins nodes of the same or
-of neighbouring super-nodes, so the ``6N x 6N`` Gauss-Newton matrix of each window is block
-*tridiagonal* with ``s x s`` blocks, ``s = 6 b``: diagonal blocks ``D[:, :, k] = H[k, k]`` and
-sub-diagonal blocks ``A[:, :, k] = H[k, k-1]`` (``A[:, :, 0]`` is zero), stored
-``(s, s, n, B)``. Padding nodes get identity blocks and zero right-hand sides. A graph whose
-bandwidth is at least half its length is one dense block (``n = 1``).
+Each window's ``6N x 6N`` matrix has diagonal blocks ``D[:, :, k] = H[k, k]`` and
+sub-diagonal blocks ``A[:, :, k] = H[k, k-1]`` (``A[:, :, 0]`` is zero), stored ``(s, s, n,
+B)`` (``s = 6``, ``n = N`` for the chains; the solvers take any ``s``). Cyclic reduction
+eliminates the odd blocks in one batched step, leaving a block tridiagonal system of half the
+size (their Schur complement), recurses and back-substitutes until at most
+:data:`SEQUENTIAL_MAX` blocks are left; those (and any short system, such as a 7-node window)
+are eliminated from both ends at once, meeting in the middle (:func:`_solve_twisted`). Work
+and memory are ``O(N)``; every operation is differentiable.
 
-Cyclic reduction eliminates the odd super-nodes in one batched step, leaving a block
-tridiagonal system of half the size on the even ones (their Schur complement), recurses, and
-back-substitutes, until at most :data:`SEQUENTIAL_MAX` super-nodes are left; those (and any
-short system, such as a 7-node window) are eliminated from both ends at once, meeting in the
-middle (:func:`_solve_twisted`): about ``log2(n / 8) + 4`` sequential steps in all, each a
-batch of ``s x s`` Cholesky solves and products, ``O(N b^2)`` work and memory. All operations
-are differentiable torch ops.
-
-Which function to use: :class:`BlockLayout` to assemble, :func:`solve_block_tridiagonal` to solve.
+Which function to use: :func:`assemble` and :func:`node_sum` to build, :func:`solve_block_tridiagonal`
+to solve.
 """
 
 from __future__ import annotations
@@ -26,7 +19,7 @@ import torch
 
 from geoloc.geometry.lie import mm, mt
 
-__all__ = ["BlockLayout", "Blocks", "FullBlocks", "solve_block_tridiagonal", "spd_solve"]
+__all__ = ["Blocks", "FullBlocks", "assemble", "node_sum", "solve_block_tridiagonal", "spd_solve"]
 
 # The 3x3 blocks (top-left, top-right, bottom-left, bottom-right) of 6x6 matrices, each
 # (3, 3, K, B); bottom-left is None in a symmetric matrix (it is then top-right^T).
@@ -38,10 +31,6 @@ def _shift_down(x: torch.Tensor, dim: int) -> torch.Tensor:
     """``y[k] = x[k-1]``, ``y[0] = 0`` along ``dim``."""
     zero = torch.zeros_like(x.narrow(dim, 0, 1))
     return torch.cat([zero, x.narrow(dim, 0, x.shape[dim] - 1)], dim=dim)
-
-
-# Above this size, spd_solve hands the systems to LAPACK (batch-first) instead.
-_UNROLL_MAX = 12
 
 
 def _cholesky_columns(A: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
@@ -66,12 +55,6 @@ def _cholesky_columns(A: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.T
 def spd_solve(A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     """Solve ``A x = rhs`` for SPD ``A`` ``(s, s, *)`` and ``rhs`` ``(s, r, *)``."""
     s = A.shape[0]
-    if s > _UNROLL_MAX:
-        batch = A.shape[2:]
-        Ab = A.reshape(s, s, -1).permute(2, 0, 1)
-        bb = rhs.reshape(s, rhs.shape[1], -1).permute(2, 0, 1)
-        x = torch.cholesky_solve(bb, torch.linalg.cholesky(Ab))
-        return x.permute(1, 2, 0).reshape(s, rhs.shape[1], *batch)
     cols, inv_diag = _cholesky_columns(A)
     ys: list[torch.Tensor] = []
     b = rhs
@@ -184,128 +167,29 @@ def solve_block_tridiagonal(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor)
     return torch.stack([x_even, x_odd], dim=2).reshape(s, -1, B)[:, :n]
 
 
-class BlockLayout:
-    """Where every 6x6 block of the normal equations goes in the block tridiagonal storage.
-
-    Factors are the ``N`` priors (prior ``k`` on node ``k``) then the ``E`` edges
-    ``(a_index[e], c_index[e])``; :meth:`assemble` takes the per-factor blocks ``H_cc``
-    ``(6, 6, F, B)``, and per edge ``H_aa`` and ``H_ac`` ``(6, 6, E, B)``.
-    """
-
-    def __init__(self, num_nodes: int, a_index: torch.Tensor, c_index: torch.Tensor) -> None:
-        N = num_nodes
-        device = a_index.device
-        E = a_index.numel()
-        self.chain = (
-            E == N - 1
-            and bool((a_index == torch.arange(N - 1, device=device)).all())
-            and bool((c_index == a_index + 1).all())
-        )
-        span = int((a_index - c_index).abs().max()) if E else 1
-        b = 1 if self.chain else (N if 2 * span >= N else span)
-        n = -(-N // b)
-        self.num_nodes, self.group, self.num_groups, self.size = N, b, n, 6 * b
-        self.c_all = torch.cat([torch.arange(N, device=device), c_index])
-        self.a_edges = a_index
-        # Blocks stacked as [H_cc (F), H_aa (E), H_ac (E), H_ca (E)]: their rows and columns.
-        rows = torch.cat([self.c_all, a_index, a_index, c_index])
-        cols = torch.cat([self.c_all, a_index, c_index, a_index])
-        R, C = rows // b, cols // b
-        flat = (R * b + rows % b) * b + cols % b
-        diag, sub = R == C, R == C + 1
-        self.diag_select = torch.nonzero(diag).squeeze(1)
-        self.diag_target = flat[diag]
-        self.sub_select = torch.nonzero(sub).squeeze(1)
-        self.sub_target = flat[sub]
-        self.padding = n * b - N
-        self.pad_diagonal = None
-        if self.padding:
-            node = (
-                torch.arange(n, device=device)[None, :] * b
-                + torch.arange(b, device=device)[:, None]
-            )
-            pad = (node >= N).to(torch.float64)[:, None, :].expand(b, 6, n).reshape(self.size, n)
-            self.pad_diagonal = torch.diag_embed(pad.T).permute(1, 2, 0)[..., None]
-
-    def _group_matrix(self, out: torch.Tensor) -> torch.Tensor:
-        b, n, s = self.group, self.num_groups, self.size
-        B = out.shape[-1]
-        return out.view(6, 6, n, b, b, B).permute(3, 0, 4, 1, 2, 5).reshape(s, s, n, B)
-
-    def group_vector(self, v: torch.Tensor) -> torch.Tensor:
-        """Node vectors ``(6, N, B)`` to super-node vectors ``(s, n, B)``."""
-        b, n, s = self.group, self.num_groups, self.size
-        if self.padding:
-            v = torch.cat([v, v.new_zeros(6, self.padding, v.shape[-1])], dim=1)
-        return v.view(6, n, b, -1).permute(2, 0, 1, 3).reshape(s, n, -1)
-
-    def ungroup(self, x: torch.Tensor) -> torch.Tensor:
-        """Super-node vectors ``(s, n, B)`` back to node vectors ``(6, N, B)``."""
-        b, n = self.group, self.num_groups
-        return x.view(b, 6, n, -1).permute(1, 2, 0, 3).reshape(6, n * b, -1)[:, : self.num_nodes]
-
-    def node_sum(
-        self, prior_part: torch.Tensor, c_part: torch.Tensor, a_part: torch.Tensor
-    ) -> torch.Tensor:
-        """Sum per-factor node quantities ``(..., F or E, B)`` onto the nodes ``(..., N, B)``."""
-        if self.chain:
-            out = prior_part.clone()
-            out[..., 1:, :] += c_part
-            out[..., :-1, :] += a_part
-            return out
-        out = torch.zeros_like(prior_part)
-        out = out.index_add(-2, self.c_all, torch.cat([prior_part, c_part], dim=-2))
-        return out.index_add(-2, self.a_edges, a_part)
-
-    def assemble(
-        self, H_cc: Blocks, H_aa: Blocks, H_ac: FullBlocks
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``D, A`` ``(s, s, n, B)`` from the factor blocks.
-
-        Each argument holds the 3x3 blocks ``(TL, TR, BL, BR)`` ``(3, 3, K, B)`` of the
-        factors' ``H_cc`` (every factor), ``H_aa`` and ``H_ac`` (every edge); ``BL`` is
-        ``None`` in the symmetric ``H_cc`` and ``H_aa``.
-        """
-        N = self.num_nodes
-        if self.chain:
-            # Sum the blocks on the nodes before building 6x6 matrices: fewer bytes to move.
-            tl, tr, br = (
-                self.node_sum(c[:, :, :N], c[:, :, N:], a)
-                for c, a in zip(
-                    (H_cc[0], H_cc[1], H_cc[3]), (H_aa[0], H_aa[1], H_aa[3]), strict=True
-                )
-            )
-            # Written block by block into one buffer: no intermediate concatenations.
-            D = tl.new_empty(6, 6, *tl.shape[2:])
-            D[:3, :3], D[:3, 3:], D[3:, :3], D[3:, 3:] = tl, tr, mt(tr), br
-            # A[i] = H[i, i-1] = H_ca of edge i-1 = H_ac^T; A[0] is zero.
-            tl, tr, bl, br = (mt(m) for m in H_ac)
-            A = tl.new_empty(6, 6, N, *tl.shape[3:])
-            A[:, :, 0] = 0
-            A[:3, :3, 1:], A[:3, 3:, 1:], A[3:, :3, 1:], A[3:, 3:, 1:] = tl, bl, tr, br
-            return D, A
-        full = [_six(*blocks) for blocks in (H_cc, H_aa, H_ac)]
-        blocks = torch.cat([*full, mt(full[2])], dim=2)
-        B = blocks.shape[-1]
-        blocks = blocks.reshape(36, -1, B)
-        size = self.num_groups * self.group * self.group
-        out = blocks.new_zeros(36, size, B).index_add(
-            1, self.diag_target, blocks[:, self.diag_select]
-        )
-        D = self._group_matrix(out)
-        if self.pad_diagonal is not None:
-            D = D + self.pad_diagonal.to(D.dtype)
-        if self.num_groups == 1:
-            return D, torch.zeros_like(D)
-        out = blocks.new_zeros(36, size, B).index_add(
-            1, self.sub_target, blocks[:, self.sub_select]
-        )
-        return D, self._group_matrix(out)
+def node_sum(prior_part: torch.Tensor, c_part: torch.Tensor, a_part: torch.Tensor) -> torch.Tensor:
+    """Sum per-factor node quantities ``(..., N or N-1, B)`` onto the nodes ``(..., N, B)``."""
+    out = prior_part.clone()
+    out[..., 1:, :] += c_part
+    out[..., :-1, :] += a_part
+    return out
 
 
-def _six(
-    tl: torch.Tensor, tr: torch.Tensor, bl: torch.Tensor | None, br: torch.Tensor
-) -> torch.Tensor:
-    """A ``(6, 6, ...)`` matrix from its 3x3 blocks (``bl = None``: symmetric, ``tr^T``)."""
-    bl = mt(tr) if bl is None else bl
-    return torch.cat([torch.cat([tl, tr], dim=1), torch.cat([bl, br], dim=1)])
+def assemble(H_cc: Blocks, H_aa: Blocks, H_ac: FullBlocks) -> tuple[torch.Tensor, torch.Tensor]:
+    """``D, A`` ``(6, 6, N, B)`` from the 3x3 blocks ``(TL, TR, BL, BR)`` ``(3, 3, K, B)`` of
+    the factors' ``H_cc`` (every factor), ``H_aa`` and ``H_ac`` (every edge)."""
+    N = H_cc[0].shape[2] - H_aa[0].shape[2]
+    # Sum the blocks on the nodes before building 6x6 matrices: fewer bytes to move.
+    tl, tr, br = (
+        node_sum(c[:, :, :N], c[:, :, N:], a)
+        for c, a in zip((H_cc[0], H_cc[1], H_cc[3]), (H_aa[0], H_aa[1], H_aa[3]), strict=True)
+    )
+    # Written block by block into one buffer: no intermediate concatenations.
+    D = tl.new_empty(6, 6, *tl.shape[2:])
+    D[:3, :3], D[:3, 3:], D[3:, :3], D[3:, 3:] = tl, tr, mt(tr), br
+    # A[i] = H[i, i-1] = H_ca of edge i-1 = H_ac^T; A[0] is zero.
+    tl, tr, bl, br = (mt(m) for m in H_ac)
+    A = tl.new_empty(6, 6, N, *tl.shape[3:])
+    A[:, :, 0] = 0
+    A[:3, :3, 1:], A[:3, 3:, 1:], A[3:, :3, 1:], A[3:, 3:, 1:] = tl, bl, tr, br
+    return D, A

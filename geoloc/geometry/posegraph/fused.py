@@ -1,23 +1,12 @@
-"""Fused CPU kernel: one compiled Levenberg-Marquardt solve per window (numba).
+"""The compiled CPU backend: one Levenberg-Marquardt solve per window (numba).
 
-The same problem, rules and result record as :func:`.lm.levenberg_marquardt` with the
-residuals of :mod:`.residuals`, for the graphs it covers: ``B`` independent chains of ``N``
-poses (priors on every node, edges ``(i, i+1)``, no extra edges), models ``"se3"`` and
-``"paper"``. Where the torch path is bound by the fixed cost of about a thousand small tensor
-operations per iteration, this kernel runs each window's whole solve as scalar compiled code
-whose working set (a few kilobytes for a 7-pose window) stays in the L1 cache.
+The problem, rules and result record of :func:`.lm.levenberg_marquardt` with the residuals
+and Jacobians of :mod:`.residuals`, as scalar compiled code whose working set (a few kilobytes
+for a 7-pose window) stays in the L1 cache, on the primitives of :mod:`.kernels_se3`. It
+differs in rounding only: the normal equations are solved by one-sided block Cholesky (``N``
+sequential 6x6 factorizations) and sums run in another order.
 
-Conventions: arrays batch-first ``(B, N, 7)`` (rows ``tx ty tz qx qy qz qw``), float64 (a
-float32 problem is solved in float64 arithmetic with float32's tolerances). The SE(3)
-algebra and the block solve are the compiled primitives of :mod:`.kernels_se3`. Jacobians
-are the analytic ``[[K1, L], [0, K2]]`` blocks of :mod:`.residuals`; the gradient is
-``J^T u`` per factor. The ``6N x 6N`` normal equations are block tridiagonal with 6x6
-blocks, solved by one-sided block Cholesky (``N`` sequential 6x6 factorizations, ``O(N)``).
-LM: Marquardt damping with ``diag(J^T diag(damp) J)``, Nielsen's update, the stopping tests
-and status codes of :mod:`.lm`.
-
-Which function to use: :func:`optimize_chains` (torch tensors in and out, what
-:meth:`PoseGraph.optimize` calls), :func:`solve_windows` (NumPy, in place);
+Which function to use: :func:`optimize_chains` (what :meth:`PoseGraph.optimize` calls);
 :func:`compile_kernel` to load or compile the kernel ahead of time and time it.
 """
 
@@ -58,8 +47,9 @@ from geoloc.geometry.posegraph.lm import (
     LAMBDA_MIN,
     RUNNING,
 )
+from geoloc.geometry.posegraph.robust import KERNEL_CODES
 
-__all__ = ["MODEL_CODES", "compile_kernel", "optimize_chains", "solve_windows"]
+__all__ = ["MODEL_CODES", "compile_kernel", "optimize_chains"]
 
 MODEL_CODES = {"se3": 0, "paper": 1}
 IntArray = npt.NDArray[np.int64]
@@ -491,54 +481,51 @@ def _solve_windows(
         )  # fmt: skip
 
 
-def solve_windows(
+def optimize_chains(
     model: str,
-    Z: Array,
-    w: Array,
+    Z: torch.Tensor,
+    w: torch.Tensor,
     smoothing: float,
-    X: Array,
+    robust: tuple[str, float] | None,
+    X0: torch.Tensor,
     max_iterations: int,
     tol: float,
     step_tol: float,
     resolution: float,
     threads: int = 1,
-    robust: int = 0,
-    robust_scale: float = 1.0,
-) -> tuple[Array, IntArray, IntArray, Array]:
-    """Solve ``B`` chain windows in place (``threads > 1``: slices of the batch in parallel).
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Solve ``B`` chains (CPU, no gradient; ``threads > 1``: slices of the batch in parallel).
 
     Args:
-        model: ``"se3"`` or ``"paper"``.
-        Z: ``(B, 2N - 1, 7)`` float64 measurements, the ``N`` priors then the ``N - 1`` edges.
-        w: ``(1, 2N - 1, 6)`` weights per factor, the same for every window, or
-            ``(B, 2N - 1, 6)``, per window (edges already times ``alpha``), equal within the
-            translation and within the rotation triple (as :class:`PoseGraph` builds them; the
-            ``"se3"`` linearization relies on it).
-        smoothing: Charbonnier ``c`` of ``"paper"``.
-        X: ``(B, N, 7)`` float64 initial poses, overwritten with the result.
-        max_iterations, tol, step_tol: as :meth:`PoseGraph.optimize`.
-        resolution: relative floating-point resolution of the cost (as :mod:`.lm`).
-        robust, robust_scale: the priors' robust kernel (:data:`.robust.KERNEL_CODES`: 0
-            none, 1 Huber, 2 Cauchy) and its scale.
+        model: ``"se3"`` or ``"paper"``; ``smoothing``: Charbonnier ``c`` of ``"paper"``.
+        Z: ``(B, F, 7)`` measurements, the ``N`` priors then the ``N - 1`` edges.
+        w: ``(1 or B, F, 6)`` weights (edges times ``alpha``), equal within the translation
+            and within the rotation triple (the ``"se3"`` linearization relies on it).
+        robust: ``(kind, k)`` of :func:`.robust.check_robust`, or ``None``.
+        X0: ``(B, N, 7)`` initial poses.
+        max_iterations, tol, step_tol: as :meth:`PoseGraph.optimize`; ``resolution``: the
+            cost's relative floating-point resolution (:func:`.lm.cost_resolution`).
 
     Returns:
-        ``cost`` ``(B,)``, ``iterations`` and ``status`` ``(B,)`` int64, and the per-window
-        cost history ``(B, max_iterations + 1)`` (entries after a window stopped are unset).
+        Poses ``(B, N, 7)``, cost ``(B,)`` (both in ``X0``'s dtype), iterations and status
+        codes ``(B,)`` int64, and the cost history ``(T + 1, B)``, ``T`` the most iterations
+        of any window (a window's entries after it stopped repeat its final cost).
     """
+    dtype = X0.dtype
+    X = np.array(X0.detach().to(torch.float64).numpy(), order="C")  # a copy: solved in place
+    Zn = Z.detach().to(torch.float64).contiguous().numpy()
+    wn = w.detach().to(torch.float64).contiguous().numpy()
     B = X.shape[0]
-    cost = np.empty(B)
-    iters = np.empty(B, dtype=np.int64)
-    status = np.empty(B, dtype=np.int64)
-    hist = np.empty((B, max_iterations + 1))
+    cost, hist = np.empty(B), np.empty((B, max_iterations + 1))
+    iters, status = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
+    kind, k = (None, 1.0) if robust is None else robust
     settings = (int(max_iterations), float(tol), float(step_tol), float(resolution))
-    code, c = MODEL_CODES[model], float(smoothing)
-    kind, k = int(robust), float(robust_scale)
-    shared = w.shape[0] == 1
+    code, c, shared = MODEL_CODES[model], float(smoothing), wn.shape[0] == 1
 
     def run(lo: int, hi: int) -> None:
         _solve_windows(
-            code, kind, k, Z[lo:hi], w if shared else w[lo:hi], c, X[lo:hi], *settings,
-            cost[lo:hi], iters[lo:hi], status[lo:hi], hist[lo:hi],
+            code, KERNEL_CODES[kind], float(k), Zn[lo:hi], wn if shared else wn[lo:hi], c,
+            X[lo:hi], *settings, cost[lo:hi], iters[lo:hi], status[lo:hi], hist[lo:hi],
         )  # fmt: skip
 
     threads = max(1, min(int(threads), B))
@@ -549,45 +536,8 @@ def solve_windows(
         with ThreadPoolExecutor(threads) as pool:
             for job in [pool.submit(run, lo, hi) for lo, hi in itertools.pairwise(bounds)]:
                 job.result()
-    return cost, iters, status, hist
-
-
-def optimize_chains(
-    model: str,
-    Z: torch.Tensor,
-    w: torch.Tensor,
-    smoothing: float,
-    robust: int,
-    robust_scale: float,
-    X0: torch.Tensor,
-    max_iterations: int,
-    tol: float,
-    step_tol: float,
-    resolution: float,
-    threads: int,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`solve_windows` on torch tensors (CPU, no gradient), results in ``X0``'s dtype.
-
-    Args:
-        Z: ``(B, 2N - 1, 7)`` priors then edges; ``w``: ``(1 or B, 2N - 1, 6)``; ``X0``:
-        ``(B, N, 7)``; ``robust``, ``robust_scale``: as :func:`solve_windows`.
-
-    Returns:
-        Poses ``(B, N, 7)``, cost ``(B,)``, iterations and status codes ``(B,)`` int64, and
-        the cost history ``(T + 1, B)``, ``T`` the most iterations of any window (a window's
-        entries after it stopped repeat its final cost, as in the torch path).
-    """
-    dtype = X0.dtype
-    X = np.array(X0.detach().to(torch.float64).numpy(), order="C")  # a copy: solved in place
-    Zn = Z.detach().to(torch.float64).contiguous().numpy()
-    wn = w.detach().to(torch.float64).contiguous().numpy()
-    cost, iters, status, hist = solve_windows(
-        model, Zn, wn, smoothing, X, max_iterations, tol, step_tol, resolution, threads,
-        robust, robust_scale,
-    )  # fmt: skip
     T = int(iters.max()) if iters.size else 0
-    hist = hist[:, : T + 1]
-    hist = np.where(np.arange(T + 1)[None, :] > iters[:, None], cost[:, None], hist)
+    hist = np.where(np.arange(T + 1)[None, :] > iters[:, None], cost[:, None], hist[:, : T + 1])
     return (
         torch.from_numpy(X).to(dtype),
         torch.from_numpy(cost).to(dtype),
@@ -600,8 +550,8 @@ def optimize_chains(
 def compile_kernel() -> float:
     """Compile the kernel (or load it from numba's cache) by solving a tiny problem; seconds."""
     start = time.perf_counter()
+    Z = torch.zeros(1, 3, 7, dtype=torch.float64)
+    Z[..., 6] = 1.0
     for model in MODEL_CODES:
-        Z = np.zeros((1, 3, 7))
-        Z[..., 6] = 1.0
-        solve_windows(model, Z, np.ones((1, 3, 6)), 1e-3, Z[:, :2].copy(), 2, 0.0, 1.0, 0.0)
+        optimize_chains(model, Z, torch.ones(1, 3, 6), 1e-3, None, Z[:, :2], 2, 0.0, 1.0, 0.0)
     return time.perf_counter() - start

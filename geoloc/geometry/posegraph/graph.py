@@ -1,31 +1,15 @@
-"""``PoseGraph``: test-time pose graph optimization over batches of windows (paper eq. (4)).
+"""``PoseGraph``: test-time pose graph optimization of batches of chains (paper eq. (4)).
 
-Nodes are the ``N`` camera-to-world poses of each of ``B`` windows. Factors: a prior on every
-node (the network's global pose ``P_i``), an edge ``(i, i+1)`` for every consecutive pair
-(the VO relative pose ``T_{i,i+1} = P_i^-1 P_{i+1}``), and optional extra edges ``(i, j)``
-shared by all windows (fully connected windows, loop closures) with measured ``T_ij``.
+``"paper"`` minimizes ``sum_i D(P_i, P'_i) + alpha sum_i D(P'_{i+1}, P'_i T_{i,i+1})``, ``D``
+the weighted L1 distance on ``[t, log q]`` (eq. (7) without its constant ``beta + gamma``;
+pass ``exp(-beta)``, ``exp(-gamma)`` as weights), ``|x|`` smoothed by the Charbonnier kernel.
+``"se3"`` is the objective (and value) of GTSAM's priors and between factors with diagonal
+sigmas ``1 / sqrt(w)`` (edges ``1 / sqrt(alpha w)``), rotation sigmas first.
 
-Models:
-
-- ``"paper"``: paper eq. (4), ``min sum_i D(P_i, P'_i) + alpha sum_i D(P'_{i+1}, P'_i T_{i,i+1})``
-  with ``D`` the weighted L1 distance on ``[t, log q]`` (eq. (7) without its constant
-  ``beta + gamma``; pass ``exp(-beta)``, ``exp(-gamma)`` as weights). ``|x|`` is replaced by
-  the Charbonnier kernel ``sqrt(x^2 + c^2) - c``, ``c = smoothing``; Levenberg-Marquardt
-  takes Newton steps on the kernel and damps them with the IRLS weights (see residuals.py).
-- ``"se3"``: ``0.5 sum w |Log(P_i^-1 P'_i)|^2 + 0.5 alpha sum w |Log(T^-1 P'_i^-1 P'_j)|^2``,
-  the objective (and value) of GTSAM's ``PriorFactorPose3`` + ``BetweenFactorPose3`` with
-  diagonal sigmas ``1 / sqrt(w)`` (edges ``1 / sqrt(alpha w)``), rotation sigmas first.
-
-Weights are ``(w_translation, w_rotation)`` pairs, applied to each of the three components:
-one pair for every factor of a kind, or tensors of pairs per window and factor (per-frame
-confidences; :mod:`.weights`). ``robust="huber"|"cauchy"`` puts a robust kernel on the prior
-terms (:mod:`.robust`), so that a prior far from what its neighbours' edges allow loses its
-pull instead of dragging them.
-
-Backends of :meth:`PoseGraph.optimize`: ``"torch"`` (batched tensor operations: any graph,
-CPU or CUDA, differentiable) and ``"fused"`` (the compiled per-window kernel of :mod:`.fused`:
-CPU, no gradient, plain chains); ``"auto"`` (default) picks ``"fused"`` whenever it applies.
-Both apply the same LM rules to the same objective and fill the same result record.
+Backends of :meth:`PoseGraph.optimize`: ``"torch"`` (batched tensor operations: CPU or CUDA,
+differentiable) and ``"fused"`` (the compiled kernel of :mod:`.fused`: CPU, no gradient);
+``"auto"`` (default) picks ``"fused"`` whenever it applies. Both apply the same LM rules to
+the same objective and fill the same result record.
 
 Which function to use: :class:`PoseGraph` then :meth:`PoseGraph.optimize`; :meth:`PoseGraph.cost`
 to evaluate the objective at any poses.
@@ -42,7 +26,6 @@ import torch
 
 from geoloc.geometry._validate import check_finite, pose_data
 from geoloc.geometry.lie import se3_inverse
-from geoloc.geometry.posegraph.blocksolve import BlockLayout
 from geoloc.geometry.posegraph.lm import (
     CONVERGED,
     STATUS_NAMES,
@@ -50,8 +33,8 @@ from geoloc.geometry.posegraph.lm import (
     levenberg_marquardt,
 )
 from geoloc.geometry.posegraph.residuals import Evaluation, evaluate, linearize_at
-from geoloc.geometry.posegraph.robust import KERNEL_CODES, check_robust
-from geoloc.geometry.posegraph.weights import WeightsArg, factor_weights, shared_by_all_edges
+from geoloc.geometry.posegraph.robust import check_robust
+from geoloc.geometry.posegraph.weights import WeightsArg, factor_weights
 
 __all__ = ["ConvergenceWarning", "PoseGraph", "PoseGraphResult"]
 
@@ -112,13 +95,21 @@ def _poses(P: pp.LieTensor, name: str, batch_shape: tuple[int, ...] | None) -> t
     return torch.cat([x[..., :3], x[..., 3:] / norm[..., None]], dim=-1)
 
 
+def _number(value: float, name: str, bound: str) -> float:
+    """``value`` as a float, or ``ValueError`` unless it is finite and ``bound`` (">= 0", "> 0")."""
+    x = float(value)
+    if not (x < float("inf") and (x > 0 or (x == 0 and bound == ">= 0"))):
+        raise ValueError(f"{name}: must be finite and {bound}, got {x}")
+    return x
+
+
 def _components_first(x: torch.Tensor) -> torch.Tensor:
     """Batch-first ``(B, K, 7)`` to the solver's component-first ``(7, K, B)``."""
     return x.permute(2, 1, 0).contiguous()
 
 
 class PoseGraph:
-    """Pose graph of ``B`` independent windows of ``N`` poses (paper eq. (4), or GTSAM's SE(3)).
+    """Pose graph of ``B`` independent chains of ``N`` poses (paper eq. (4), or GTSAM's SE(3)).
 
     Args:
         prior: SE3 ``(B, N)`` absolute pose measurements ``P_i`` (camera-to-world).
@@ -129,21 +120,13 @@ class PoseGraph:
             broadcastable to ``(B, N, 2)`` (a pair per window and frame).
         edge_weights: ``(w_t, w_r) >= 0`` for the edge terms (then multiplied by ``alpha``):
             one pair, or a tensor broadcastable to ``(B, N-1, 2)``.
-        extra_edges: optional int tensor ``(E, 2)`` of node pairs ``(i, j)``, shared by all windows.
-        extra_relative: SE3 ``(B, E)`` measured ``T_ij = P_i^-1 P_j`` for ``extra_edges``.
-        extra_weights: ``(w_t, w_r) >= 0`` for the extra edges (times ``alpha``): a pair or a
-            tensor broadcastable to ``(B, E, 2)``; default ``edge_weights`` when those are
-            the same for every edge (else a ``ValueError`` asks for them).
         smoothing: Charbonnier scale ``c`` of the ``"paper"`` model, in the units of the
             residual (metres for translation, log-quaternion radians for rotation).
         robust: ``None`` (default), ``"huber"`` or ``"cauchy"``: a robust kernel on every
-            prior term (see :mod:`.robust`; for ``"se3"`` exactly GTSAM's
-            ``noiseModel.Robust`` with ``mEstimator.Huber`` / ``Cauchy``).
+            prior term (:mod:`.robust`; for ``"se3"`` exactly GTSAM's ``noiseModel.Robust``).
         robust_scale: the kernel's scale ``k`` (required with ``robust``), in the units of
             the prior's weighted distance: ``"se3"``: the whitened norm
-            ``sqrt(w_t |rho|^2 + w_r |phi|^2)`` (metres and radians times ``sqrt(w)``:
-            sigmas when the weights are inverse variances); ``"paper"``: ``D(P_i, P'_i) =
-            w_t |dt|_1 + w_r |d log q|_1`` (metres and log-quaternion units times ``w``).
+            ``sqrt(w_t |rho|^2 + w_r |phi|^2)``; ``"paper"``: ``D(P_i, P'_i)``.
 
     Device and dtype follow ``prior``; ``relative`` must match them.
 
@@ -189,9 +172,6 @@ class PoseGraph:
         model: str = "paper",
         prior_weights: WeightsArg = (1.0, 1.0),
         edge_weights: WeightsArg = (1.0, 1.0),
-        extra_edges: torch.Tensor | None = None,
-        extra_relative: pp.LieTensor | None = None,
-        extra_weights: WeightsArg | None = None,
         smoothing: float = DEFAULT_SMOOTHING,
         robust: str | None = None,
         robust_scale: float | None = None,
@@ -207,66 +187,29 @@ class PoseGraph:
             raise ValueError(
                 f"relative: dtype/device {T.dtype}/{T.device} differ from prior's {P.dtype}/{P.device}"
             )
-        alpha = float(alpha)
-        if not (alpha >= 0 and alpha < float("inf")):
-            raise ValueError(f"alpha: must be finite and >= 0, got {alpha}")
-        smoothing = float(smoothing)
-        if not (smoothing > 0 and smoothing < float("inf")):
-            raise ValueError(f"smoothing: must be finite and > 0, got {smoothing}")
+        self.alpha = _number(alpha, "alpha", ">= 0")
+        self.smoothing = _number(smoothing, "smoothing", "> 0")
         self.robust = check_robust(robust, robust_scale)
         weights = [
             factor_weights(prior_weights, "prior_weights", (B, N, 2), True, P),
-            alpha * factor_weights(edge_weights, "edge_weights", (B, N - 1, 2), False, P),
+            self.alpha * factor_weights(edge_weights, "edge_weights", (B, N - 1, 2), False, P),
         ]
-        given = [prior_weights, edge_weights]
-        device = P.device
-        a = torch.arange(N - 1, device=device)
-        c = a + 1
-        Z = [P, T]
-        if (extra_edges is None) != (extra_relative is None):
-            raise ValueError("extra_edges and extra_relative must be given together")
-        if extra_edges is None and extra_weights is not None:
-            raise ValueError("extra_weights: given without extra_edges")
-        if extra_edges is not None:
-            a_x, c_x = self._check_edges(extra_edges, N)
-            E = a_x.numel()
-            Zx = _poses(extra_relative, "extra_relative", (B, E))
-            if Zx.dtype != P.dtype or Zx.device != device:
-                raise ValueError("extra_relative: dtype/device differ from prior's")
-            if extra_weights is None:
-                if not shared_by_all_edges(edge_weights):
-                    raise ValueError(
-                        "extra_weights: required when edge_weights differ from edge to edge "
-                        "(a tensor broadcastable to (B, E, 2) for the extra edges)"
-                    )
-                extra_weights = edge_weights
-                name = "edge_weights"
-            else:
-                given.append(extra_weights)
-                name = "extra_weights"
-            weights.append(alpha * factor_weights(extra_weights, name, (B, E, 2), False, P))
-            a = torch.cat([a, a_x.to(device)])
-            c = torch.cat([c, c_x.to(device)])
-            Z.append(Zx)
         self.model = model
-        self.alpha = alpha
-        self.smoothing = smoothing
         self.num_windows, self.num_nodes = B, N
         self._prior = P
-        self._Z_batch = torch.cat(Z, dim=1)  # (B, F, 7): priors, then edges
+        self._Z_batch = torch.cat([P, T], dim=1)  # (B, F, 7): priors, then edges
         Bw = max(w.shape[0] for w in weights)  # 1 when every weight is a pair
         pairs = torch.cat([w.expand(Bw, -1, 2) for w in weights], dim=1)  # (Bw, F, 2)
         self._w_batch = pairs.repeat_interleave(3, dim=-1)  # (Bw, F, 6)
         self._w = self._w_batch.permute(2, 1, 0)  # (6, F, Bw), the torch backend's layout
-        self._a, self._c = a, c
-        self._plain_chain = a.numel() == N - 1  # no extra edges (none given, or zero of them)
-        named = zip(("prior", "relative", "extra_relative"), Z, strict=False)
-        self._grad_inputs = [name for name, t in named if t.requires_grad]
-        names = ("prior_weights", "edge_weights", "extra_weights")
-        self._grad_inputs += [
-            name
-            for name, t in zip(names, given, strict=False)
-            if isinstance(t, torch.Tensor) and t.requires_grad
+        named = {
+            "prior": P,
+            "relative": T,
+            "prior_weights": prior_weights,
+            "edge_weights": edge_weights,
+        }
+        self._grad_inputs = [
+            k for k, t in named.items() if isinstance(t, torch.Tensor) and t.requires_grad
         ]
 
     # The torch backend's layouts, built on its first use (the fused backend needs none).
@@ -278,48 +221,12 @@ class PoseGraph:
     def _Z_inv(self) -> torch.Tensor:
         return se3_inverse(self._Z, 0)
 
-    @functools.cached_property
-    def _layout(self) -> BlockLayout:
-        return BlockLayout(self.num_nodes, self._a, self._c)
-
-    @staticmethod
-    def _check_edges(edges: torch.Tensor, N: int) -> tuple[torch.Tensor, torch.Tensor]:
-        if (
-            not isinstance(edges, torch.Tensor)
-            or edges.dtype.is_floating_point
-            or edges.dtype == torch.bool
-        ):
-            raise ValueError(f"extra_edges: expected an integer tensor (E, 2), got {edges!r}")
-        if edges.dim() != 2 or edges.shape[1] != 2:
-            raise ValueError(f"extra_edges: expected shape (E, 2), got {tuple(edges.shape)}")
-        edges = edges.to(torch.int64)
-        bad = (edges < 0) | (edges >= N)
-        if bool(bad.any()):
-            k = int(torch.nonzero(bad.any(1))[0, 0])
-            raise ValueError(
-                f"extra_edges: edge {k} = {tuple(edges[k].tolist())} is out of range for N={N} nodes"
-            )
-        same = edges[:, 0] == edges[:, 1]
-        if bool(same.any()):
-            k = int(torch.nonzero(same)[0, 0])
-            raise ValueError(f"extra_edges: edge {k} joins node {int(edges[k, 0])} to itself")
-        return edges[:, 0], edges[:, 1]
-
     def _evaluate(
         self, X: torch.Tensor, model: str, robust: tuple[str, float] | None
     ) -> Evaluation:
         """The objective at ``X`` ``(7, N, B)`` of this graph's factors under ``model``."""
-        return evaluate(
-            model,
-            X,
-            self._Z,
-            self._w,
-            self._a,
-            self._c,
-            self.smoothing,
-            self._Z_inv if model == "se3" else None,
-            robust,
-        )
+        Z_inv = self._Z_inv if model == "se3" else None
+        return evaluate(model, X, self._Z, self._w, self.smoothing, Z_inv, robust)
 
     def cost(self, poses: pp.LieTensor) -> torch.Tensor:
         """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``).
@@ -378,7 +285,7 @@ class PoseGraph:
 
         Returns:
             The optimized poses SE3 ``(B, N)`` and a :class:`PoseGraphResult`. Gradients flow
-            to ``prior``, ``relative`` and ``extra_relative`` through the unrolled iterations
+            to ``prior``, ``relative`` and tensor weights through the unrolled iterations
             (torch backend; the fused one runs only when no gradient is needed).
 
         Examples:
@@ -415,9 +322,7 @@ class PoseGraph:
             raise ValueError(f"max_iterations: expected an int >= 1, got {max_iterations!r}")
         if tol is None:
             tol = 1e-12 if self._prior.dtype == torch.float64 else 1e-6
-        tol = float(tol)
-        if not (tol >= 0 and tol < float("inf")):
-            raise ValueError(f"tol: must be finite and >= 0, got {tol}")
+        tol = _number(tol, "tol", ">= 0")
         if initial is None:
             X0 = _components_first(self._prior)
         else:
@@ -470,13 +375,11 @@ class PoseGraph:
         """Why the ``"fused"`` backend cannot run this graph, or ``None`` if it can.
 
         It needs: CPU tensors, no gradient (grad mode off, or neither the inputs nor
-        ``initial`` require grad), no extra edges (a plain chain per window), and float64
+        ``initial`` require grad) and float64
         steps (``step_dtype`` ``None`` or ``torch.float64``).
         """
         if self._prior.device.type != "cpu":
             return f"the inputs are on {self._prior.device}; the fused kernel runs on CPU"
-        if not self._plain_chain:
-            return "the graph has extra edges; the fused kernel solves plain chains"
         if step_dtype == torch.float32:
             return (
                 "step_dtype=torch.float32 asks for float32 steps; the fused kernel takes "
@@ -508,46 +411,33 @@ class PoseGraph:
         if use_fused:
             from geoloc.geometry.posegraph import fused  # numba: loaded on first use
 
-            N = self.num_nodes
-            terms = 6 * (N + 2 * (N - 1))  # as the torch path counts them: 6 (F + E)
-            kind, scale = (None, 1.0) if robust is None else robust
+            terms = 6 * (3 * self.num_nodes - 2)  # as the torch path counts them: 6 (F + E)
+            resolution = cost_resolution(self._prior.dtype, terms)
             X, cost, iterations, status, history = fused.optimize_chains(
-                model,
-                self._Z_batch,
-                self._w_batch,
-                self.smoothing,
-                KERNEL_CODES[kind],
-                scale,
-                X0.permute(2, 1, 0),
-                max_iterations,
-                tol,
-                step_tol,
-                cost_resolution(self._prior.dtype, terms),
+                model, self._Z_batch, self._w_batch, self.smoothing, robust,
+                X0.permute(2, 1, 0), max_iterations, tol, step_tol, resolution,
                 torch.get_num_threads(),
-            )
-            return pp.SE3(X), self._result(iterations, cost, status, history, "fused")
+            )  # fmt: skip
+            return pp.SE3(X), _result(cost, iterations, status, history, "fused")
         steps = X0.dtype if step_dtype is None else step_dtype
-        state = levenberg_marquardt(
+        s = levenberg_marquardt(
             lambda X: self._evaluate(X, model, robust),
             lambda ev: linearize_at(ev, self._Z, self.smoothing, steps),
             X0,
-            self._layout,
             max_iterations,
             tol,
             step_tol,
         )
-        poses = pp.SE3(state.poses.permute(2, 1, 0))
-        return poses, self._result(
-            state.iterations, state.cost, state.status, state.cost_history, "torch"
-        )
+        record = _result(s.cost, s.iterations, s.status, s.cost_history, "torch")
+        return pp.SE3(s.poses.permute(2, 1, 0)), record
 
-    @staticmethod
-    def _result(
-        iterations: torch.Tensor,
-        cost: torch.Tensor,
-        status: torch.Tensor,
-        history: torch.Tensor,
-        backend: str,
-    ) -> PoseGraphResult:
-        names = [STATUS_NAMES[int(s)] for s in status.tolist()]
-        return PoseGraphResult(iterations, cost, status == CONVERGED, names, history, backend)
+
+def _result(
+    cost: torch.Tensor,
+    iterations: torch.Tensor,
+    status: torch.Tensor,
+    history: torch.Tensor,
+    backend: str,
+) -> PoseGraphResult:
+    names = [STATUS_NAMES[int(s)] for s in status.tolist()]
+    return PoseGraphResult(iterations, cost, status == CONVERGED, names, history, backend)

@@ -34,9 +34,10 @@ import torch
 
 from geoloc.geometry.lie import mm, mt, retract
 from geoloc.geometry.posegraph.blocksolve import (
-    BlockLayout,
     Blocks,
     FullBlocks,
+    assemble,
+    node_sum,
     solve_block_tridiagonal,
 )
 from geoloc.geometry.posegraph.residuals import Evaluation, Jacobian, Linearization
@@ -123,23 +124,22 @@ def _diag_jtwj(J: Jacobian, w: torch.Tensor) -> torch.Tensor:
 
 
 def normal_equations(
-    lin: Linearization, layout: BlockLayout
+    lin: Linearization,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``D, A`` ``(s, s, n, B)``, gradient and damping diagonal ``(s, n, B)``."""
-    N = layout.num_nodes
+    """``D, A`` ``(6, 6, N, B)``, gradient and damping diagonal ``(6, N, B)``."""
+    N = lin.grad_c.shape[1] - lin.grad_a.shape[1]
     jc, ja = lin.jac_c, lin.jac_a
     ce = lin.curv[:, N:]
-    D, A = layout.assemble(
+    D, A = assemble(
         _jtwj(jc, jc, lin.curv, True), _jtwj(ja, ja, ce, True), _jtwj(ja, _slice(jc, N), ce, False)
     )
     gc = lin.grad_c
-    g = layout.group_vector(layout.node_sum(gc[:, :N], gc[:, N:], lin.grad_a))
+    g = node_sum(gc[:, :N], gc[:, N:], lin.grad_a)
     if lin.damp is None:
         damp = torch.diagonal(D, dim1=0, dim2=1).permute(2, 0, 1)
     else:
         dc = _diag_jtwj(jc, lin.damp)
-        da = _diag_jtwj(ja, lin.damp[:, N:])
-        damp = layout.group_vector(layout.node_sum(dc[:, :N], dc[:, N:], da))
+        damp = node_sum(dc[:, :N], dc[:, N:], _diag_jtwj(ja, lin.damp[:, N:]))
     return D, A, g, damp
 
 
@@ -147,7 +147,6 @@ def levenberg_marquardt(
     evaluate: Callable[[torch.Tensor], Evaluation],
     linearize: Callable[[Evaluation], Linearization],
     X0: torch.Tensor,
-    layout: BlockLayout,
     max_iterations: int,
     tol: float,
     step_tol: float = float("inf"),
@@ -167,7 +166,7 @@ def levenberg_marquardt(
     terms = lin.grad_c.shape[0] * (lin.grad_c.shape[1] + lin.grad_a.shape[1])
     resolution = cost_resolution(dtype, terms)
     cost = lin.cost
-    D, A, g, damp = normal_equations(lin, layout)
+    D, A, g, damp = normal_equations(lin)
     lam = torch.full((B,), LAMBDA_INIT, dtype=dtype, device=device)
     nu = torch.full((B,), 2.0, dtype=dtype, device=device)
     status = torch.where(cost == 0, CONVERGED, RUNNING).to(torch.int64)
@@ -187,7 +186,7 @@ def levenberg_marquardt(
         gd = (g * step.to(dtype)).sum((0, 1))
         dmd = (damp * step * step).sum((0, 1)).to(dtype)
         predicted = 0.5 * (lam * dmd - gd)
-        delta = layout.ungroup(step).to(dtype)
+        delta = step.to(dtype)
         X_new = retract(X, delta, 0)
         ev_new = evaluate(X_new)
         cost_new = ev_new.cost
@@ -211,7 +210,7 @@ def levenberg_marquardt(
         if not bool(accept.any()):
             D_new = None  # every window keeps its current linearization
         else:
-            D_new, A_new, g_new, damp_new = normal_equations(linearize(ev_new), layout)
+            D_new, A_new, g_new, damp_new = normal_equations(linearize(ev_new))
         if D_new is None:
             pass
         elif bool(accept.all()):

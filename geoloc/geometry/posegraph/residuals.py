@@ -1,32 +1,16 @@
-"""The two residual models of :class:`~geoloc.geometry.PoseGraph`, with analytic Jacobians.
+"""The two residual models of the torch backend, with analytic Jacobians.
 
-Layout: component-first (``dim=0`` of :mod:`geoloc.geometry.lie` and
-:mod:`geoloc.geometry.quaternion`, whose algebra every function here calls): node poses ``X`` are ``(7, N, B)``, factor measurements ``Z``
-``(7, F, B)``, weights ``(6, F, 1)``; factors are the ``N`` priors (prior ``k`` on node
-``k``) followed by the ``E`` edges ``(a_e, c_e)``. A prior is an edge whose first pose ``A`` is
-the identity. Jacobians are with respect to right perturbations ``X Exp(delta)``,
-``delta = [rho, phi]``, and are kept as their 3x3 blocks ``J = [[K1, L], [0, K2]]`` (every
-Jacobian here has this upper block-triangular form; ``L`` is ``None`` where it is zero).
+``"se3"``: ``r = Log(Z^-1 A^-1 C)``, ``dr/dC = J_r^-1(r)``, ``dr/dA = -J_r^-1(r) Ad(C^-1 A)``.
+``"paper"``: ``r = v(C) - v(A Z)``, ``dv(C) = diag(R_C, J_r^-1(2 log q_C) / 2)``,
+``dv(A Z)/d delta_A = [[R_A, -R_A t_Z^], [0, J_r^-1(2 log q_AZ) R_Z^T / 2]]``.
 
-- ``"se3"`` (GTSAM's ``PriorFactorPose3`` / ``BetweenFactorPose3``): ``r = Log(Z^-1 A^-1 C)``,
-  cost ``0.5 sum w r^2``. ``dr/dC = J_r^-1(r)``, ``dr/dA = -J_r^-1(r) Ad(C^-1 A)``.
-- ``"paper"`` (paper eq. (4), ``D`` of eq. (7)): ``r = v(C) - v(A Z)``, ``v = [t, log q]``,
-  cost ``sum w rho(r)`` with the Charbonnier kernel ``rho(x) = sqrt(x^2 + c^2) - c`` for
-  ``|x|``. ``dv(C) = diag(R_C, J_r^-1(2 log q_C) / 2)``; ``dv(A Z)/d delta_A =
-  [[R_A, -R_A t_Z^], [0, J_r^-1(2 log q_AZ) R_Z^T / 2]]``.
-
-Each linearization carries the exact gradient ``J^T u`` of every factor (``u = w r`` for
+A linearization carries the exact gradient ``J^T u`` of every factor (``u = w r`` for
 ``"se3"``, ``w rho'(r)`` for ``"paper"``; applied as vector operations, never as matrices)
-and two per-residual weight vectors: ``curv`` (``H = J^T diag(curv) J``) and ``damp``
-(Levenberg-Marquardt damps with ``diag(J^T diag(damp) J)``). For ``"se3"`` both are ``w``
-(Gauss-Newton). For ``"paper"``, ``curv = w rho''(r)`` (Newton on the kernel) and
-``damp = w rho'(r) / r`` (the IRLS weights, a majorizer's curvature, so that strong damping
-becomes a safe IRLS-like step where the kernel is flat).
-
-Weights are ``(6, F, 1)`` (the same for every window) or ``(6, F, B)``. A robust kernel on the
-priors (:mod:`.robust`) replaces each prior's plain term by ``rho`` of its distance; the
-linearization then uses the weights ``w_lin = omega w`` on the priors (IRLS: gradient
-``J^T (omega u)``, ``curv`` and ``damp`` times ``omega``), kept in the evaluation's parts.
+and two per-residual weights: ``curv`` (``H = J^T diag(curv) J``) and ``damp`` (LM damps with
+``diag(J^T diag(damp) J)``). ``"se3"``: both ``w`` (Gauss-Newton). ``"paper"``: ``curv = w
+rho''(r)`` (Newton on the kernel), ``damp = w rho'(r) / r`` (the IRLS weights, so that a
+strongly damped step is a safe IRLS-like step where the kernel is flat). A robust kernel on
+the priors (:mod:`.robust`) multiplies the priors' weights by its ``omega`` (IRLS).
 
 Which function to use: :func:`evaluate` (cost) then :func:`linearize_at` (gradient and
 Jacobians at that estimate).
@@ -67,6 +51,7 @@ __all__ = [
     "Linearization",
     "PaperParts",
     "Se3Parts",
+    "endpoints",
     "evaluate",
     "linearize_at",
     "paper_residual",
@@ -94,13 +79,9 @@ class Linearization(NamedTuple):
     jac_a: Jacobian  # E edges
 
 
-def _endpoints(
-    X: torch.Tensor, a_index: torch.Tensor, c_index: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``A`` ``(7, E, B)`` of the edges and ``C`` ``(7, F, B)`` of every factor."""
-    N = X.shape[1]
-    c_all = torch.cat([torch.arange(N, device=X.device), c_index])
-    return X[:, a_index], X[:, c_all]
+def endpoints(X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``A`` ``(7, N-1, B)`` of the edges and ``C`` ``(7, F, B)`` of every factor."""
+    return X[:, :-1], torch.cat([X, X[:, 1:]], dim=1)
 
 
 def se3_residual(
@@ -185,8 +166,6 @@ def evaluate(
     X: torch.Tensor,
     Z: torch.Tensor,
     w: torch.Tensor,
-    a_index: torch.Tensor,
-    c_index: torch.Tensor,
     smoothing: float,
     Z_inv: torch.Tensor | None = None,
     robust: tuple[str, float] | None = None,
@@ -196,7 +175,7 @@ def evaluate(
     ``robust``: ``(kind, k)`` of :func:`.robust.prior_kernel` for the priors, or ``None``.
     """
     N = X.shape[1]
-    A_edges, C = _endpoints(X, a_index, c_index)
+    A_edges, C = endpoints(X)
     if model == "se3":
         rho, phi, d = se3_residual(se3_inverse(Z, 0) if Z_inv is None else Z_inv, A_edges, C, N)
         r = torch.cat([rho, phi])

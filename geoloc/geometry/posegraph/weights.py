@@ -1,15 +1,11 @@
-"""Per-factor weights of :class:`~geoloc.geometry.PoseGraph`: checks and the solver's layout.
+"""Per-factor weight arguments of :class:`~geoloc.geometry.PoseGraph`: checks and layout.
 
-A weight argument is either a pair ``(w_translation, w_rotation)``, the same for every
-factor of its kind, or a tensor broadcastable to ``(B, K, 2)`` (``K`` factors per window,
-last dimension ``(w_t, w_r)``): ``prior_weights`` to ``(B, N, 2)``, ``edge_weights`` to
-``(B, N-1, 2)``, ``extra_weights`` to ``(B, E, 2)``. Each pair applies to the three
-translation and the three rotation residual components of its factor. Tensors keep their
-autograd graph (the solve is differentiable in them) and are cast to the poses' dtype and
-device.
+A weight argument is a pair ``(w_translation, w_rotation)``, the same for every factor of its
+kind, or a tensor broadcastable to ``(B, K, 2)`` (``K`` factors per window): ``prior_weights``
+to ``(B, N, 2)``, ``edge_weights`` to ``(B, N-1, 2)``. Tensors keep their autograd graph (the
+solve is differentiable in them) and are cast to the poses' dtype and device.
 
-Which function to use: :func:`factor_weights` for one argument, :func:`shared_by_all_edges`
-to ask whether edge weights can serve the extra edges too.
+Which function to use: :func:`factor_weights`.
 """
 
 from __future__ import annotations
@@ -18,7 +14,7 @@ import math
 
 import torch
 
-__all__ = ["factor_weights", "shared_by_all_edges"]
+__all__ = ["WeightsArg", "factor_weights"]
 
 WeightsArg = tuple[float, float] | torch.Tensor
 
@@ -83,10 +79,3 @@ def factor_weights(
             f"{name}: weights must be {want}; the one at index {at} is {float(plain[at])}"
         )
     return w
-
-
-def shared_by_all_edges(value: WeightsArg) -> bool:
-    """Whether edge weights hold one value per window (a pair, or a tensor with edge size 1)."""
-    if not isinstance(value, torch.Tensor):
-        return True
-    return value.dim() < 2 or value.shape[-2] == 1
