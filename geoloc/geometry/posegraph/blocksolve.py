@@ -34,11 +34,8 @@ def _shift_down(x: torch.Tensor, dim: int) -> torch.Tensor:
 
 
 def _cholesky_columns(A: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """Cholesky factor of ``(s, s, *)`` SPD matrices: its columns ``L[j:, j]`` and ``1 / L[j, j]``.
-
-    Products are fused into ``addcmul`` (one op instead of two: these kernels are bound by
-    the per-op overhead, not by arithmetic).
-    """
+    """Cholesky factor of ``(s, s, *)`` SPD matrices: its columns ``L[j:, j]`` and ``1 / L[j, j]``
+    (products fused into ``addcmul``: these kernels are bound by the per-op overhead)."""
     s = A.shape[0]
     cols: list[torch.Tensor] = []
     inv_diag: list[torch.Tensor] = []
@@ -72,7 +69,7 @@ def spd_solve(A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     return torch.stack(xs)
 
 
-# Systems of at most this many super-nodes are solved by two-sided block elimination, which
+# Systems of at most this many blocks are solved by two-sided block elimination, which
 # does half the work of a cyclic reduction level in about n / 2 sequential steps.
 SEQUENTIAL_MAX = 8
 
@@ -80,7 +77,7 @@ SEQUENTIAL_MAX = 8
 def _pad_odd(
     D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Append an identity super-node, uncoupled and with zero right-hand side."""
+    """Append an identity block, uncoupled and with zero right-hand side."""
     s, B = D.shape[0], D.shape[-1]
     eye = torch.eye(s, dtype=D.dtype, device=D.device)[:, :, None, None].expand(s, s, 1, B)
     D = torch.cat([D, eye], dim=2)
@@ -91,9 +88,9 @@ def _pad_odd(
 def _solve_twisted(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     """Block elimination from both ends at once (a twisted factorization).
 
-    For ``n = 2m + 1`` super-nodes, one side eliminates ``0, ..., m-1`` and the other
+    For ``n = 2m + 1`` blocks, one side eliminates ``0, ..., m-1`` and the other
     ``n-1, ..., m+1`` in the same batched operations (stacked on a side axis), then the middle
-    super-node ``m`` is solved and both sides back-substitute: ``m`` sequential steps instead
+    block ``m`` is solved and both sides back-substitute: ``m`` sequential steps instead
     of the ``n - 1`` of one-sided block Thomas elimination, at the same work.
     """
     n = D.shape[2]
@@ -132,22 +129,14 @@ def _solve_twisted(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch
 
 
 def solve_block_tridiagonal(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
-    """Solve ``H x = rhs`` for SPD block tridiagonal ``H``.
-
-    Args:
-        D: ``(s, s, n, B)`` diagonal blocks ``H[k, k]``.
-        A: ``(s, s, n, B)`` sub-diagonal blocks ``H[k, k-1]`` (``A[:, :, 0]`` is not read).
-        rhs: ``(s, n, B)``.
-
-    Returns:
-        ``x`` ``(s, n, B)``.
-    """
+    """``x`` ``(s, n, B)`` solving ``H x = rhs`` for SPD block tridiagonal ``H`` (``D``, ``A``
+    ``(s, s, n, B)``, ``A[:, :, 0]`` unread)."""
     s, _, n, B = D.shape
     if n <= SEQUENTIAL_MAX:
         return _solve_twisted(D, A, rhs)
     if n % 2:
         D, A, rhs = _pad_odd(D, A, rhs)
-    # Odd super-node 2k+1 couples to 2k through Ao[k] = H[2k+1, 2k] and to 2k+2 through
+    # Odd block 2k+1 couples to 2k through Ao[k] = H[2k+1, 2k] and to 2k+2 through
     # An[k] = H[2k+2, 2k+1] (zero past the end).
     Ao = A[:, :, 1::2]
     An = torch.cat([A[:, :, 2::2], torch.zeros_like(A[:, :, :1])], dim=2)

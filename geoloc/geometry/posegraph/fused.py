@@ -87,15 +87,7 @@ def _log_quaternion(qx: float, qy: float, qz: float, qw: float, out: Array, k: i
 @jit
 def _retract(X: Array, i: int, delta: Array, out: Array) -> None:
     """``out[i] = X[i] Exp(delta[i])``."""
-    (
-        out[i, 0],
-        out[i, 1],
-        out[i, 2],
-        out[i, 3],
-        out[i, 4],
-        out[i, 5],
-        out[i, 6],
-    ) = compose_exp(
+    out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5], out[i, 6] = compose_exp(
         X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6],
         delta[i, 0], delta[i, 1], delta[i, 2], delta[i, 3], delta[i, 4], delta[i, 5],
     )  # fmt: skip
@@ -106,14 +98,10 @@ def _evaluate(
     model: int, kind: int, k: float, X: Array, Z: Array, Zi: Array, w: Array, c: float,
     par: Array,
 ) -> float:  # fmt: skip
-    """Cost at node poses ``X`` ``(N, 7)``; fills ``par`` ``(F, PAR)`` for :func:`_linearize`.
-
-    Factors: ``N`` priors (``A = I``, ``C = X[k]``, ``Z[k]``), then edges ``(k, k+1)``
-    (``Z[N + k]``); ``Zi = Z^-1``, ``w`` ``(F, 6)``. ``par[f]``: ``"se3"``: ``rho`` then the
-    :func:`_log_quaternion` block of ``phi`` at 3; ``"paper"``: ``r`` ``(6)``,
-    ``sqrt(r^2 + c^2)`` ``(6)``, the blocks of ``phi_C`` at 12 and ``phi_AZ`` at 19; both:
-    the robust weight ``omega`` at :data:`OMEGA` (``kind`` 0: no kernel, 1 Huber, 2 Cauchy,
-    scale ``k``).
+    """Cost at node poses ``X`` ``(N, 7)`` (``Zi = Z^-1``, ``w`` ``(F, 6)``); fills ``par``
+    ``(F, PAR)`` for :func:`_linearize`: ``"se3"``: ``rho``, then the :func:`_log_quaternion`
+    block of ``phi`` at 3; ``"paper"``: ``r``, ``sqrt(r^2 + c^2)``, the blocks of ``phi_C`` at
+    12 and ``phi_AZ`` at 19; both: the robust weight at :data:`OMEGA`.
     """
     N = X.shape[0]
     F = Z.shape[0]
@@ -187,13 +175,10 @@ def _add(H: Array, h: int, r0: int, c0: int, m: Mat3, s: float) -> None:
 
 @jit
 def _linearize_se3(X: Array, w: Array, par: Array, D: Array, A: Array, g: Array) -> None:
-    """The ``"se3"`` part of :func:`_linearize`, with the block structure of its Jacobians.
-
-    ``dr/dC = [[K, L], [0, K]]``; for an edge, with ``S = C^-1 A``, ``dr/dA = -J_r^-1 Ad(S)
-    = -[[P, Mp], [0, P]]``, ``P = K R_S``, ``Mp = (K t_S^ + L) R_S``. The weights are ``w1``
-    on the three translation and ``w2`` on the three rotation residuals (as
-    :class:`PoseGraph` builds them), times the robust weight ``omega``; ``u = w r``. Only the
-    upper-right 3x3 block of each diagonal ``D`` block is written (the caller mirrors it).
+    """The ``"se3"`` part of :func:`_linearize` on 3x3 blocks: ``dr/dC = [[K, L], [0, K]]``,
+    ``dr/dA = -J_r^-1 Ad(S) = -[[P, Mp], [0, P]]`` with ``S = C^-1 A``, ``P = K R_S``,
+    ``Mp = (K t_S^ + L) R_S``; weights ``w1`` (translation), ``w2`` (rotation). Only the
+    upper triangle of each diagonal ``D`` block is written (the caller mirrors it).
     """
     N = X.shape[0]
     F = par.shape[0]
@@ -250,11 +235,8 @@ def _linearize_se3(X: Array, w: Array, par: Array, D: Array, A: Array, g: Array)
 
 @jit
 def _jtwj(Ja: Array, Jb: Array, w: Array, WB: Array, H: Array, h: int, symmetric: bool) -> None:
-    """``H[h] += Ja^T diag(w) Jb`` for Jacobians ``[[K1, L], [0, K2]]`` (bottom-left unread).
-
-    ``symmetric`` (``Ja is Jb``): the bottom-left block of ``H[h]`` is left for the caller
-    to mirror.
-    """
+    """``H[h] += Ja^T diag(w) Jb`` (``symmetric``: ``Ja is Jb``, the bottom-left block of
+    ``H[h]`` is left for the caller to mirror)."""
     for k in range(6):
         for j in range(6):
             WB[k, j] = w[k] * Jb[k, j]
@@ -304,8 +286,7 @@ def _linearize_paper(
     D: Array, A: Array, g: Array, dm: Array, ws: Array, vs: Array,
 ) -> None:  # fmt: skip
     """The ``"paper"`` part of :func:`_linearize`: ``H = J^T diag(w rho'') J``, gradient
-    ``J^T (w rho')``, damping diagonal ``diag(J^T diag(w rho' / r) J)`` (IRLS weights),
-    each ``w`` times the robust weight ``omega``."""
+    ``J^T (w rho')``, damping ``diag(J^T diag(w rho' / r) J)``."""
     N = X.shape[0]
     F = Z.shape[0]
     Jc, Ja, WB = ws[0], ws[1], ws[2]
@@ -359,7 +340,7 @@ def _linearize(
     D: Array, A: Array, g: Array, dm: Array, ws: Array, vs: Array,
 ) -> None:  # fmt: skip
     """Normal equations at the evaluated ``X``: ``D``, ``A`` ``(N, 6, 6)`` (``A[i] = H[i, i-1]``),
-    gradient ``g`` and damping diagonal ``dm`` ``(N, 6)`` (``diag(D)`` for ``"se3"``)."""
+    gradient ``g`` and damping ``dm`` ``(N, 6)``."""
     D[:] = 0.0
     A[:] = 0.0
     g[:] = 0.0
@@ -383,11 +364,9 @@ def _window(
     max_iterations: int, tol: float,
     step_tol: float, resolution: float, hist: Array, work: tuple[Array, ...],
 ) -> tuple[float, int, int]:  # fmt: skip
-    """Levenberg-Marquardt on one window, ``X`` ``(N, 7)`` updated in place.
-
-    Returns ``(cost, iterations, status)``; ``hist[k]`` is the cost after ``k`` iterations.
-    The rules are those of :func:`.lm.levenberg_marquardt`, line by line; ``work``:
-    scratch from :func:`_solve_windows` (allocated once per call, reused by every window).
+    """LM on one window (the rules of :func:`.lm.levenberg_marquardt`, line by line), ``X``
+    ``(N, 7)`` in place; ``(cost, iterations, status)``, ``hist[k]`` the cost after ``k``
+    iterations; ``work``: scratch from :func:`_solve_windows`, reused by every window.
     """
     N = X.shape[0]
     F = Z.shape[0]
@@ -456,22 +435,11 @@ def _solve_windows(
     N, F = X.shape[1], Z.shape[1]
     # par, par_new, Zi, X_new, D, A, Lc, V, g, dm, v, x, S, 6x6 scratch, 6-vector scratch
     work = (
-        np.empty((F, PAR)),
-        np.empty((F, PAR)),
-        np.empty((F, 7)),
-        np.empty((N, 7)),
-        np.empty((N, 6, 6)),
-        np.empty((N, 6, 6)),
-        np.empty((N, 6, 6)),
-        np.empty((N, 6, 6)),
-        np.empty((N, 6)),
-        np.empty((N, 6)),
-        np.empty((N, 6)),
-        np.empty((N, 6)),
-        np.empty((6, 6)),
-        np.empty((3, 6, 6)),
-        np.empty((3, 6)),
-    )
+        np.empty((F, PAR)), np.empty((F, PAR)), np.empty((F, 7)), np.empty((N, 7)),
+        np.empty((N, 6, 6)), np.empty((N, 6, 6)), np.empty((N, 6, 6)), np.empty((N, 6, 6)),
+        np.empty((N, 6)), np.empty((N, 6)), np.empty((N, 6)), np.empty((N, 6)),
+        np.empty((6, 6)), np.empty((3, 6, 6)), np.empty((3, 6)),
+    )  # fmt: skip
     shared = w.shape[0] == 1  # one set of weights for every window
     for b in range(X.shape[0]):
         wb = w[0] if shared else w[b]

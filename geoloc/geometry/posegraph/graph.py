@@ -55,11 +55,10 @@ class PoseGraphResult:
 
     Attributes:
         iterations: ``(B,)`` int64, LM iterations (accepted or rejected steps) of each window.
-        cost: ``(B,)`` final objective (:meth:`PoseGraph.cost` of the returned poses).
-        converged: ``(B,)`` bool.
+        cost: ``(B,)`` final objective; ``converged``: ``(B,)`` bool.
         status: one string per window: ``"converged"`` or why not.
         cost_history: ``(T + 1, B)`` objective before the first and after every iteration.
-        backend: which backend of :meth:`PoseGraph.optimize` ran, ``"torch"`` or ``"fused"``.
+        backend: which backend ran, ``"torch"`` or ``"fused"``.
     """
 
     iterations: torch.Tensor
@@ -202,15 +201,8 @@ class PoseGraph:
         pairs = torch.cat([w.expand(Bw, -1, 2) for w in weights], dim=1)  # (Bw, F, 2)
         self._w_batch = pairs.repeat_interleave(3, dim=-1)  # (Bw, F, 6)
         self._w = self._w_batch.permute(2, 1, 0)  # (6, F, Bw), the torch backend's layout
-        named = {
-            "prior": P,
-            "relative": T,
-            "prior_weights": prior_weights,
-            "edge_weights": edge_weights,
-        }
-        self._grad_inputs = [
-            k for k, t in named.items() if isinstance(t, torch.Tensor) and t.requires_grad
-        ]
+        inputs = dict(prior=P, relative=T, prior_weights=prior_weights, edge_weights=edge_weights)
+        self._grad_inputs = [k for k, t in inputs.items() if torch.is_tensor(t) and t.requires_grad]
 
     # The torch backend's layouts, built on its first use (the fused backend needs none).
     @functools.cached_property
@@ -265,28 +257,20 @@ class PoseGraph:
             max_iterations: at most this many LM iterations per window (>= 1).
             tol: converged when an accepted step lowers the cost by at most ``tol`` times the
                 cost; default ``1e-12`` in float64, ``1e-6`` in float32.
-            step_tol: also require the last step's largest tangent component (metres,
-                radians) to be at most this; default: no step requirement. Set it (e.g.
-                ``1e-12``) when the poses themselves must be accurate to near machine
-                precision, not just the cost (finite differences, gradient checks).
-            step_dtype: dtype of the Jacobians and of the linear solve for each step
-                (default: the problem's on the torch backend, float64 on the fused one).
-                ``torch.float32`` on a float64 problem makes the torch backend 1.2 to 1.5
-                times faster and reaches the same optimum: cost, gradient and poses stay in
-                float64, and only the step direction is rounded. Leave the default when
-                differentiating the result (the unrolled derivatives would be
-                float32-accurate) or when weights span more than about 1e6 (float32 Cholesky
-                may fail). The fused kernel computes every step in float64, so
-                ``torch.float32`` runs the torch backend (see :meth:`fused_unavailable`).
+            step_tol: also require the last step's largest tangent component to be at most
+                this (default: none); e.g. ``1e-12`` when the poses must be exact to near
+                machine precision (finite differences, gradient checks).
+            step_dtype: dtype of each step's Jacobians and linear solve (default: the
+                problem's). ``torch.float32`` on a float64 problem runs the torch backend
+                1.2 to 1.5 times faster to the same optimum (cost, gradient and poses stay
+                float64); not for differentiating, nor for weights spanning over ~1e6.
             warn: emit a :class:`ConvergenceWarning` when some window did not converge.
-            backend: ``"torch"``, ``"fused"`` or ``"auto"`` (default): ``"fused"`` when it
-                applies (see :meth:`fused_unavailable`), else ``"torch"``. Asking for
-                ``"fused"`` where it does not apply is a ``ValueError`` saying why.
+            backend: ``"torch"``, ``"fused"`` or ``"auto"`` (default: ``"fused"`` when it
+                applies, see :meth:`fused_unavailable`; else a ``ValueError`` says why).
 
         Returns:
             The optimized poses SE3 ``(B, N)`` and a :class:`PoseGraphResult`. Gradients flow
-            to ``prior``, ``relative`` and tensor weights through the unrolled iterations
-            (torch backend; the fused one runs only when no gradient is needed).
+            to ``prior``, ``relative`` and tensor weights through the unrolled iterations.
 
         Examples:
             >>> import pypose as pp
@@ -300,8 +284,6 @@ class PoseGraph:
             >>> poses, result = graph.optimize()  # CPU, no gradient: the compiled kernel
             >>> result.backend, result.all_converged, tuple(result.cost.shape)
             ('fused', True, (4,))
-            >>> bool((result.cost_history[-1] < result.cost_history[0]).all())
-            True
             >>> graph.optimize(step_dtype=torch.float32)[1].backend  # float32 steps
             'torch'
             >>> leaf = prior.tensor().clone().requires_grad_()  # a gradient is needed
@@ -314,19 +296,15 @@ class PoseGraph:
         """
         if backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
-        if (
-            isinstance(max_iterations, bool)
-            or not isinstance(max_iterations, int)
-            or max_iterations < 1
-        ):
+        if type(max_iterations) is not int or max_iterations < 1:
             raise ValueError(f"max_iterations: expected an int >= 1, got {max_iterations!r}")
         if tol is None:
             tol = 1e-12 if self._prior.dtype == torch.float64 else 1e-6
         tol = _number(tol, "tol", ">= 0")
-        if initial is None:
-            X0 = _components_first(self._prior)
-        else:
-            X0 = _components_first(_poses(initial, "initial", (self.num_windows, self.num_nodes)))
+        shape = (self.num_windows, self.num_nodes)
+        X0 = _components_first(
+            self._prior if initial is None else _poses(initial, "initial", shape)
+        )
         step_tol = float("inf") if step_tol is None else float(step_tol)
         if not step_tol >= 0:
             raise ValueError(f"step_tol: must be >= 0, got {step_tol}")
@@ -341,22 +319,14 @@ class PoseGraph:
             # From the priors every L1 prior term sits at its kink, which holds a wrong prior
             # in place whenever it outweighs its edges there: start from least squares.
             with torch.no_grad():
-                fused_start = (
-                    backend != "torch" and self.fused_unavailable(None, step_dtype) is None
-                )
+                fused = backend != "torch" and self.fused_unavailable(None, step_dtype) is None
                 start, _ = self._solve(
-                    "se3", None, X0, max_iterations, tol, float("inf"), step_dtype, fused_start
+                    "se3", None, X0, max_iterations, tol, float("inf"), step_dtype, fused
                 )
             X0 = _components_first(start.tensor())
+        fused = backend != "torch" and why_not is None
         poses, result = self._solve(
-            self.model,
-            self.robust,
-            X0,
-            max_iterations,
-            tol,
-            step_tol,
-            step_dtype,
-            backend != "torch" and why_not is None,
+            self.model, self.robust, X0, max_iterations, tol, step_tol, step_dtype, fused
         )
         if warn and not result.all_converged:
             bad = torch.nonzero(~result.converged).squeeze(1).tolist()
@@ -372,12 +342,8 @@ class PoseGraph:
     def fused_unavailable(
         self, initial: pp.LieTensor | None = None, step_dtype: torch.dtype | None = None
     ) -> str | None:
-        """Why the ``"fused"`` backend cannot run this graph, or ``None`` if it can.
-
-        It needs: CPU tensors, no gradient (grad mode off, or neither the inputs nor
-        ``initial`` require grad) and float64
-        steps (``step_dtype`` ``None`` or ``torch.float64``).
-        """
+        """Why the ``"fused"`` backend cannot run this graph, or ``None`` if it can: it needs
+        CPU tensors, no gradient (grad mode off, or no input requires grad), float64 steps."""
         if self._prior.device.type != "cpu":
             return f"the inputs are on {self._prior.device}; the fused kernel runs on CPU"
         if step_dtype == torch.float32:

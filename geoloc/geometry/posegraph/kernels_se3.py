@@ -1,12 +1,9 @@
-"""Compiled primitives of the fused kernel: scalar SE(3) algebra and the block solve (numba).
+"""Compiled primitives of :mod:`.fused`: scalar SE(3) algebra and the block solve (numba).
 
-Everything here is scalar compiled code for :mod:`.fused`; the torch backend's counterpart
-is :mod:`geoloc.geometry.lie` (with :mod:`geoloc.geometry.quaternion`). Conventions are those of
-:mod:`geoloc.geometry.lie`: quaternions ``(x, y, z, w)``, tangent ``[rho, phi]``, right
-perturbations ``T Exp(delta)``, the full SE(3) ``Exp``/``Log``, and the same series
-thresholds and coefficients (imported from it). 3x3 matrices are row-major 9-tuples, which
-numba keeps in registers instead of memory (faster than scratch arrays: 1.8 against
-2.0-2.2 ms per ``"se3"`` linearization of 1024 windows).
+The scalar counterpart of :mod:`geoloc.geometry.lie` and :mod:`geoloc.geometry.quaternion`,
+with the same conventions and the same series thresholds and coefficients (imported from
+``lie``). 3x3 matrices are row-major 9-tuples, which numba keeps in registers (faster than
+scratch arrays: 1.8 against 2.0-2.2 ms per ``"se3"`` linearization of 1024 windows).
 
 Which function to use: :func:`jit` to compile with the kernel's settings; quaternions
 :func:`qmul`, :func:`qrot`, :func:`rotation`; :func:`so3_log` (rotation vector and every angle
@@ -35,13 +32,9 @@ from geoloc.geometry.lie import (
 )
 
 __all__ = [
-    "EPS",
-    "SMALL_ANGLE2",
     "TINY",
     "Array",
     "Mat3",
-    "Quat",
-    "Vec3",
     "atb",
     "atv",
     "compose_exp",
@@ -52,10 +45,8 @@ __all__ = [
     "qmul",
     "qrot",
     "rotation",
-    "series",
     "so3_log",
     "solve_damped_block_tridiagonal",
-    "transpose",
 ]
 
 Array = npt.NDArray[np.float64]
@@ -70,14 +61,10 @@ TINY = float(np.finfo(np.float64).tiny)
 
 
 def jit(fn: _Fn) -> _Fn:
-    """``numba.njit`` with the kernel's settings, for every compiled function.
-
-    ``cache=True``: the first call in a fresh environment compiles and writes numba's cache
-    next to the module, later processes load it. ``nogil=True``: batches may be split over
-    threads. fastmath is limited to ``contract`` (fused multiply-adds; NaN and infinity
-    semantics kept), and with NumPy's error model a division by zero gives inf instead of
-    raising: a failed Cholesky must become a rejected step, as in the torch path.
-    """
+    """``numba.njit`` with the kernel's settings: cached next to the module, GIL released
+    (batches may be split over threads), fastmath limited to ``contract`` (fused multiply-adds;
+    NaN and infinity kept) and NumPy's error model (a division by zero gives inf: a failed
+    Cholesky becomes a rejected step, as in the torch path)."""
     compiled = njit(cache=True, fastmath={"contract"}, nogil=True, error_model="numpy")(fn)
     return cast(_Fn, compiled)
 
@@ -131,13 +118,10 @@ def so3_log(
     qx: float, qy: float, qz: float, qw: float
 ) -> tuple[float, float, float, float, float, float, float]:
     """Rotation vector ``phi`` of a unit quaternion (hemisphere ``w >= 0``) and its angle
-    functions: ``(phi_x, phi_y, phi_z, t2 = |phi|^2, cj, sin(theta), cos(theta))``.
-
-    ``cj`` is the ``c`` of ``J_r^-1(phi) = I + phi^/2 + c phi^2``. With ``theta / 2 =
-    atan2(s, w)``, ``s = |q_xyz|``, the half-angle cotangent is ``w / s`` and the double
-    angle's sine and cosine are ``2 s w / n`` and ``(w^2 - s^2) / n``, ``n = s^2 + w^2``:
-    one ``atan2`` for everything the log and its Jacobians need. Below the series threshold
-    the sine and cosine are unused (the series serve small angles) and returned as 0, 1.
+    functions ``(phi_x, phi_y, phi_z, t2 = |phi|^2, cj, sin(theta), cos(theta))``, ``cj`` the
+    ``c`` of ``J_r^-1(phi) = I + phi^/2 + c phi^2``. With ``theta / 2 = atan2(s, w)``, ``s =
+    |q_xyz|``: ``cot(theta / 2) = w / s``, ``sin theta = 2 s w / n``, ``cos theta = (w^2 -
+    s^2) / n``, ``n = s^2 + w^2`` (0 and 1 below the series threshold, where they are unused).
     """
     if qw < 0:
         qx, qy, qz, qw = -qx, -qy, -qz, -qw
@@ -285,14 +269,13 @@ def solve_damped_block_tridiagonal(
     D: Array, A: Array, g: Array, dm: Array, lam: float,
     Lc: Array, V: Array, v: Array, x: Array, S: Array,
 ) -> None:  # fmt: skip
-    """``x`` ``(N, 6)`` solving ``(H + lam diag(max(dm, tiny))) x = -g``, ``H`` block tridiagonal.
+    """``x`` ``(N, 6)`` solving ``(H + lam diag(max(dm, tiny))) x = -g``, ``H`` block tridiagonal
+    with diagonal blocks ``D[i]`` and ``A[i] = H[i, i-1]`` (``(N, 6, 6)``, ``A[0]`` unread).
 
-    ``H`` has diagonal blocks ``D[i]`` and sub-diagonal blocks ``A[i] = H[i, i-1]`` (``(N, 6,
-    6)``, ``A[0]`` unread); ``g``, ``dm`` ``(N, 6)``. Block Cholesky, one-sided: ``S_i = D_i -
-    V_i^T V_i`` with ``V_i = L_{i-1}^-1 A_i^T``, ``L_i L_i^T = S_i``, ``N`` sequential 6x6
-    factorizations. Scratch: ``Lc``, ``V`` ``(N, 6, 6)``, ``v`` ``(N, 6)``, ``S`` ``(6, 6)``.
-    ``Lc[i]`` holds the factor with its diagonal replaced by the reciprocal (NaN where ``S_i``
-    is not positive definite, which makes ``x`` NaN and the step rejected).
+    One-sided block Cholesky: ``S_i = D_i - V_i^T V_i``, ``V_i = L_{i-1}^-1 A_i^T``, ``L_i L_i^T
+    = S_i``. Scratch: ``Lc``, ``V`` ``(N, 6, 6)``, ``v`` ``(N, 6)``, ``S`` ``(6, 6)``; ``Lc[i]``
+    keeps the reciprocal on its diagonal (NaN where ``S_i`` is not positive definite, which
+    makes ``x`` NaN and the step rejected).
     """
     N = D.shape[0]
     for i in range(N):

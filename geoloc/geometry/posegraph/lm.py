@@ -1,26 +1,20 @@
 """Batched Levenberg-Marquardt on SE(3)^N with the retraction ``X <- X Exp(delta)``.
 
-All ``B`` windows advance in the same tensor operations (component-first layout
-``(7, N, B)``, see :mod:`.residuals`); each keeps its own damping ``lambda``, accepts a step only when its cost
-decreases, and stops on its own. Damping is Marquardt's, ``(H + lambda diag(M)) delta = -g``
-with ``M = J^T diag(damp) J`` (``= H`` for the ``"se3"`` model); ``lambda`` follows
-Nielsen's rule: after an accepted step it is multiplied by ``max(1/3, 1 - (2 rho - 1)^3)``,
-``rho`` the ratio of actual to predicted decrease, after a rejected one by ``nu``, which
-doubles on every consecutive rejection.
+All ``B`` windows advance in the same tensor operations; each keeps its own damping
+``lambda``, accepts a step only when its cost does not rise (beyond rounding), and stops on
+its own. Damping is Marquardt's, ``(H + lambda diag(M)) delta = -g``, ``M = J^T diag(damp) J``;
+``lambda`` follows Nielsen's rule: after an accepted step times ``max(1/3, 1 - (2 rho - 1)^3)``
+(``rho``: actual over predicted decrease), after a rejected one times ``nu``, which doubles on
+every consecutive rejection.
 
-A window has converged when its latest step is no larger than ``step_tol`` (largest tangent
-component; no limit by default) and either it was accepted and lowered the cost by at most
-``tol`` times the cost, or it changed the cost by no more than the cost's floating-point
-resolution (64 eps sqrt(number of residual terms) times the cost), or the cost is zero.
-Steps that raise the cost by less than that resolution are accepted while ``lambda <= 1``,
-so that the last, tiny steps of a converging window still move it (a cost test alone pins
-the estimate only to about the square root of the resolution). It fails when ``lambda``
-exceeds :data:`LAMBDA_MAX` or the iterations run out; :class:`LMState` records which.
-
-Differentiation is by unrolling: every iteration is made of differentiable torch
-operations (the choice between old and new estimate is ``torch.where``), so autograd
-differentiates the returned iterate itself; as the iterations converge, that derivative
-converges to the implicit-function derivative of the optimum.
+A window has converged when its latest step is at most ``step_tol`` (largest tangent
+component) and either it was accepted and lowered the cost by at most ``tol`` times the cost,
+or it changed the cost by no more than the cost's resolution (:func:`cost_resolution`), or the
+cost is zero. Steps that raise the cost by less than that resolution are accepted while
+``lambda <= 1``, so that the last, tiny steps still move the estimate. It fails when
+``lambda`` exceeds :data:`LAMBDA_MAX` or the iterations run out. Every iteration is
+differentiable torch code (the choice of estimate is ``torch.where``): autograd
+differentiates the returned iterate, which converges to the implicit-function derivative.
 """
 
 from __future__ import annotations
@@ -90,26 +84,21 @@ def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: Literal[False]
 def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: bool) -> Blocks:
     """The 3x3 blocks ``(TL, TR, BL, BR)`` of ``Ja^T diag(w) Jb``, each ``(3, 3, F, B)``.
 
-    ``BL`` is ``None`` when ``symmetric`` (``Ja is Jb``): it is then ``TR^T``.
+    ``BL`` is ``None`` when ``symmetric`` (``Ja is Jb``; it is then ``TR^T``). ``Ja.L`` is set
+    wherever ``Jb.L`` is or ``symmetric`` is false (it is the edges' ``dr/dA``).
     """
     w1, w2 = w[:3, None], w[3:, None]
     wk1 = w1 * Jb.K1
     k1t = mt(Ja.K1)
     top_left = mm(k1t, wk1)
     bottom_right = mm(mt(Ja.K2), w2 * Jb.K2)
-    if Jb.L is not None:
+    if Jb.L is not None and Ja.L is not None:
         wl = w1 * Jb.L
         top_right = mm(k1t, wl)
-        if Ja.L is not None:
-            bottom_right = bottom_right + mm(mt(Ja.L), wl)
+        bottom_right = bottom_right + mm(mt(Ja.L), wl)
     else:
         top_right = torch.zeros_like(top_left)
-    if symmetric:
-        bottom_left = None
-    elif Ja.L is not None:
-        bottom_left = mm(mt(Ja.L), wk1)
-    else:
-        bottom_left = torch.zeros_like(top_left)
+    bottom_left = None if symmetric or Ja.L is None else mm(mt(Ja.L), wk1)
     return top_left, top_right, bottom_left, bottom_right
 
 
@@ -151,14 +140,9 @@ def levenberg_marquardt(
     tol: float,
     step_tol: float = float("inf"),
 ) -> LMState:
-    """Minimize the cost ``evaluate`` computes, from ``X0`` ``(7, N, B)``.
-
-    ``linearize`` turns an evaluation into gradient and Jacobians; it is only called for
-    estimates that some window will take a step from.
-
-    The normal equations are built and solved in the dtype of ``linearize``'s Jacobians
-    (the step dtype); cost, gradient, and the estimate stay in ``X0``'s dtype.
-    """
+    """Minimize the cost ``evaluate`` computes, from ``X0`` ``(7, N, B)``; ``linearize`` (only
+    called where some window will step) gives gradient and Jacobians. The normal equations
+    are solved in the Jacobians' dtype; cost, gradient and estimate stay in ``X0``'s."""
     B = X0.shape[-1]
     dtype, device = X0.dtype, X0.device
     X = X0

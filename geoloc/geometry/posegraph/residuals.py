@@ -22,28 +22,9 @@ from typing import NamedTuple
 
 import torch
 
-from geoloc.geometry.lie import (
-    hat,
-    mm,
-    mt,
-    se3_compose,
-    se3_inverse,
-    se3_log_tq,
-    se3_right_jacobian_inverse_blocks,
-    se3_right_jacobian_inverse_t,
-    so3_coefficients,
-    so3_log,
-    so3_right_jacobian_inverse,
-    so3_right_jacobian_inverse_t,
-)
+from geoloc.geometry import lie
+from geoloc.geometry import quaternion as qt
 from geoloc.geometry.posegraph.robust import prior_kernel
-from geoloc.geometry.quaternion import (
-    cross,
-    quaternion_conjugate,
-    quaternion_multiply,
-    quaternion_rotate,
-    quaternion_to_matrix,
-)
 
 __all__ = [
     "Evaluation",
@@ -93,11 +74,11 @@ def se3_residual(
     the translation difference and one quaternion product per factor, the edges' extra
     ``q_Z^-1 q_A^-1`` computed only for the edges.
     """
-    q_edges = quaternion_multiply(Z_inv[3:, N:], quaternion_conjugate(A_edges[3:], 0), 0)
+    q_edges = qt.quaternion_multiply(Z_inv[3:, N:], qt.quaternion_conjugate(A_edges[3:], 0), 0)
     q = torch.cat([Z_inv[3:, :N], q_edges], dim=1)  # (q_A q_Z)^-1
     d = torch.cat([C[:3, :N], C[:3, N:] - A_edges[:3]], dim=1)
-    rho, phi = se3_log_tq(
-        quaternion_rotate(q, d, 0) + Z_inv[:3], quaternion_multiply(q, C[3:], 0), 0
+    rho, phi = lie.se3_log_tq(
+        qt.quaternion_rotate(q, d, 0) + Z_inv[:3], qt.quaternion_multiply(q, C[3:], 0), 0
     )
     return rho, phi, d
 
@@ -106,16 +87,11 @@ def paper_residual(
     Z: torch.Tensor, A_edges: torch.Tensor, C: torch.Tensor, N: int
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``r = v(C) - v(A Z)`` of every factor (``A = I`` for the priors), ``phi_C``, ``phi_AZ``."""
-    AZ = torch.cat([Z[:, :N], se3_compose(A_edges, Z[:, N:], 0)], dim=1)
-    phi_c = so3_log(C[3:], 0)
-    phi_az = so3_log(AZ[3:], 0)
+    AZ = torch.cat([Z[:, :N], lie.se3_compose(A_edges, Z[:, N:], 0)], dim=1)
+    phi_c = lie.so3_log(C[3:], 0)
+    phi_az = lie.so3_log(AZ[3:], 0)
     r = torch.cat([C[:3] - AZ[:3], 0.5 * (phi_c - phi_az)])
     return r, phi_c, phi_az
-
-
-def _charbonnier(r: torch.Tensor, c: float) -> tuple[torch.Tensor, torch.Tensor]:
-    root = torch.sqrt(r * r + c * c)
-    return root - c, root
 
 
 class Se3Parts(NamedTuple):
@@ -151,14 +127,19 @@ class Evaluation(NamedTuple):
     parts: Se3Parts | PaperParts
 
 
-def _robust_priors(
-    model: str, robust: tuple[str, float], w: torch.Tensor, terms: torch.Tensor, N: int
+def _cost(
+    model: str, robust: tuple[str, float] | None, w: torch.Tensor, terms: torch.Tensor, N: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The priors' robust cost ``(B,)`` and the weights ``w_lin`` ``(6, F, B)`` (``terms``:
-    the plain terms' components ``(6, F, B)``, ``w r^2`` or ``w kappa(r)``)."""
+    """The cost ``(B,)`` from the plain terms ``(6, F, B)`` (``w r^2`` or ``w rho(r)``), and the
+    weights ``w_lin`` (``w``, times the robust kernel's ``omega`` on the priors)."""
+    half = 0.5 if model == "se3" else None  # the "se3" cost is half the sum of squares
+    if robust is None:
+        total = terms.sum((0, 1))
+        return (total if half is None else half * total), w
     prior_cost, omega = prior_kernel(model, *robust, terms[:, :N].sum(0))
     w_lin = torch.cat([w[:, :N] * omega, w[:, N:].expand(-1, -1, terms.shape[2])], dim=1)
-    return prior_cost.sum(0), w_lin
+    edges = terms[:, N:].sum((0, 1))
+    return prior_cost.sum(0) + (edges if half is None else half * edges), w_lin
 
 
 def evaluate(
@@ -170,32 +151,18 @@ def evaluate(
     Z_inv: torch.Tensor | None = None,
     robust: tuple[str, float] | None = None,
 ) -> Evaluation:
-    """The objective ``(B,)`` at node poses ``X`` ``(7, N, B)`` (``Z_inv``: ``Z^-1`` if known).
-
-    ``robust``: ``(kind, k)`` of :func:`.robust.prior_kernel` for the priors, or ``None``.
-    """
+    """The objective ``(B,)`` at node poses ``X`` ``(7, N, B)`` (``Z_inv``: ``Z^-1`` if known;
+    ``robust``: ``(kind, k)`` of :func:`.robust.prior_kernel`, or ``None``)."""
     N = X.shape[1]
     A_edges, C = endpoints(X)
     if model == "se3":
-        rho, phi, d = se3_residual(se3_inverse(Z, 0) if Z_inv is None else Z_inv, A_edges, C, N)
+        rho, phi, d = se3_residual(lie.se3_inverse(Z, 0) if Z_inv is None else Z_inv, A_edges, C, N)
         r = torch.cat([rho, phi])
-        terms = w * r * r
-        if robust is None:
-            w_lin = w
-            cost = 0.5 * terms.sum((0, 1))
-        else:
-            cost, w_lin = _robust_priors(model, robust, w, terms, N)
-            cost = cost + 0.5 * terms[:, N:].sum((0, 1))
+        cost, w_lin = _cost(model, robust, w, w * r * r, N)
         return Evaluation(cost, Se3Parts(N, rho, phi, A_edges, C, d, w_lin * r, w_lin))
     r, phi_c, phi_az = paper_residual(Z, A_edges, C, N)
-    kernel, root = _charbonnier(r, smoothing)
-    terms = w * kernel
-    if robust is None:
-        w_lin = w
-        cost = terms.sum((0, 1))
-    else:
-        cost, w_lin = _robust_priors(model, robust, w, terms, N)
-        cost = cost + terms[:, N:].sum((0, 1))
+    root = torch.sqrt(r * r + smoothing * smoothing)
+    cost, w_lin = _cost(model, robust, w, w * (root - smoothing), N)
     return Evaluation(cost, PaperParts(N, r, root, phi_c, phi_az, A_edges, C, w_lin))
 
 
@@ -211,55 +178,58 @@ def linearize_at(
     sd = step_dtype
     if isinstance(ev.parts, Se3Parts):
         N, rho, phi, A_edges, C, d, wr, w = ev.parts
-        coef = so3_coefficients(phi, 0)
-        p, q = se3_right_jacobian_inverse_t(rho, phi, wr, coef, 0)
+        coef = lie.so3_coefficients(phi, 0)
+        p, q = lie.se3_right_jacobian_inverse_t(rho, phi, wr, coef, 0)
         # S = C^-1 A: Ad(S) moves a perturbation of A onto C.
-        qc_inv = quaternion_conjugate(C[3:, N:], 0)
+        qc_inv = qt.quaternion_conjugate(C[3:, N:], 0)
         S = torch.cat(
-            [-quaternion_rotate(qc_inv, d[:, N:], 0), quaternion_multiply(qc_inv, A_edges[3:], 0)]
+            [
+                -qt.quaternion_rotate(qc_inv, d[:, N:], 0),
+                qt.quaternion_multiply(qc_inv, A_edges[3:], 0),
+            ]
         )
-        qs_inv = quaternion_conjugate(S[3:], 0)
+        qs_inv = qt.quaternion_conjugate(S[3:], 0)
         pe, qe = p[:, N:], q[:, N:]
         grad_a = -torch.cat(
             [
-                quaternion_rotate(qs_inv, pe, 0),
-                quaternion_rotate(qs_inv, qe - cross(S[:3], pe, 0), 0),
+                qt.quaternion_rotate(qs_inv, pe, 0),
+                qt.quaternion_rotate(qs_inv, qe - qt.cross(S[:3], pe, 0), 0),
             ]
         )
-        K, L = se3_right_jacobian_inverse_blocks(rho.to(sd), phi.to(sd), coef.to(sd), 0)
+        K, L = lie.se3_right_jacobian_inverse_blocks(rho.to(sd), phi.to(sd), coef.to(sd), 0)
         S = S.to(sd)
-        R_S = quaternion_to_matrix(S[3:], 0)
+        R_S = qt.quaternion_to_matrix(S[3:], 0)
         Ke, Le = K[:, :, N:], L[:, :, N:]
-        KR = mm(Ke, R_S)
-        La = -mm(mm(Ke, hat(S[:3], 0)) + Le, R_S)
+        KR = lie.mm(Ke, R_S)
+        La = -lie.mm(lie.mm(Ke, lie.hat(S[:3], 0)) + Le, R_S)
         jc, ja = Jacobian(K, L, K), Jacobian(-KR, La, -KR)
         return Linearization(ev.cost, torch.cat([p, q]), grad_a, w.to(sd), None, jc, ja)
     N, r, root, phi_c, phi_az, A_edges, C, w = ev.parts
     u = w * r / root
     ut, ur = u[:3], u[3:]
-    coef_c = so3_coefficients(phi_c, 0)
-    coef_az = so3_coefficients(phi_az[:, N:], 0)
+    coef_c = lie.so3_coefficients(phi_c, 0)
+    coef_az = lie.so3_coefficients(phi_az[:, N:], 0)
     grad_c = torch.cat(
         [
-            quaternion_rotate(quaternion_conjugate(C[3:], 0), ut, 0),
-            0.5 * so3_right_jacobian_inverse_t(phi_c, ur, coef_c, 0),
+            qt.quaternion_rotate(qt.quaternion_conjugate(C[3:], 0), ut, 0),
+            0.5 * lie.so3_right_jacobian_inverse_t(phi_c, ur, coef_c, 0),
         ]
     )
-    rat = quaternion_rotate(quaternion_conjugate(A_edges[3:], 0), ut[:, N:], 0)
-    back = quaternion_rotate(
-        Z[3:, N:], so3_right_jacobian_inverse_t(phi_az[:, N:], ur[:, N:], coef_az, 0), 0
+    rat = qt.quaternion_rotate(qt.quaternion_conjugate(A_edges[3:], 0), ut[:, N:], 0)
+    back = qt.quaternion_rotate(
+        Z[3:, N:], lie.so3_right_jacobian_inverse_t(phi_az[:, N:], ur[:, N:], coef_az, 0), 0
     )
-    grad_a = -torch.cat([rat, cross(Z[:3, N:], rat, 0) + 0.5 * back])
+    grad_a = -torch.cat([rat, qt.cross(Z[:3, N:], rat, 0) + 0.5 * back])
     C32, A32, Z32 = C.to(sd), A_edges.to(sd), Z[:, N:].to(sd)
     jc = Jacobian(
-        quaternion_to_matrix(C32[3:], 0),
+        qt.quaternion_to_matrix(C32[3:], 0),
         None,
-        0.5 * so3_right_jacobian_inverse(phi_c.to(sd), coef_c.to(sd), 0),
+        0.5 * lie.so3_right_jacobian_inverse(phi_c.to(sd), coef_c.to(sd), 0),
     )
-    R_A = quaternion_to_matrix(A32[3:], 0)
-    R_Z = quaternion_to_matrix(Z32[3:], 0)
-    half_az = 0.5 * so3_right_jacobian_inverse(phi_az[:, N:].to(sd), coef_az.to(sd), 0)
-    ja = Jacobian(-R_A, mm(R_A, hat(Z32[:3], 0)), -mm(half_az, mt(R_Z)))
+    R_A = qt.quaternion_to_matrix(A32[3:], 0)
+    R_Z = qt.quaternion_to_matrix(Z32[3:], 0)
+    half_az = 0.5 * lie.so3_right_jacobian_inverse(phi_az[:, N:].to(sd), coef_az.to(sd), 0)
+    ja = Jacobian(-R_A, lie.mm(R_A, lie.hat(Z32[:3], 0)), -lie.mm(half_az, lie.mt(R_Z)))
     root32 = root.to(sd)
     w32 = w.to(sd)
     curv = w32 * (smoothing * smoothing) / (root32 * root32 * root32)

@@ -1,27 +1,14 @@
 """Robust kernels on the prior terms of :class:`~geoloc.geometry.PoseGraph` (Huber, Cauchy).
 
-A kernel down-weights a prior by a weight function ``omega`` of its distance ``x``: the
-robust term's gradient is ``omega(x)`` times the plain term's, with scale ``k``:
+A kernel of scale ``k`` scales the gradient of a prior's plain term by a weight ``omega(x)``
+of its weighted distance ``x``: ``"huber"`` ``min(1, k / x)``, ``"cauchy"`` ``1 / (1 + (x /
+k)^2)``. ``"se3"``: ``x`` is the whitened norm (plain term ``x^2 / 2``; exactly GTSAM's
+``mEstimator.Huber`` / ``Cauchy``); ``"paper"``: ``x`` is the distance ``D(P_i, P'_i)``
+(plain term ``x``). Both make the term concave in the plain term, so the reweighted plain
+term majorizes it and the solver linearizes with ``omega`` times the plain curvature (IRLS).
 
-- ``"huber"``:  ``omega(x) = min(1, k / x)``;
-- ``"cauchy"``: ``omega(x) = 1 / (1 + (x / k)^2)``.
-
-The distance is the prior's residual after weighting: ``"se3"``: ``x = |r|_W =
-sqrt(sum_j w_j r_j^2)`` (the whitened norm, GTSAM's Mahalanobis distance), whose plain term
-``x^2 / 2`` becomes exactly GTSAM's ``mEstimator.Huber`` / ``Cauchy`` loss of a
-``noiseModel.Robust``: ``x^2 / 2`` up to ``k`` then ``k x - k^2 / 2``, and
-``k^2 / 2 log(1 + x^2 / k^2)``. ``"paper"``: ``x = d = sum_j w_j kappa(r_j)``, the paper's
-distance ``D(P_i, P'_i)`` (weighted, Charbonnier-smoothed L1), whose plain term ``d`` is
-already linear; the same weights make it ``d`` up to ``k`` then ``k (1 + log(d / k))``
-(Huber), and ``k atan(d / k)`` (Cauchy).
-
-Both kernels make ``rho(x)`` concave in the plain term (``x^2`` for ``"se3"``, ``d`` for
-``"paper"``), so the reweighted plain term, ``omega`` frozen at the current estimate,
-majorizes the robust one: the solver linearizes with the plain term's curvature times
-``omega`` (IRLS), which is GTSAM's treatment of robust factors too.
-
-Which function to use: :func:`prior_kernel` (cost and weight of each prior), with the
-kernel's name checked by :func:`check_robust`.
+Which function to use: :func:`check_robust` for the arguments, :func:`prior_kernel` for the
+cost and weight of each prior.
 """
 
 from __future__ import annotations
@@ -64,11 +51,8 @@ def check_robust(robust: str | None, scale: float | None) -> tuple[str, float] |
 def prior_kernel(
     model: str, kind: str, k: float, plain: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Robust cost and weight ``omega`` of each prior from its plain term (both ``plain.shape``).
-
-    ``plain``: ``"se3"``: the squared whitened norm ``x^2 = sum_j w_j r_j^2`` (twice the
-    plain cost); ``"paper"``: the distance ``d`` (the plain cost).
-    """
+    """Robust cost and weight ``omega`` of each prior from its plain term ``plain``: ``"se3"``:
+    ``x^2 = sum_j w_j r_j^2`` (twice the plain cost); ``"paper"``: the distance ``d``."""
     if model == "se3":
         s = plain
         if kind == "huber":
