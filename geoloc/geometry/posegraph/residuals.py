@@ -61,8 +61,14 @@ class Linearization(NamedTuple):
 
 
 def endpoints(X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``A`` ``(7, N-1, B)`` of the edges and ``C`` ``(7, F, B)`` of every factor."""
-    return X[:, :-1], torch.cat([X, X[:, 1:]], dim=1)
+    """``A`` ``(7, N-1, B)`` of the edges and ``C`` ``(7, F, B)`` of every factor.
+
+    Gathered by index rather than sliced: autograd then sums each node's gradient in the order
+    of the general graphs this solver once took, which keeps the gradients bit-identical.
+    """
+    N = X.shape[1]
+    a = torch.arange(N - 1, device=X.device)
+    return X[:, a], X[:, torch.cat([torch.arange(N, device=X.device), a + 1])]
 
 
 def se3_residual(
