@@ -46,6 +46,7 @@ from geoloc.geometry.posegraph.lm import (
     LAMBDA_MAX,
     LAMBDA_MIN,
     RUNNING,
+    LMState,
 )
 from geoloc.geometry.posegraph.robust import KERNEL_CODES
 
@@ -461,23 +462,15 @@ def optimize_chains(
     step_tol: float,
     resolution: float,
     threads: int = 1,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Solve ``B`` chains (CPU, no gradient; ``threads > 1``: slices of the batch in parallel).
+) -> LMState:
+    """Solve ``B`` chains from ``X0`` ``(B, N, 7)`` (``threads > 1``: slices of the batch in
+    parallel): measurements ``Z`` ``(B, F, 7)``, weights ``w`` ``(1 or B, F, 6)`` equal within
+    each triple (the ``"se3"`` linearization relies on it), ``robust`` ``(kind, k)`` or
+    ``None``, ``resolution`` of :func:`.lm.cost_resolution`, the rest as
+    :meth:`PoseGraph.optimize`.
 
-    Args:
-        model: ``"se3"`` or ``"paper"``; ``smoothing``: Charbonnier ``c`` of ``"paper"``.
-        Z: ``(B, F, 7)`` measurements, the ``N`` priors then the ``N - 1`` edges.
-        w: ``(1 or B, F, 6)`` weights (edges times ``alpha``), equal within the translation
-            and within the rotation triple (the ``"se3"`` linearization relies on it).
-        robust: ``(kind, k)`` of :func:`.robust.check_robust`, or ``None``.
-        X0: ``(B, N, 7)`` initial poses.
-        max_iterations, tol, step_tol: as :meth:`PoseGraph.optimize`; ``resolution``: the
-            cost's relative floating-point resolution (:func:`.lm.cost_resolution`).
-
-    Returns:
-        Poses ``(B, N, 7)``, cost ``(B,)`` (both in ``X0``'s dtype), iterations and status
-        codes ``(B,)`` int64, and the cost history ``(T + 1, B)``, ``T`` the most iterations
-        of any window (a window's entries after it stopped repeat its final cost).
+    Returns the record of :func:`.lm.levenberg_marquardt`, in ``X0``'s dtype (a stopped
+    window's cost history repeats its last cost).
     """
     dtype = X0.dtype
     X = np.array(X0.detach().to(torch.float64).numpy(), order="C")  # a copy: solved in place
@@ -506,8 +499,8 @@ def optimize_chains(
                 job.result()
     T = int(iters.max()) if iters.size else 0
     hist = np.where(np.arange(T + 1)[None, :] > iters[:, None], cost[:, None], hist[:, : T + 1])
-    return (
-        torch.from_numpy(X).to(dtype),
+    return LMState(
+        torch.from_numpy(X).to(dtype).permute(2, 1, 0),
         torch.from_numpy(cost).to(dtype),
         torch.from_numpy(iters),
         torch.from_numpy(status),

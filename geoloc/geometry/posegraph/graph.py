@@ -347,10 +347,7 @@ class PoseGraph:
         if self._prior.device.type != "cpu":
             return f"the inputs are on {self._prior.device}; the fused kernel runs on CPU"
         if step_dtype == torch.float32:
-            return (
-                "step_dtype=torch.float32 asks for float32 steps; the fused kernel takes "
-                "float64 steps"
-            )
+            return "step_dtype=torch.float32 asks for float32 steps; the fused kernel takes float64"
         if torch.is_grad_enabled():
             needs = list(self._grad_inputs)
             if initial is not None and initial.requires_grad:
@@ -379,31 +376,24 @@ class PoseGraph:
 
             terms = 6 * (3 * self.num_nodes - 2)  # as the torch path counts them: 6 (F + E)
             resolution = cost_resolution(self._prior.dtype, terms)
-            X, cost, iterations, status, history = fused.optimize_chains(
+            s = fused.optimize_chains(
                 model, self._Z_batch, self._w_batch, self.smoothing, robust,
                 X0.permute(2, 1, 0), max_iterations, tol, step_tol, resolution,
                 torch.get_num_threads(),
             )  # fmt: skip
-            return pp.SE3(X), _result(cost, iterations, status, history, "fused")
-        steps = X0.dtype if step_dtype is None else step_dtype
-        s = levenberg_marquardt(
-            lambda X: self._evaluate(X, model, robust),
-            lambda ev: linearize_at(ev, self._Z, self.smoothing, steps),
-            X0,
-            max_iterations,
-            tol,
-            step_tol,
+        else:
+            steps = X0.dtype if step_dtype is None else step_dtype
+            s = levenberg_marquardt(
+                lambda X: self._evaluate(X, model, robust),
+                lambda ev: linearize_at(ev, self._Z, self.smoothing, steps),
+                X0,
+                max_iterations,
+                tol,
+                step_tol,
+            )
+        names = [STATUS_NAMES[int(c)] for c in s.status.tolist()]
+        backend = "fused" if use_fused else "torch"
+        result = PoseGraphResult(
+            s.iterations, s.cost, s.status == CONVERGED, names, s.cost_history, backend
         )
-        record = _result(s.cost, s.iterations, s.status, s.cost_history, "torch")
-        return pp.SE3(s.poses.permute(2, 1, 0)), record
-
-
-def _result(
-    cost: torch.Tensor,
-    iterations: torch.Tensor,
-    status: torch.Tensor,
-    history: torch.Tensor,
-    backend: str,
-) -> PoseGraphResult:
-    names = [STATUS_NAMES[int(s)] for s in status.tolist()]
-    return PoseGraphResult(iterations, cost, status == CONVERGED, names, history, backend)
+        return pp.SE3(s.poses.permute(2, 1, 0)), result

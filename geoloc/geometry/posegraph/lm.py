@@ -21,8 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Literal, overload
+from typing import Literal, NamedTuple, overload
 
 import torch
 
@@ -56,9 +55,8 @@ STATUS_NAMES = {
 }
 
 
-@dataclass
-class LMState:
-    """Outcome of :func:`levenberg_marquardt` for ``B`` windows."""
+class LMState(NamedTuple):
+    """Outcome of :func:`levenberg_marquardt` (and of the fused kernel) for ``B`` windows."""
 
     poses: torch.Tensor  # (7, N, B)
     cost: torch.Tensor  # (B,)

@@ -63,8 +63,8 @@ class Linearization(NamedTuple):
 def endpoints(X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``A`` ``(7, N-1, B)`` of the edges and ``C`` ``(7, F, B)`` of every factor.
 
-    Gathered by index rather than sliced: autograd then sums each node's gradient in the order
-    of the general graphs this solver once took, which keeps the gradients bit-identical.
+    Gathered by index, not sliced: a node's gradient is then summed in the same order as in
+    earlier versions (``C``'s two parts first), which keeps the gradients bit for bit.
     """
     N = X.shape[1]
     a = torch.arange(N - 1, device=X.device)
