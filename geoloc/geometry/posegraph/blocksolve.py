@@ -27,18 +27,13 @@ FullBlocks = tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]
 Blocks = tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, torch.Tensor]
 
 
-def _shift_down(x: torch.Tensor, dim: int) -> torch.Tensor:
-    """``y[k] = x[k-1]``, ``y[0] = 0`` along ``dim``."""
-    zero = torch.zeros_like(x.narrow(dim, 0, 1))
-    return torch.cat([zero, x.narrow(dim, 0, x.shape[dim] - 1)], dim=dim)
-
-
-def _cholesky_columns(A: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """Cholesky factor of ``(s, s, *)`` SPD matrices: its columns ``L[j:, j]`` and ``1 / L[j, j]``
-    (products fused into ``addcmul``: these kernels are bound by the per-op overhead)."""
+def spd_solve(A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """Solve ``A x = rhs`` for SPD ``A`` ``(s, s, *)`` and ``rhs`` ``(s, r, *)`` by Cholesky,
+    column by column (products fused into ``addcmul``: these kernels are bound by the per-op
+    overhead)."""
     s = A.shape[0]
-    cols: list[torch.Tensor] = []
-    inv_diag: list[torch.Tensor] = []
+    cols: list[torch.Tensor] = []  # L[j:, j]
+    inv_diag: list[torch.Tensor] = []  # 1 / L[j, j]
     for j in range(s):
         acc = A[j:, j]
         for k in range(j):
@@ -46,13 +41,6 @@ def _cholesky_columns(A: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.T
         inv = torch.rsqrt(acc[0])
         inv_diag.append(inv)
         cols.append(acc * inv)
-    return cols, inv_diag
-
-
-def spd_solve(A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
-    """Solve ``A x = rhs`` for SPD ``A`` ``(s, s, *)`` and ``rhs`` ``(s, r, *)``."""
-    s = A.shape[0]
-    cols, inv_diag = _cholesky_columns(A)
     ys: list[torch.Tensor] = []
     b = rhs
     for k in range(s):
@@ -142,7 +130,8 @@ def solve_block_tridiagonal(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor)
     An = torch.cat([A[:, :, 2::2], torch.zeros_like(A[:, :, :1])], dim=2)
     sol = spd_solve(D[:, :, 1::2], torch.cat([Ao, mt(An), rhs[:, None, 1::2]], dim=1))
     left = mm(mt(Ao), sol)  # what each even node gets from the odd node after it
-    right = _shift_down(mm(An, sol), 2)  # ... and from the odd node before it
+    right = mm(An, sol)  # ... and from the odd node before it, one block down:
+    right = torch.cat([torch.zeros_like(right[:, :, :1]), right[:, :, :-1]], dim=2)
     D_even = D[:, :, 0::2] - left[:, :s] - right[:, s : 2 * s]
     A_even = -right[:, :s]
     b_even = rhs[:, 0::2] - left[:, 2 * s] - right[:, 2 * s]

@@ -20,7 +20,7 @@ differentiates the returned iterate, which converges to the implicit-function de
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Literal, NamedTuple, overload
 
 import torch
@@ -130,6 +130,15 @@ def normal_equations(
     return D, A, g, damp
 
 
+def _choose(
+    accept: torch.Tensor, everyone: bool, new: Sequence[torch.Tensor], old: Sequence[torch.Tensor]
+) -> list[torch.Tensor]:
+    """Per window, ``new`` where its step was accepted, else ``old`` (``everyone``: all were)."""
+    if everyone:
+        return list(new)
+    return [torch.where(accept, n, o) for n, o in zip(new, old, strict=True)]
+
+
 def levenberg_marquardt(
     evaluate: Callable[[torch.Tensor], Evaluation],
     linearize: Callable[[Evaluation], Linearization],
@@ -144,10 +153,11 @@ def levenberg_marquardt(
     B = X0.shape[-1]
     dtype, device = X0.dtype, X0.device
     X = X0
-    lin = linearize(evaluate(X))
+    ev = evaluate(X)
+    lin = linearize(ev)
     terms = lin.grad_c.shape[0] * (lin.grad_c.shape[1] + lin.grad_a.shape[1])
     resolution = cost_resolution(dtype, terms)
-    cost = lin.cost
+    cost = ev.cost
     D, A, g, damp = normal_equations(lin)
     lam = torch.full((B,), LAMBDA_INIT, dtype=dtype, device=device)
     nu = torch.full((B,), 2.0, dtype=dtype, device=device)
@@ -181,27 +191,14 @@ def levenberg_marquardt(
         done = active & small_step & (flat | (accept & ((change <= tol * cost) | (cost_new == 0))))
         iterations = iterations + active.to(torch.int64)
         status = torch.where(done, CONVERGED, status)
-        if bool(accept.all()):
-            X, cost = X_new, cost_new
-        else:
-            X = torch.where(accept, X_new, X)
-            cost = torch.where(accept, cost_new, cost)
+        everyone = bool(accept.all())
+        X, cost = _choose(accept, everyone, (X_new, cost_new), (X, cost))
         history.append(cost.detach())
         if not bool((status == RUNNING).any()):
             break  # nobody needs the new normal equations
-        if not bool(accept.any()):
-            D_new = None  # every window keeps its current linearization
-        else:
-            D_new, A_new, g_new, damp_new = normal_equations(linearize(ev_new))
-        if D_new is None:
-            pass
-        elif bool(accept.all()):
-            D, A, g, damp = D_new, A_new, g_new, damp_new
-        else:
-            D = torch.where(accept, D_new, D)
-            A = torch.where(accept, A_new, A)
-            g = torch.where(accept, g_new, g)
-            damp = torch.where(accept, damp_new, damp)
+        if bool(accept.any()):  # else every window keeps its current linearization
+            new = normal_equations(linearize(ev_new))
+            D, A, g, damp = _choose(accept, everyone, new, (D, A, g, damp))
         # Nielsen's rule: shrink lambda by how well the quadratic model predicted the decrease.
         gain = change / predicted.clamp_min(torch.finfo(dtype).tiny)
         shrink = torch.clamp(1 - (2 * gain - 1) ** 3, min=1 / 3)

@@ -49,9 +49,8 @@ class Jacobian(NamedTuple):
 
 
 class Linearization(NamedTuple):
-    """One estimate's cost and gradient (problem dtype) and Jacobians (step dtype)."""
+    """One estimate's gradient (problem dtype) and Jacobians (step dtype)."""
 
-    cost: torch.Tensor  # (B,)
     grad_c: torch.Tensor  # (6, F, B): J_c^T grad weights, each factor's gradient on its C node
     grad_a: torch.Tensor  # (6, E, B): the same on each edge's A node
     curv: torch.Tensor  # (6, F, B), or (6, F, 1) when it does not depend on the estimate
@@ -209,7 +208,7 @@ def linearize_at(
         KR = lie.mm(Ke, R_S)
         La = -lie.mm(lie.mm(Ke, lie.hat(S[:3], 0)) + Le, R_S)
         jc, ja = Jacobian(K, L, K), Jacobian(-KR, La, -KR)
-        return Linearization(ev.cost, torch.cat([p, q]), grad_a, w.to(sd), None, jc, ja)
+        return Linearization(torch.cat([p, q]), grad_a, w.to(sd), None, jc, ja)
     N, r, root, phi_c, phi_az, A_edges, C, w = ev.parts
     u = w * r / root
     ut, ur = u[:3], u[3:]
@@ -239,4 +238,4 @@ def linearize_at(
     root32 = root.to(sd)
     w32 = w.to(sd)
     curv = w32 * (smoothing * smoothing) / (root32 * root32 * root32)
-    return Linearization(ev.cost, grad_c, grad_a, curv, w32 / root32, jc, ja)
+    return Linearization(grad_c, grad_a, curv, w32 / root32, jc, ja)
