@@ -140,9 +140,7 @@ def test_threads_give_the_same_result(per_window):
     w = w.repeat(1, 1, 6) if per_window else torch.ones(1, 13, 6)
     robust = ("huber", 0.1) if per_window else None
     out = [
-        fused.optimize_chains(
-            "se3", Z, w, 1e-3, robust, prior.tensor(), 50, 1e-12, np.inf, 1e-13, t
-        )
+        fused.optimize_chains("se3", Z, w, 1e-3, robust, prior.tensor(), 50, 1e-12, np.inf, t)
         for t in (1, 3)
     ]
     for a, b in zip(*out, strict=True):

@@ -47,6 +47,7 @@ from geoloc.geometry.posegraph.lm import (
     LAMBDA_MIN,
     RUNNING,
     LMState,
+    cost_resolution,
 )
 from geoloc.geometry.posegraph.robust import KERNEL_CODES
 
@@ -78,30 +79,13 @@ def _robust(model: int, kind: int, k: float, plain: float) -> tuple[float, float
 
 
 @jit
-def _log_quaternion(qx: float, qy: float, qz: float, qw: float, out: Array, k: int, o: int) -> None:
-    """:func:`.kernels_se3.so3_log` into ``out[k, o : o + 7]``."""
-    px, py, pz, t2, cj, sn, cs = so3_log(qx, qy, qz, qw)
-    out[k, o], out[k, o + 1], out[k, o + 2], out[k, o + 3] = px, py, pz, t2
-    out[k, o + 4], out[k, o + 5], out[k, o + 6] = cj, sn, cs
-
-
-@jit
-def _retract(X: Array, i: int, delta: Array, out: Array) -> None:
-    """``out[i] = X[i] Exp(delta[i])``."""
-    out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5], out[i, 6] = compose_exp(
-        X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6],
-        delta[i, 0], delta[i, 1], delta[i, 2], delta[i, 3], delta[i, 4], delta[i, 5],
-    )  # fmt: skip
-
-
-@jit
 def _evaluate(
     model: int, kind: int, k: float, X: Array, Z: Array, Zi: Array, w: Array, c: float,
     par: Array,
 ) -> float:  # fmt: skip
     """Cost at node poses ``X`` ``(N, 7)`` (``Zi = Z^-1``, ``w`` ``(F, 6)``); fills ``par``
-    ``(F, PAR)`` for :func:`_linearize`: ``"se3"``: ``rho``, then the :func:`_log_quaternion`
-    block of ``phi`` at 3; ``"paper"``: ``r``, ``sqrt(r^2 + c^2)``, the blocks of ``phi_C`` at
+    ``(F, PAR)`` for :func:`_linearize`: ``"se3"``: ``rho``, then the :func:`.so3_log` block
+    of ``phi`` at 3; ``"paper"``: ``r``, ``sqrt(r^2 + c^2)``, the blocks of ``phi_C`` at
     12 and ``phi_AZ`` at 19; both: the robust weight at :data:`OMEGA`.
     """
     N = X.shape[0]
@@ -124,7 +108,7 @@ def _evaluate(
             ex, ey, ez = qrot(qx, qy, qz, qw, dx, dy, dz)
             tx, ty, tz = ex + Zi[f, 0], ey + Zi[f, 1], ez + Zi[f, 2]
             eqx, eqy, eqz, eqw = qmul(qx, qy, qz, qw, cqx, cqy, cqz, cqw)
-            _log_quaternion(eqx, eqy, eqz, eqw, par, f, 3)
+            so3_log(eqx, eqy, eqz, eqw, par[f, 3:10])
             px, py, pz, cj = par[f, 3], par[f, 4], par[f, 5], par[f, 7]
             ax, ay, az = py * tz - pz * ty, pz * tx - px * tz, px * ty - py * tx  # phi x t
             bx, by, bz = py * az - pz * ay, pz * ax - px * az, px * ay - py * ax
@@ -145,8 +129,8 @@ def _evaluate(
                 sx, sy, sz = qrot(aqx, aqy, aqz, aqw, Z[f, 0], Z[f, 1], Z[f, 2])
                 tx, ty, tz = X[a, 0] + sx, X[a, 1] + sy, X[a, 2] + sz
                 qx, qy, qz, qw = qmul(aqx, aqy, aqz, aqw, Z[f, 3], Z[f, 4], Z[f, 5], Z[f, 6])
-            _log_quaternion(cqx, cqy, cqz, cqw, par, f, 12)
-            _log_quaternion(qx, qy, qz, qw, par, f, 19)
+            so3_log(cqx, cqy, cqz, cqw, par[f, 12:19])
+            so3_log(qx, qy, qz, qw, par[f, 19:26])
             par[f, 0], par[f, 1], par[f, 2] = cx - tx, cy - ty, cz - tz
             for j in range(3):
                 par[f, 3 + j] = 0.5 * (par[f, 12 + j] - par[f, 19 + j])
@@ -185,10 +169,7 @@ def _linearize_se3(X: Array, w: Array, par: Array, D: Array, A: Array, g: Array)
     F = par.shape[0]
     for f in range(F):
         ci = f if f < N else f - N + 1
-        K, L = jr_inv_se3(
-            par[f, 0], par[f, 1], par[f, 2], par[f, 3], par[f, 4], par[f, 5],
-            par[f, 6], par[f, 7], par[f, 8], par[f, 9],
-        )  # fmt: skip
+        K, L = jr_inv_se3(par[f])
         om = par[f, OMEGA]
         w1, w2 = om * w[f, 0], om * w[f, 3]
         u0, u1, u2 = w1 * par[f, 0], w1 * par[f, 1], w1 * par[f, 2]
@@ -303,7 +284,7 @@ def _linearize_paper(
             dw[j] = wj / root
         # dr/dC = [[R_C, 0], [0, J_r^-1(phi_C) / 2]].
         R = rotation(X[ci, 3], X[ci, 4], X[ci, 5], X[ci, 6])
-        Kc = jr_inv_so3(par[f, 12], par[f, 13], par[f, 14], par[f, 15], par[f, 16])
+        Kc = jr_inv_so3(par[f, 12:])
         for i in range(3):
             for j in range(3):
                 Jc[i, j] = R[3 * i + j]
@@ -323,7 +304,7 @@ def _linearize_paper(
             Ja[i, 3] = r1 * zz - r2 * zy
             Ja[i, 4] = r2 * zx - r0 * zz
             Ja[i, 5] = r0 * zy - r1 * zx
-        Kaz = jr_inv_so3(par[f, 19], par[f, 20], par[f, 21], par[f, 22], par[f, 23])
+        Kaz = jr_inv_so3(par[f, 19:])
         Rz = rotation(Z[f, 3], Z[f, 4], Z[f, 5], Z[f, 6])
         for i in range(3):
             h0, h1, h2 = 0.5 * Kaz[3 * i], 0.5 * Kaz[3 * i + 1], 0.5 * Kaz[3 * i + 2]
@@ -394,7 +375,7 @@ def _window(
                 dmd += dm[i, j] * x[i, j] * x[i, j]
                 largest = max(largest, abs(x[i, j]))
                 finite = finite and not math.isnan(x[i, j])
-            _retract(X, i, x, X_new)
+            compose_exp(X[i], x[i], X_new[i])
         predicted = 0.5 * (lam * dmd - gd)
         cost_new = _evaluate(model, kind, k, X_new, Z, Zi, w, c, par_new)
         change = cost - cost_new
@@ -460,14 +441,12 @@ def optimize_chains(
     max_iterations: int,
     tol: float,
     step_tol: float,
-    resolution: float,
     threads: int = 1,
 ) -> LMState:
     """Solve ``B`` chains from ``X0`` ``(B, N, 7)`` (``threads > 1``: slices of the batch in
     parallel): measurements ``Z`` ``(B, F, 7)``, weights ``w`` ``(1 or B, F, 6)`` equal within
     each triple (the ``"se3"`` linearization relies on it), ``robust`` ``(kind, k)`` or
-    ``None``, ``resolution`` of :func:`.lm.cost_resolution`, the rest as
-    :meth:`PoseGraph.optimize`.
+    ``None``, the rest as :meth:`PoseGraph.optimize`.
 
     Returns the record of :func:`.lm.levenberg_marquardt`, in ``X0``'s dtype (a stopped
     window's cost history repeats its last cost).
@@ -480,7 +459,9 @@ def optimize_chains(
     cost, hist = np.empty(B), np.empty((B, max_iterations + 1))
     iters, status = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
     kind, k = (None, 1.0) if robust is None else robust
-    settings = (int(max_iterations), float(tol), float(step_tol), float(resolution))
+    F, N = Zn.shape[1], X.shape[1]
+    resolution = cost_resolution(Z.dtype, 6 * (F + N - 1))  # as the torch backend counts terms
+    settings = (int(max_iterations), float(tol), float(step_tol), resolution)
     code, c, shared = MODEL_CODES[model], float(smoothing), wn.shape[0] == 1
 
     def run(lo: int, hi: int) -> None:
@@ -514,5 +495,5 @@ def compile_kernel() -> float:
     Z = torch.zeros(1, 3, 7, dtype=torch.float64)
     Z[..., 6] = 1.0
     for model in MODEL_CODES:
-        optimize_chains(model, Z, torch.ones(1, 3, 6), 1e-3, None, Z[:, :2], 2, 0.0, 1.0, 0.0)
+        optimize_chains(model, Z, torch.ones(1, 3, 6), 1e-3, None, Z[:, :2], 2, 0.0, 1.0)
     return time.perf_counter() - start

@@ -18,6 +18,7 @@ to evaluate the objective at any poses.
 from __future__ import annotations
 
 import functools
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -29,12 +30,10 @@ from geoloc.geometry.lie import se3_inverse
 from geoloc.geometry.posegraph.lm import (
     CONVERGED,
     STATUS_NAMES,
-    cost_resolution,
     levenberg_marquardt,
 )
 from geoloc.geometry.posegraph.residuals import Evaluation, evaluate, linearize_at
 from geoloc.geometry.posegraph.robust import check_robust
-from geoloc.geometry.posegraph.weights import WeightsArg, factor_weights
 
 __all__ = ["ConvergenceWarning", "PoseGraph", "PoseGraphResult"]
 
@@ -43,6 +42,7 @@ BACKENDS = ("auto", "torch", "fused")
 DEFAULT_SMOOTHING = 1e-3
 # Quaternions further than this from unit norm are rejected, closer ones normalized.
 UNIT_TOLERANCE = 1e-3
+WeightsArg = tuple[float, float] | torch.Tensor
 
 
 class ConvergenceWarning(RuntimeWarning):
@@ -100,6 +100,68 @@ def _number(value: float, name: str, bound: str) -> float:
     if not (x < float("inf") and (x > 0 or (x == 0 and bound == ">= 0"))):
         raise ValueError(f"{name}: must be finite and {bound}, got {x}")
     return x
+
+
+def _weight_pair(value: object, name: str, strict: bool) -> tuple[float, float]:
+    try:
+        wt, wr = (float(v) for v in value)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{name}: expected a pair (w_translation, w_rotation) or a torch.Tensor of "
+            f"weights, got {value!r}"
+        ) from None
+    for label, v in (("translation", wt), ("rotation", wr)):
+        if not math.isfinite(v):
+            raise ValueError(f"{name}: {label} weight must be finite, got {v}")
+        if v < 0 or (strict and v == 0):
+            want = "positive" if strict else "non-negative"
+            raise ValueError(f"{name}: {label} weight must be {want}, got {v}")
+    return wt, wr
+
+
+def _factor_weights(
+    value: WeightsArg,
+    name: str,
+    shape: tuple[int, int, int],
+    strict: bool,
+    like: torch.Tensor,
+) -> torch.Tensor:
+    """A weight argument as ``(1, K, 2)`` (a pair) or ``(B, K, 2)`` (a tensor broadcastable to
+    ``shape``, keeping its autograd graph), in the dtype and on the device of ``like``;
+    ``strict``: weights must be ``> 0`` (priors), else ``>= 0``.
+    """
+    K = shape[1]
+    if not isinstance(value, torch.Tensor):
+        wt, wr = _weight_pair(value, name, strict)
+        pair = torch.tensor([wt, wr], dtype=like.dtype, device=like.device)
+        return pair.expand(1, K, 2)
+    if value.dtype == torch.bool or value.dtype.is_complex:
+        raise ValueError(f"{name}: expected real weights, got dtype {value.dtype}")
+    dims = tuple(value.shape)
+    fits = len(dims) <= 3 and all(
+        d in (1, n) for d, n in zip(dims[::-1], shape[::-1], strict=False)
+    )
+    if not fits:
+        raise ValueError(
+            f"{name}: shape {tuple(value.shape)} does not broadcast to {shape} "
+            "(windows, factors, (w_translation, w_rotation))"
+        )
+    w = value.to(dtype=like.dtype, device=like.device).expand(shape)
+    plain = w.detach()
+    bad = ~torch.isfinite(plain)
+    if bool(bad.any()):
+        raise ValueError(
+            f"{name}: {int(bad.sum())} of {plain.numel()} weights are NaN or infinite, e.g. "
+            f"at index {tuple(torch.nonzero(bad)[0].tolist())}"
+        )
+    bad = plain <= 0 if strict else plain < 0
+    if bool(bad.any()):
+        at = tuple(torch.nonzero(bad)[0].tolist())
+        want = "positive" if strict else "non-negative"
+        raise ValueError(
+            f"{name}: weights must be {want}; the one at index {at} is {float(plain[at])}"
+        )
+    return w
 
 
 def _components_first(x: torch.Tensor) -> torch.Tensor:
@@ -190,8 +252,8 @@ class PoseGraph:
         self.smoothing = _number(smoothing, "smoothing", "> 0")
         self.robust = check_robust(robust, robust_scale)
         weights = [
-            factor_weights(prior_weights, "prior_weights", (B, N, 2), True, P),
-            self.alpha * factor_weights(edge_weights, "edge_weights", (B, N - 1, 2), False, P),
+            _factor_weights(prior_weights, "prior_weights", (B, N, 2), True, P),
+            self.alpha * _factor_weights(edge_weights, "edge_weights", (B, N - 1, 2), False, P),
         ]
         self.model = model
         self.num_windows, self.num_nodes = B, N
@@ -374,13 +436,18 @@ class PoseGraph:
         if use_fused:
             from geoloc.geometry.posegraph import fused  # numba: loaded on first use
 
-            terms = 6 * (3 * self.num_nodes - 2)  # as the torch path counts them: 6 (F + E)
-            resolution = cost_resolution(self._prior.dtype, terms)
             s = fused.optimize_chains(
-                model, self._Z_batch, self._w_batch, self.smoothing, robust,
-                X0.permute(2, 1, 0), max_iterations, tol, step_tol, resolution,
+                model,
+                self._Z_batch,
+                self._w_batch,
+                self.smoothing,
+                robust,
+                X0.permute(2, 1, 0),
+                max_iterations,
+                tol,
+                step_tol,
                 torch.get_num_threads(),
-            )  # fmt: skip
+            )
         else:
             steps = X0.dtype if step_dtype is None else step_dtype
             s = levenberg_marquardt(

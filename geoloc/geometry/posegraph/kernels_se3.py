@@ -114,14 +114,13 @@ def rotation(qx: float, qy: float, qz: float, qw: float) -> Mat3:
 
 
 @jit
-def so3_log(
-    qx: float, qy: float, qz: float, qw: float
-) -> tuple[float, float, float, float, float, float, float]:
+def so3_log(qx: float, qy: float, qz: float, qw: float, out: Array) -> None:
     """Rotation vector ``phi`` of a unit quaternion (hemisphere ``w >= 0``) and its angle
-    functions ``(phi_x, phi_y, phi_z, t2 = |phi|^2, cj, sin(theta), cos(theta))``, ``cj`` the
-    ``c`` of ``J_r^-1(phi) = I + phi^/2 + c phi^2``. With ``theta / 2 = atan2(s, w)``, ``s =
-    |q_xyz|``: ``cot(theta / 2) = w / s``, ``sin theta = 2 s w / n``, ``cos theta = (w^2 -
-    s^2) / n``, ``n = s^2 + w^2`` (0 and 1 below the series threshold, where they are unused).
+    functions, into ``out[:7] = (phi_x, phi_y, phi_z, t2 = |phi|^2, cj, sin(theta),
+    cos(theta))``, ``cj`` the ``c`` of ``J_r^-1(phi) = I + phi^/2 + c phi^2``. With ``theta /
+    2 = atan2(s, w)``, ``s = |q_xyz|``: ``cot(theta / 2) = w / s``, ``sin theta = 2 s w / n``,
+    ``cos theta = (w^2 - s^2) / n``, ``n = s^2 + w^2`` (0 and 1 below the series threshold,
+    where they are unused).
     """
     if qw < 0:
         qx, qy, qz, qw = -qx, -qy, -qz, -qw
@@ -134,19 +133,21 @@ def so3_log(
         ratio = math.atan2(s, qw) / s
     px, py, pz = 2.0 * qx * ratio, 2.0 * qy * ratio, 2.0 * qz * ratio
     t2 = px * px + py * py + pz * pz
+    out[0], out[1], out[2], out[3] = px, py, pz, t2
     if t2 < SMALL_ANGLE2:
-        return px, py, pz, t2, series(JR_INV_SERIES, t2), 0.0, 1.0
+        out[4], out[5], out[6] = series(JR_INV_SERIES, t2), 0.0, 1.0
+        return
     theta = math.sqrt(t2)
     n = s2 + qw * qw
-    return px, py, pz, t2, 1 / t2 - (qw / s) / (2 * theta), 2 * s * qw / n, (qw * qw - s2) / n
+    out[4], out[5], out[6] = 1 / t2 - (qw / s) / (2 * theta), 2 * s * qw / n, (qw * qw - s2) / n
 
 
 @jit
-def compose_exp(
-    tx: float, ty: float, tz: float, qx: float, qy: float, qz: float, qw: float,
-    rx: float, ry: float, rz: float, px: float, py: float, pz: float,
-) -> tuple[float, float, float, float, float, float, float]:  # fmt: skip
-    """``[t, q] Exp([rho, phi])`` (full SE(3) exponential), as 7 scalars ``t', q'``."""
+def compose_exp(T: Array, xi: Array, out: Array) -> None:
+    """``out = T Exp(xi)`` for a pose ``T`` ``(7,)`` and a tangent ``xi = [rho, phi]`` ``(6,)``
+    (full SE(3) exponential)."""
+    tx, ty, tz, qx, qy, qz, qw = T[0], T[1], T[2], T[3], T[4], T[5], T[6]
+    rx, ry, rz, px, py, pz = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
     t2 = px * px + py * py + pz * pz
     h2 = 0.25 * t2
     if t2 < SMALL_ANGLE2:
@@ -165,13 +166,16 @@ def compose_exp(
     vx, vy, vz = py * uz - pz * uy, pz * ux - px * uz, px * uy - py * ux
     ex, ey, ez = rx + a * ux + b * vx, ry + a * uy + b * vy, rz + a * uz + b * vz
     sx, sy, sz = qrot(qx, qy, qz, qw, ex, ey, ez)
-    fx, fy, fz, fw = qmul(qx, qy, qz, qw, 0.5 * px * sinc, 0.5 * py * sinc, 0.5 * pz * sinc, cos)
-    return tx + sx, ty + sy, tz + sz, fx, fy, fz, fw
+    out[0], out[1], out[2] = tx + sx, ty + sy, tz + sz
+    out[3], out[4], out[5], out[6] = qmul(
+        qx, qy, qz, qw, 0.5 * px * sinc, 0.5 * py * sinc, 0.5 * pz * sinc, cos
+    )
 
 
 @jit
-def jr_inv_so3(px: float, py: float, pz: float, t2: float, cj: float) -> Mat3:
-    """``J_r^-1(phi) = I + phi^/2 + cj phi^2`` (``t2``, ``cj`` from :func:`so3_log`)."""
+def jr_inv_so3(log: Array) -> Mat3:
+    """``J_r^-1(phi) = I + phi^/2 + cj phi^2`` from the ``out`` of :func:`so3_log`."""
+    px, py, pz, t2, cj = log[0], log[1], log[2], log[3], log[4]
     e = 1 - cj * t2
     return (
         e + cj * px * px, cj * px * py - 0.5 * pz, cj * px * pz + 0.5 * py,
@@ -181,16 +185,16 @@ def jr_inv_so3(px: float, py: float, pz: float, t2: float, cj: float) -> Mat3:
 
 
 @jit
-def jr_inv_se3(
-    rx: float, ry: float, rz: float, px: float, py: float, pz: float,
-    t2: float, cj: float, sin: float, cos: float,
-) -> tuple[Mat3, Mat3]:  # fmt: skip
-    """``(K, L)`` of ``J_r^-1([rho, phi]) = [[K, L], [0, K]]`` (angle functions of :func:`so3_log`).
+def jr_inv_se3(xi: Array) -> tuple[Mat3, Mat3]:
+    """``(K, L)`` of ``J_r^-1([rho, phi]) = [[K, L], [0, K]]``; ``xi``: ``rho``, then the
+    ``out`` of :func:`so3_log` for ``phi``.
 
     ``K = J_r^-1(phi)``, ``L = -K Q(-rho, -phi) K`` with Barfoot's ``Q`` in the closed form of
     :func:`geoloc.geometry.lie.se3_right_jacobian_inverse_blocks`.
     """
-    K = jr_inv_so3(px, py, pz, t2, cj)
+    rx, ry, rz, px, py, pz = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
+    t2, sin, cos = xi[6], xi[8], xi[9]
+    K = jr_inv_so3(xi[3:])
     if t2 < SMALL_ANGLE2:
         c1 = series(THETA_MINUS_SIN_SERIES, t2)
         c2 = series(Q2_SERIES, t2)
