@@ -3,11 +3,9 @@
 Each window's ``6N x 6N`` matrix has diagonal blocks ``D[:, :, k] = H[k, k]`` and
 sub-diagonal blocks ``A[:, :, k] = H[k, k-1]`` (``A[:, :, 0]`` is zero), stored ``(s, s, n,
 B)`` (``s = 6``, ``n = N`` for the chains; the solvers take any ``s``). Cyclic reduction
-eliminates the odd blocks in one batched step, leaving a block tridiagonal system of half the
-size (their Schur complement), recurses and back-substitutes until at most
-:data:`SEQUENTIAL_MAX` blocks are left; those (and any short system, such as a 7-node window)
-are eliminated from both ends at once, meeting in the middle (:func:`_solve_twisted`). Work
-and memory are ``O(N)``; every operation is differentiable.
+halves the system until at most :data:`SEQUENTIAL_MAX` blocks are left, which are eliminated
+from both ends at once (:func:`_solve_twisted`). Work and memory are ``O(N)``; every
+operation is differentiable.
 
 Which function to use: :func:`assemble` and :func:`node_sum` to build, :func:`solve_block_tridiagonal`
 to solve.

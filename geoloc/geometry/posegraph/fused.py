@@ -1,10 +1,8 @@
 """The compiled CPU backend: one Levenberg-Marquardt solve per window (numba).
 
 The problem, rules and result record of :func:`.lm.levenberg_marquardt` with the residuals
-and Jacobians of :mod:`.residuals`, as scalar compiled code whose working set (a few kilobytes
-for a 7-pose window) stays in the L1 cache, on the primitives of :mod:`.kernels_se3`. It
-differs in rounding only: the normal equations are solved by one-sided block Cholesky (``N``
-sequential 6x6 factorizations) and sums run in another order.
+and Jacobians of :mod:`.residuals`, as scalar code on the primitives of :mod:`.kernels_se3`;
+it differs in rounding only (docs/posegraph.md, "Backends").
 
 Which function to use: :func:`optimize_chains` (what :meth:`PoseGraph.optimize` calls);
 :func:`compile_kernel` to load or compile the kernel ahead of time and time it.
@@ -445,11 +443,8 @@ def optimize_chains(
 ) -> LMState:
     """Solve ``B`` chains from ``X0`` ``(B, N, 7)`` (``threads > 1``: slices of the batch in
     parallel): measurements ``Z`` ``(B, F, 7)``, weights ``w`` ``(1 or B, F, 6)`` equal within
-    each triple (the ``"se3"`` linearization relies on it), ``robust`` ``(kind, k)`` or
-    ``None``, the rest as :meth:`PoseGraph.optimize`.
-
-    Returns the record of :func:`.lm.levenberg_marquardt`, in ``X0``'s dtype (a stopped
-    window's cost history repeats its last cost).
+    each triple (the ``"se3"`` linearization relies on it), the rest as
+    :meth:`PoseGraph.optimize`; the record of :func:`.lm.levenberg_marquardt`, in ``X0``'s dtype.
     """
     dtype = X0.dtype
     X = np.array(X0.detach().to(torch.float64).numpy(), order="C")  # a copy: solved in place

@@ -1,15 +1,11 @@
 """Compiled primitives of :mod:`.fused`: scalar SE(3) algebra and the block solve (numba).
 
 The scalar counterpart of :mod:`geoloc.geometry.lie` and :mod:`geoloc.geometry.quaternion`,
-with the same conventions and the same series thresholds and coefficients (imported from
-``lie``). 3x3 matrices are row-major 9-tuples, which numba keeps in registers (faster than
-scratch arrays: 1.8 against 2.0-2.2 ms per ``"se3"`` linearization of 1024 windows).
+with their conventions, series thresholds and coefficients. 3x3 matrices are row-major
+9-tuples, which numba keeps in registers (faster than scratch arrays).
 
-Which function to use: :func:`jit` to compile with the kernel's settings; quaternions
-:func:`qmul`, :func:`qrot`, :func:`rotation`; :func:`so3_log` (rotation vector and every angle
-function the Jacobians need, from one ``atan2``); :func:`compose_exp` (``T Exp(xi)``);
-Jacobians :func:`jr_inv_so3`, :func:`jr_inv_se3`; 3x3 products :func:`mul`, :func:`atb`,
-:func:`atv`; normal equations :func:`solve_damped_block_tridiagonal`.
+Which function to use: :func:`jit` to compile with the kernel's settings, then the primitives
+of ``__all__``.
 """
 
 from __future__ import annotations
@@ -61,10 +57,7 @@ TINY = float(np.finfo(np.float64).tiny)
 
 
 def jit(fn: _Fn) -> _Fn:
-    """``numba.njit`` with the kernel's settings: cached next to the module, GIL released
-    (batches may be split over threads), fastmath limited to ``contract`` (fused multiply-adds;
-    NaN and infinity kept) and NumPy's error model (a division by zero gives inf: a failed
-    Cholesky becomes a rejected step, as in the torch path)."""
+    """``numba.njit`` with the kernel's settings (docs/posegraph.md, "Compilation")."""
     compiled = njit(cache=True, fastmath={"contract"}, nogil=True, error_model="numpy")(fn)
     return cast(_Fn, compiled)
 

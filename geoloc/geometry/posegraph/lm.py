@@ -1,18 +1,12 @@
 """Batched Levenberg-Marquardt on SE(3)^N with the retraction ``X <- X Exp(delta)``.
 
-All ``B`` windows advance in the same tensor operations; each keeps its own damping
-``lambda``, accepts a step only when its cost does not rise (beyond rounding), and stops on
-its own. Damping is Marquardt's, ``(H + lambda diag(M)) delta = -g``, ``M = J^T diag(damp) J``;
-``lambda`` follows Nielsen's rule: after an accepted step times ``max(1/3, 1 - (2 rho - 1)^3)``
-(``rho``: actual over predicted decrease), after a rejected one times ``nu``, which doubles on
-every consecutive rejection.
-
-A window has converged when its latest step is at most ``step_tol`` (largest tangent
-component) and either it was accepted and lowered the cost by at most ``tol`` times the cost,
-or it changed the cost by no more than the cost's resolution (:func:`cost_resolution`), or the
-cost is zero. Steps that raise the cost by less than that resolution are accepted while
-``lambda <= 1``, so that the last, tiny steps still move the estimate. It fails when
-``lambda`` exceeds :data:`LAMBDA_MAX` or the iterations run out. Every iteration is
+All ``B`` windows advance in the same tensor operations, each with its own damping and stop
+(the rules: docs/posegraph.md, "Solver"): Marquardt's ``(H + lambda diag(M)) delta = -g``,
+``M = J^T diag(damp) J``, with Nielsen's update of ``lambda``; a step is accepted when the cost
+does not rise beyond its resolution (:func:`cost_resolution`). A window has converged when its
+last step is at most ``step_tol`` and it lowered the cost by at most ``tol`` times the cost, or
+changed it by no more than its resolution, or the cost is zero; it fails when ``lambda``
+exceeds :data:`LAMBDA_MAX` or the iterations run out. Every iteration is
 differentiable torch code (the choice of estimate is ``torch.where``): autograd
 differentiates the returned iterate, which converges to the implicit-function derivative.
 """

@@ -1,16 +1,12 @@
-"""The two residual models of the torch backend, with analytic Jacobians.
-
-``"se3"``: ``r = Log(Z^-1 A^-1 C)``, ``dr/dC = J_r^-1(r)``, ``dr/dA = -J_r^-1(r) Ad(C^-1 A)``.
-``"paper"``: ``r = v(C) - v(A Z)``, ``dv(C) = diag(R_C, J_r^-1(2 log q_C) / 2)``,
-``dv(A Z)/d delta_A = [[R_A, -R_A t_Z^], [0, J_r^-1(2 log q_AZ) R_Z^T / 2]]``.
+"""The two residual models of the torch backend, with the analytic Jacobians of
+docs/posegraph.md ("Parameterization, retraction, Jacobians").
 
 A linearization carries the exact gradient ``J^T u`` of every factor (``u = w r`` for
-``"se3"``, ``w rho'(r)`` for ``"paper"``; applied as vector operations, never as matrices)
-and two per-residual weights: ``curv`` (``H = J^T diag(curv) J``) and ``damp`` (LM damps with
-``diag(J^T diag(damp) J)``). ``"se3"``: both ``w`` (Gauss-Newton). ``"paper"``: ``curv = w
-rho''(r)`` (Newton on the kernel), ``damp = w rho'(r) / r`` (the IRLS weights, so that a
-strongly damped step is a safe IRLS-like step where the kernel is flat). A robust kernel on
-the priors (:mod:`.robust`) multiplies the priors' weights by its ``omega`` (IRLS).
+``"se3"``, ``w rho'(r)`` for ``"paper"``), applied as vector operations, and two weights per
+residual: ``curv`` (``H = J^T diag(curv) J``) and ``damp`` (LM damps with ``diag(J^T
+diag(damp) J)``). ``"se3"``: both ``w`` (Gauss-Newton). ``"paper"``: ``curv = w rho''(r)``
+(Newton on the kernel), ``damp = w rho'(r) / r`` (the IRLS weights). A robust kernel
+(:mod:`.robust`) multiplies the priors' weights by its ``omega``.
 
 Which function to use: :func:`evaluate` (cost) then :func:`linearize_at` (gradient and
 Jacobians at that estimate).
@@ -174,12 +170,8 @@ def evaluate(
 def linearize_at(
     ev: Evaluation, Z: torch.Tensor, smoothing: float, step_dtype: torch.dtype
 ) -> Linearization:
-    """Gradient, weights and Jacobians at an evaluated estimate.
-
-    Cost and gradient are in the problem's dtype, the gradient computed without forming any
-    matrix (``J^T u`` applied as vector operations), so the stationary point is exact; the
-    Jacobian blocks, which only shape the step, are built in ``step_dtype``.
-    """
+    """Gradient (the problem's dtype: the stationary point is exact), weights and Jacobians
+    (``step_dtype``: they only shape the step) at an evaluated estimate."""
     sd = step_dtype
     if isinstance(ev.parts, Se3Parts):
         N, rho, phi, A_edges, C, d, wr, w = ev.parts

@@ -1,11 +1,8 @@
 """Robust kernels on the prior terms of :class:`~geoloc.geometry.PoseGraph` (Huber, Cauchy).
 
 A kernel of scale ``k`` scales the gradient of a prior's plain term by a weight ``omega(x)``
-of its weighted distance ``x``: ``"huber"`` ``min(1, k / x)``, ``"cauchy"`` ``1 / (1 + (x /
-k)^2)``. ``"se3"``: ``x`` is the whitened norm (plain term ``x^2 / 2``; exactly GTSAM's
-``mEstimator.Huber`` / ``Cauchy``); ``"paper"``: ``x`` is the distance ``D(P_i, P'_i)``
-(plain term ``x``). Both make the term concave in the plain term, so the reweighted plain
-term majorizes it and the solver linearizes with ``omega`` times the plain curvature (IRLS).
+of its weighted distance ``x`` (docs/posegraph.md, "Weights and robust priors", has the
+formulas); the solver linearizes with ``omega`` times the plain curvature (IRLS).
 
 Which function to use: :func:`check_robust` for the arguments, :func:`prior_kernel` for the
 cost and weight of each prior.
