@@ -1,15 +1,10 @@
 """``PoseGraph``: test-time pose graph optimization of batches of chains (paper eq. (4)).
 
-``"paper"`` minimizes ``sum_i D(P_i, P'_i) + alpha sum_i D(P'_{i+1}, P'_i T_{i,i+1})``, ``D``
-the weighted L1 distance on ``[t, log q]`` (eq. (7) without its constant ``beta + gamma``;
-pass ``exp(-beta)``, ``exp(-gamma)`` as weights), ``|x|`` smoothed by the Charbonnier kernel.
-``"se3"`` is the objective (and value) of GTSAM's priors and between factors with diagonal
-sigmas ``1 / sqrt(w)`` (edges ``1 / sqrt(alpha w)``), rotation sigmas first.
-
-Backends of :meth:`PoseGraph.optimize`: ``"torch"`` (batched tensor operations: CPU or CUDA,
-differentiable) and ``"fused"`` (the compiled kernel of :mod:`.fused`: CPU, no gradient);
-``"auto"`` (default) picks ``"fused"`` whenever it applies. Both apply the same LM rules to
-the same objective and fill the same result record.
+The models and conventions are the package docstring's. Backends of :meth:`PoseGraph.optimize`:
+``"torch"`` (batched tensor operations: CPU or CUDA, differentiable) and ``"fused"`` (the
+compiled kernel of :mod:`.fused`: CPU, no gradient); ``"auto"`` (default) picks ``"fused"``
+whenever it applies. Both apply the same LM rules to the same objective and fill the same
+result record.
 
 Which function to use: :class:`PoseGraph` then :meth:`PoseGraph.optimize`; :meth:`PoseGraph.cost`
 to evaluate the objective at any poses.
@@ -27,11 +22,7 @@ import torch
 
 from geoloc.geometry._validate import check_finite, pose_data
 from geoloc.geometry.lie import se3_inverse
-from geoloc.geometry.posegraph.lm import (
-    CONVERGED,
-    STATUS_NAMES,
-    levenberg_marquardt,
-)
+from geoloc.geometry.posegraph.lm import CONVERGED, STATUS_NAMES, LMState, levenberg_marquardt
 from geoloc.geometry.posegraph.residuals import Evaluation, evaluate, linearize_at
 from geoloc.geometry.posegraph.robust import check_robust
 
@@ -102,39 +93,28 @@ def _number(value: float, name: str, bound: str) -> float:
     return x
 
 
-def _weight_pair(value: object, name: str, strict: bool) -> tuple[float, float]:
-    try:
-        wt, wr = (float(v) for v in value)  # type: ignore[attr-defined]
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{name}: expected a pair (w_translation, w_rotation) or a torch.Tensor of "
-            f"weights, got {value!r}"
-        ) from None
-    for label, v in (("translation", wt), ("rotation", wr)):
-        if not math.isfinite(v):
-            raise ValueError(f"{name}: {label} weight must be finite, got {v}")
-        if v < 0 or (strict and v == 0):
-            want = "positive" if strict else "non-negative"
-            raise ValueError(f"{name}: {label} weight must be {want}, got {v}")
-    return wt, wr
-
-
 def _factor_weights(
-    value: WeightsArg,
-    name: str,
-    shape: tuple[int, int, int],
-    strict: bool,
-    like: torch.Tensor,
+    value: WeightsArg, name: str, shape: tuple[int, int, int], strict: bool, like: torch.Tensor
 ) -> torch.Tensor:
     """A weight argument as ``(1, K, 2)`` (a pair) or ``(B, K, 2)`` (a tensor broadcastable to
-    ``shape``, keeping its autograd graph), in the dtype and on the device of ``like``;
-    ``strict``: weights must be ``> 0`` (priors), else ``>= 0``.
+    ``shape``, keeping its autograd graph), in ``like``'s dtype and device; ``strict``: ``> 0``.
     """
-    K = shape[1]
+    want = "positive" if strict else "non-negative"
     if not isinstance(value, torch.Tensor):
-        wt, wr = _weight_pair(value, name, strict)
-        pair = torch.tensor([wt, wr], dtype=like.dtype, device=like.device)
-        return pair.expand(1, K, 2)
+        try:
+            pair = [float(v) for v in value]
+            wt, wr = pair
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"{name}: expected a pair (w_translation, w_rotation) or a torch.Tensor of "
+                f"weights, got {value!r}"
+            ) from None
+        for label, v in (("translation", wt), ("rotation", wr)):
+            if not math.isfinite(v):
+                raise ValueError(f"{name}: {label} weight must be finite, got {v}")
+            if v < 0 or (strict and v == 0):
+                raise ValueError(f"{name}: {label} weight must be {want}, got {v}")
+        return torch.tensor(pair, dtype=like.dtype, device=like.device).expand(1, shape[1], 2)
     if value.dtype == torch.bool or value.dtype.is_complex:
         raise ValueError(f"{name}: expected real weights, got dtype {value.dtype}")
     dims = tuple(value.shape)
@@ -157,7 +137,6 @@ def _factor_weights(
     bad = plain <= 0 if strict else plain < 0
     if bool(bad.any()):
         at = tuple(torch.nonzero(bad)[0].tolist())
-        want = "positive" if strict else "non-negative"
         raise ValueError(
             f"{name}: weights must be {want}; the one at index {at} is {float(plain[at])}"
         )
@@ -181,13 +160,11 @@ class PoseGraph:
             broadcastable to ``(B, N, 2)`` (a pair per window and frame).
         edge_weights: ``(w_t, w_r) >= 0`` for the edge terms (then multiplied by ``alpha``):
             one pair, or a tensor broadcastable to ``(B, N-1, 2)``.
-        smoothing: Charbonnier scale ``c`` of the ``"paper"`` model, in the units of the
-            residual (metres for translation, log-quaternion radians for rotation).
+        smoothing: Charbonnier scale ``c`` of the ``"paper"`` model, in the residual's units.
         robust: ``None`` (default), ``"huber"`` or ``"cauchy"``: a robust kernel on every
             prior term (:mod:`.robust`; for ``"se3"`` exactly GTSAM's ``noiseModel.Robust``).
         robust_scale: the kernel's scale ``k`` (required with ``robust``), in the units of
-            the prior's weighted distance: ``"se3"``: the whitened norm
-            ``sqrt(w_t |rho|^2 + w_r |phi|^2)``; ``"paper"``: ``D(P_i, P'_i)``.
+            the prior's weighted distance (docs/posegraph.md, "Weights and robust priors").
 
     Device and dtype follow ``prior``; ``relative`` must match them.
 
@@ -209,19 +186,6 @@ class PoseGraph:
         >>> before, after = pose_errors(prior, truth)[0], pose_errors(poses, truth)[0]
         >>> round(float(before.mean()), 3), round(float(after.mean()), 3)  # metres
         (0.091, 0.042)
-
-        A confused frame, its prior 2 m off: a lower weight for it, then a Cauchy kernel too.
-
-        >>> wrong = prior.tensor().clone()
-        >>> wrong[:, 3, 0] += 2.0  # frame 3 of each window, 2 m along x
-        >>> weights = torch.full((2, 7, 2), 4.0, dtype=torch.float64)  # (w_t, w_r) per frame
-        >>> weights[:, 3] = 0.5  # less sure of frame 3
-        >>> for kernel, scale in ((None, None), ("cauchy", 0.3)):
-        ...     graph = PoseGraph(pp.SE3(wrong), relative, alpha=4.0, model="se3",
-        ...                       prior_weights=weights, robust=kernel, robust_scale=scale)
-        ...     print(round(float(pose_errors(graph.optimize()[0], truth)[0].mean()), 3))
-        0.087
-        0.057
     """
 
     def __init__(
@@ -283,21 +247,7 @@ class PoseGraph:
         return evaluate(model, X, self._Z, self._w, self.smoothing, Z_inv, robust)
 
     def cost(self, poses: pp.LieTensor) -> torch.Tensor:
-        """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``).
-
-        Examples:
-            >>> import pypose as pp
-            >>> import torch
-            >>> from geoloc.geometry import PoseGraph
-            >>> prior = pp.identity_SE3(3, 5, dtype=torch.float64)  # 3 windows of 5 poses
-            >>> relative = pp.identity_SE3(3, 4, dtype=torch.float64)
-            >>> graph = PoseGraph(prior, relative, model="se3", prior_weights=(4.0, 1.0))
-            >>> graph.cost(prior).tolist()  # every factor is satisfied
-            [0.0, 0.0, 0.0]
-            >>> shifted = pp.SE3(prior.tensor() + torch.tensor([0.1, 0, 0, 0, 0, 0, 0]))
-            >>> [round(c, 6) for c in graph.cost(shifted).tolist()]  # 0.5 * 4 * 0.1^2 * 5 priors
-            [0.1, 0.1, 0.1]
-        """
+        """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``)."""
         X = _components_first(_poses(poses, "poses", (self.num_windows, self.num_nodes)))
         return self._evaluate(X, self.model, self.robust).cost
 
@@ -320,12 +270,10 @@ class PoseGraph:
             tol: converged when an accepted step lowers the cost by at most ``tol`` times the
                 cost; default ``1e-12`` in float64, ``1e-6`` in float32.
             step_tol: also require the last step's largest tangent component to be at most
-                this (default: none); e.g. ``1e-12`` when the poses must be exact to near
-                machine precision (finite differences, gradient checks).
+                this (default: none); e.g. ``1e-12`` for poses exact to near machine precision.
             step_dtype: dtype of each step's Jacobians and linear solve (default: the
-                problem's). ``torch.float32`` on a float64 problem runs the torch backend
-                1.2 to 1.5 times faster to the same optimum (cost, gradient and poses stay
-                float64); not for differentiating, nor for weights spanning over ~1e6.
+                problem's); ``torch.float32`` runs the torch backend faster to the same optimum
+                (docs/posegraph.md, "Structure"), not for differentiating.
             warn: emit a :class:`ConvergenceWarning` when some window did not converge.
             backend: ``"torch"``, ``"fused"`` or ``"auto"`` (default: ``"fused"`` when it
                 applies, see :meth:`fused_unavailable`; else a ``ValueError`` says why).
@@ -382,13 +330,18 @@ class PoseGraph:
             # in place whenever it outweighs its edges there: start from least squares.
             with torch.no_grad():
                 fused = backend != "torch" and self.fused_unavailable(None, step_dtype) is None
-                start, _ = self._solve(
-                    "se3", None, X0, max_iterations, tol, float("inf"), step_dtype, fused
+                start = self._solve(
+                    "se3", None, X0, max_iterations, tol, math.inf, step_dtype, fused
                 )
-            X0 = _components_first(start.tensor())
+            X0 = start.poses.contiguous()
         fused = backend != "torch" and why_not is None
-        poses, result = self._solve(
+        s = self._solve(
             self.model, self.robust, X0, max_iterations, tol, step_tol, step_dtype, fused
+        )
+        names = [STATUS_NAMES[int(c)] for c in s.status.tolist()]
+        converged = s.status == CONVERGED
+        result = PoseGraphResult(
+            s.iterations, s.cost, converged, names, s.cost_history, "fused" if fused else "torch"
         )
         if warn and not result.all_converged:
             bad = torch.nonzero(~result.converged).squeeze(1).tolist()
@@ -399,7 +352,7 @@ class PoseGraph:
                 ConvergenceWarning,
                 stacklevel=2,
             )
-        return poses, result
+        return pp.SE3(s.poses.permute(2, 1, 0)), result
 
     def fused_unavailable(
         self, initial: pp.LieTensor | None = None, step_dtype: torch.dtype | None = None
@@ -431,12 +384,12 @@ class PoseGraph:
         step_tol: float,
         step_dtype: torch.dtype | None,
         use_fused: bool,
-    ) -> tuple[pp.LieTensor, PoseGraphResult]:
+    ) -> LMState:
         """LM on this graph's factors with ``model`` and ``robust``, from ``X0`` ``(7, N, B)``."""
         if use_fused:
             from geoloc.geometry.posegraph import fused  # numba: loaded on first use
 
-            s = fused.optimize_chains(
+            return fused.optimize_chains(
                 model,
                 self._Z_batch,
                 self._w_batch,
@@ -448,19 +401,12 @@ class PoseGraph:
                 step_tol,
                 torch.get_num_threads(),
             )
-        else:
-            steps = X0.dtype if step_dtype is None else step_dtype
-            s = levenberg_marquardt(
-                lambda X: self._evaluate(X, model, robust),
-                lambda ev: linearize_at(ev, self._Z, self.smoothing, steps),
-                X0,
-                max_iterations,
-                tol,
-                step_tol,
-            )
-        names = [STATUS_NAMES[int(c)] for c in s.status.tolist()]
-        backend = "fused" if use_fused else "torch"
-        result = PoseGraphResult(
-            s.iterations, s.cost, s.status == CONVERGED, names, s.cost_history, backend
+        steps = X0.dtype if step_dtype is None else step_dtype
+        return levenberg_marquardt(
+            lambda X: self._evaluate(X, model, robust),
+            lambda ev: linearize_at(ev, self._Z, self.smoothing, steps),
+            X0,
+            max_iterations,
+            tol,
+            step_tol,
         )
-        return pp.SE3(s.poses.permute(2, 1, 0)), result
