@@ -339,94 +339,77 @@ def _linearize(
 
 
 @jit
-def _window(
-    model: int, kind: int, k: float, Z: Array, w: Array, c: float, X: Array,
-    max_iterations: int, tol: float,
-    step_tol: float, resolution: float, hist: Array, work: tuple[Array, ...],
-) -> tuple[float, int, int]:  # fmt: skip
-    """LM on one window (the rules of :func:`.lm.levenberg_marquardt`, line by line), ``X``
-    ``(N, 7)`` in place; ``(cost, iterations, status)``, ``hist[k]`` the cost after ``k``
-    iterations; ``work``: scratch from :func:`_solve_windows`, reused by every window.
-    """
-    N = X.shape[0]
-    F = Z.shape[0]
-    par, par_new, Zi, X_new, D, A, Lc, V, g, dm, v, x, S, ws, vs = work
-    for f in range(F):  # Z^-1 = (-R^T t, q^-1)
-        qx, qy, qz, qw = -Z[f, 3], -Z[f, 4], -Z[f, 5], Z[f, 6]
-        tx, ty, tz = qrot(qx, qy, qz, qw, Z[f, 0], Z[f, 1], Z[f, 2])
-        Zi[f, 0], Zi[f, 1], Zi[f, 2] = -tx, -ty, -tz
-        Zi[f, 3], Zi[f, 4], Zi[f, 5], Zi[f, 6] = qx, qy, qz, qw
-    cost = _evaluate(model, kind, k, X, Z, Zi, w, c, par)
-    _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
-    status = CONVERGED if cost == 0 else RUNNING
-    lam, nu = LAMBDA_INIT, 2.0
-    hist[0] = cost
-    iterations = 0
-    for _ in range(max_iterations):
-        if status != RUNNING:
-            break
-        solve_damped_block_tridiagonal(D, A, g, dm, lam, Lc, V, v, x, S)
-        gd, dmd, largest, finite = 0.0, 0.0, 0.0, True
-        for i in range(N):
-            for j in range(6):
-                gd += g[i, j] * x[i, j]
-                dmd += dm[i, j] * x[i, j] * x[i, j]
-                largest = max(largest, abs(x[i, j]))
-                finite = finite and not math.isnan(x[i, j])
-            compose_exp(X[i], x[i], X_new[i])
-        predicted = 0.5 * (lam * dmd - gd)
-        cost_new = _evaluate(model, kind, k, X_new, Z, Zi, w, c, par_new)
-        change = cost - cost_new
-        noise = resolution * cost
-        accept = (cost_new < cost) or ((cost_new <= cost + noise) and (lam <= 1))
-        flat = abs(change) <= noise
-        small_step = finite and largest <= step_tol  # a NaN step is never small (torch: amax)
-        if small_step and (flat or (accept and (change <= tol * cost or cost_new == 0))):
-            status = CONVERGED
-        iterations += 1
-        if accept:
-            X[:] = X_new
-            cost = cost_new
-            par, par_new = par_new, par
-            if status == RUNNING:
-                _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
-            gain = change / max(predicted, TINY)
-            shrink = max(1 - (2 * gain - 1) ** 3, 1 / 3)
-            lam = max(lam * shrink, LAMBDA_MIN)
-            nu = 2.0
-        else:
-            lam *= nu
-            nu *= 2
-        hist[iterations] = cost
-        if status == RUNNING and lam > LAMBDA_MAX:
-            status = DAMPING_LIMIT
-    if status == RUNNING:
-        status = ITERATION_LIMIT
-    return cost, iterations, status
-
-
-@jit
 def _solve_windows(
-    model: int, kind: int, k: float, Z: Array, w: Array, c: float, X: Array,
-    max_iterations: int, tol: float,
-    step_tol: float, resolution: float, cost: Array, iters: IntArray, status: IntArray,
-    hist: Array,
+    model: int, kind: int, k: float, Z_all: Array, w_all: Array, c: float, X_all: Array,
+    max_iterations: int, tol: float, step_tol: float, resolution: float,
+    costs: Array, iters: IntArray, statuses: IntArray, hist_all: Array,
 ) -> None:  # fmt: skip
-    N, F = X.shape[1], Z.shape[1]
-    # par, par_new, Zi, X_new, D, A, Lc, V, g, dm, v, x, S, 6x6 scratch, 6-vector scratch
-    work = (
-        np.empty((F, PAR)), np.empty((F, PAR)), np.empty((F, 7)), np.empty((N, 7)),
-        np.empty((N, 6, 6)), np.empty((N, 6, 6)), np.empty((N, 6, 6)), np.empty((N, 6, 6)),
-        np.empty((N, 6)), np.empty((N, 6)), np.empty((N, 6)), np.empty((N, 6)),
-        np.empty((6, 6)), np.empty((3, 6, 6)), np.empty((3, 6)),
-    )  # fmt: skip
-    shared = w.shape[0] == 1  # one set of weights for every window
-    for b in range(X.shape[0]):
-        wb = w[0] if shared else w[b]
-        cost[b], iters[b], status[b] = _window(
-            model, kind, k, Z[b], wb, c, X[b], max_iterations, tol, step_tol, resolution,
-            hist[b], work,
-        )  # fmt: skip
+    """LM on each window ``X_all[b]`` ``(N, 7)``, in place, by the rules of
+    :func:`.lm.levenberg_marquardt`, line by line: ``costs``, ``iters``, ``statuses`` per
+    window, ``hist_all[b, k]`` the cost after ``k`` iterations.
+    """
+    N, F = X_all.shape[1], Z_all.shape[1]
+    # Scratch, reused by every window.
+    par, par_new, Zi = np.empty((F, PAR)), np.empty((F, PAR)), np.empty((F, 7))
+    g, dm, v, x = np.empty((N, 6)), np.empty((N, 6)), np.empty((N, 6)), np.empty((N, 6))
+    D, A, Lc, V = np.empty((N, 6, 6)), np.empty((N, 6, 6)), np.empty((N, 6, 6)), np.empty((N, 6, 6))
+    X_new, S, ws, vs = np.empty((N, 7)), np.empty((6, 6)), np.empty((3, 6, 6)), np.empty((3, 6))
+    shared = w_all.shape[0] == 1  # one set of weights for every window
+    for b in range(X_all.shape[0]):
+        Z, X, hist = Z_all[b], X_all[b], hist_all[b]
+        w = w_all[0] if shared else w_all[b]
+        for f in range(F):  # Z^-1 = (-R^T t, q^-1)
+            qx, qy, qz, qw = -Z[f, 3], -Z[f, 4], -Z[f, 5], Z[f, 6]
+            tx, ty, tz = qrot(qx, qy, qz, qw, Z[f, 0], Z[f, 1], Z[f, 2])
+            Zi[f, 0], Zi[f, 1], Zi[f, 2] = -tx, -ty, -tz
+            Zi[f, 3], Zi[f, 4], Zi[f, 5], Zi[f, 6] = qx, qy, qz, qw
+        cost = _evaluate(model, kind, k, X, Z, Zi, w, c, par)
+        _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
+        status = CONVERGED if cost == 0 else RUNNING
+        lam, nu = LAMBDA_INIT, 2.0
+        hist[0] = cost
+        iterations = 0
+        for _ in range(max_iterations):
+            if status != RUNNING:
+                break
+            solve_damped_block_tridiagonal(D, A, g, dm, lam, Lc, V, v, x, S)
+            gd, dmd, largest, finite = 0.0, 0.0, 0.0, True
+            for i in range(N):
+                for j in range(6):
+                    gd += g[i, j] * x[i, j]
+                    dmd += dm[i, j] * x[i, j] * x[i, j]
+                    largest = max(largest, abs(x[i, j]))
+                    finite = finite and not math.isnan(x[i, j])
+                compose_exp(X[i], x[i], X_new[i])
+            predicted = 0.5 * (lam * dmd - gd)
+            cost_new = _evaluate(model, kind, k, X_new, Z, Zi, w, c, par_new)
+            change = cost - cost_new
+            noise = resolution * cost
+            accept = (cost_new < cost) or ((cost_new <= cost + noise) and (lam <= 1))
+            flat = abs(change) <= noise
+            small_step = finite and largest <= step_tol  # a NaN step is never small (torch: amax)
+            if small_step and (flat or (accept and (change <= tol * cost or cost_new == 0))):
+                status = CONVERGED
+            iterations += 1
+            if accept:
+                X[:] = X_new
+                cost = cost_new
+                par, par_new = par_new, par
+                if status == RUNNING:
+                    _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
+                gain = change / max(predicted, TINY)
+                shrink = max(1 - (2 * gain - 1) ** 3, 1 / 3)
+                lam = max(lam * shrink, LAMBDA_MIN)
+                nu = 2.0
+            else:
+                lam *= nu
+                nu *= 2
+            hist[iterations] = cost
+            if status == RUNNING and lam > LAMBDA_MAX:
+                status = DAMPING_LIMIT
+        if status == RUNNING:
+            status = ITERATION_LIMIT
+        costs[b], iters[b], statuses[b] = cost, iterations, status
 
 
 def optimize_chains(
