@@ -109,11 +109,9 @@ def rotation(qx: float, qy: float, qz: float, qw: float) -> Mat3:
 @jit
 def so3_log(qx: float, qy: float, qz: float, qw: float, out: Array) -> None:
     """Rotation vector ``phi`` of a unit quaternion (hemisphere ``w >= 0``) and its angle
-    functions, into ``out[:7] = (phi_x, phi_y, phi_z, t2 = |phi|^2, cj, sin(theta),
-    cos(theta))``, ``cj`` the ``c`` of ``J_r^-1(phi) = I + phi^/2 + c phi^2``. With ``theta /
-    2 = atan2(s, w)``, ``s = |q_xyz|``: ``cot(theta / 2) = w / s``, ``sin theta = 2 s w / n``,
-    ``cos theta = (w^2 - s^2) / n``, ``n = s^2 + w^2`` (0 and 1 below the series threshold,
-    where they are unused).
+    functions from one ``atan2`` (docs/posegraph.md, "Backends"), into ``out[:7] = (phi_x,
+    phi_y, phi_z, t2 = |phi|^2, cj, sin(theta), cos(theta))``, ``cj`` the ``c`` of ``J_r^-1(phi)
+    = I + phi^/2 + c phi^2`` (sin and cos are 0 and 1 below the series threshold, unused there).
     """
     if qw < 0:
         qx, qy, qz, qw = -qx, -qy, -qz, -qw
@@ -179,12 +177,8 @@ def jr_inv_so3(log: Array) -> Mat3:
 
 @jit
 def jr_inv_se3(xi: Array) -> tuple[Mat3, Mat3]:
-    """``(K, L)`` of ``J_r^-1([rho, phi]) = [[K, L], [0, K]]``; ``xi``: ``rho``, then the
-    ``out`` of :func:`so3_log` for ``phi``.
-
-    ``K = J_r^-1(phi)``, ``L = -K Q(-rho, -phi) K`` with Barfoot's ``Q`` in the closed form of
-    :func:`geoloc.geometry.lie.se3_right_jacobian_inverse_blocks`.
-    """
+    """``(K, L)`` of ``J_r^-1([rho, phi]) = [[K, L], [0, K]]`` (``xi``: ``rho``, then the ``out``
+    of :func:`so3_log`): ``L = -K Q(-rho, -phi) K`` as in :mod:`~geoloc.geometry.lie`."""
     rx, ry, rz, px, py, pz = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
     t2, sin, cos = xi[6], xi[8], xi[9]
     K = jr_inv_so3(xi[3:])
@@ -240,15 +234,9 @@ def mul(a: Mat3, b: Mat3) -> Mat3:
 
 
 @jit
-def transpose(a: Mat3) -> Mat3:
-    """``a^T``."""
-    return (a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8])
-
-
-@jit
 def atb(a: Mat3, b: Mat3) -> Mat3:
     """``a^T b``."""
-    return mul(transpose(a), b)
+    return mul((a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8]), b)
 
 
 @jit
@@ -270,9 +258,8 @@ def solve_damped_block_tridiagonal(
     with diagonal blocks ``D[i]`` and ``A[i] = H[i, i-1]`` (``(N, 6, 6)``, ``A[0]`` unread).
 
     One-sided block Cholesky: ``S_i = D_i - V_i^T V_i``, ``V_i = L_{i-1}^-1 A_i^T``, ``L_i L_i^T
-    = S_i``. Scratch: ``Lc``, ``V`` ``(N, 6, 6)``, ``v`` ``(N, 6)``, ``S`` ``(6, 6)``; ``Lc[i]``
-    keeps the reciprocal on its diagonal (NaN where ``S_i`` is not positive definite, which
-    makes ``x`` NaN and the step rejected).
+    = S_i``; ``Lc[i]`` keeps the reciprocal on its diagonal (NaN where ``S_i`` is not positive
+    definite: ``x`` is then NaN and the step rejected). The other arrays are scratch.
     """
     N = D.shape[0]
     for i in range(N):
