@@ -181,11 +181,20 @@ class PoseGraph:
         >>> relative = consecutive_relative_poses(truth)  # exact VO edges
         >>> graph = PoseGraph(prior, relative, alpha=4.0, model="se3")
         >>> poses, result = graph.optimize()
-        >>> poses.lshape, result.status
-        (torch.Size([2, 7]), ['converged', 'converged'])
+        >>> poses.lshape, result.status, result.backend  # CPU, no gradient: the compiled kernel
+        (torch.Size([2, 7]), ['converged', 'converged'], 'fused')
         >>> before, after = pose_errors(prior, truth)[0], pose_errors(poses, truth)[0]
         >>> round(float(before.mean()), 3), round(float(after.mean()), 3)  # metres
         (0.091, 0.042)
+        >>> graph.optimize(step_dtype=torch.float32)[1].backend  # float32 steps
+        'torch'
+        >>> leaf = prior.tensor().clone().requires_grad_()  # a gradient is needed
+        >>> poses, result = PoseGraph(pp.SE3(leaf), relative, alpha=4.0, model="se3").optimize()
+        >>> result.backend
+        'torch'
+        >>> poses.tensor()[..., :3].sum().backward()  # d(optimized positions) / d(prior)
+        >>> tuple(leaf.grad.shape), bool(torch.isfinite(leaf.grad).all())
+        ((2, 7, 7), True)
     """
 
     def __init__(
@@ -281,28 +290,6 @@ class PoseGraph:
         Returns:
             The optimized poses SE3 ``(B, N)`` and a :class:`PoseGraphResult`. Gradients flow
             to ``prior``, ``relative`` and tensor weights through the unrolled iterations.
-
-        Examples:
-            >>> import pypose as pp
-            >>> import torch
-            >>> from geoloc.geometry import PoseGraph
-            >>> from geoloc.geometry.lie import se3_exp
-            >>> g = torch.Generator().manual_seed(1)
-            >>> prior = pp.SE3(se3_exp(0.1 * torch.randn(4, 7, 6, generator=g).double()))
-            >>> relative = pp.SE3(se3_exp(0.1 * torch.randn(4, 6, 6, generator=g).double()))
-            >>> graph = PoseGraph(prior, relative, model="se3")
-            >>> poses, result = graph.optimize()  # CPU, no gradient: the compiled kernel
-            >>> result.backend, result.all_converged, tuple(result.cost.shape)
-            ('fused', True, (4,))
-            >>> graph.optimize(step_dtype=torch.float32)[1].backend  # float32 steps
-            'torch'
-            >>> leaf = prior.tensor().clone().requires_grad_()  # a gradient is needed
-            >>> poses, result = PoseGraph(pp.SE3(leaf), relative, model="se3").optimize()
-            >>> result.backend
-            'torch'
-            >>> poses.tensor()[..., :3].sum().backward()  # d(optimized positions) / d(prior)
-            >>> tuple(leaf.grad.shape), bool(torch.isfinite(leaf.grad).all())
-            ((4, 7, 7), True)
         """
         if backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
