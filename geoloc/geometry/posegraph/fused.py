@@ -237,27 +237,18 @@ def _jtwj(Ja: Array, Jb: Array, w: Array, WB: Array, H: Array, h: int, symmetric
 
 
 @jit
-def _jtu(J: Array, u: Array, g: Array, h: int) -> None:
-    """``g[h] += J^T u`` for a Jacobian ``[[K1, L], [0, K2]]``."""
+def _jtu_diag(J: Array, u: Array, w: Array, g: Array, dm: Array, h: int) -> None:
+    """``g[h] += J^T u`` and ``dm[h] += diag(J^T diag(w) J)`` for ``J = [[K1, L], [0, K2]]``."""
     for i in range(3):
         g[h, i] += J[0, i] * u[0] + J[1, i] * u[1] + J[2, i] * u[2]
-    for i in range(3, 6):
-        acc = 0.0
-        for k in range(6):
-            acc += J[k, i] * u[k]
-        g[h, i] += acc
-
-
-@jit
-def _diag_jtwj(J: Array, w: Array, dm: Array, h: int) -> None:
-    """``dm[h] += diag(J^T diag(w) J)``."""
-    for i in range(3):
         dm[h, i] += J[0, i] * J[0, i] * w[0] + J[1, i] * J[1, i] * w[1] + J[2, i] * J[2, i] * w[2]
     for i in range(3, 6):
-        acc = 0.0
+        acc, diag = 0.0, 0.0
         for k in range(6):
-            acc += J[k, i] * J[k, i] * w[k]
-        dm[h, i] += acc
+            acc += J[k, i] * u[k]
+            diag += J[k, i] * J[k, i] * w[k]
+        g[h, i] += acc
+        dm[h, i] += diag
 
 
 @jit
@@ -289,8 +280,7 @@ def _linearize_paper(
                 Jc[i, 3 + j] = 0.0
                 Jc[3 + i, 3 + j] = 0.5 * Kc[3 * i + j]
         _jtwj(Jc, Jc, hw, WB, D, ci, True)
-        _jtu(Jc, u, g, ci)
-        _diag_jtwj(Jc, dw, dm, ci)
+        _jtu_diag(Jc, u, dw, g, dm, ci)
         if f < N:
             continue
         # dr/dA = [[-R_A, R_A t_Z^], [0, -J_r^-1(phi_AZ) R_Z^T / 2]].
@@ -310,8 +300,7 @@ def _linearize_paper(
                 Ja[3 + i, 3 + j] = -(h0 * Rz[3 * j] + h1 * Rz[3 * j + 1] + h2 * Rz[3 * j + 2])
         _jtwj(Ja, Ja, hw, WB, D, ai, True)
         _jtwj(Jc, Ja, hw, WB, A, ci, False)
-        _jtu(Ja, u, g, ai)
-        _diag_jtwj(Ja, dw, dm, ai)
+        _jtu_diag(Ja, u, dw, g, dm, ai)
 
 
 @jit
