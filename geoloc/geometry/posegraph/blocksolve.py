@@ -72,13 +72,9 @@ def _pad_odd(
 
 
 def _solve_twisted(D: torch.Tensor, A: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
-    """Block elimination from both ends at once (a twisted factorization).
-
-    For ``n = 2m + 1`` blocks, one side eliminates ``0, ..., m-1`` and the other
-    ``n-1, ..., m+1`` in the same batched operations (stacked on a side axis), then the middle
-    block ``m`` is solved and both sides back-substitute: ``m`` sequential steps instead
-    of the ``n - 1`` of one-sided block Thomas elimination, at the same work.
-    """
+    """Block elimination from both ends at once (a twisted factorization): for ``n = 2m + 1``
+    blocks, ``0, ..., m-1`` and ``n-1, ..., m+1`` in the same batched operations (stacked on a
+    side axis), then the middle block ``m``, then back-substitution on both sides."""
     n = D.shape[2]
     if n % 2 == 0:
         D, A, rhs = _pad_odd(D, A, rhs)

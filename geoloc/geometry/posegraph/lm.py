@@ -29,13 +29,7 @@ from geoloc.geometry.posegraph.blocksolve import (
 )
 from geoloc.geometry.posegraph.residuals import Evaluation, Jacobian, Linearization
 
-__all__ = [
-    "LAMBDA_MAX",
-    "LMState",
-    "cost_resolution",
-    "levenberg_marquardt",
-    "normal_equations",
-]
+__all__ = ["LAMBDA_MAX", "LMState", "cost_resolution", "levenberg_marquardt", "normal_equations"]
 
 LAMBDA_INIT = 1e-4
 LAMBDA_MIN = 1e-12
