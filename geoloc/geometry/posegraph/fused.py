@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from geoloc.geometry.posegraph import lm
 from geoloc.geometry.posegraph.kernels_se3 import (
     TINY,
     Array,
@@ -35,17 +36,6 @@ from geoloc.geometry.posegraph.kernels_se3 import (
     rotation,
     so3_log,
     solve_damped_block_tridiagonal,
-)
-from geoloc.geometry.posegraph.lm import (
-    CONVERGED,
-    DAMPING_LIMIT,
-    ITERATION_LIMIT,
-    LAMBDA_INIT,
-    LAMBDA_MAX,
-    LAMBDA_MIN,
-    RUNNING,
-    LMState,
-    cost_resolution,
 )
 from geoloc.geometry.posegraph.robust import KERNEL_CODES
 
@@ -354,12 +344,12 @@ def _solve_windows(
             Zi[f, 3], Zi[f, 4], Zi[f, 5], Zi[f, 6] = qx, qy, qz, qw
         cost = _evaluate(model, kind, k, X, Z, Zi, w, c, par)
         _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
-        status = CONVERGED if cost == 0 else RUNNING
-        lam, nu = LAMBDA_INIT, 2.0
+        status = lm.CONVERGED if cost == 0 else lm.RUNNING
+        lam, nu = lm.LAMBDA_INIT, 2.0
         hist[0] = cost
         iterations = 0
         for _ in range(max_iterations):
-            if status != RUNNING:
+            if status != lm.RUNNING:
                 break
             solve_damped_block_tridiagonal(D, A, g, dm, lam, Lc, V, v, x, S)
             gd, dmd, largest, finite = 0.0, 0.0, 0.0, True
@@ -378,26 +368,26 @@ def _solve_windows(
             flat = abs(change) <= noise
             small_step = finite and largest <= step_tol  # a NaN step is never small (torch: amax)
             if small_step and (flat or (accept and (change <= tol * cost or cost_new == 0))):
-                status = CONVERGED
+                status = lm.CONVERGED
             iterations += 1
             if accept:
                 X[:] = X_new
                 cost = cost_new
                 par, par_new = par_new, par
-                if status == RUNNING:
+                if status == lm.RUNNING:
                     _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
                 gain = change / max(predicted, TINY)
                 shrink = max(1 - (2 * gain - 1) ** 3, 1 / 3)
-                lam = max(lam * shrink, LAMBDA_MIN)
+                lam = max(lam * shrink, lm.LAMBDA_MIN)
                 nu = 2.0
             else:
                 lam *= nu
                 nu *= 2
             hist[iterations] = cost
-            if status == RUNNING and lam > LAMBDA_MAX:
-                status = DAMPING_LIMIT
-        if status == RUNNING:
-            status = ITERATION_LIMIT
+            if status == lm.RUNNING and lam > lm.LAMBDA_MAX:
+                status = lm.DAMPING_LIMIT
+        if status == lm.RUNNING:
+            status = lm.ITERATION_LIMIT
         costs[b], iters[b], statuses[b] = cost, iterations, status
 
 
@@ -412,7 +402,7 @@ def optimize_chains(
     tol: float,
     step_tol: float,
     threads: int = 1,
-) -> LMState:
+) -> lm.LMState:
     """Solve ``B`` chains from ``X0`` ``(B, N, 7)`` (``threads > 1``: slices of the batch in
     parallel): measurements ``Z`` ``(B, F, 7)``, weights ``w`` ``(1 or B, F, 6)`` equal within
     each triple (the ``"se3"`` linearization relies on it), the rest as
@@ -427,7 +417,7 @@ def optimize_chains(
     iters, status = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
     kind, k = (None, 1.0) if robust is None else robust
     F, N = Zn.shape[1], X.shape[1]
-    resolution = cost_resolution(Z.dtype, 6 * (F + N - 1))  # as the torch backend counts terms
+    resolution = lm.cost_resolution(Z.dtype, 6 * (F + N - 1))  # as the torch backend counts terms
     settings = (int(max_iterations), float(tol), float(step_tol), resolution)
     code, c, shared = MODEL_CODES[model], float(smoothing), wn.shape[0] == 1
 
@@ -447,7 +437,7 @@ def optimize_chains(
                 job.result()
     T = int(iters.max()) if iters.size else 0
     hist = np.where(np.arange(T + 1)[None, :] > iters[:, None], cost[:, None], hist[:, : T + 1])
-    return LMState(
+    return lm.LMState(
         torch.from_numpy(X).to(dtype).permute(2, 1, 0),
         torch.from_numpy(cost).to(dtype),
         torch.from_numpy(iters),
