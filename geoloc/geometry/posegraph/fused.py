@@ -1,23 +1,10 @@
-"""Fused CPU kernel: one compiled Levenberg-Marquardt solve per window (numba).
+"""The compiled CPU backend: one Levenberg-Marquardt solve per window (numba).
 
-The same problem, rules and result record as :func:`.lm.levenberg_marquardt` with the
-residuals of :mod:`.residuals`, for the graphs it covers: ``B`` independent chains of ``N``
-poses (priors on every node, edges ``(i, i+1)``, no extra edges), models ``"se3"`` and
-``"paper"``. Where the torch path is bound by the fixed cost of about a thousand small tensor
-operations per iteration, this kernel runs each window's whole solve as scalar compiled code
-whose working set (a few kilobytes for a 7-pose window) stays in the L1 cache.
+The problem, rules and result record of :func:`.lm.levenberg_marquardt` with the residuals
+and Jacobians of :mod:`.residuals`, as scalar code on the primitives of :mod:`.kernels_se3`;
+it differs in rounding only (docs/posegraph.md, "Backends").
 
-Conventions: arrays batch-first ``(B, N, 7)`` (rows ``tx ty tz qx qy qz qw``), float64 (a
-float32 problem is solved in float64 arithmetic with float32's tolerances). The SE(3)
-algebra and the block solve are the compiled primitives of :mod:`.kernels_se3`. Jacobians
-are the analytic ``[[K1, L], [0, K2]]`` blocks of :mod:`.residuals`; the gradient is
-``J^T u`` per factor. The ``6N x 6N`` normal equations are block tridiagonal with 6x6
-blocks, solved by one-sided block Cholesky (``N`` sequential 6x6 factorizations, ``O(N)``).
-LM: Marquardt damping with ``diag(J^T diag(damp) J)``, Nielsen's update, the stopping tests
-and status codes of :mod:`.lm`.
-
-Which function to use: :func:`optimize_chains` (torch tensors in and out, what
-:meth:`PoseGraph.optimize` calls), :func:`solve_windows` (NumPy, in place);
+Which function to use: :func:`optimize_chains` (what :meth:`PoseGraph.optimize` calls);
 :func:`compile_kernel` to load or compile the kernel ahead of time and time it.
 """
 
@@ -32,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from geoloc.geometry.posegraph import lm
 from geoloc.geometry.posegraph.kernels_se3 import (
     TINY,
     Array,
@@ -49,17 +37,9 @@ from geoloc.geometry.posegraph.kernels_se3 import (
     so3_log,
     solve_damped_block_tridiagonal,
 )
-from geoloc.geometry.posegraph.lm import (
-    CONVERGED,
-    DAMPING_LIMIT,
-    ITERATION_LIMIT,
-    LAMBDA_INIT,
-    LAMBDA_MAX,
-    LAMBDA_MIN,
-    RUNNING,
-)
+from geoloc.geometry.posegraph.robust import KERNEL_CODES
 
-__all__ = ["MODEL_CODES", "compile_kernel", "optimize_chains", "solve_windows"]
+__all__ = ["MODEL_CODES", "compile_kernel", "optimize_chains"]
 
 MODEL_CODES = {"se3": 0, "paper": 1}
 IntArray = npt.NDArray[np.int64]
@@ -87,43 +67,14 @@ def _robust(model: int, kind: int, k: float, plain: float) -> tuple[float, float
 
 
 @jit
-def _log_quaternion(qx: float, qy: float, qz: float, qw: float, out: Array, k: int, o: int) -> None:
-    """:func:`.kernels_se3.so3_log` into ``out[k, o : o + 7]``."""
-    px, py, pz, t2, cj, sn, cs = so3_log(qx, qy, qz, qw)
-    out[k, o], out[k, o + 1], out[k, o + 2], out[k, o + 3] = px, py, pz, t2
-    out[k, o + 4], out[k, o + 5], out[k, o + 6] = cj, sn, cs
-
-
-@jit
-def _retract(X: Array, i: int, delta: Array, out: Array) -> None:
-    """``out[i] = X[i] Exp(delta[i])``."""
-    (
-        out[i, 0],
-        out[i, 1],
-        out[i, 2],
-        out[i, 3],
-        out[i, 4],
-        out[i, 5],
-        out[i, 6],
-    ) = compose_exp(
-        X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6],
-        delta[i, 0], delta[i, 1], delta[i, 2], delta[i, 3], delta[i, 4], delta[i, 5],
-    )  # fmt: skip
-
-
-@jit
 def _evaluate(
     model: int, kind: int, k: float, X: Array, Z: Array, Zi: Array, w: Array, c: float,
     par: Array,
 ) -> float:  # fmt: skip
-    """Cost at node poses ``X`` ``(N, 7)``; fills ``par`` ``(F, PAR)`` for :func:`_linearize`.
-
-    Factors: ``N`` priors (``A = I``, ``C = X[k]``, ``Z[k]``), then edges ``(k, k+1)``
-    (``Z[N + k]``); ``Zi = Z^-1``, ``w`` ``(F, 6)``. ``par[f]``: ``"se3"``: ``rho`` then the
-    :func:`_log_quaternion` block of ``phi`` at 3; ``"paper"``: ``r`` ``(6)``,
-    ``sqrt(r^2 + c^2)`` ``(6)``, the blocks of ``phi_C`` at 12 and ``phi_AZ`` at 19; both:
-    the robust weight ``omega`` at :data:`OMEGA` (``kind`` 0: no kernel, 1 Huber, 2 Cauchy,
-    scale ``k``).
+    """Cost at node poses ``X`` ``(N, 7)`` (``Zi = Z^-1``, ``w`` ``(F, 6)``); fills ``par``
+    ``(F, PAR)`` for :func:`_linearize`: ``"se3"``: ``rho``, then the :func:`.so3_log` block
+    of ``phi`` at 3; ``"paper"``: ``r``, ``sqrt(r^2 + c^2)``, the blocks of ``phi_C`` at
+    12 and ``phi_AZ`` at 19; both: the robust weight at :data:`OMEGA`.
     """
     N = X.shape[0]
     F = Z.shape[0]
@@ -145,7 +96,7 @@ def _evaluate(
             ex, ey, ez = qrot(qx, qy, qz, qw, dx, dy, dz)
             tx, ty, tz = ex + Zi[f, 0], ey + Zi[f, 1], ez + Zi[f, 2]
             eqx, eqy, eqz, eqw = qmul(qx, qy, qz, qw, cqx, cqy, cqz, cqw)
-            _log_quaternion(eqx, eqy, eqz, eqw, par, f, 3)
+            so3_log(eqx, eqy, eqz, eqw, par[f, 3:10])
             px, py, pz, cj = par[f, 3], par[f, 4], par[f, 5], par[f, 7]
             ax, ay, az = py * tz - pz * ty, pz * tx - px * tz, px * ty - py * tx  # phi x t
             bx, by, bz = py * az - pz * ay, pz * ax - px * az, px * ay - py * ax
@@ -166,8 +117,8 @@ def _evaluate(
                 sx, sy, sz = qrot(aqx, aqy, aqz, aqw, Z[f, 0], Z[f, 1], Z[f, 2])
                 tx, ty, tz = X[a, 0] + sx, X[a, 1] + sy, X[a, 2] + sz
                 qx, qy, qz, qw = qmul(aqx, aqy, aqz, aqw, Z[f, 3], Z[f, 4], Z[f, 5], Z[f, 6])
-            _log_quaternion(cqx, cqy, cqz, cqw, par, f, 12)
-            _log_quaternion(qx, qy, qz, qw, par, f, 19)
+            so3_log(cqx, cqy, cqz, cqw, par[f, 12:19])
+            so3_log(qx, qy, qz, qw, par[f, 19:26])
             par[f, 0], par[f, 1], par[f, 2] = cx - tx, cy - ty, cz - tz
             for j in range(3):
                 par[f, 3 + j] = 0.5 * (par[f, 12 + j] - par[f, 19 + j])
@@ -197,22 +148,16 @@ def _add(H: Array, h: int, r0: int, c0: int, m: Mat3, s: float) -> None:
 
 @jit
 def _linearize_se3(X: Array, w: Array, par: Array, D: Array, A: Array, g: Array) -> None:
-    """The ``"se3"`` part of :func:`_linearize`, with the block structure of its Jacobians.
-
-    ``dr/dC = [[K, L], [0, K]]``; for an edge, with ``S = C^-1 A``, ``dr/dA = -J_r^-1 Ad(S)
-    = -[[P, Mp], [0, P]]``, ``P = K R_S``, ``Mp = (K t_S^ + L) R_S``. The weights are ``w1``
-    on the three translation and ``w2`` on the three rotation residuals (as
-    :class:`PoseGraph` builds them), times the robust weight ``omega``; ``u = w r``. Only the
-    upper-right 3x3 block of each diagonal ``D`` block is written (the caller mirrors it).
+    """The ``"se3"`` part of :func:`_linearize` on 3x3 blocks: ``dr/dC = [[K, L], [0, K]]``,
+    ``dr/dA = -J_r^-1 Ad(S) = -[[P, Mp], [0, P]]`` with ``S = C^-1 A``, ``P = K R_S``,
+    ``Mp = (K t_S^ + L) R_S``; weights ``w1`` (translation), ``w2`` (rotation). Only the
+    upper triangle of each diagonal ``D`` block is written (the caller mirrors it).
     """
     N = X.shape[0]
     F = par.shape[0]
     for f in range(F):
         ci = f if f < N else f - N + 1
-        K, L = jr_inv_se3(
-            par[f, 0], par[f, 1], par[f, 2], par[f, 3], par[f, 4], par[f, 5],
-            par[f, 6], par[f, 7], par[f, 8], par[f, 9],
-        )  # fmt: skip
+        K, L = jr_inv_se3(par[f])
         om = par[f, OMEGA]
         w1, w2 = om * w[f, 0], om * w[f, 3]
         u0, u1, u2 = w1 * par[f, 0], w1 * par[f, 1], w1 * par[f, 2]
@@ -260,11 +205,8 @@ def _linearize_se3(X: Array, w: Array, par: Array, D: Array, A: Array, g: Array)
 
 @jit
 def _jtwj(Ja: Array, Jb: Array, w: Array, WB: Array, H: Array, h: int, symmetric: bool) -> None:
-    """``H[h] += Ja^T diag(w) Jb`` for Jacobians ``[[K1, L], [0, K2]]`` (bottom-left unread).
-
-    ``symmetric`` (``Ja is Jb``): the bottom-left block of ``H[h]`` is left for the caller
-    to mirror.
-    """
+    """``H[h] += Ja^T diag(w) Jb`` (``symmetric``: ``Ja is Jb``, the bottom-left block of
+    ``H[h]`` is left for the caller to mirror)."""
     for k in range(6):
         for j in range(6):
             WB[k, j] = w[k] * Jb[k, j]
@@ -285,27 +227,18 @@ def _jtwj(Ja: Array, Jb: Array, w: Array, WB: Array, H: Array, h: int, symmetric
 
 
 @jit
-def _jtu(J: Array, u: Array, g: Array, h: int) -> None:
-    """``g[h] += J^T u`` for a Jacobian ``[[K1, L], [0, K2]]``."""
+def _jtu_diag(J: Array, u: Array, w: Array, g: Array, dm: Array, h: int) -> None:
+    """``g[h] += J^T u`` and ``dm[h] += diag(J^T diag(w) J)`` for ``J = [[K1, L], [0, K2]]``."""
     for i in range(3):
         g[h, i] += J[0, i] * u[0] + J[1, i] * u[1] + J[2, i] * u[2]
-    for i in range(3, 6):
-        acc = 0.0
-        for k in range(6):
-            acc += J[k, i] * u[k]
-        g[h, i] += acc
-
-
-@jit
-def _diag_jtwj(J: Array, w: Array, dm: Array, h: int) -> None:
-    """``dm[h] += diag(J^T diag(w) J)``."""
-    for i in range(3):
         dm[h, i] += J[0, i] * J[0, i] * w[0] + J[1, i] * J[1, i] * w[1] + J[2, i] * J[2, i] * w[2]
     for i in range(3, 6):
-        acc = 0.0
+        acc, diag = 0.0, 0.0
         for k in range(6):
-            acc += J[k, i] * J[k, i] * w[k]
-        dm[h, i] += acc
+            acc += J[k, i] * u[k]
+            diag += J[k, i] * J[k, i] * w[k]
+        g[h, i] += acc
+        dm[h, i] += diag
 
 
 @jit
@@ -314,8 +247,7 @@ def _linearize_paper(
     D: Array, A: Array, g: Array, dm: Array, ws: Array, vs: Array,
 ) -> None:  # fmt: skip
     """The ``"paper"`` part of :func:`_linearize`: ``H = J^T diag(w rho'') J``, gradient
-    ``J^T (w rho')``, damping diagonal ``diag(J^T diag(w rho' / r) J)`` (IRLS weights),
-    each ``w`` times the robust weight ``omega``."""
+    ``J^T (w rho')``, damping ``diag(J^T diag(w rho' / r) J)``."""
     N = X.shape[0]
     F = Z.shape[0]
     Jc, Ja, WB = ws[0], ws[1], ws[2]
@@ -331,15 +263,14 @@ def _linearize_paper(
             dw[j] = wj / root
         # dr/dC = [[R_C, 0], [0, J_r^-1(phi_C) / 2]].
         R = rotation(X[ci, 3], X[ci, 4], X[ci, 5], X[ci, 6])
-        Kc = jr_inv_so3(par[f, 12], par[f, 13], par[f, 14], par[f, 15], par[f, 16])
+        Kc = jr_inv_so3(par[f, 12:])
         for i in range(3):
             for j in range(3):
                 Jc[i, j] = R[3 * i + j]
                 Jc[i, 3 + j] = 0.0
                 Jc[3 + i, 3 + j] = 0.5 * Kc[3 * i + j]
         _jtwj(Jc, Jc, hw, WB, D, ci, True)
-        _jtu(Jc, u, g, ci)
-        _diag_jtwj(Jc, dw, dm, ci)
+        _jtu_diag(Jc, u, dw, g, dm, ci)
         if f < N:
             continue
         # dr/dA = [[-R_A, R_A t_Z^], [0, -J_r^-1(phi_AZ) R_Z^T / 2]].
@@ -351,7 +282,7 @@ def _linearize_paper(
             Ja[i, 3] = r1 * zz - r2 * zy
             Ja[i, 4] = r2 * zx - r0 * zz
             Ja[i, 5] = r0 * zy - r1 * zx
-        Kaz = jr_inv_so3(par[f, 19], par[f, 20], par[f, 21], par[f, 22], par[f, 23])
+        Kaz = jr_inv_so3(par[f, 19:])
         Rz = rotation(Z[f, 3], Z[f, 4], Z[f, 5], Z[f, 6])
         for i in range(3):
             h0, h1, h2 = 0.5 * Kaz[3 * i], 0.5 * Kaz[3 * i + 1], 0.5 * Kaz[3 * i + 2]
@@ -359,8 +290,7 @@ def _linearize_paper(
                 Ja[3 + i, 3 + j] = -(h0 * Rz[3 * j] + h1 * Rz[3 * j + 1] + h2 * Rz[3 * j + 2])
         _jtwj(Ja, Ja, hw, WB, D, ai, True)
         _jtwj(Jc, Ja, hw, WB, A, ci, False)
-        _jtu(Ja, u, g, ai)
-        _diag_jtwj(Ja, dw, dm, ai)
+        _jtu_diag(Ja, u, dw, g, dm, ai)
 
 
 @jit
@@ -369,7 +299,7 @@ def _linearize(
     D: Array, A: Array, g: Array, dm: Array, ws: Array, vs: Array,
 ) -> None:  # fmt: skip
     """Normal equations at the evaluated ``X``: ``D``, ``A`` ``(N, 6, 6)`` (``A[i] = H[i, i-1]``),
-    gradient ``g`` and damping diagonal ``dm`` ``(N, 6)`` (``diag(D)`` for ``"se3"``)."""
+    gradient ``g`` and damping ``dm`` ``(N, 6)``."""
     D[:] = 0.0
     A[:] = 0.0
     g[:] = 0.0
@@ -388,157 +318,113 @@ def _linearize(
 
 
 @jit
-def _window(
-    model: int, kind: int, k: float, Z: Array, w: Array, c: float, X: Array,
-    max_iterations: int, tol: float,
-    step_tol: float, resolution: float, hist: Array, work: tuple[Array, ...],
-) -> tuple[float, int, int]:  # fmt: skip
-    """Levenberg-Marquardt on one window, ``X`` ``(N, 7)`` updated in place.
-
-    Returns ``(cost, iterations, status)``; ``hist[k]`` is the cost after ``k`` iterations.
-    The rules are those of :func:`.lm.levenberg_marquardt`, line by line; ``work``:
-    scratch from :func:`_solve_windows` (allocated once per call, reused by every window).
-    """
-    N = X.shape[0]
-    F = Z.shape[0]
-    par, par_new, Zi, X_new, D, A, Lc, V, g, dm, v, x, S, ws, vs = work
-    for f in range(F):  # Z^-1 = (-R^T t, q^-1)
-        qx, qy, qz, qw = -Z[f, 3], -Z[f, 4], -Z[f, 5], Z[f, 6]
-        tx, ty, tz = qrot(qx, qy, qz, qw, Z[f, 0], Z[f, 1], Z[f, 2])
-        Zi[f, 0], Zi[f, 1], Zi[f, 2] = -tx, -ty, -tz
-        Zi[f, 3], Zi[f, 4], Zi[f, 5], Zi[f, 6] = qx, qy, qz, qw
-    cost = _evaluate(model, kind, k, X, Z, Zi, w, c, par)
-    _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
-    status = CONVERGED if cost == 0 else RUNNING
-    lam, nu = LAMBDA_INIT, 2.0
-    hist[0] = cost
-    iterations = 0
-    for _ in range(max_iterations):
-        if status != RUNNING:
-            break
-        solve_damped_block_tridiagonal(D, A, g, dm, lam, Lc, V, v, x, S)
-        gd, dmd, largest, finite = 0.0, 0.0, 0.0, True
-        for i in range(N):
-            for j in range(6):
-                gd += g[i, j] * x[i, j]
-                dmd += dm[i, j] * x[i, j] * x[i, j]
-                largest = max(largest, abs(x[i, j]))
-                finite = finite and not math.isnan(x[i, j])
-            _retract(X, i, x, X_new)
-        predicted = 0.5 * (lam * dmd - gd)
-        cost_new = _evaluate(model, kind, k, X_new, Z, Zi, w, c, par_new)
-        change = cost - cost_new
-        noise = resolution * cost
-        accept = (cost_new < cost) or ((cost_new <= cost + noise) and (lam <= 1))
-        flat = abs(change) <= noise
-        small_step = finite and largest <= step_tol  # a NaN step is never small (torch: amax)
-        if small_step and (flat or (accept and (change <= tol * cost or cost_new == 0))):
-            status = CONVERGED
-        iterations += 1
-        if accept:
-            X[:] = X_new
-            cost = cost_new
-            par, par_new = par_new, par
-            if status == RUNNING:
-                _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
-            gain = change / max(predicted, TINY)
-            shrink = max(1 - (2 * gain - 1) ** 3, 1 / 3)
-            lam = max(lam * shrink, LAMBDA_MIN)
-            nu = 2.0
-        else:
-            lam *= nu
-            nu *= 2
-        hist[iterations] = cost
-        if status == RUNNING and lam > LAMBDA_MAX:
-            status = DAMPING_LIMIT
-    if status == RUNNING:
-        status = ITERATION_LIMIT
-    return cost, iterations, status
-
-
-@jit
 def _solve_windows(
-    model: int, kind: int, k: float, Z: Array, w: Array, c: float, X: Array,
-    max_iterations: int, tol: float,
-    step_tol: float, resolution: float, cost: Array, iters: IntArray, status: IntArray,
-    hist: Array,
+    model: int, kind: int, k: float, Z_all: Array, w_all: Array, c: float, X_all: Array,
+    max_iterations: int, tol: float, step_tol: float, resolution: float,
+    costs: Array, iters: IntArray, statuses: IntArray, hist_all: Array,
 ) -> None:  # fmt: skip
-    N, F = X.shape[1], Z.shape[1]
-    # par, par_new, Zi, X_new, D, A, Lc, V, g, dm, v, x, S, 6x6 scratch, 6-vector scratch
-    work = (
-        np.empty((F, PAR)),
-        np.empty((F, PAR)),
-        np.empty((F, 7)),
-        np.empty((N, 7)),
-        np.empty((N, 6, 6)),
-        np.empty((N, 6, 6)),
-        np.empty((N, 6, 6)),
-        np.empty((N, 6, 6)),
-        np.empty((N, 6)),
-        np.empty((N, 6)),
-        np.empty((N, 6)),
-        np.empty((N, 6)),
-        np.empty((6, 6)),
-        np.empty((3, 6, 6)),
-        np.empty((3, 6)),
-    )
-    shared = w.shape[0] == 1  # one set of weights for every window
-    for b in range(X.shape[0]):
-        wb = w[0] if shared else w[b]
-        cost[b], iters[b], status[b] = _window(
-            model, kind, k, Z[b], wb, c, X[b], max_iterations, tol, step_tol, resolution,
-            hist[b], work,
-        )  # fmt: skip
+    """LM on each window ``X_all[b]`` ``(N, 7)``, in place, by the rules of
+    :func:`.lm.levenberg_marquardt`, line by line: ``costs``, ``iters``, ``statuses`` per
+    window, ``hist_all[b, k]`` the cost after ``k`` iterations.
+    """
+    N, F = X_all.shape[1], Z_all.shape[1]
+    # Scratch, reused by every window.
+    par, par_new, Zi = np.empty((F, PAR)), np.empty((F, PAR)), np.empty((F, 7))
+    g, dm, v, x = np.empty((N, 6)), np.empty((N, 6)), np.empty((N, 6)), np.empty((N, 6))
+    D, A, Lc, V = np.empty((N, 6, 6)), np.empty((N, 6, 6)), np.empty((N, 6, 6)), np.empty((N, 6, 6))
+    X_new, S, ws, vs = np.empty((N, 7)), np.empty((6, 6)), np.empty((3, 6, 6)), np.empty((3, 6))
+    shared = w_all.shape[0] == 1  # one set of weights for every window
+    for b in range(X_all.shape[0]):
+        Z, X, hist = Z_all[b], X_all[b], hist_all[b]
+        w = w_all[0] if shared else w_all[b]
+        for f in range(F):  # Z^-1 = (-R^T t, q^-1)
+            qx, qy, qz, qw = -Z[f, 3], -Z[f, 4], -Z[f, 5], Z[f, 6]
+            tx, ty, tz = qrot(qx, qy, qz, qw, Z[f, 0], Z[f, 1], Z[f, 2])
+            Zi[f, 0], Zi[f, 1], Zi[f, 2] = -tx, -ty, -tz
+            Zi[f, 3], Zi[f, 4], Zi[f, 5], Zi[f, 6] = qx, qy, qz, qw
+        cost = _evaluate(model, kind, k, X, Z, Zi, w, c, par)
+        _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
+        status = lm.CONVERGED if cost == 0 else lm.RUNNING
+        lam, nu = lm.LAMBDA_INIT, 2.0
+        hist[0] = cost
+        iterations = 0
+        for _ in range(max_iterations):
+            if status != lm.RUNNING:
+                break
+            solve_damped_block_tridiagonal(D, A, g, dm, lam, Lc, V, v, x, S)
+            gd, dmd, largest, finite = 0.0, 0.0, 0.0, True
+            for i in range(N):
+                for j in range(6):
+                    gd += g[i, j] * x[i, j]
+                    dmd += dm[i, j] * x[i, j] * x[i, j]
+                    largest = max(largest, abs(x[i, j]))
+                    finite = finite and not math.isnan(x[i, j])
+                compose_exp(X[i], x[i], X_new[i])
+            predicted = 0.5 * (lam * dmd - gd)
+            cost_new = _evaluate(model, kind, k, X_new, Z, Zi, w, c, par_new)
+            change = cost - cost_new
+            noise = resolution * cost
+            accept = (cost_new < cost) or ((cost_new <= cost + noise) and (lam <= 1))
+            flat = abs(change) <= noise
+            small_step = finite and largest <= step_tol  # a NaN step is never small (torch: amax)
+            if small_step and (flat or (accept and (change <= tol * cost or cost_new == 0))):
+                status = lm.CONVERGED
+            iterations += 1
+            if accept:
+                X[:] = X_new
+                cost = cost_new
+                par, par_new = par_new, par
+                if status == lm.RUNNING:
+                    _linearize(model, X, Z, w, c, par, D, A, g, dm, ws, vs)
+                gain = change / max(predicted, TINY)
+                shrink = max(1 - (2 * gain - 1) ** 3, 1 / 3)
+                lam = max(lam * shrink, lm.LAMBDA_MIN)
+                nu = 2.0
+            else:
+                lam *= nu
+                nu *= 2
+            hist[iterations] = cost
+            if status == lm.RUNNING and lam > lm.LAMBDA_MAX:
+                status = lm.DAMPING_LIMIT
+        if status == lm.RUNNING:
+            status = lm.ITERATION_LIMIT
+        costs[b], iters[b], statuses[b] = cost, iterations, status
 
 
-def solve_windows(
+def optimize_chains(
     model: str,
-    Z: Array,
-    w: Array,
+    Z: torch.Tensor,
+    w: torch.Tensor,
     smoothing: float,
-    X: Array,
+    robust: tuple[str, float] | None,
+    X0: torch.Tensor,
     max_iterations: int,
     tol: float,
     step_tol: float,
-    resolution: float,
     threads: int = 1,
-    robust: int = 0,
-    robust_scale: float = 1.0,
-) -> tuple[Array, IntArray, IntArray, Array]:
-    """Solve ``B`` chain windows in place (``threads > 1``: slices of the batch in parallel).
-
-    Args:
-        model: ``"se3"`` or ``"paper"``.
-        Z: ``(B, 2N - 1, 7)`` float64 measurements, the ``N`` priors then the ``N - 1`` edges.
-        w: ``(1, 2N - 1, 6)`` weights per factor, the same for every window, or
-            ``(B, 2N - 1, 6)``, per window (edges already times ``alpha``), equal within the
-            translation and within the rotation triple (as :class:`PoseGraph` builds them; the
-            ``"se3"`` linearization relies on it).
-        smoothing: Charbonnier ``c`` of ``"paper"``.
-        X: ``(B, N, 7)`` float64 initial poses, overwritten with the result.
-        max_iterations, tol, step_tol: as :meth:`PoseGraph.optimize`.
-        resolution: relative floating-point resolution of the cost (as :mod:`.lm`).
-        robust, robust_scale: the priors' robust kernel (:data:`.robust.KERNEL_CODES`: 0
-            none, 1 Huber, 2 Cauchy) and its scale.
-
-    Returns:
-        ``cost`` ``(B,)``, ``iterations`` and ``status`` ``(B,)`` int64, and the per-window
-        cost history ``(B, max_iterations + 1)`` (entries after a window stopped are unset).
+) -> lm.LMState:
+    """Solve ``B`` chains from ``X0`` ``(B, N, 7)`` (``threads > 1``: slices of the batch in
+    parallel): measurements ``Z`` ``(B, F, 7)``, weights ``w`` ``(1 or B, F, 6)`` equal within
+    each triple (the ``"se3"`` linearization relies on it), the rest as
+    :meth:`PoseGraph.optimize`; the record of :func:`.lm.levenberg_marquardt`, in ``X0``'s dtype.
     """
+    dtype = X0.dtype
+    X = np.array(X0.detach().to(torch.float64).numpy(), order="C")  # a copy: solved in place
+    Zn = Z.detach().to(torch.float64).contiguous().numpy()
+    wn = w.detach().to(torch.float64).contiguous().numpy()
     B = X.shape[0]
-    cost = np.empty(B)
-    iters = np.empty(B, dtype=np.int64)
-    status = np.empty(B, dtype=np.int64)
-    hist = np.empty((B, max_iterations + 1))
-    settings = (int(max_iterations), float(tol), float(step_tol), float(resolution))
-    code, c = MODEL_CODES[model], float(smoothing)
-    kind, k = int(robust), float(robust_scale)
-    shared = w.shape[0] == 1
+    cost, hist = np.empty(B), np.empty((B, max_iterations + 1))
+    iters, status = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
+    kind, k = (None, 1.0) if robust is None else robust
+    F, N = Zn.shape[1], X.shape[1]
+    resolution = lm.cost_resolution(Z.dtype, 6 * (F + N - 1))  # as the torch backend counts terms
+    settings = (int(max_iterations), float(tol), float(step_tol), resolution)
+    code, c, shared = MODEL_CODES[model], float(smoothing), wn.shape[0] == 1
 
     def run(lo: int, hi: int) -> None:
         _solve_windows(
-            code, kind, k, Z[lo:hi], w if shared else w[lo:hi], c, X[lo:hi], *settings,
-            cost[lo:hi], iters[lo:hi], status[lo:hi], hist[lo:hi],
+            code, KERNEL_CODES[kind], float(k), Zn[lo:hi], wn if shared else wn[lo:hi], c,
+            X[lo:hi], *settings, cost[lo:hi], iters[lo:hi], status[lo:hi], hist[lo:hi],
         )  # fmt: skip
 
     threads = max(1, min(int(threads), B))
@@ -549,47 +435,10 @@ def solve_windows(
         with ThreadPoolExecutor(threads) as pool:
             for job in [pool.submit(run, lo, hi) for lo, hi in itertools.pairwise(bounds)]:
                 job.result()
-    return cost, iters, status, hist
-
-
-def optimize_chains(
-    model: str,
-    Z: torch.Tensor,
-    w: torch.Tensor,
-    smoothing: float,
-    robust: int,
-    robust_scale: float,
-    X0: torch.Tensor,
-    max_iterations: int,
-    tol: float,
-    step_tol: float,
-    resolution: float,
-    threads: int,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`solve_windows` on torch tensors (CPU, no gradient), results in ``X0``'s dtype.
-
-    Args:
-        Z: ``(B, 2N - 1, 7)`` priors then edges; ``w``: ``(1 or B, 2N - 1, 6)``; ``X0``:
-        ``(B, N, 7)``; ``robust``, ``robust_scale``: as :func:`solve_windows`.
-
-    Returns:
-        Poses ``(B, N, 7)``, cost ``(B,)``, iterations and status codes ``(B,)`` int64, and
-        the cost history ``(T + 1, B)``, ``T`` the most iterations of any window (a window's
-        entries after it stopped repeat its final cost, as in the torch path).
-    """
-    dtype = X0.dtype
-    X = np.array(X0.detach().to(torch.float64).numpy(), order="C")  # a copy: solved in place
-    Zn = Z.detach().to(torch.float64).contiguous().numpy()
-    wn = w.detach().to(torch.float64).contiguous().numpy()
-    cost, iters, status, hist = solve_windows(
-        model, Zn, wn, smoothing, X, max_iterations, tol, step_tol, resolution, threads,
-        robust, robust_scale,
-    )  # fmt: skip
     T = int(iters.max()) if iters.size else 0
-    hist = hist[:, : T + 1]
-    hist = np.where(np.arange(T + 1)[None, :] > iters[:, None], cost[:, None], hist)
-    return (
-        torch.from_numpy(X).to(dtype),
+    hist = np.where(np.arange(T + 1)[None, :] > iters[:, None], cost[:, None], hist[:, : T + 1])
+    return lm.LMState(
+        torch.from_numpy(X).to(dtype).permute(2, 1, 0),
         torch.from_numpy(cost).to(dtype),
         torch.from_numpy(iters),
         torch.from_numpy(status),
@@ -600,8 +449,8 @@ def optimize_chains(
 def compile_kernel() -> float:
     """Compile the kernel (or load it from numba's cache) by solving a tiny problem; seconds."""
     start = time.perf_counter()
+    Z = torch.zeros(1, 3, 7, dtype=torch.float64)
+    Z[..., 6] = 1.0
     for model in MODEL_CODES:
-        Z = np.zeros((1, 3, 7))
-        Z[..., 6] = 1.0
-        solve_windows(model, Z, np.ones((1, 3, 6)), 1e-3, Z[:, :2].copy(), 2, 0.0, 1.0, 0.0)
+        optimize_chains(model, Z, torch.ones(1, 3, 6), 1e-3, None, Z[:, :2], 2, 0.0, 1.0)
     return time.perf_counter() - start

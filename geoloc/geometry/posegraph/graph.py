@@ -1,31 +1,10 @@
-"""``PoseGraph``: test-time pose graph optimization over batches of windows (paper eq. (4)).
+"""``PoseGraph``: test-time pose graph optimization of batches of chains (paper eq. (4)).
 
-Nodes are the ``N`` camera-to-world poses of each of ``B`` windows. Factors: a prior on every
-node (the network's global pose ``P_i``), an edge ``(i, i+1)`` for every consecutive pair
-(the VO relative pose ``T_{i,i+1} = P_i^-1 P_{i+1}``), and optional extra edges ``(i, j)``
-shared by all windows (fully connected windows, loop closures) with measured ``T_ij``.
-
-Models:
-
-- ``"paper"``: paper eq. (4), ``min sum_i D(P_i, P'_i) + alpha sum_i D(P'_{i+1}, P'_i T_{i,i+1})``
-  with ``D`` the weighted L1 distance on ``[t, log q]`` (eq. (7) without its constant
-  ``beta + gamma``; pass ``exp(-beta)``, ``exp(-gamma)`` as weights). ``|x|`` is replaced by
-  the Charbonnier kernel ``sqrt(x^2 + c^2) - c``, ``c = smoothing``; Levenberg-Marquardt
-  takes Newton steps on the kernel and damps them with the IRLS weights (see residuals.py).
-- ``"se3"``: ``0.5 sum w |Log(P_i^-1 P'_i)|^2 + 0.5 alpha sum w |Log(T^-1 P'_i^-1 P'_j)|^2``,
-  the objective (and value) of GTSAM's ``PriorFactorPose3`` + ``BetweenFactorPose3`` with
-  diagonal sigmas ``1 / sqrt(w)`` (edges ``1 / sqrt(alpha w)``), rotation sigmas first.
-
-Weights are ``(w_translation, w_rotation)`` pairs, applied to each of the three components:
-one pair for every factor of a kind, or tensors of pairs per window and factor (per-frame
-confidences; :mod:`.weights`). ``robust="huber"|"cauchy"`` puts a robust kernel on the prior
-terms (:mod:`.robust`), so that a prior far from what its neighbours' edges allow loses its
-pull instead of dragging them.
-
-Backends of :meth:`PoseGraph.optimize`: ``"torch"`` (batched tensor operations: any graph,
-CPU or CUDA, differentiable) and ``"fused"`` (the compiled per-window kernel of :mod:`.fused`:
-CPU, no gradient, plain chains); ``"auto"`` (default) picks ``"fused"`` whenever it applies.
-Both apply the same LM rules to the same objective and fill the same result record.
+The models and conventions are the package docstring's. Backends of :meth:`PoseGraph.optimize`:
+``"torch"`` (batched tensor operations: CPU or CUDA, differentiable) and ``"fused"`` (the
+compiled kernel of :mod:`.fused`: CPU, no gradient); ``"auto"`` (default) picks ``"fused"``
+whenever it applies. Both apply the same LM rules to the same objective and fill the same
+result record.
 
 Which function to use: :class:`PoseGraph` then :meth:`PoseGraph.optimize`; :meth:`PoseGraph.cost`
 to evaluate the objective at any poses.
@@ -34,6 +13,7 @@ to evaluate the objective at any poses.
 from __future__ import annotations
 
 import functools
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -42,16 +22,9 @@ import torch
 
 from geoloc.geometry._validate import check_finite, pose_data
 from geoloc.geometry.lie import se3_inverse
-from geoloc.geometry.posegraph.blocksolve import BlockLayout
-from geoloc.geometry.posegraph.lm import (
-    CONVERGED,
-    STATUS_NAMES,
-    cost_resolution,
-    levenberg_marquardt,
-)
+from geoloc.geometry.posegraph.lm import CONVERGED, STATUS_NAMES, LMState, levenberg_marquardt
 from geoloc.geometry.posegraph.residuals import Evaluation, evaluate, linearize_at
-from geoloc.geometry.posegraph.robust import KERNEL_CODES, check_robust
-from geoloc.geometry.posegraph.weights import WeightsArg, factor_weights, shared_by_all_edges
+from geoloc.geometry.posegraph.robust import check_robust
 
 __all__ = ["ConvergenceWarning", "PoseGraph", "PoseGraphResult"]
 
@@ -60,6 +33,7 @@ BACKENDS = ("auto", "torch", "fused")
 DEFAULT_SMOOTHING = 1e-3
 # Quaternions further than this from unit norm are rejected, closer ones normalized.
 UNIT_TOLERANCE = 1e-3
+WeightsArg = tuple[float, float] | torch.Tensor
 
 
 class ConvergenceWarning(RuntimeWarning):
@@ -72,11 +46,10 @@ class PoseGraphResult:
 
     Attributes:
         iterations: ``(B,)`` int64, LM iterations (accepted or rejected steps) of each window.
-        cost: ``(B,)`` final objective (:meth:`PoseGraph.cost` of the returned poses).
-        converged: ``(B,)`` bool.
+        cost: ``(B,)`` final objective; ``converged``: ``(B,)`` bool.
         status: one string per window: ``"converged"`` or why not.
         cost_history: ``(T + 1, B)`` objective before the first and after every iteration.
-        backend: which backend of :meth:`PoseGraph.optimize` ran, ``"torch"`` or ``"fused"``.
+        backend: which backend ran, ``"torch"`` or ``"fused"``.
     """
 
     iterations: torch.Tensor
@@ -112,13 +85,71 @@ def _poses(P: pp.LieTensor, name: str, batch_shape: tuple[int, ...] | None) -> t
     return torch.cat([x[..., :3], x[..., 3:] / norm[..., None]], dim=-1)
 
 
+def _number(value: float, name: str, bound: str) -> float:
+    """``value`` as a float, or ``ValueError`` unless it is finite and ``bound`` (">= 0", "> 0")."""
+    x = float(value)
+    if not (x < float("inf") and (x > 0 or (x == 0 and bound == ">= 0"))):
+        raise ValueError(f"{name}: must be finite and {bound}, got {x}")
+    return x
+
+
+def _factor_weights(
+    value: WeightsArg, name: str, shape: tuple[int, int, int], strict: bool, like: torch.Tensor
+) -> torch.Tensor:
+    """A weight argument as ``(1, K, 2)`` (a pair) or ``(B, K, 2)`` (a tensor broadcastable to
+    ``shape``, keeping its autograd graph), in ``like``'s dtype and device; ``strict``: ``> 0``.
+    """
+    want = "positive" if strict else "non-negative"
+    if not isinstance(value, torch.Tensor):
+        try:
+            pair = [float(v) for v in value]
+            wt, wr = pair
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"{name}: expected a pair (w_translation, w_rotation) or a torch.Tensor of "
+                f"weights, got {value!r}"
+            ) from None
+        for label, v in (("translation", wt), ("rotation", wr)):
+            if not math.isfinite(v):
+                raise ValueError(f"{name}: {label} weight must be finite, got {v}")
+            if v < 0 or (strict and v == 0):
+                raise ValueError(f"{name}: {label} weight must be {want}, got {v}")
+        return torch.tensor(pair, dtype=like.dtype, device=like.device).expand(1, shape[1], 2)
+    if value.dtype == torch.bool or value.dtype.is_complex:
+        raise ValueError(f"{name}: expected real weights, got dtype {value.dtype}")
+    dims = tuple(value.shape)
+    fits = len(dims) <= 3 and all(
+        d in (1, n) for d, n in zip(dims[::-1], shape[::-1], strict=False)
+    )
+    if not fits:
+        raise ValueError(
+            f"{name}: shape {tuple(value.shape)} does not broadcast to {shape} "
+            "(windows, factors, (w_translation, w_rotation))"
+        )
+    w = value.to(dtype=like.dtype, device=like.device).expand(shape)
+    plain = w.detach()
+    bad = ~torch.isfinite(plain)
+    if bool(bad.any()):
+        raise ValueError(
+            f"{name}: {int(bad.sum())} of {plain.numel()} weights are NaN or infinite, e.g. "
+            f"at index {tuple(torch.nonzero(bad)[0].tolist())}"
+        )
+    bad = plain <= 0 if strict else plain < 0
+    if bool(bad.any()):
+        at = tuple(torch.nonzero(bad)[0].tolist())
+        raise ValueError(
+            f"{name}: weights must be {want}; the one at index {at} is {float(plain[at])}"
+        )
+    return w
+
+
 def _components_first(x: torch.Tensor) -> torch.Tensor:
     """Batch-first ``(B, K, 7)`` to the solver's component-first ``(7, K, B)``."""
     return x.permute(2, 1, 0).contiguous()
 
 
 class PoseGraph:
-    """Pose graph of ``B`` independent windows of ``N`` poses (paper eq. (4), or GTSAM's SE(3)).
+    """Pose graph of ``B`` independent chains of ``N`` poses (paper eq. (4), or GTSAM's SE(3)).
 
     Args:
         prior: SE3 ``(B, N)`` absolute pose measurements ``P_i`` (camera-to-world).
@@ -129,21 +160,11 @@ class PoseGraph:
             broadcastable to ``(B, N, 2)`` (a pair per window and frame).
         edge_weights: ``(w_t, w_r) >= 0`` for the edge terms (then multiplied by ``alpha``):
             one pair, or a tensor broadcastable to ``(B, N-1, 2)``.
-        extra_edges: optional int tensor ``(E, 2)`` of node pairs ``(i, j)``, shared by all windows.
-        extra_relative: SE3 ``(B, E)`` measured ``T_ij = P_i^-1 P_j`` for ``extra_edges``.
-        extra_weights: ``(w_t, w_r) >= 0`` for the extra edges (times ``alpha``): a pair or a
-            tensor broadcastable to ``(B, E, 2)``; default ``edge_weights`` when those are
-            the same for every edge (else a ``ValueError`` asks for them).
-        smoothing: Charbonnier scale ``c`` of the ``"paper"`` model, in the units of the
-            residual (metres for translation, log-quaternion radians for rotation).
+        smoothing: Charbonnier scale ``c`` of the ``"paper"`` model, in the residual's units.
         robust: ``None`` (default), ``"huber"`` or ``"cauchy"``: a robust kernel on every
-            prior term (see :mod:`.robust`; for ``"se3"`` exactly GTSAM's
-            ``noiseModel.Robust`` with ``mEstimator.Huber`` / ``Cauchy``).
+            prior term (:mod:`.robust`; for ``"se3"`` exactly GTSAM's ``noiseModel.Robust``).
         robust_scale: the kernel's scale ``k`` (required with ``robust``), in the units of
-            the prior's weighted distance: ``"se3"``: the whitened norm
-            ``sqrt(w_t |rho|^2 + w_r |phi|^2)`` (metres and radians times ``sqrt(w)``:
-            sigmas when the weights are inverse variances); ``"paper"``: ``D(P_i, P'_i) =
-            w_t |dt|_1 + w_r |d log q|_1`` (metres and log-quaternion units times ``w``).
+            the prior's weighted distance (docs/posegraph.md, "Weights and robust priors").
 
     Device and dtype follow ``prior``; ``relative`` must match them.
 
@@ -160,24 +181,20 @@ class PoseGraph:
         >>> relative = consecutive_relative_poses(truth)  # exact VO edges
         >>> graph = PoseGraph(prior, relative, alpha=4.0, model="se3")
         >>> poses, result = graph.optimize()
-        >>> poses.lshape, result.status
-        (torch.Size([2, 7]), ['converged', 'converged'])
+        >>> poses.lshape, result.status, result.backend  # CPU, no gradient: the compiled kernel
+        (torch.Size([2, 7]), ['converged', 'converged'], 'fused')
         >>> before, after = pose_errors(prior, truth)[0], pose_errors(poses, truth)[0]
         >>> round(float(before.mean()), 3), round(float(after.mean()), 3)  # metres
         (0.091, 0.042)
-
-        A confused frame, its prior 2 m off: a lower weight for it, then a Cauchy kernel too.
-
-        >>> wrong = prior.tensor().clone()
-        >>> wrong[:, 3, 0] += 2.0  # frame 3 of each window, 2 m along x
-        >>> weights = torch.full((2, 7, 2), 4.0, dtype=torch.float64)  # (w_t, w_r) per frame
-        >>> weights[:, 3] = 0.5  # less sure of frame 3
-        >>> for kernel, scale in ((None, None), ("cauchy", 0.3)):
-        ...     graph = PoseGraph(pp.SE3(wrong), relative, alpha=4.0, model="se3",
-        ...                       prior_weights=weights, robust=kernel, robust_scale=scale)
-        ...     print(round(float(pose_errors(graph.optimize()[0], truth)[0].mean()), 3))
-        0.087
-        0.057
+        >>> graph.optimize(step_dtype=torch.float32)[1].backend  # float32 steps
+        'torch'
+        >>> leaf = prior.tensor().clone().requires_grad_()  # a gradient is needed
+        >>> poses, result = PoseGraph(pp.SE3(leaf), relative, alpha=4.0, model="se3").optimize()
+        >>> result.backend
+        'torch'
+        >>> poses.tensor()[..., :3].sum().backward()  # d(optimized positions) / d(prior)
+        >>> tuple(leaf.grad.shape), bool(torch.isfinite(leaf.grad).all())
+        ((2, 7, 7), True)
     """
 
     def __init__(
@@ -189,9 +206,6 @@ class PoseGraph:
         model: str = "paper",
         prior_weights: WeightsArg = (1.0, 1.0),
         edge_weights: WeightsArg = (1.0, 1.0),
-        extra_edges: torch.Tensor | None = None,
-        extra_relative: pp.LieTensor | None = None,
-        extra_weights: WeightsArg | None = None,
         smoothing: float = DEFAULT_SMOOTHING,
         robust: str | None = None,
         robust_scale: float | None = None,
@@ -207,67 +221,23 @@ class PoseGraph:
             raise ValueError(
                 f"relative: dtype/device {T.dtype}/{T.device} differ from prior's {P.dtype}/{P.device}"
             )
-        alpha = float(alpha)
-        if not (alpha >= 0 and alpha < float("inf")):
-            raise ValueError(f"alpha: must be finite and >= 0, got {alpha}")
-        smoothing = float(smoothing)
-        if not (smoothing > 0 and smoothing < float("inf")):
-            raise ValueError(f"smoothing: must be finite and > 0, got {smoothing}")
+        self.alpha = _number(alpha, "alpha", ">= 0")
+        self.smoothing = _number(smoothing, "smoothing", "> 0")
         self.robust = check_robust(robust, robust_scale)
         weights = [
-            factor_weights(prior_weights, "prior_weights", (B, N, 2), True, P),
-            alpha * factor_weights(edge_weights, "edge_weights", (B, N - 1, 2), False, P),
+            _factor_weights(prior_weights, "prior_weights", (B, N, 2), True, P),
+            self.alpha * _factor_weights(edge_weights, "edge_weights", (B, N - 1, 2), False, P),
         ]
-        given = [prior_weights, edge_weights]
-        device = P.device
-        a = torch.arange(N - 1, device=device)
-        c = a + 1
-        Z = [P, T]
-        if (extra_edges is None) != (extra_relative is None):
-            raise ValueError("extra_edges and extra_relative must be given together")
-        if extra_edges is None and extra_weights is not None:
-            raise ValueError("extra_weights: given without extra_edges")
-        if extra_edges is not None:
-            a_x, c_x = self._check_edges(extra_edges, N)
-            E = a_x.numel()
-            Zx = _poses(extra_relative, "extra_relative", (B, E))
-            if Zx.dtype != P.dtype or Zx.device != device:
-                raise ValueError("extra_relative: dtype/device differ from prior's")
-            if extra_weights is None:
-                if not shared_by_all_edges(edge_weights):
-                    raise ValueError(
-                        "extra_weights: required when edge_weights differ from edge to edge "
-                        "(a tensor broadcastable to (B, E, 2) for the extra edges)"
-                    )
-                extra_weights = edge_weights
-                name = "edge_weights"
-            else:
-                given.append(extra_weights)
-                name = "extra_weights"
-            weights.append(alpha * factor_weights(extra_weights, name, (B, E, 2), False, P))
-            a = torch.cat([a, a_x.to(device)])
-            c = torch.cat([c, c_x.to(device)])
-            Z.append(Zx)
         self.model = model
-        self.alpha = alpha
-        self.smoothing = smoothing
         self.num_windows, self.num_nodes = B, N
         self._prior = P
-        self._Z_batch = torch.cat(Z, dim=1)  # (B, F, 7): priors, then edges
+        self._Z_batch = torch.cat([P, T], dim=1)  # (B, F, 7): priors, then edges
         Bw = max(w.shape[0] for w in weights)  # 1 when every weight is a pair
         pairs = torch.cat([w.expand(Bw, -1, 2) for w in weights], dim=1)  # (Bw, F, 2)
         self._w_batch = pairs.repeat_interleave(3, dim=-1)  # (Bw, F, 6)
         self._w = self._w_batch.permute(2, 1, 0)  # (6, F, Bw), the torch backend's layout
-        self._a, self._c = a, c
-        self._plain_chain = a.numel() == N - 1  # no extra edges (none given, or zero of them)
-        named = zip(("prior", "relative", "extra_relative"), Z, strict=False)
-        self._grad_inputs = [name for name, t in named if t.requires_grad]
-        names = ("prior_weights", "edge_weights", "extra_weights")
-        self._grad_inputs += [
-            name
-            for name, t in zip(names, given, strict=False)
-            if isinstance(t, torch.Tensor) and t.requires_grad
-        ]
+        inputs = dict(prior=P, relative=T, prior_weights=prior_weights, edge_weights=edge_weights)
+        self._grad_inputs = [k for k, t in inputs.items() if torch.is_tensor(t) and t.requires_grad]
 
     # The torch backend's layouts, built on its first use (the fused backend needs none).
     @functools.cached_property
@@ -278,65 +248,15 @@ class PoseGraph:
     def _Z_inv(self) -> torch.Tensor:
         return se3_inverse(self._Z, 0)
 
-    @functools.cached_property
-    def _layout(self) -> BlockLayout:
-        return BlockLayout(self.num_nodes, self._a, self._c)
-
-    @staticmethod
-    def _check_edges(edges: torch.Tensor, N: int) -> tuple[torch.Tensor, torch.Tensor]:
-        if (
-            not isinstance(edges, torch.Tensor)
-            or edges.dtype.is_floating_point
-            or edges.dtype == torch.bool
-        ):
-            raise ValueError(f"extra_edges: expected an integer tensor (E, 2), got {edges!r}")
-        if edges.dim() != 2 or edges.shape[1] != 2:
-            raise ValueError(f"extra_edges: expected shape (E, 2), got {tuple(edges.shape)}")
-        edges = edges.to(torch.int64)
-        bad = (edges < 0) | (edges >= N)
-        if bool(bad.any()):
-            k = int(torch.nonzero(bad.any(1))[0, 0])
-            raise ValueError(
-                f"extra_edges: edge {k} = {tuple(edges[k].tolist())} is out of range for N={N} nodes"
-            )
-        same = edges[:, 0] == edges[:, 1]
-        if bool(same.any()):
-            k = int(torch.nonzero(same)[0, 0])
-            raise ValueError(f"extra_edges: edge {k} joins node {int(edges[k, 0])} to itself")
-        return edges[:, 0], edges[:, 1]
-
     def _evaluate(
         self, X: torch.Tensor, model: str, robust: tuple[str, float] | None
     ) -> Evaluation:
         """The objective at ``X`` ``(7, N, B)`` of this graph's factors under ``model``."""
-        return evaluate(
-            model,
-            X,
-            self._Z,
-            self._w,
-            self._a,
-            self._c,
-            self.smoothing,
-            self._Z_inv if model == "se3" else None,
-            robust,
-        )
+        Z_inv = self._Z_inv if model == "se3" else None
+        return evaluate(model, X, self._Z, self._w, self.smoothing, Z_inv, robust)
 
     def cost(self, poses: pp.LieTensor) -> torch.Tensor:
-        """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``).
-
-        Examples:
-            >>> import pypose as pp
-            >>> import torch
-            >>> from geoloc.geometry import PoseGraph
-            >>> prior = pp.identity_SE3(3, 5, dtype=torch.float64)  # 3 windows of 5 poses
-            >>> relative = pp.identity_SE3(3, 4, dtype=torch.float64)
-            >>> graph = PoseGraph(prior, relative, model="se3", prior_weights=(4.0, 1.0))
-            >>> graph.cost(prior).tolist()  # every factor is satisfied
-            [0.0, 0.0, 0.0]
-            >>> shifted = pp.SE3(prior.tensor() + torch.tensor([0.1, 0, 0, 0, 0, 0, 0]))
-            >>> [round(c, 6) for c in graph.cost(shifted).tolist()]  # 0.5 * 4 * 0.1^2 * 5 priors
-            [0.1, 0.1, 0.1]
-        """
+        """The objective ``(B,)`` at ``poses`` SE3 ``(B, N)`` (``"se3"``: GTSAM's ``graph.error``)."""
         X = _components_first(_poses(poses, "poses", (self.num_windows, self.num_nodes)))
         return self._evaluate(X, self.model, self.robust).cost
 
@@ -358,70 +278,30 @@ class PoseGraph:
             max_iterations: at most this many LM iterations per window (>= 1).
             tol: converged when an accepted step lowers the cost by at most ``tol`` times the
                 cost; default ``1e-12`` in float64, ``1e-6`` in float32.
-            step_tol: also require the last step's largest tangent component (metres,
-                radians) to be at most this; default: no step requirement. Set it (e.g.
-                ``1e-12``) when the poses themselves must be accurate to near machine
-                precision, not just the cost (finite differences, gradient checks).
-            step_dtype: dtype of the Jacobians and of the linear solve for each step
-                (default: the problem's on the torch backend, float64 on the fused one).
-                ``torch.float32`` on a float64 problem makes the torch backend 1.2 to 1.5
-                times faster and reaches the same optimum: cost, gradient and poses stay in
-                float64, and only the step direction is rounded. Leave the default when
-                differentiating the result (the unrolled derivatives would be
-                float32-accurate) or when weights span more than about 1e6 (float32 Cholesky
-                may fail). The fused kernel computes every step in float64, so
-                ``torch.float32`` runs the torch backend (see :meth:`fused_unavailable`).
+            step_tol: also require the last step's largest tangent component to be at most
+                this (default: none); e.g. ``1e-12`` for poses exact to near machine precision.
+            step_dtype: dtype of each step's Jacobians and linear solve (default: the
+                problem's); ``torch.float32`` runs the torch backend faster to the same optimum
+                (docs/posegraph.md, "Structure"), not for differentiating.
             warn: emit a :class:`ConvergenceWarning` when some window did not converge.
-            backend: ``"torch"``, ``"fused"`` or ``"auto"`` (default): ``"fused"`` when it
-                applies (see :meth:`fused_unavailable`), else ``"torch"``. Asking for
-                ``"fused"`` where it does not apply is a ``ValueError`` saying why.
+            backend: ``"torch"``, ``"fused"`` or ``"auto"`` (default: ``"fused"`` when it
+                applies, see :meth:`fused_unavailable`; else a ``ValueError`` says why).
 
         Returns:
             The optimized poses SE3 ``(B, N)`` and a :class:`PoseGraphResult`. Gradients flow
-            to ``prior``, ``relative`` and ``extra_relative`` through the unrolled iterations
-            (torch backend; the fused one runs only when no gradient is needed).
-
-        Examples:
-            >>> import pypose as pp
-            >>> import torch
-            >>> from geoloc.geometry import PoseGraph
-            >>> from geoloc.geometry.lie import se3_exp
-            >>> g = torch.Generator().manual_seed(1)
-            >>> prior = pp.SE3(se3_exp(0.1 * torch.randn(4, 7, 6, generator=g).double()))
-            >>> relative = pp.SE3(se3_exp(0.1 * torch.randn(4, 6, 6, generator=g).double()))
-            >>> graph = PoseGraph(prior, relative, model="se3")
-            >>> poses, result = graph.optimize()  # CPU, no gradient: the compiled kernel
-            >>> result.backend, result.all_converged, tuple(result.cost.shape)
-            ('fused', True, (4,))
-            >>> bool((result.cost_history[-1] < result.cost_history[0]).all())
-            True
-            >>> graph.optimize(step_dtype=torch.float32)[1].backend  # float32 steps
-            'torch'
-            >>> leaf = prior.tensor().clone().requires_grad_()  # a gradient is needed
-            >>> poses, result = PoseGraph(pp.SE3(leaf), relative, model="se3").optimize()
-            >>> result.backend
-            'torch'
-            >>> poses.tensor()[..., :3].sum().backward()  # d(optimized positions) / d(prior)
-            >>> tuple(leaf.grad.shape), bool(torch.isfinite(leaf.grad).all())
-            ((4, 7, 7), True)
+            to ``prior``, ``relative`` and tensor weights through the unrolled iterations.
         """
         if backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
-        if (
-            isinstance(max_iterations, bool)
-            or not isinstance(max_iterations, int)
-            or max_iterations < 1
-        ):
+        if type(max_iterations) is not int or max_iterations < 1:
             raise ValueError(f"max_iterations: expected an int >= 1, got {max_iterations!r}")
         if tol is None:
             tol = 1e-12 if self._prior.dtype == torch.float64 else 1e-6
-        tol = float(tol)
-        if not (tol >= 0 and tol < float("inf")):
-            raise ValueError(f"tol: must be finite and >= 0, got {tol}")
-        if initial is None:
-            X0 = _components_first(self._prior)
-        else:
-            X0 = _components_first(_poses(initial, "initial", (self.num_windows, self.num_nodes)))
+        tol = _number(tol, "tol", ">= 0")
+        shape = (self.num_windows, self.num_nodes)
+        X0 = _components_first(
+            self._prior if initial is None else _poses(initial, "initial", shape)
+        )
         step_tol = float("inf") if step_tol is None else float(step_tol)
         if not step_tol >= 0:
             raise ValueError(f"step_tol: must be >= 0, got {step_tol}")
@@ -436,22 +316,19 @@ class PoseGraph:
             # From the priors every L1 prior term sits at its kink, which holds a wrong prior
             # in place whenever it outweighs its edges there: start from least squares.
             with torch.no_grad():
-                fused_start = (
-                    backend != "torch" and self.fused_unavailable(None, step_dtype) is None
+                fused = backend != "torch" and self.fused_unavailable(None, step_dtype) is None
+                start = self._solve(
+                    "se3", None, X0, max_iterations, tol, math.inf, step_dtype, fused
                 )
-                start, _ = self._solve(
-                    "se3", None, X0, max_iterations, tol, float("inf"), step_dtype, fused_start
-                )
-            X0 = _components_first(start.tensor())
-        poses, result = self._solve(
-            self.model,
-            self.robust,
-            X0,
-            max_iterations,
-            tol,
-            step_tol,
-            step_dtype,
-            backend != "torch" and why_not is None,
+            X0 = start.poses.contiguous()
+        fused = backend != "torch" and why_not is None
+        s = self._solve(
+            self.model, self.robust, X0, max_iterations, tol, step_tol, step_dtype, fused
+        )
+        names = [STATUS_NAMES[int(c)] for c in s.status.tolist()]
+        converged = s.status == CONVERGED
+        result = PoseGraphResult(
+            s.iterations, s.cost, converged, names, s.cost_history, "fused" if fused else "torch"
         )
         if warn and not result.all_converged:
             bad = torch.nonzero(~result.converged).squeeze(1).tolist()
@@ -462,26 +339,17 @@ class PoseGraph:
                 ConvergenceWarning,
                 stacklevel=2,
             )
-        return poses, result
+        return pp.SE3(s.poses.permute(2, 1, 0)), result
 
     def fused_unavailable(
         self, initial: pp.LieTensor | None = None, step_dtype: torch.dtype | None = None
     ) -> str | None:
-        """Why the ``"fused"`` backend cannot run this graph, or ``None`` if it can.
-
-        It needs: CPU tensors, no gradient (grad mode off, or neither the inputs nor
-        ``initial`` require grad), no extra edges (a plain chain per window), and float64
-        steps (``step_dtype`` ``None`` or ``torch.float64``).
-        """
+        """Why the ``"fused"`` backend cannot run this graph, or ``None`` if it can: it needs
+        CPU tensors, no gradient (grad mode off, or no input requires grad), float64 steps."""
         if self._prior.device.type != "cpu":
             return f"the inputs are on {self._prior.device}; the fused kernel runs on CPU"
-        if not self._plain_chain:
-            return "the graph has extra edges; the fused kernel solves plain chains"
         if step_dtype == torch.float32:
-            return (
-                "step_dtype=torch.float32 asks for float32 steps; the fused kernel takes "
-                "float64 steps"
-            )
+            return "step_dtype=torch.float32 asks for float32 steps; the fused kernel takes float64"
         if torch.is_grad_enabled():
             needs = list(self._grad_inputs)
             if initial is not None and initial.requires_grad:
@@ -503,51 +371,29 @@ class PoseGraph:
         step_tol: float,
         step_dtype: torch.dtype | None,
         use_fused: bool,
-    ) -> tuple[pp.LieTensor, PoseGraphResult]:
+    ) -> LMState:
         """LM on this graph's factors with ``model`` and ``robust``, from ``X0`` ``(7, N, B)``."""
         if use_fused:
             from geoloc.geometry.posegraph import fused  # numba: loaded on first use
 
-            N = self.num_nodes
-            terms = 6 * (N + 2 * (N - 1))  # as the torch path counts them: 6 (F + E)
-            kind, scale = (None, 1.0) if robust is None else robust
-            X, cost, iterations, status, history = fused.optimize_chains(
+            return fused.optimize_chains(
                 model,
                 self._Z_batch,
                 self._w_batch,
                 self.smoothing,
-                KERNEL_CODES[kind],
-                scale,
+                robust,
                 X0.permute(2, 1, 0),
                 max_iterations,
                 tol,
                 step_tol,
-                cost_resolution(self._prior.dtype, terms),
                 torch.get_num_threads(),
             )
-            return pp.SE3(X), self._result(iterations, cost, status, history, "fused")
         steps = X0.dtype if step_dtype is None else step_dtype
-        state = levenberg_marquardt(
+        return levenberg_marquardt(
             lambda X: self._evaluate(X, model, robust),
             lambda ev: linearize_at(ev, self._Z, self.smoothing, steps),
             X0,
-            self._layout,
             max_iterations,
             tol,
             step_tol,
         )
-        poses = pp.SE3(state.poses.permute(2, 1, 0))
-        return poses, self._result(
-            state.iterations, state.cost, state.status, state.cost_history, "torch"
-        )
-
-    @staticmethod
-    def _result(
-        iterations: torch.Tensor,
-        cost: torch.Tensor,
-        status: torch.Tensor,
-        history: torch.Tensor,
-        backend: str,
-    ) -> PoseGraphResult:
-        names = [STATUS_NAMES[int(s)] for s in status.tolist()]
-        return PoseGraphResult(iterations, cost, status == CONVERGED, names, history, backend)

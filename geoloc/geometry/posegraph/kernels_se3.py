@@ -1,18 +1,11 @@
-"""Compiled primitives of the fused kernel: scalar SE(3) algebra and the block solve (numba).
+"""Compiled primitives of :mod:`.fused`: scalar SE(3) algebra and the block solve (numba).
 
-Everything here is scalar compiled code for :mod:`.fused`; the torch backend's counterpart
-is :mod:`geoloc.geometry.lie` (with :mod:`geoloc.geometry.quaternion`). Conventions are those of
-:mod:`geoloc.geometry.lie`: quaternions ``(x, y, z, w)``, tangent ``[rho, phi]``, right
-perturbations ``T Exp(delta)``, the full SE(3) ``Exp``/``Log``, and the same series
-thresholds and coefficients (imported from it). 3x3 matrices are row-major 9-tuples, which
-numba keeps in registers instead of memory (faster than scratch arrays: 1.8 against
-2.0-2.2 ms per ``"se3"`` linearization of 1024 windows).
+The scalar counterpart of :mod:`geoloc.geometry.lie` and :mod:`geoloc.geometry.quaternion`,
+with their conventions, series thresholds and coefficients. 3x3 matrices are row-major
+9-tuples, which numba keeps in registers (faster than scratch arrays).
 
-Which function to use: :func:`jit` to compile with the kernel's settings; quaternions
-:func:`qmul`, :func:`qrot`, :func:`rotation`; :func:`so3_log` (rotation vector and every angle
-function the Jacobians need, from one ``atan2``); :func:`compose_exp` (``T Exp(xi)``);
-Jacobians :func:`jr_inv_so3`, :func:`jr_inv_se3`; 3x3 products :func:`mul`, :func:`atb`,
-:func:`atv`; normal equations :func:`solve_damped_block_tridiagonal`.
+Which function to use: :func:`jit` to compile with the kernel's settings, then the primitives
+of ``__all__``.
 """
 
 from __future__ import annotations
@@ -35,13 +28,9 @@ from geoloc.geometry.lie import (
 )
 
 __all__ = [
-    "EPS",
-    "SMALL_ANGLE2",
     "TINY",
     "Array",
     "Mat3",
-    "Quat",
-    "Vec3",
     "atb",
     "atv",
     "compose_exp",
@@ -52,10 +41,8 @@ __all__ = [
     "qmul",
     "qrot",
     "rotation",
-    "series",
     "so3_log",
     "solve_damped_block_tridiagonal",
-    "transpose",
 ]
 
 Array = npt.NDArray[np.float64]
@@ -70,14 +57,7 @@ TINY = float(np.finfo(np.float64).tiny)
 
 
 def jit(fn: _Fn) -> _Fn:
-    """``numba.njit`` with the kernel's settings, for every compiled function.
-
-    ``cache=True``: the first call in a fresh environment compiles and writes numba's cache
-    next to the module, later processes load it. ``nogil=True``: batches may be split over
-    threads. fastmath is limited to ``contract`` (fused multiply-adds; NaN and infinity
-    semantics kept), and with NumPy's error model a division by zero gives inf instead of
-    raising: a failed Cholesky must become a rejected step, as in the torch path.
-    """
+    """``numba.njit`` with the kernel's settings (docs/posegraph.md, "Compilation")."""
     compiled = njit(cache=True, fastmath={"contract"}, nogil=True, error_model="numpy")(fn)
     return cast(_Fn, compiled)
 
@@ -127,17 +107,11 @@ def rotation(qx: float, qy: float, qz: float, qw: float) -> Mat3:
 
 
 @jit
-def so3_log(
-    qx: float, qy: float, qz: float, qw: float
-) -> tuple[float, float, float, float, float, float, float]:
+def so3_log(qx: float, qy: float, qz: float, qw: float, out: Array) -> None:
     """Rotation vector ``phi`` of a unit quaternion (hemisphere ``w >= 0``) and its angle
-    functions: ``(phi_x, phi_y, phi_z, t2 = |phi|^2, cj, sin(theta), cos(theta))``.
-
-    ``cj`` is the ``c`` of ``J_r^-1(phi) = I + phi^/2 + c phi^2``. With ``theta / 2 =
-    atan2(s, w)``, ``s = |q_xyz|``, the half-angle cotangent is ``w / s`` and the double
-    angle's sine and cosine are ``2 s w / n`` and ``(w^2 - s^2) / n``, ``n = s^2 + w^2``:
-    one ``atan2`` for everything the log and its Jacobians need. Below the series threshold
-    the sine and cosine are unused (the series serve small angles) and returned as 0, 1.
+    functions from one ``atan2`` (docs/posegraph.md, "Backends"), into ``out[:7] = (phi_x,
+    phi_y, phi_z, t2 = |phi|^2, cj, sin(theta), cos(theta))``, ``cj`` the ``c`` of ``J_r^-1(phi)
+    = I + phi^/2 + c phi^2`` (sin and cos are 0 and 1 below the series threshold, unused there).
     """
     if qw < 0:
         qx, qy, qz, qw = -qx, -qy, -qz, -qw
@@ -150,19 +124,21 @@ def so3_log(
         ratio = math.atan2(s, qw) / s
     px, py, pz = 2.0 * qx * ratio, 2.0 * qy * ratio, 2.0 * qz * ratio
     t2 = px * px + py * py + pz * pz
+    out[0], out[1], out[2], out[3] = px, py, pz, t2
     if t2 < SMALL_ANGLE2:
-        return px, py, pz, t2, series(JR_INV_SERIES, t2), 0.0, 1.0
+        out[4], out[5], out[6] = series(JR_INV_SERIES, t2), 0.0, 1.0
+        return
     theta = math.sqrt(t2)
     n = s2 + qw * qw
-    return px, py, pz, t2, 1 / t2 - (qw / s) / (2 * theta), 2 * s * qw / n, (qw * qw - s2) / n
+    out[4], out[5], out[6] = 1 / t2 - (qw / s) / (2 * theta), 2 * s * qw / n, (qw * qw - s2) / n
 
 
 @jit
-def compose_exp(
-    tx: float, ty: float, tz: float, qx: float, qy: float, qz: float, qw: float,
-    rx: float, ry: float, rz: float, px: float, py: float, pz: float,
-) -> tuple[float, float, float, float, float, float, float]:  # fmt: skip
-    """``[t, q] Exp([rho, phi])`` (full SE(3) exponential), as 7 scalars ``t', q'``."""
+def compose_exp(T: Array, xi: Array, out: Array) -> None:
+    """``out = T Exp(xi)`` for a pose ``T`` ``(7,)`` and a tangent ``xi = [rho, phi]`` ``(6,)``
+    (full SE(3) exponential)."""
+    tx, ty, tz, qx, qy, qz, qw = T[0], T[1], T[2], T[3], T[4], T[5], T[6]
+    rx, ry, rz, px, py, pz = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
     t2 = px * px + py * py + pz * pz
     h2 = 0.25 * t2
     if t2 < SMALL_ANGLE2:
@@ -181,13 +157,16 @@ def compose_exp(
     vx, vy, vz = py * uz - pz * uy, pz * ux - px * uz, px * uy - py * ux
     ex, ey, ez = rx + a * ux + b * vx, ry + a * uy + b * vy, rz + a * uz + b * vz
     sx, sy, sz = qrot(qx, qy, qz, qw, ex, ey, ez)
-    fx, fy, fz, fw = qmul(qx, qy, qz, qw, 0.5 * px * sinc, 0.5 * py * sinc, 0.5 * pz * sinc, cos)
-    return tx + sx, ty + sy, tz + sz, fx, fy, fz, fw
+    out[0], out[1], out[2] = tx + sx, ty + sy, tz + sz
+    out[3], out[4], out[5], out[6] = qmul(
+        qx, qy, qz, qw, 0.5 * px * sinc, 0.5 * py * sinc, 0.5 * pz * sinc, cos
+    )
 
 
 @jit
-def jr_inv_so3(px: float, py: float, pz: float, t2: float, cj: float) -> Mat3:
-    """``J_r^-1(phi) = I + phi^/2 + cj phi^2`` (``t2``, ``cj`` from :func:`so3_log`)."""
+def jr_inv_so3(log: Array) -> Mat3:
+    """``J_r^-1(phi) = I + phi^/2 + cj phi^2`` from the ``out`` of :func:`so3_log`."""
+    px, py, pz, t2, cj = log[0], log[1], log[2], log[3], log[4]
     e = 1 - cj * t2
     return (
         e + cj * px * px, cj * px * py - 0.5 * pz, cj * px * pz + 0.5 * py,
@@ -197,16 +176,12 @@ def jr_inv_so3(px: float, py: float, pz: float, t2: float, cj: float) -> Mat3:
 
 
 @jit
-def jr_inv_se3(
-    rx: float, ry: float, rz: float, px: float, py: float, pz: float,
-    t2: float, cj: float, sin: float, cos: float,
-) -> tuple[Mat3, Mat3]:  # fmt: skip
-    """``(K, L)`` of ``J_r^-1([rho, phi]) = [[K, L], [0, K]]`` (angle functions of :func:`so3_log`).
-
-    ``K = J_r^-1(phi)``, ``L = -K Q(-rho, -phi) K`` with Barfoot's ``Q`` in the closed form of
-    :func:`geoloc.geometry.lie.se3_right_jacobian_inverse_blocks`.
-    """
-    K = jr_inv_so3(px, py, pz, t2, cj)
+def jr_inv_se3(xi: Array) -> tuple[Mat3, Mat3]:
+    """``(K, L)`` of ``J_r^-1([rho, phi]) = [[K, L], [0, K]]`` (``xi``: ``rho``, then the ``out``
+    of :func:`so3_log`): ``L = -K Q(-rho, -phi) K`` as in :mod:`~geoloc.geometry.lie`."""
+    rx, ry, rz, px, py, pz = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
+    t2, sin, cos = xi[6], xi[8], xi[9]
+    K = jr_inv_so3(xi[3:])
     if t2 < SMALL_ANGLE2:
         c1 = series(THETA_MINUS_SIN_SERIES, t2)
         c2 = series(Q2_SERIES, t2)
@@ -259,15 +234,9 @@ def mul(a: Mat3, b: Mat3) -> Mat3:
 
 
 @jit
-def transpose(a: Mat3) -> Mat3:
-    """``a^T``."""
-    return (a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8])
-
-
-@jit
 def atb(a: Mat3, b: Mat3) -> Mat3:
     """``a^T b``."""
-    return mul(transpose(a), b)
+    return mul((a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8]), b)
 
 
 @jit
@@ -285,14 +254,12 @@ def solve_damped_block_tridiagonal(
     D: Array, A: Array, g: Array, dm: Array, lam: float,
     Lc: Array, V: Array, v: Array, x: Array, S: Array,
 ) -> None:  # fmt: skip
-    """``x`` ``(N, 6)`` solving ``(H + lam diag(max(dm, tiny))) x = -g``, ``H`` block tridiagonal.
+    """``x`` ``(N, 6)`` solving ``(H + lam diag(max(dm, tiny))) x = -g``, ``H`` block tridiagonal
+    with diagonal blocks ``D[i]`` and ``A[i] = H[i, i-1]`` (``(N, 6, 6)``, ``A[0]`` unread).
 
-    ``H`` has diagonal blocks ``D[i]`` and sub-diagonal blocks ``A[i] = H[i, i-1]`` (``(N, 6,
-    6)``, ``A[0]`` unread); ``g``, ``dm`` ``(N, 6)``. Block Cholesky, one-sided: ``S_i = D_i -
-    V_i^T V_i`` with ``V_i = L_{i-1}^-1 A_i^T``, ``L_i L_i^T = S_i``, ``N`` sequential 6x6
-    factorizations. Scratch: ``Lc``, ``V`` ``(N, 6, 6)``, ``v`` ``(N, 6)``, ``S`` ``(6, 6)``.
-    ``Lc[i]`` holds the factor with its diagonal replaced by the reciprocal (NaN where ``S_i``
-    is not positive definite, which makes ``x`` NaN and the step rejected).
+    One-sided block Cholesky: ``S_i = D_i - V_i^T V_i``, ``V_i = L_{i-1}^-1 A_i^T``, ``L_i L_i^T
+    = S_i``; ``Lc[i]`` keeps the reciprocal on its diagonal (NaN where ``S_i`` is not positive
+    definite: ``x`` is then NaN and the step rejected). The other arrays are scratch.
     """
     N = D.shape[0]
     for i in range(N):

@@ -1,53 +1,35 @@
 """Batched Levenberg-Marquardt on SE(3)^N with the retraction ``X <- X Exp(delta)``.
 
-All ``B`` windows advance in the same tensor operations (component-first layout
-``(7, N, B)``, see :mod:`.residuals`); each keeps its own damping ``lambda``, accepts a step only when its cost
-decreases, and stops on its own. Damping is Marquardt's, ``(H + lambda diag(M)) delta = -g``
-with ``M = J^T diag(damp) J`` (``= H`` for the ``"se3"`` model); ``lambda`` follows
-Nielsen's rule: after an accepted step it is multiplied by ``max(1/3, 1 - (2 rho - 1)^3)``,
-``rho`` the ratio of actual to predicted decrease, after a rejected one by ``nu``, which
-doubles on every consecutive rejection.
-
-A window has converged when its latest step is no larger than ``step_tol`` (largest tangent
-component; no limit by default) and either it was accepted and lowered the cost by at most
-``tol`` times the cost, or it changed the cost by no more than the cost's floating-point
-resolution (64 eps sqrt(number of residual terms) times the cost), or the cost is zero.
-Steps that raise the cost by less than that resolution are accepted while ``lambda <= 1``,
-so that the last, tiny steps of a converging window still move it (a cost test alone pins
-the estimate only to about the square root of the resolution). It fails when ``lambda``
-exceeds :data:`LAMBDA_MAX` or the iterations run out; :class:`LMState` records which.
-
-Differentiation is by unrolling: every iteration is made of differentiable torch
-operations (the choice between old and new estimate is ``torch.where``), so autograd
-differentiates the returned iterate itself; as the iterations converge, that derivative
-converges to the implicit-function derivative of the optimum.
+All ``B`` windows advance in the same tensor operations, each with its own damping and stop
+(the rules: docs/posegraph.md, "Solver"): Marquardt's ``(H + lambda diag(M)) delta = -g``,
+``M = J^T diag(damp) J``, with Nielsen's update of ``lambda``; a step is accepted when the cost
+does not rise beyond its resolution (:func:`cost_resolution`). A window has converged when its
+last step is at most ``step_tol`` and it lowered the cost by at most ``tol`` times the cost, or
+changed it by no more than its resolution, or the cost is zero; it fails when ``lambda``
+exceeds :data:`LAMBDA_MAX` or the iterations run out. Every iteration is
+differentiable torch code (the choice of estimate is ``torch.where``): autograd
+differentiates the returned iterate, which converges to the implicit-function derivative.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Literal, overload
+from collections.abc import Callable, Sequence
+from typing import Literal, NamedTuple, overload
 
 import torch
 
 from geoloc.geometry.lie import mm, mt, retract
 from geoloc.geometry.posegraph.blocksolve import (
-    BlockLayout,
     Blocks,
     FullBlocks,
+    assemble,
+    node_sum,
     solve_block_tridiagonal,
 )
 from geoloc.geometry.posegraph.residuals import Evaluation, Jacobian, Linearization
 
-__all__ = [
-    "LAMBDA_MAX",
-    "LMState",
-    "cost_resolution",
-    "levenberg_marquardt",
-    "normal_equations",
-]
+__all__ = ["LAMBDA_MAX", "LMState", "cost_resolution", "levenberg_marquardt", "normal_equations"]
 
 LAMBDA_INIT = 1e-4
 LAMBDA_MIN = 1e-12
@@ -61,9 +43,8 @@ STATUS_NAMES = {
 }
 
 
-@dataclass
-class LMState:
-    """Outcome of :func:`levenberg_marquardt` for ``B`` windows."""
+class LMState(NamedTuple):
+    """Outcome of :func:`levenberg_marquardt` (and of the fused kernel) for ``B`` windows."""
 
     poses: torch.Tensor  # (7, N, B)
     cost: torch.Tensor  # (B,)
@@ -89,26 +70,21 @@ def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: Literal[False]
 def _jtwj(Ja: Jacobian, Jb: Jacobian, w: torch.Tensor, symmetric: bool) -> Blocks:
     """The 3x3 blocks ``(TL, TR, BL, BR)`` of ``Ja^T diag(w) Jb``, each ``(3, 3, F, B)``.
 
-    ``BL`` is ``None`` when ``symmetric`` (``Ja is Jb``): it is then ``TR^T``.
+    ``BL`` is ``None`` when ``symmetric`` (``Ja is Jb``; it is then ``TR^T``). ``Ja.L`` is set
+    wherever ``Jb.L`` is or ``symmetric`` is false (it is the edges' ``dr/dA``).
     """
     w1, w2 = w[:3, None], w[3:, None]
     wk1 = w1 * Jb.K1
     k1t = mt(Ja.K1)
     top_left = mm(k1t, wk1)
     bottom_right = mm(mt(Ja.K2), w2 * Jb.K2)
-    if Jb.L is not None:
+    if Jb.L is not None and Ja.L is not None:
         wl = w1 * Jb.L
         top_right = mm(k1t, wl)
-        if Ja.L is not None:
-            bottom_right = bottom_right + mm(mt(Ja.L), wl)
+        bottom_right = bottom_right + mm(mt(Ja.L), wl)
     else:
         top_right = torch.zeros_like(top_left)
-    if symmetric:
-        bottom_left = None
-    elif Ja.L is not None:
-        bottom_left = mm(mt(Ja.L), wk1)
-    else:
-        bottom_left = torch.zeros_like(top_left)
+    bottom_left = None if symmetric or Ja.L is None else mm(mt(Ja.L), wk1)
     return top_left, top_right, bottom_left, bottom_right
 
 
@@ -123,51 +99,54 @@ def _diag_jtwj(J: Jacobian, w: torch.Tensor) -> torch.Tensor:
 
 
 def normal_equations(
-    lin: Linearization, layout: BlockLayout
+    lin: Linearization,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``D, A`` ``(s, s, n, B)``, gradient and damping diagonal ``(s, n, B)``."""
-    N = layout.num_nodes
+    """``D, A`` ``(6, 6, N, B)``, gradient and damping diagonal ``(6, N, B)``."""
+    N = lin.grad_c.shape[1] - lin.grad_a.shape[1]
     jc, ja = lin.jac_c, lin.jac_a
     ce = lin.curv[:, N:]
-    D, A = layout.assemble(
+    D, A = assemble(
         _jtwj(jc, jc, lin.curv, True), _jtwj(ja, ja, ce, True), _jtwj(ja, _slice(jc, N), ce, False)
     )
     gc = lin.grad_c
-    g = layout.group_vector(layout.node_sum(gc[:, :N], gc[:, N:], lin.grad_a))
+    g = node_sum(gc[:, :N], gc[:, N:], lin.grad_a)
     if lin.damp is None:
         damp = torch.diagonal(D, dim1=0, dim2=1).permute(2, 0, 1)
     else:
         dc = _diag_jtwj(jc, lin.damp)
-        da = _diag_jtwj(ja, lin.damp[:, N:])
-        damp = layout.group_vector(layout.node_sum(dc[:, :N], dc[:, N:], da))
+        damp = node_sum(dc[:, :N], dc[:, N:], _diag_jtwj(ja, lin.damp[:, N:]))
     return D, A, g, damp
+
+
+def _choose(
+    accept: torch.Tensor, everyone: bool, new: Sequence[torch.Tensor], old: Sequence[torch.Tensor]
+) -> list[torch.Tensor]:
+    """Per window, ``new`` where its step was accepted, else ``old`` (``everyone``: all were)."""
+    if everyone:
+        return list(new)
+    return [torch.where(accept, n, o) for n, o in zip(new, old, strict=True)]
 
 
 def levenberg_marquardt(
     evaluate: Callable[[torch.Tensor], Evaluation],
     linearize: Callable[[Evaluation], Linearization],
     X0: torch.Tensor,
-    layout: BlockLayout,
     max_iterations: int,
     tol: float,
     step_tol: float = float("inf"),
 ) -> LMState:
-    """Minimize the cost ``evaluate`` computes, from ``X0`` ``(7, N, B)``.
-
-    ``linearize`` turns an evaluation into gradient and Jacobians; it is only called for
-    estimates that some window will take a step from.
-
-    The normal equations are built and solved in the dtype of ``linearize``'s Jacobians
-    (the step dtype); cost, gradient, and the estimate stay in ``X0``'s dtype.
-    """
+    """Minimize the cost ``evaluate`` computes, from ``X0`` ``(7, N, B)``; ``linearize`` (only
+    called where some window will step) gives gradient and Jacobians. The normal equations
+    are solved in the Jacobians' dtype; cost, gradient and estimate stay in ``X0``'s."""
     B = X0.shape[-1]
     dtype, device = X0.dtype, X0.device
     X = X0
-    lin = linearize(evaluate(X))
+    ev = evaluate(X)
+    lin = linearize(ev)
     terms = lin.grad_c.shape[0] * (lin.grad_c.shape[1] + lin.grad_a.shape[1])
     resolution = cost_resolution(dtype, terms)
-    cost = lin.cost
-    D, A, g, damp = normal_equations(lin, layout)
+    cost = ev.cost
+    D, A, g, damp = normal_equations(lin)
     lam = torch.full((B,), LAMBDA_INIT, dtype=dtype, device=device)
     nu = torch.full((B,), 2.0, dtype=dtype, device=device)
     status = torch.where(cost == 0, CONVERGED, RUNNING).to(torch.int64)
@@ -187,7 +166,7 @@ def levenberg_marquardt(
         gd = (g * step.to(dtype)).sum((0, 1))
         dmd = (damp * step * step).sum((0, 1)).to(dtype)
         predicted = 0.5 * (lam * dmd - gd)
-        delta = layout.ungroup(step).to(dtype)
+        delta = step.to(dtype)
         X_new = retract(X, delta, 0)
         ev_new = evaluate(X_new)
         cost_new = ev_new.cost
@@ -200,27 +179,14 @@ def levenberg_marquardt(
         done = active & small_step & (flat | (accept & ((change <= tol * cost) | (cost_new == 0))))
         iterations = iterations + active.to(torch.int64)
         status = torch.where(done, CONVERGED, status)
-        if bool(accept.all()):
-            X, cost = X_new, cost_new
-        else:
-            X = torch.where(accept, X_new, X)
-            cost = torch.where(accept, cost_new, cost)
+        everyone = bool(accept.all())
+        X, cost = _choose(accept, everyone, (X_new, cost_new), (X, cost))
         history.append(cost.detach())
         if not bool((status == RUNNING).any()):
             break  # nobody needs the new normal equations
-        if not bool(accept.any()):
-            D_new = None  # every window keeps its current linearization
-        else:
-            D_new, A_new, g_new, damp_new = normal_equations(linearize(ev_new), layout)
-        if D_new is None:
-            pass
-        elif bool(accept.all()):
-            D, A, g, damp = D_new, A_new, g_new, damp_new
-        else:
-            D = torch.where(accept, D_new, D)
-            A = torch.where(accept, A_new, A)
-            g = torch.where(accept, g_new, g)
-            damp = torch.where(accept, damp_new, damp)
+        if bool(accept.any()):  # else every window keeps its current linearization
+            new = normal_equations(linearize(ev_new))
+            D, A, g, damp = _choose(accept, everyone, new, (D, A, g, damp))
         # Nielsen's rule: shrink lambda by how well the quadratic model predicted the decrease.
         gain = change / predicted.clamp_min(torch.finfo(dtype).tiny)
         shrink = torch.clamp(1 - (2 * gain - 1) ** 3, min=1 / 3)
