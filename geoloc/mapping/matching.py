@@ -21,6 +21,8 @@ __all__ = ["MatchOptions", "match_frame"]
 
 @dataclass(frozen=True)
 class MatchOptions:
+    """Lowe's ``ratio`` test, and the ``mutual`` check (each match is the nearest both ways)."""
+
     ratio: float = 0.8
     mutual: bool = True
 

@@ -30,6 +30,17 @@ __all__ = ["PnPOptions", "PnPResult", "reprojection_errors", "solve_pnp"]
 
 @dataclass(frozen=True)
 class PnPOptions:
+    """How :func:`solve_pnp` fits a pose to 2D-3D matches.
+
+    Attributes:
+        method: ``"magsac"`` (OpenCV's USAC with the MAGSAC++ score) or ``"ransac"`` (the
+            classic RANSAC with the AP3P solver).
+        threshold_px: inlier threshold, in pixels of the working size.
+        iterations, confidence: RANSAC's iteration cap and stopping confidence.
+        refits: rounds of Levenberg-Marquardt on the inliers, each followed by a recount of
+            the inliers with the fitted pose.
+    """
+
     method: Literal["magsac", "ransac"] = "magsac"
     threshold_px: float = 2.0
     iterations: int = 1000

@@ -25,6 +25,14 @@ __all__ = ["RetrievalOptions", "nearest_frames", "viewing_geometry"]
 
 @dataclass(frozen=True)
 class RetrievalOptions:
+    """Which map frames a query is matched against (the module doc gives the distance).
+
+    Attributes:
+        frames: how many of the nearest map frames.
+        radius_m, angle_deg: the units of distance and of viewing angle in the score.
+        max_angle_deg: map frames looking further away than this are never taken.
+    """
+
     frames: int = 5
     radius_m: float = 0.5
     angle_deg: float = 20.0
