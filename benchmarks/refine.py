@@ -5,8 +5,9 @@ PoseNet and SeqRelocNet full (test-time PGO) trained at the demo's budget and ev
 then each one's test poses refined against a map built from the training frames
 (``posenet+map``, ``lsg-full+map``), and the fused variant ``lsg-full+map+fusion``: one pose
 graph per test sequence with the refined poses as priors weighted by their inliers,
-lsg-full's own poses for the frames left unrefined and its VO edges
-(:func:`geoloc.mapping.fuse_sequence`, default :class:`~geoloc.mapping.FusionOptions`).
+lsg-full's own poses for the frames left unrefined and its VO edges, the unrefined frames
+refined again from their fused poses, in passes (:func:`geoloc.mapping.refine_and_fuse`,
+default :class:`~geoloc.mapping.FusionOptions`).
 Reported: milliseconds per frame for features, retrieval, matching and PnP (and for the
 fused variant the network's VO pass and the solve), map bytes per map frame, and each
 method's median and mean errors and recall at 5 cm / 5 deg and 10 cm / 10 deg, over all
@@ -65,7 +66,7 @@ from geoloc.mapping import (
     Refiner,
     RetrievalOptions,
     SceneMap,
-    fuse_sequence,
+    refine_and_fuse,
     refinement_summary,
 )
 from geoloc.paper.demo.analysis import lookalike_frames
@@ -317,20 +318,27 @@ def main() -> None:
             results_all += results
         if args.stride == 1 and lsg_run is not None:
             # the fused variant: lsg-full's refined poses, its own poses where a frame was not
-            # refined, and its VO edges over each whole test sequence (geoloc.mapping.fusion)
+            # refined, and its VO edges over each whole test sequence, the unrefined frames
+            # refined again from their fused poses (geoloc.mapping.refine_and_fuse)
             reloc = Relocalizer.from_checkpoint(lsg_run, pgo=False)
             errs = _Errors()
             t0 = time.perf_counter()
             network_s = 0.0
+            fused_results = []
             for seq in test:
                 prior, refined = refined_by["lsg-full"][seq.name]
                 t1 = time.perf_counter()
                 net = reloc.network_sequence(seq.image_paths)
                 network_s += time.perf_counter() - t1
-                fused = fuse_sequence(prior, net.chains, refined)
+                ims = images[seq.name]
+                done = refine_and_fuse(
+                    lambda i, p, ims=ims: refiner.refine(ims[i], p), refined, prior, net.chains
+                )
+                fused_results += done.refinements
                 looks = np.isin(seq.stamps.numpy(), lookalike_frames(lookalike, seq.name))
-                errs.add("lsg-full+map+fusion", fused.poses, seq.poses.double(), looks)
+                errs.add("lsg-full+map+fusion", done.poses, seq.poses.double(), looks)
             methods.update(errs.summaries())
+            methods["lsg-full+map+fusion"]["refinement"] = refinement_summary(fused_results)
             frames = sum(len(seq) for seq in test)
             methods["lsg-full+map+fusion"]["ms_per_frame"] = {
                 "network_vo": 1e3 * network_s / frames,

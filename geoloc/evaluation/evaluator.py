@@ -51,6 +51,7 @@ demo) as :meth:`Evaluation.sequence_errors`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -64,6 +65,7 @@ import pypose as pp
 import torch
 
 from geoloc.data import ClipDataset, FramePool, Scene
+from geoloc.data.images import read_image
 from geoloc.data.importing import translation_unit
 from geoloc.evaluation.attention import attention_maps
 from geoloc.evaluation.calibration import l1_residuals, uncertainty_summary
@@ -77,7 +79,14 @@ from geoloc.io import (
     write_text,
     write_tum,
 )
-from geoloc.mapping import Refiner, SceneMap, fuse_sequence, refine_frames, refinement_summary
+from geoloc.mapping import (
+    FrameRefinement,
+    Refiner,
+    SceneMap,
+    refine_and_fuse,
+    refine_frames,
+    refinement_summary,
+)
 from geoloc.reporting import SequenceErrors, plot_attention, write_evaluation_report
 from geoloc.runtime.config import Config
 from geoloc.runtime.inputs import eval_dataset, open_run_scene, split_train_val
@@ -236,9 +245,14 @@ def _convergence_warning(alpha: float, converged: int, windows: int, cfg: Config
     ]
 
 
+def _refine_path(
+    refiner: Refiner, paths: list[Path], i: int, prior: pp.LieTensor
+) -> FrameRefinement:
+    return refiner.refine(read_image(paths[i]), prior)
+
+
 def _display_image(path: Path, cfg: Config) -> np.ndarray:
     from geoloc.data import make_transform
-    from geoloc.data.images import read_image
 
     raw = torch.from_numpy(read_image(path)).permute(2, 0, 1)[None]
     shown = make_transform(size=cfg.data.shorter_side, normalization="none", crop="center")(raw)
@@ -304,10 +318,17 @@ def _refine_with_map(
         prior_scales = None if scales is None else torch.stack(scales[seq.name], 1).numpy()
         results = refine_frames(refiner, seq.image_paths, p.poses, prior_scales)
         poses = pp.SE3(torch.stack([r.pose.tensor() for r in results]))
+        passes = None
         if chains is not None and raw is not None:
             t0 = time.perf_counter()
             metric = metric_chains(chains[seq.name], raw[seq.name].poses, scene.denormalize)
-            poses = fuse_sequence(p.poses, metric, results).poses
+            done = refine_and_fuse(
+                functools.partial(_refine_path, refiner, seq.image_paths),
+                results,
+                p.poses,
+                metric,
+            )
+            poses, results, passes = done.poses, done.refinements, done.refined_after_pass
             fusion_ms += (time.perf_counter() - t0) * 1e3
         new_preds[seq.name] = SequencePrediction(
             name=seq.name,
@@ -334,6 +355,7 @@ def _refine_with_map(
         per_sequence[seq.name] = {
             "frames": len(results),
             "refined": sum(r.refined for r in results),
+            **({} if passes is None else {"refined_after_pass": passes}),
         }
         flags[seq.name] = np.array([r.refined for r in results], dtype=bool)
         everything += results
@@ -381,8 +403,9 @@ def evaluate(
     the pool where it has them (training with the same pool put them there) and kept in it.
     ``scene_map``: a map of the scene (its folder or a :class:`~geoloc.mapping.SceneMap`):
     every headline pose is refined against it (:func:`_refine_with_map`); ``map_fusion``
-    fuses the refined poses with the network's poses and VO edges over each sequence
-    (:func:`geoloc.mapping.fuse_sequence`; a model with VO).
+    fuses the refined poses with the network's poses and VO edges over each sequence and
+    refines the frames left unrefined again from their fused poses, in passes
+    (:func:`geoloc.mapping.refine_and_fuse`; a model with VO).
     """
     trained = TrainedModel.load(find_checkpoint(run, checkpoint), overrides=overrides)
     path, cfg = trained.checkpoint, trained.config

@@ -32,8 +32,8 @@ Conventions:
 - With a scene map (``from_checkpoint(run, map=MAP)``) every pose is then refined against it
   (:class:`geoloc.mapping.Refiner`, the pose so far the prior, the predicted scales widening
   the search and the gate), as ``geoloc eval --map`` refines; with ``map_fusion`` offline
-  poses are fused over the sequence as ``geoloc eval --map-fusion`` does
-  (:func:`geoloc.mapping.fuse_sequence`). ``FramePose.refined``, ``prior``, ``inliers`` and
+  poses are fused over the sequence, and the frames left unrefined refined again from their
+  fused poses, as ``geoloc eval --map-fusion`` does (:func:`geoloc.mapping.refine_and_fuse`). ``FramePose.refined``, ``prior``, ``inliers`` and
   ``reason`` say what happened per frame.
 
 Which to use: :meth:`Relocalizer.from_checkpoint`, then :meth:`~Relocalizer.localize` or
@@ -70,7 +70,7 @@ from geoloc.mapping import (
     RefineOptions,
     Refiner,
     SceneMap,
-    fuse_sequence,
+    refine_and_fuse,
 )
 from geoloc.runtime.checkpoint import CheckpointError
 from geoloc.runtime.config import Config
@@ -255,9 +255,10 @@ class Relocalizer:
         :class:`~geoloc.mapping.SceneMap`): every pose is then refined against it, the
         network's pose being the prior (:class:`~geoloc.mapping.Refiner` with
         ``refine_options``). ``map_fusion`` (SeqRelocNet): offline, the refined poses are
-        fused with the network's poses and VO edges over the sequence as ``geoloc eval
-        --map-fusion`` does; in a stream, over the frame's window of past frames
-        (:func:`~geoloc.mapping.fuse_sequence` with ``fusion_options``). A map of another
+        fused with the network's poses and VO edges over the sequence, in passes, as ``geoloc
+        eval --map-fusion`` does (:func:`~geoloc.mapping.refine_and_fuse`); in a stream, once
+        over the frame's window of past frames (:func:`~geoloc.mapping.fuse_sequence`); both
+        with ``fusion_options``. A map of another
         scene than the checkpoint's, or of another aspect ratio than its frames, is a
         :class:`~geoloc.mapping.MapError` naming the map.
 
@@ -650,12 +651,19 @@ class Relocalizer:
             chains = vo_chains(everything.relative_poses, windows + bridges, len(items), self.skip)
             network = frame_poses(predicted.global_poses, rows)  # network units, as the chains
             priors = pp.SE3(torch.stack([f.pose.tensor() for f in frames if f.pose is not None]))
-            poses = fuse_sequence(
+
+            def again(i: int, prior: pp.LieTensor) -> FrameRefinement:
+                x = self.prepare(items[i], frames[i].source)
+                return self.refine_frame(x, prior, (None, None), frames[i].source)
+
+            done = refine_and_fuse(
+                again,
+                results,
                 priors,
                 metric_chains(chains, network, self.to_world),
-                results,
                 self.fusion_options,
-            ).poses
+            )
+            poses, results = done.poses, done.refinements
             mode = "offline, refined against a map and fused"
         per_frame_ms = 1000 * (time.perf_counter() - started) / len(frames)
         out = [

@@ -21,13 +21,20 @@ Which function to use:
   :class:`FrameRefinement` (a frame at a time: causal, for streams); many frames:
   :func:`refine_frames`; their ``metrics.json`` block: :func:`refinement_summary`
 - a sequence: the refined poses fused with the network's poses and VO edges in one pose
-  graph: :func:`fuse_sequence` (:mod:`~geoloc.mapping.fusion`)
+  graph, the frames left unrefined refined again from their fused poses, in passes:
+  :func:`refine_and_fuse` (one graph: :func:`fuse_sequence`; :mod:`~geoloc.mapping.fusion`)
 - the steps alone: :mod:`~geoloc.mapping.features`, :mod:`~geoloc.mapping.retrieval`,
   :mod:`~geoloc.mapping.matching`, :mod:`~geoloc.mapping.pnp`
 """
 
 from geoloc.mapping.features import FEATURE_KINDS, FeatureOptions
-from geoloc.mapping.fusion import FusedSequence, FusionOptions, fuse_sequence
+from geoloc.mapping.fusion import (
+    FusedSequence,
+    FusionOptions,
+    SequenceRefinement,
+    fuse_sequence,
+    refine_and_fuse,
+)
 from geoloc.mapping.matching import MatchOptions
 from geoloc.mapping.pnp import PnPOptions, PnPResult, solve_pnp
 from geoloc.mapping.refine import (
@@ -58,7 +65,9 @@ __all__ = [
     "Refiner",
     "RetrievalOptions",
     "SceneMap",
+    "SequenceRefinement",
     "fuse_sequence",
+    "refine_and_fuse",
     "refine_frames",
     "refinement_summary",
     "solve_pnp",

@@ -26,15 +26,22 @@ factors with diagonal sigmas, inverse variances as weights) has, for each chain 
   the other priors allow (a refinement that locked onto the wrong look-alike alcove, a
   network pose in the wrong alcove) loses its pull instead of dragging its neighbours.
 
-Which function to use: :func:`fuse_sequence` (one sequence: the network's poses, its VO
-chains, the frames' :class:`~geoloc.mapping.FrameRefinement`) -> :class:`FusedSequence`;
+**Passes.** The fused pose of an unrefined frame, carried by VO from refined neighbours, is a
+far better prior than the network's own: :func:`refine_and_fuse` refines the frames still
+unrefined again from their fused poses and fuses again, ``passes`` times in all (fewer when a
+pass refines nothing new). Its poses are each frame's refined pose where a pass refined it
+(the measurement, not moved by the graph) and the fused pose elsewhere.
+
+Which function to use: :func:`refine_and_fuse` (one sequence: a way to refine frame ``i``
+from a prior, the first pass's results, the network's poses and VO chains) ->
+:class:`SequenceRefinement`; :func:`fuse_sequence` for one graph -> :class:`FusedSequence`;
 :func:`prior_weights` for the weights alone.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -44,7 +51,15 @@ import torch
 from geoloc.geometry import PoseGraph
 from geoloc.mapping.refine import FrameRefinement
 
-__all__ = ["Chain", "FusedSequence", "FusionOptions", "fuse_sequence", "prior_weights"]
+__all__ = [
+    "Chain",
+    "FusedSequence",
+    "FusionOptions",
+    "SequenceRefinement",
+    "fuse_sequence",
+    "prior_weights",
+    "refine_and_fuse",
+]
 
 #: one chain of a sequence: the frame indices ``(L,)`` int64 and the VO edges between
 #: consecutive ones, SE3 ``(L - 1,)`` in metres (``T = P_a^-1 P_b`` for frames ``a, b``)
@@ -66,6 +81,7 @@ class FusionOptions:
     robust: Literal["cauchy", "huber"] | None = "cauchy"
     robust_scale: float = 3.0
     max_iterations: int = 50
+    passes: int = 3
 
     def __post_init__(self) -> None:
         for name in (
@@ -81,6 +97,8 @@ class FusionOptions:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"fusion.{name}: must be finite and > 0, got {v}")
+        if self.passes < 1:
+            raise ValueError(f"fusion.passes: must be >= 1, got {self.passes}")
         if self.reference_inliers < 1:
             raise ValueError(
                 f"fusion.reference_inliers: must be >= 1, got {self.reference_inliers}"
@@ -199,3 +217,46 @@ def fuse_sequence(
         iterations.append(int(result.iterations[0]))
     sources = ["refined" if r.refined else "network" for r in refinements]
     return FusedSequence(pp.SE3(out), sources, weights, status, iterations)
+
+
+@dataclass(frozen=True)
+class SequenceRefinement:
+    """:func:`refine_and_fuse`'s outcome: ``poses`` SE3 ``(M,)`` (refined where a pass refined
+    the frame, else fused), each frame's last :class:`~geoloc.mapping.FrameRefinement`, the
+    last pass's graph, and how many frames were refined after each pass."""
+
+    poses: pp.LieTensor
+    refinements: list[FrameRefinement]
+    fused: FusedSequence
+    refined_after_pass: list[int]
+
+
+def refine_and_fuse(
+    refine: Callable[[int, pp.LieTensor], FrameRefinement],
+    first: Sequence[FrameRefinement],
+    network_poses: pp.LieTensor,
+    chains: Sequence[Chain],
+    options: FusionOptions | None = None,
+    network_sigmas: torch.Tensor | None = None,
+) -> SequenceRefinement:
+    """Refine and fuse a sequence in passes (module doc). ``refine(i, prior)`` refines frame
+    ``i`` from ``prior`` (SE3); ``first``: every frame refined from the network's pose (the
+    first pass, which the caller runs with what it knows of the network's uncertainty)."""
+    o = options or FusionOptions()
+    results = list(first)
+    fused = fuse_sequence(network_poses, chains, results, o, network_sigmas)
+    counts = [sum(r.refined for r in results)]
+    for _ in range(1, o.passes):
+        if counts[-1] == len(results):
+            break
+        for i, r in enumerate(results):
+            if not r.refined:
+                results[i] = refine(i, fused.poses[i])
+        counts.append(sum(r.refined for r in results))
+        if counts[-1] == counts[-2]:
+            break
+        fused = fuse_sequence(network_poses, chains, results, o, network_sigmas)
+    poses = torch.stack(
+        [r.pose.tensor() if r.refined else fused.poses[i].tensor() for i, r in enumerate(results)]
+    )
+    return SequenceRefinement(pp.SE3(poses), results, fused, counts)

@@ -15,9 +15,17 @@ import torch
 from geoloc import Relocalizer
 from geoloc.cli import main
 from geoloc.data import open_scene
+from geoloc.data.images import read_image
 from geoloc.evaluation.metrics import frame_errors, summarize
 from geoloc.io import read_tum
-from geoloc.mapping import REASONS, Refiner, SceneMap, fuse_sequence, refine_frames
+from geoloc.mapping import (
+    REASONS,
+    FrameRefinement,
+    Refiner,
+    SceneMap,
+    refine_and_fuse,
+    refine_frames,
+)
 from tests.mapping.conftest import SCENE
 from tests.workflow import eval_argv
 
@@ -71,9 +79,14 @@ def test_eval_map_fusion_is_the_library_fusion(
     assert m["refinement"]["fusion"] is True and "fusion" in m["refinement"]["ms_per_frame"]
     seq = open_scene("7scenes", map_root, SCENE).raw_sequences("test")[0]
     _, priors = read_tum(tmp_path / "plain" / "predictions" / f"{seq.name}.txt", stamp_unit="frame")
-    refined = refine_frames(Refiner(SceneMap.load(saved_map)), seq.image_paths, priors)
+    refiner = Refiner(SceneMap.load(saved_map))
+    refined = refine_frames(refiner, seq.image_paths, priors)
     net = Relocalizer.from_checkpoint(lsg_run, pgo=False).network_sequence(seq.image_paths)
-    want = fuse_sequence(priors, net.chains, refined).poses
+
+    def again(i: int, prior: pp.LieTensor) -> FrameRefinement:
+        return refiner.refine(read_image(seq.image_paths[i]), prior)
+
+    want = refine_and_fuse(again, refined, priors, net.chains).poses
     _, got = read_tum(tmp_path / "fused" / "predictions" / f"{seq.name}.txt", stamp_unit="frame")
     # the same graph; the network's VO from one pass over clips and bridges against two
     torch.testing.assert_close(got.tensor(), want.tensor(), atol=1e-4, rtol=0)

@@ -11,7 +11,7 @@ import torch
 
 from geoloc.geometry import consecutive_relative_poses, pose_errors
 from geoloc.geometry.lie import retract, se3_exp
-from geoloc.mapping import FrameRefinement, FusionOptions, fuse_sequence
+from geoloc.mapping import FrameRefinement, FusionOptions, fuse_sequence, refine_and_fuse
 from geoloc.mapping.fusion import prior_weights
 
 M = 30
@@ -124,3 +124,32 @@ def test_chains_are_checked() -> None:
     fused = fuse_sequence(truth, chains, frames)
     assert fused.status == ["converged", "converged", "single frame"]
     torch.testing.assert_close(fused.poses.tensor(), truth.tensor(), atol=1e-6, rtol=0)
+
+
+def test_passes_refine_again_from_the_fused_poses() -> None:
+    truth = _truth()
+    network = _noisy(truth, 0.3, 10.0, seed=6)
+    measured = _noisy(truth, 0.01, 0.3, seed=7)
+
+    def refine(i: int, prior: pp.LieTensor) -> FrameRefinement:
+        # a map that refines a frame only from a prior within 10 cm of the truth
+        t, _ = pose_errors(prior, truth[i])
+        return _frame(measured[i], True, 80) if float(t) < 0.1 else _frame(prior, False)
+
+    first = [
+        _frame(measured[i], True, 80) if i % 5 == 0 else refine(i, network[i]) for i in range(M)
+    ]
+    assert sum(r.refined for r in first) < M // 2
+    done = refine_and_fuse(refine, first, network, _chain(truth))
+    assert done.refined_after_pass == [sum(r.refined for r in first), M]
+    assert all(r.refined for r in done.refinements)
+    # every frame refined: each keeps its measured pose, not the graph's
+    torch.testing.assert_close(done.poses.tensor(), measured.tensor(), atol=0, rtol=0)
+    once = refine_and_fuse(refine, first, network, _chain(truth), FusionOptions(passes=1))
+    assert once.refined_after_pass == [sum(r.refined for r in first)]
+    graph = fuse_sequence(network, _chain(truth), first)
+    for i, r in enumerate(first):
+        want = (measured if r.refined else graph.poses)[i]
+        torch.testing.assert_close(once.poses[i].tensor(), want.tensor(), atol=0, rtol=0)
+    with pytest.raises(ValueError, match=r"fusion\.passes: must be >= 1, got 0"):
+        FusionOptions(passes=0)

@@ -23,12 +23,13 @@ from geoloc.io import read_tum
 from geoloc.localize import FramePose
 from geoloc.mapping import (
     REASONS,
+    FrameRefinement,
     MapError,
     RefineOptions,
     Refiner,
     RetrievalOptions,
     SceneMap,
-    fuse_sequence,
+    refine_and_fuse,
 )
 from geoloc.reporting import plot_top_view, plot_trajectory
 from tests.mapping.conftest import SCENE
@@ -106,15 +107,20 @@ def test_offline_fusion_is_the_librarys(
     refined = mapped.localize(paths)
     net = Relocalizer.from_checkpoint(lsg_run, pgo=False).network_sequence(paths)
     priors = torch.stack([f.prior.tensor() for f in refined.frames])
-    want = fuse_sequence(
+
+    def again(i: int, prior: pp.LieTensor) -> FrameRefinement:
+        return mapped.refine_frame(mapped.prepare(paths[i], i), prior, (None, None), i)
+
+    want = refine_and_fuse(
+        again,
+        [f.refinement for f in refined.frames if f.refinement is not None],
         pp.SE3(priors),
         net.chains,
-        [f.refinement for f in refined.frames if f.refinement is not None],
     )
     # the same graph; the network's VO from one pass over clips and bridges against two
     torch.testing.assert_close(fused.poses.tensor(), want.poses.tensor(), atol=1e-4, rtol=0)
     assert fused.mode == "offline, refined against a map and fused"
-    assert [f.refined for f in fused.frames] == [f.refined for f in refined.frames]
+    assert [f.refined for f in fused.frames] == [r.refined for r in want.refinements]
 
 
 @pytest.mark.parametrize("map_fusion", [False, True])
