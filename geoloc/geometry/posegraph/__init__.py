@@ -20,8 +20,8 @@ Modules, one job each: :mod:`.graph` (:class:`PoseGraph`, input checks, the resu
 the choice of backend), :mod:`.robust` (Huber and Cauchy kernels on the priors); the torch
 backend: :mod:`.residuals` (residuals and analytic Jacobians), :mod:`.blocksolve` (block
 tridiagonal normal equations), :mod:`.lm` (batched Levenberg-Marquardt); the compiled CPU
-backend (numba, imported on first use): :mod:`.fused` (one LM solve per window) on
-:mod:`.kernels_se3` (scalar SE(3) and block primitives). docs/posegraph.md has the long form.
+backend (numba, imported on first use): :mod:`.fused` (scalar SE(3) and block primitives, one
+LM solve per window). docs/posegraph.md has the long form.
 """
 
 from geoloc.geometry.posegraph.graph import ConvergenceWarning, PoseGraph, PoseGraphResult
