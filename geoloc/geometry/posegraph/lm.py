@@ -108,8 +108,7 @@ def normal_equations(
     D, A = assemble(
         _jtwj(jc, jc, lin.curv, True), _jtwj(ja, ja, ce, True), _jtwj(ja, _slice(jc, N), ce, False)
     )
-    gc = lin.grad_c
-    g = node_sum(gc[:, :N], gc[:, N:], lin.grad_a)
+    g = node_sum(lin.grad_c[:, :N], lin.grad_c[:, N:], lin.grad_a)
     if lin.damp is None:
         damp = torch.diagonal(D, dim1=0, dim2=1).permute(2, 0, 1)
     else:

@@ -227,7 +227,6 @@ def linearize_at(
     R_Z = qt.quaternion_to_matrix(Z32[3:], 0)
     half_az = 0.5 * lie.so3_right_jacobian_inverse(phi_az[:, N:].to(sd), coef_az.to(sd), 0)
     ja = Jacobian(-R_A, lie.mm(R_A, lie.hat(Z32[:3], 0)), -lie.mm(half_az, lie.mt(R_Z)))
-    root32 = root.to(sd)
-    w32 = w.to(sd)
+    root32, w32 = root.to(sd), w.to(sd)
     curv = w32 * (smoothing * smoothing) / (root32 * root32 * root32)
     return Linearization(grad_c, grad_a, curv, w32 / root32, jc, ja)
