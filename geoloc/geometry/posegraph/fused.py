@@ -336,8 +336,7 @@ def _evaluate(
     of ``phi`` at 3; ``"paper"``: ``r``, ``sqrt(r^2 + c^2)``, the blocks of ``phi_C`` at
     12 and ``phi_AZ`` at 19; both: the robust weight at :data:`OMEGA`.
     """
-    N = X.shape[0]
-    F = Z.shape[0]
+    N, F = X.shape[0], Z.shape[0]
     cost = 0.0
     for f in range(F):
         ci = f if f < N else f - N + 1
@@ -413,8 +412,7 @@ def _linearize_se3(X: Array, w: Array, par: Array, D: Array, A: Array, g: Array)
     ``Mp = (K t_S^ + L) R_S``; weights ``w1`` (translation), ``w2`` (rotation). Only the
     upper triangle of each diagonal ``D`` block is written (the caller mirrors it).
     """
-    N = X.shape[0]
-    F = par.shape[0]
+    N, F = X.shape[0], par.shape[0]
     for f in range(F):
         ci = f if f < N else f - N + 1
         K, L = jr_inv_se3(par[f])
@@ -508,8 +506,7 @@ def _linearize_paper(
 ) -> None:  # fmt: skip
     """The ``"paper"`` part of :func:`_linearize`: ``H = J^T diag(w rho'') J``, gradient
     ``J^T (w rho')``, damping ``diag(J^T diag(w rho' / r) J)``."""
-    N = X.shape[0]
-    F = Z.shape[0]
+    N, F = X.shape[0], Z.shape[0]
     Jc, Ja, WB = ws[0], ws[1], ws[2]
     u, hw, dw = vs[0], vs[1], vs[2]
     for f in range(F):
