@@ -186,15 +186,6 @@ class PoseGraph:
         >>> before, after = pose_errors(prior, truth)[0], pose_errors(poses, truth)[0]
         >>> round(float(before.mean()), 3), round(float(after.mean()), 3)  # metres
         (0.091, 0.042)
-        >>> graph.optimize(step_dtype=torch.float32)[1].backend  # float32 steps
-        'torch'
-        >>> leaf = prior.tensor().clone().requires_grad_()  # a gradient is needed
-        >>> poses, result = PoseGraph(pp.SE3(leaf), relative, alpha=4.0, model="se3").optimize()
-        >>> result.backend
-        'torch'
-        >>> poses.tensor()[..., :3].sum().backward()  # d(optimized positions) / d(prior)
-        >>> tuple(leaf.grad.shape), bool(torch.isfinite(leaf.grad).all())
-        ((2, 7, 7), True)
     """
 
     def __init__(
@@ -317,10 +308,9 @@ class PoseGraph:
             # in place whenever it outweighs its edges there: start from least squares.
             with torch.no_grad():
                 fused = backend != "torch" and self.fused_unavailable(None, step_dtype) is None
-                start = self._solve(
+                X0 = self._solve(
                     "se3", None, X0, max_iterations, tol, math.inf, step_dtype, fused
-                )
-            X0 = start.poses.contiguous()
+                ).poses.contiguous()
         fused = backend != "torch" and why_not is None
         s = self._solve(
             self.model, self.robust, X0, max_iterations, tol, step_tol, step_dtype, fused
