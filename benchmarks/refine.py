@@ -219,7 +219,7 @@ def main() -> None:
     p.add_argument("--out", type=Path, help="where to train when not reusing (default: a temp dir)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--smoke", action="store_true")
-    p.add_argument("--every", type=int, default=2)
+    p.add_argument("--every", type=int, default=16)
     p.add_argument("--features", choices=("sift", "orb"), default="sift")
     p.add_argument("--shorter-side", type=int, default=FeatureOptions.shorter_side)
     p.add_argument("--max-features", type=int, default=FeatureOptions.max_features)

@@ -75,7 +75,7 @@ def main() -> None:
     p.add_argument("--demo-out", type=Path, required=True)
     p.add_argument("--method", default="lsg-full")
     p.add_argument("--passes", type=int, default=3)
-    p.add_argument("--every", type=int, default=2)
+    p.add_argument("--every", type=int, default=2)  # the map default when this ran
     args = p.parse_args()
     bound_spin_waiting()
     root, scene = args.demo_out / "scene", "synth"

@@ -33,7 +33,12 @@ def add(sub: Subparsers) -> None:
     add_scene_arguments(b)
     add_out_argument(b, "the map folder to write")
     add_split_argument(b, "train", "the split whose frames make the map (default train)")
-    b.add_argument("--every", type=int, default=2, help="every K-th frame is a map frame (2)")
+    b.add_argument(
+        "--every",
+        type=int,
+        default=16,
+        help="every K-th frame is a map frame (16: about 0.5 m apart on the demo scene)",
+    )
     b.add_argument("--features", choices=["sift", "orb"], default="sift")
     b.add_argument(
         "--source",

@@ -145,7 +145,7 @@ def build_fields(
     scene: str,
     *,
     split: str = "train",
-    every: int = 2,
+    every: int = 16,
     features: FeatureOptions | str = "sift",
     source: MapSource = "auto",
     depth_dir: str | os.PathLike | None = None,

@@ -123,7 +123,7 @@ class SceneMap:
 
     @classmethod
     def build(cls, dataset: str, root: str | os.PathLike, scene: str, **options: Any) -> SceneMap:
-        """Build a scene's map (:mod:`geoloc.mapping.build`): ``split="train"``, ``every=2``,
+        """Build a scene's map (:mod:`geoloc.mapping.build`): ``split="train"``, ``every=16``,
         ``features="sift"`` (or ``"orb"``, or a :class:`FeatureOptions`), ``source="auto"``
         (``"depth"``, ``"sfm"``), ``depth_dir=None``, ``edge_tolerance``, ``sfm_radius_px``."""
         return cls(**build_fields(dataset, root, scene, **options))

@@ -108,3 +108,21 @@ def test_refine_refuses_bad_inputs(cli_map: Path, map_root: Path, tmp_path: Path
     not_a_map = ["refine", "--map", str(tmp_path), "--images", str(images), "--poses"]
     assert main([*not_a_map, str(good), "--out", str(tmp_path / "o2")]) == 1
     assert "not a scene map" in capsys.readouterr().err
+
+
+def test_map_build_defaults_are_the_librarys() -> None:
+    import argparse
+    import inspect
+
+    from geoloc.cli import build_parser
+    from geoloc.mapping.build import build_fields
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    build = next(
+        a for a in sub.choices["map"]._actions if isinstance(a, argparse._SubParsersAction)
+    ).choices["build"]
+    defaults = {a.dest: a.default for a in build._actions}
+    library = inspect.signature(build_fields).parameters
+    for name in ("split", "every", "features", "source", "depth_dir"):
+        assert defaults[name] == library[name].default, name
