@@ -30,6 +30,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from _smoke import parse_with_smoke
+
 # Bound OpenMP's spin-waiting before torch loads (geoloc.openmp). The revisions without
 # geoloc.openmp did it on `import geoloc`, which find_spec runs.
 if importlib.util.find_spec("geoloc.openmp") is not None:
@@ -136,11 +138,7 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=2)
     p.add_argument("--scene-frames", type=int, help="frames per sequence when rendering the scene")
     p.add_argument("--matmul-size", type=int, default=2048, help="the peak's square matmul")
-    p.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
-    args = p.parse_args()
-    if args.smoke:  # the same run with SMOKE's defaults; options given still win
-        p.set_defaults(**SMOKE)
-        args = p.parse_args()
+    args = parse_with_smoke(p, SMOKE)
     import torch
 
     with tempfile.TemporaryDirectory(prefix="demo-step-") as work:

@@ -24,6 +24,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from _smoke import parse_with_smoke
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from geoloc.openmp import bound_spin_waiting
@@ -52,11 +54,7 @@ def main() -> None:
     p.add_argument("--devices", nargs=2, default=["cpu", other], help=f"default: cpu {other}")
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--frames", type=int, default=40, help="frames per synthetic sequence")
-    p.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
-    args = p.parse_args()
-    if args.smoke:  # the same run with SMOKE's defaults; options given still win
-        p.set_defaults(**SMOKE)
-        args = p.parse_args()
+    args = parse_with_smoke(p, SMOKE)
     torch.backends.cuda.matmul.allow_tf32 = False
     torch.backends.cudnn.allow_tf32 = False
     curves = {}

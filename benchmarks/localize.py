@@ -47,6 +47,8 @@ import sys
 import time
 from pathlib import Path
 
+from _smoke import parse_with_smoke
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from geoloc.openmp import bound_spin_waiting
@@ -88,11 +90,7 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--memory-frames", type=int, default=2000)
     p.add_argument("--model", default="default", choices=MODELS, help="the timed network")
     p.add_argument("--memory-model", default="small", choices=MODELS)
-    p.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
-    args = p.parse_args()
-    if args.smoke:  # the same run with SMOKE's defaults; options given still win
-        p.set_defaults(**SMOKE)
-        args = p.parse_args()
+    args = parse_with_smoke(p, SMOKE)
     return args
 
 

@@ -33,6 +33,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from _smoke import parse_with_smoke
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from geoloc.openmp import bound_spin_waiting
@@ -74,11 +76,7 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: torch's)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--matmul-size", type=int, default=2048, help="the peak's square matmul")
-    p.add_argument("--smoke", action="store_true", help="tiny sizes, seconds: a check")
-    args = p.parse_args()
-    if args.smoke:  # the same run with SMOKE's defaults; options given still win
-        p.set_defaults(**SMOKE)
-        args = p.parse_args()
+    args = parse_with_smoke(p, SMOKE)
     return args
 
 

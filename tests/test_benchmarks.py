@@ -18,7 +18,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SCRIPTS = sorted((REPO / "benchmarks").glob("*.py"))
+# benchmarks/_NAME.py are helpers the scripts share, not scripts
+SCRIPTS = sorted(p for p in (REPO / "benchmarks").glob("*.py") if not p.name.startswith("_"))
 
 PROMISED: dict[str, set[str]] = {
     "data_throughput": {
