@@ -42,6 +42,39 @@ def _fmt(m: dict[str, Any] | None, kind: str) -> str:
     return f"{m[f'{kind}_translation_m']:.3f} m, {m[f'{kind}_rotation_deg']:.2f}°"
 
 
+def _map_paragraph(results: dict[str, Any], subsets: dict[str, Any]) -> list[str]:
+    """What the sequence model adds to refinement against the map: posenet+map against
+    lsg-full+map, over all frames and on the look-alike frames (empty without both rows)."""
+    if not {"posenet", "posenet+map", "lsg-full", "lsg-full+map"} <= set(results):
+        return []
+
+    def refined(name: str) -> str:
+        return f"{100 * results[name]['refinement']['refined_fraction']:.0f} %"
+
+    def recall(name: str) -> str:
+        return f"{100 * results[name]['recall'].get('5cm_5deg', float('nan')):.1f} %"
+
+    look = {n: subsets[n].get("lookalike_frames") for n in ("posenet+map", "lsg-full+map")}
+    return [
+        "",
+        "## Refinement against the scene's map",
+        "",
+        f"Refined against a map of the training frames, PoseNet's poses go from "
+        f"{_fmt(results['posenet'], 'median')} to {_fmt(results['posenet+map'], 'median')} "
+        f"in the median ({refined('posenet+map')} of the frames refined, {recall('posenet+map')} "
+        f"within 5 cm and 5°) and SeqRelocNet full's, fused with its VO over each sequence, "
+        f"from {_fmt(results['lsg-full'], 'median')} to {_fmt(results['lsg-full+map'], 'median')}"
+        f" ({refined('lsg-full+map')}, {recall('lsg-full+map')}). What the sequence model adds "
+        f"is where the refinement starts: on the look-alike frames PoseNet's prior falls between "
+        f"the two identical alcoves and its refined poses stay at "
+        f"{_fmt(look['posenet+map'], 'median')}, while SeqRelocNet's prior is in the right one "
+        f"and reaches {_fmt(look['lsg-full+map'], 'median')}; its VO carries the frames the map "
+        "cannot refine from their refined neighbours, and their fused poses are priors good "
+        f"enough to refine many of them on a second pass (mean error "
+        f"{_fmt(results['posenet+map'], 'mean')} against {_fmt(results['lsg-full+map'], 'mean')}).",
+    ]
+
+
 def _plot_trajectories(
     path: Path, sequences: dict[str, dict[str, SequenceErrors]], sequence: str
 ) -> Path:
@@ -201,6 +234,7 @@ def write_demo_report(
             f"{m['recall'].get('10cm_10deg', float('nan')):.2f} | {t.get('train_s', 0):.0f} s | "
             f"{t.get('eval_s', 0):.0f} s |"
         )
+    lines += _map_paragraph(results, subsets)
     lines += ["", "## Per test sequence (median translation, rotation)", ""]
     lines.append(
         "| method | " + " | ".join(f"{s} ({plans.get(s, 'tour')})" for s in test_sequences) + " |"

@@ -167,3 +167,22 @@ def test_uncertainty_methods_report_calibration_on_the_subsets(tmp_path):
     report = (tmp_path / "report.md").read_text()
     assert "## Per-frame uncertainty" in report and "| posenet-unc |" in report
     assert "| posenet |" not in report.split("## Per-frame uncertainty")[1]
+
+
+def test_map_rows_refine_posenet_and_fuse_lsg_full(demo_out):
+    out, results, _ = demo_out
+    assert (out / "map" / "manifest.json").is_file()
+    plain = results["posenet+map"]["refinement"]
+    fused = results["lsg-full+map"]["refinement"]
+    assert plain["fusion"] is False and fused["fusion"] is True
+    assert plain["frames"] == fused["frames"] == 48
+    # the rows refine the demo's own runs' predictions (before refinement: the plain rows)
+    assert results["posenet+map"]["without_map"]["median_translation_m"] == pytest.approx(
+        results["posenet"]["median_translation_m"]
+    )
+    assert results["lsg-full+map"]["without_map"]["median_translation_m"] == pytest.approx(
+        results["lsg-full"]["median_translation_m"]
+    )
+    report = (out / "report.md").read_text()
+    assert "## Refinement against the scene's map" in report
+    assert "What the sequence model adds is where the refinement starts" in report

@@ -4,9 +4,12 @@ It renders a scene with the hard cases (texture-less walls, repetitive textures,
 alcoves; :mod:`geoloc.data.synth`), trains PoseNet, MapNet and SeqRelocNet in its three
 variants (basic, content, full) with the same budget — the same number of optimizer steps
 over the same number of frames per step — evaluates each (SeqRelocNet full with and without
-test-time PGO) and writes ``OUT/report.md`` and ``OUT/results.json``.
+test-time PGO), refines PoseNet's and SeqRelocNet full's poses against a map of the training
+frames (``posenet+map``; ``lsg-full+map``, fused with its VO over each sequence in passes:
+:func:`geoloc.mapping.refine_and_fuse`) and writes ``OUT/report.md`` and ``OUT/results.json``.
 
-``OUT/`` receives ``scene/`` (the rendered scene), ``runs/METHOD/`` (checkpoints, logs),
+``OUT/`` receives ``scene/`` (the rendered scene), ``map/`` (its map), ``runs/METHOD/``
+(checkpoints, logs),
 ``eval/METHOD/`` (each method's metrics.json, predictions, plots, report), ``plots/``
 (trajectories and error CDFs side by side), ``results.json`` (method name -> metrics.json),
 ``subsets.json`` (method name -> errors on the tours, the look-alike walks and the look-alike
@@ -32,6 +35,7 @@ from geoloc.data import FramePool, isotropic_std, open_scene
 from geoloc.data.synth import read_lookalike_frames, read_sequence_plans, synthesize_scene
 from geoloc.evaluation import evaluate
 from geoloc.io import write_json
+from geoloc.mapping import SceneMap
 from geoloc.paper.demo.analysis import (
     RATIOS,
     SUBSETS,
@@ -65,6 +69,8 @@ class DemoMethod:
     trains: bool = True  # False: evaluates the checkpoint of the method named by ``weights_of``
     weights_of: str | None = None
     uncertainty: bool = False  # model.uncertainty: per-frame scales, calibrated in eval
+    map: bool = False  # every pose refined against the scene's map (geoloc eval --map)
+    map_fusion: bool = False  # and fused with the network's VO (--map-fusion)
 
 
 DEMO_METHODS: tuple[DemoMethod, ...] = (
@@ -74,6 +80,17 @@ DEMO_METHODS: tuple[DemoMethod, ...] = (
     DemoMethod("lsg-content", "lsg", "content"),
     DemoMethod("lsg-full", "lsg", "full", pgo=True),
     DemoMethod("lsg-full-nopgo", "lsg", "full", trains=False, weights_of="lsg-full"),
+    DemoMethod("posenet+map", "posenet", "full", trains=False, weights_of="posenet", map=True),
+    DemoMethod(
+        "lsg-full+map",
+        "lsg",
+        "full",
+        pgo=True,
+        trains=False,
+        weights_of="lsg-full",
+        map=True,
+        map_fusion=True,
+    ),
 )
 
 UNCERTAINTY_METHODS: tuple[DemoMethod, ...] = (
@@ -247,6 +264,13 @@ def run_demo(
     results: dict[str, Any] = {}
     sequences = {}
     pool = FramePool()  # every method trains and is evaluated on the same frames: decode once
+    scene_map = None
+    if any(m.map for m in methods):
+        log(f"[demo] building the scene's map into {out / 'map'}")
+        t0 = time.perf_counter()
+        scene_map = SceneMap.build("7scenes", root, scene)
+        scene_map.save(out / "map", overwrite=True)
+        timings["map"] = {"build_s": time.perf_counter() - t0}
     for k, method in enumerate(methods, 1):
         run_dir = out / "runs" / (method.weights_of or method.name)
         train_s = 0.0
@@ -273,6 +297,8 @@ def run_demo(
             run=run_dir,
             pgo=method.pgo,
             frame_pool=pool,
+            scene_map=scene_map if method.map else None,
+            map_fusion=method.map_fusion,
         )
         timings[method.name] = {"train_s": train_s, "eval_s": time.perf_counter() - t0}
         metrics = results[method.name] = evaluation.metrics
