@@ -3,6 +3,7 @@ an imported COLMAP model's observations, and the scenes that cannot have a map."
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -140,3 +141,39 @@ def test_features_are_recorded_and_uint8(map_root: Path) -> None:
     assert f.keypoints.dtype == np.float32
     with pytest.raises(ValueError, match="features: expected one of sift, orb"):
         FeatureOptions(kind="surf")  # type: ignore[arg-type]
+
+
+def test_eval_and_localize_against_the_map_of_an_imported_colmap_scene(
+    map_root: Path, tmp_path: Path
+) -> None:
+    from geoloc.cli import main
+    from geoloc.training.loop import train
+    from tests.workflow import eval_argv, write_config
+
+    images = _colmap_from_depth(map_root, tmp_path / "capture")
+    root = tmp_path / "imported"
+    import_colmap(
+        tmp_path / "capture" / "sparse", images, root, "room", ImportOptions(test_seqs=("seq2",))
+    )
+    build = ["map", "build", "--dataset", "7scenes", "--root", str(root), "--scene", "room"]
+    assert main([*build, "--every", "4", "--out", str(tmp_path / "map")]) == 0
+    assert SceneMap.load(tmp_path / "map").source["kind"] == "sfm"
+    cfg = write_config(tmp_path / "c.yaml", train={"max_steps": 2, "validate_every": 2})
+    cfg.write_text(cfg.read_text().replace("validation: holdout", "validation: none"))
+    train(cfg, dataset="7scenes", root=root, scene="room", out=tmp_path / "run", progress=False)
+    argv = eval_argv(
+        tmp_path / "run", root, tmp_path / "eval", "--map", str(tmp_path / "map"), scene="room"
+    )
+    assert main(argv) == 0
+    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert metrics["refinement"]["frames"] == metrics["frames"]
+    seq = open_scene("7scenes", root, "room").raw_sequences("test")[0]
+    localize = ["localize", "--checkpoint", str(tmp_path / "run"), "--map", str(tmp_path / "map")]
+    for mode in ([], ["--stream"]):
+        out = tmp_path / ("loc" + "".join(mode))
+        images_dir = str(seq.image_paths[0].parent)
+        assert main([*localize, "--images", images_dir, *mode, "--out", str(out)]) == 0
+        lines = [json.loads(x) for x in (out / "frames.jsonl").read_text().splitlines()]
+        assert len(lines) == len(seq) and all(
+            {"refined", "inliers", "reason"} <= set(x) for x in lines
+        )
