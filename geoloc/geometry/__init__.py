@@ -31,6 +31,7 @@ Which function to use:
 - chain a global pose with VO (``P_i T_{i,i+1}``): :func:`compose`; :func:`invert`
 - the pinhole camera (pixels and depth to points, points to pixels, OpenCV's ``rvec, tvec``):
   :func:`backproject_pixels`, :func:`project_points`, :func:`world_to_camera_points`,
+  :func:`viewing_directions`, :func:`direction_angles_deg`,
   :func:`pose_to_rvec_tvec`, :func:`pose_from_rvec_tvec`
 - move points: :func:`transform_points`; rescale translations (normalization): :func:`affine_translation`
 - benchmark errors: :func:`pose_errors`, then :func:`error_summary`
@@ -44,9 +45,11 @@ Which function to use:
 
 from geoloc.geometry.camera import (
     backproject_pixels,
+    direction_angles_deg,
     pose_from_rvec_tvec,
     pose_to_rvec_tvec,
     project_points,
+    viewing_directions,
     world_to_camera_points,
 )
 from geoloc.geometry.composition import (
@@ -96,6 +99,7 @@ __all__ = [
     "backproject_pixels",
     "compose",
     "consecutive_relative_poses",
+    "direction_angles_deg",
     "displace_clip",
     "error_summary",
     "euler_to_matrix",
@@ -124,6 +128,7 @@ __all__ = [
     "relative_pose",
     "rotation_angle_deg",
     "transform_points",
+    "viewing_directions",
     "warp_to_offset",
     "world_to_camera_points",
 ]

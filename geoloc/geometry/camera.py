@@ -15,6 +15,8 @@ Which function to use:
   camera frame: :func:`world_to_camera_points`
 - a pose to OpenCV's ``(rvec, tvec)`` and back: :func:`pose_to_rvec_tvec`,
   :func:`pose_from_rvec_tvec`
+- where cameras look: :func:`viewing_directions` (the forward axes in world axes), the angle
+  between two directions: :func:`direction_angles_deg`
 """
 
 from __future__ import annotations
@@ -34,9 +36,11 @@ from geoloc.geometry.quaternion import (
 
 __all__ = [
     "backproject_pixels",
+    "direction_angles_deg",
     "pose_from_rvec_tvec",
     "pose_to_rvec_tvec",
     "project_points",
+    "viewing_directions",
     "world_to_camera_points",
 ]
 
@@ -126,3 +130,28 @@ def pose_from_rvec_tvec(rvec: torch.Tensor, tvec: torch.Tensor) -> pp.LieTensor:
     check_finite(tvec, "tvec")
     q_wxyz = quaternion_xyzw_to_wxyz(quaternion_exp(rvec / 2.0))
     return pose_from_world_to_camera(q_wxyz, tvec, name="rvec/tvec pose")
+
+
+def viewing_directions(P: pp.LieTensor) -> torch.Tensor:
+    """Unit viewing directions ``(..., 3)``: each camera's forward (``+z``) axis in world axes,
+    for camera-to-world poses ``(...)``.
+
+    Examples:
+        >>> import torch
+        >>> from geoloc.geometry import identity_pose
+        >>> viewing_directions(identity_pose(1, dtype=torch.float64))
+        tensor([[0., 0., 1.]], dtype=torch.float64)
+    """
+    x = pose_data(P, "P")
+    forward = torch.zeros(*x.shape[:-1], 3, dtype=x.dtype, device=x.device)
+    forward[..., 2] = 1.0
+    directions: torch.Tensor = pp.SO3(x[..., 3:]).Act(forward)
+    return directions
+
+
+def direction_angles_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Angles in degrees between unit directions ``a`` and ``b`` ``(..., 3)`` (broadcast)."""
+    check_last_dims(a, (3,), "a")
+    check_last_dims(b, (3,), "b")
+    cos = (a * b).sum(-1).clamp(-1.0, 1.0)
+    return torch.rad2deg(torch.arccos(cos))

@@ -39,7 +39,7 @@ import pypose as pp
 import torch
 
 from geoloc.data.images import read_image
-from geoloc.geometry import pose_errors, pose_to_matrix
+from geoloc.geometry import pose_errors
 from geoloc.mapping.build import scaled_intrinsics
 from geoloc.mapping.features import extract, resize_to_working
 from geoloc.mapping.matching import MatchOptions, match_frame
@@ -155,7 +155,7 @@ class Refiner:
         frames = nearest_frames(
             self._centres,
             self._directions,
-            pose_to_matrix(prior).numpy(),
+            prior,
             o.retrieval,
             prior_scale,
         )

@@ -16,8 +16,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pypose as pp
+import torch
 
-from geoloc.geometry import pose_to_matrix
+from geoloc.geometry import direction_angles_deg, viewing_directions
 from geoloc.mapping.store import SceneMap
 
 __all__ = ["RetrievalOptions", "nearest_frames", "viewing_geometry"]
@@ -41,25 +43,25 @@ class RetrievalOptions:
 
 def viewing_geometry(scene_map: SceneMap) -> tuple[np.ndarray, np.ndarray]:
     """The map frames' camera centres ``(F, 3)`` and unit viewing directions ``(F, 3)``."""
-    T = pose_to_matrix(scene_map.pose_tensor()).numpy()
-    return T[:, :3, 3], T[:, :3, 2]
+    P = scene_map.pose_tensor()
+    return P.translation().numpy(), viewing_directions(P).numpy()
 
 
 def nearest_frames(
     centres: np.ndarray,
     directions: np.ndarray,
-    prior: np.ndarray,
+    prior: pp.LieTensor,
     options: RetrievalOptions,
     prior_scale: tuple[float, float] | None = None,
 ) -> np.ndarray:
-    """Indices of the map frames to match, nearest first; ``prior`` is its 4x4 camera-to-world."""
+    """Indices of the map frames to match, nearest first; ``prior`` is the query's SE3
+    camera-to-world pose (float64)."""
     radius, angle = options.radius_m, options.angle_deg
     if prior_scale is not None:
         radius = max(radius, 2.0 * float(prior_scale[0]))
         angle = max(angle, 2.0 * float(prior_scale[1]))
-    d = np.linalg.norm(centres - prior[:3, 3], axis=1)
-    cos = np.clip(directions @ prior[:3, 2], -1.0, 1.0)
-    a = np.degrees(np.arccos(cos))
+    d = np.linalg.norm(centres - prior.translation().numpy(), axis=1)
+    a = direction_angles_deg(torch.from_numpy(directions), viewing_directions(prior)).numpy()
     score = d / radius + a / angle
     score[a > max(options.max_angle_deg, angle)] = np.inf
     k = min(options.frames, int(np.isfinite(score).sum()))

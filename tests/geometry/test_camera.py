@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -72,3 +74,18 @@ def test_bad_inputs_are_named():
         backproject_pixels(K, torch.zeros(2, 2), torch.ones(3))
     with pytest.raises(ValueError, match="rvec"):
         pose_from_rvec_tvec(torch.tensor([float("nan"), 0, 0]), torch.zeros(3))
+
+
+def test_viewing_directions_and_their_angles() -> None:
+    from geoloc.geometry import direction_angles_deg, logq_to_pose, viewing_directions
+
+    # identity looks along +z; a camera turned 90 degrees about y looks along +x
+    turn = torch.tensor([[0.0, 0.0, 0.0, 0.0, math.pi / 4, 0.0], [0.0] * 6], dtype=torch.float64)
+    d = viewing_directions(logq_to_pose(turn))
+    torch.testing.assert_close(d, torch.tensor([[1.0, 0, 0], [0, 0, 1.0]], dtype=torch.float64))
+    angles = direction_angles_deg(d[:, None], d[None])
+    want = torch.tensor([[0.0, 90.0], [90.0, 0.0]], dtype=torch.float64)
+    torch.testing.assert_close(angles, want, atol=1e-6, rtol=0)
+    assert float(direction_angles_deg(d[1], -d[1])) == pytest.approx(180.0)
+    with pytest.raises(ValueError, match="a: "):
+        direction_angles_deg(torch.zeros(2), d[0])
