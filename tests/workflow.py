@@ -73,3 +73,20 @@ def eval_argv(
 ) -> list[str]:
     """``geoloc eval --run RUN`` arguments for a scene under ``root``, then ``extra``."""
     return ["eval", "--run", str(run), *_data_argv(dataset, root, scene), "--out", str(out), *extra]
+
+
+def deny_writes_in(monkeypatch: pytest.MonkeyPatch, folder: Path) -> None:
+    """Make ``folder`` unwritable as geoloc's write check sees it (it probes with a
+    ``TemporaryFile`` there), without touching the file system's permissions."""
+    import errno
+
+    import geoloc.io.atomic as atomic
+
+    real = atomic.tempfile.TemporaryFile
+
+    def read_only(*args, dir=None, **kwargs):
+        if dir is not None and Path(dir) == folder:
+            raise PermissionError(errno.EACCES, "Permission denied")
+        return real(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(atomic.tempfile, "TemporaryFile", read_only)

@@ -33,6 +33,7 @@ from tests.io.captures import (
     write_colmap_text,
     write_transforms,
 )
+from tests.workflow import deny_writes_in
 
 SYNTH = SynthConfig(name="room", size=(64, 48), train_seqs=2, test_seqs=1, val_seqs=0, frames=14)
 
@@ -588,9 +589,6 @@ def test_an_out_that_cannot_hold_the_scene_is_one_clear_error(
     capsys: pytest.CaptureFixture[str],
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import errno
-
-    import geoloc.io.atomic as atomic
 
     model = _colmap(export, tmp_path / "sparse", "text")
     out = tmp_path / "out"
@@ -601,14 +599,7 @@ def test_an_out_that_cannot_hold_the_scene_is_one_clear_error(
         out = tmp_path / "file" / "out"
     else:
         out.mkdir()
-        real = atomic.tempfile.TemporaryFile
-
-        def read_only(*args, dir=None, **kwargs):
-            if dir is not None and Path(dir) == out:
-                raise PermissionError(errno.EACCES, "Permission denied")
-            return real(*args, dir=dir, **kwargs)
-
-        monkeypatch.setattr(atomic.tempfile, "TemporaryFile", read_only)
+        deny_writes_in(monkeypatch, out)
     before = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
     rc = _colmap_cli(model, export.images, out, "s", "--test-seqs", "seq3")
     err = capsys.readouterr().err

@@ -14,6 +14,7 @@ from geoloc.cli.reproduce import BENCHMARKS as CLI_BENCHMARKS
 from geoloc.data.synth import SynthConfig, synthesize_scene
 from geoloc.runtime import checkpoint as ck
 from geoloc.training import loop as training
+from tests.workflow import deny_writes_in
 
 SMALL = {"data": {"shorter_side": 48}}  # 64x48 stand-in frames, cropped to 64x32
 QUICK = {**SMALL, "train": {"max_steps": 2}}
@@ -176,7 +177,6 @@ def test_robotcar_rows_are_the_test_traverses(tmp_path: Path) -> None:
 def test_an_out_that_cannot_be_written_is_one_clear_error(
     standin: Path, tmp_path: Path, capsys, monkeypatch, case: str
 ) -> None:
-    import errno
 
     import geoloc.io.atomic as atomic
 
@@ -185,14 +185,7 @@ def test_an_out_that_cannot_be_written_is_one_clear_error(
         out.write_text("results of last year")
     else:
         out.mkdir()
-        real = atomic.tempfile.TemporaryFile
-
-        def read_only(*args, dir=None, **kwargs):
-            if dir is not None and Path(dir) == out:
-                raise PermissionError(errno.EACCES, "Permission denied")
-            return real(*args, dir=dir, **kwargs)
-
-        monkeypatch.setattr(atomic.tempfile, "TemporaryFile", read_only)
+        deny_writes_in(monkeypatch, out)
         monkeypatch.setattr(atomic, "atomic_open", None)  # nothing may be written
     argv = ["reproduce", "7scenes", "--root", str(standin), "--out", str(out), "--tiny"]
     assert main([*argv, "--scenes", "chess", "--methods", "posenet"]) == 1

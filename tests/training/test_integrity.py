@@ -26,7 +26,7 @@ from geoloc.runtime.config import ConfigError, load_config
 from geoloc.training.loop import train
 from geoloc.training.rundir import RunDirError
 from tests.data.fixtures import write_tum
-from tests.workflow import REPO, SCENE, eval_argv, train_argv, write_config
+from tests.workflow import REPO, SCENE, deny_writes_in, eval_argv, train_argv, write_config
 
 LOCK_NAME = ".lock"
 
@@ -329,20 +329,13 @@ def test_empty_or_text_checkpoint_is_a_checkpoint_error(tmp_path: Path, content:
 def test_unwritable_eval_out_fails_before_the_work(
     base, scene_root: Path, tmp_path: Path, monkeypatch, capsys
 ) -> None:
-    import geoloc.io.atomic as atomic
 
     out = tmp_path / "out"
-    real = atomic.tempfile.TemporaryFile
-
-    def read_only(*args, dir=None, **kwargs):
-        if dir is not None and Path(dir) == out:
-            raise PermissionError(errno.EACCES, "Permission denied")
-        return real(*args, dir=dir, **kwargs)
+    deny_writes_in(monkeypatch, out)
 
     def no_work(*args, **kwargs):
         raise AssertionError("the evaluation ran before --out was checked")
 
-    monkeypatch.setattr(atomic.tempfile, "TemporaryFile", read_only)
     monkeypatch.setattr(evaluation, "predict_clips", no_work)
     assert main(eval_argv(base[0], scene_root, out)) == 1
     assert f"--out {out}: not writable (Permission denied)" in capsys.readouterr().err
